@@ -1,0 +1,17 @@
+# Cython extension modules: per-particle EOS updates and the Cython pair loops.
+cython_args = ['-X', 'boundscheck=False', '-X', 'wraparound=False', '-X', 'cdivision=True',
+               '-X', 'initializedcheck=False', '-X', 'language_level=3']
+c_args = ['-O3', '-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION']
+
+foreach name : ['_eos', '_pairs']
+  py.extension_module(
+    name,
+    name + '.pyx',
+    cython_args: cython_args,
+    c_args: c_args,
+    include_directories: [inc_np],
+    dependencies: [py_dep, omp_c],
+    install: true,
+    subdir: 'vdwsph',
+  )
+endforeach
