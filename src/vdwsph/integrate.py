@@ -1,0 +1,174 @@
+"""Time steppers, boundaries and elastic hard collisions.
+
+Two second-order explicit schemes advance (x, v, u):
+
+- ``heun``: the improved Euler predictor-corrector the authors used
+  (two rate evaluations per step);
+- ``verlet``: kick-drift-kick.  The rates at the new positions are evaluated
+  with the velocity and energy predicted to the end of the step (the energy
+  equation and viscosity depend on v), so the scheme stays second order; one
+  evaluation per step when nothing modified the state in between.
+
+Both take an optional ``hook`` that the model calls between the density pass
+and the EOS of the evaluation at the start of the step; the thermostat acts
+there, so it costs no extra evaluation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vdwsph.model import Fields, Hook, Model, StabilityError
+from vdwsph.state import State
+
+__all__ = ["INTEGRATORS", "Integrator", "Heun", "KickDriftKick", "make_integrator"]
+
+
+
+def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray) -> None:
+    """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place."""
+    for a in range(x.shape[1]):
+        col, vel, length = x[:, a], v[:, a], box[a]
+        if periodic[a]:
+            np.mod(col, length, out=col)
+            col[col >= length] = 0.0  # mod can round up to L itself
+            continue
+        low, high = col < 0.0, col > length
+        col[low] = -col[low]
+        col[high] = 2.0 * length - col[high]
+        vel[low | high] *= -1.0
+
+
+def hard_collisions(state: State, model: Model, distance: float) -> int:
+    """Elastic bounce of approaching pairs closer than ``distance``; returns how many.
+
+    The normal component of the relative velocity is reversed with the impulse
+    2 m_i m_j / (m_i + m_j) (v_ij . n), conserving momentum and kinetic energy.
+    """
+    if distance <= 0:
+        return 0
+    nl = model.neighbours
+    nl.update(state.x, state.box, state.periodic)
+    i, j = model.backend.close_pairs(
+        state.x, state.v, state.box, state.periodic, nl.offsets, nl.nbrs, distance
+    )
+    x, v, m, box, per = state.x, state.v, state.m, state.box, state.periodic
+    for a, b in zip(i.tolist(), j.tolist(), strict=True):
+        d = x[a] - x[b]
+        d[per] -= box[per] * np.rint(d[per] / box[per])
+        r = np.sqrt(d @ d)
+        if r == 0.0:
+            continue
+        n = d / r
+        vn = (v[a] - v[b]) @ n
+        if vn >= 0.0:  # an earlier bounce in this list already separated them
+            continue
+        impulse = 2.0 * m[a] * m[b] / (m[a] + m[b]) * vn
+        v[a] -= impulse / m[a] * n
+        v[b] += impulse / m[b] * n
+    return len(i)
+
+
+def _check_finite(state: State, fields: Fields) -> None:
+    bad = ~(np.isfinite(fields.acc).all(axis=1) & np.isfinite(fields.dudt))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise StabilityError(
+            f"step {state.step}: particle {k} has a non-finite acceleration or energy rate; "
+            "reduce the time step or strengthen the repulsion (heavier particles)",
+            (k,),
+        )
+
+
+class Integrator:
+    """Base class: advances a state by one step.
+
+    ``rates`` caches (acc, dudt) valid for the current state when the scheme
+    has them (kick-drift-kick); it is part of a checkpoint so a resumed run
+    continues with the same numbers.
+    """
+
+    name = ""
+
+    def __init__(self, model: Model, hard_collision: float = 0.0):
+        self.model = model
+        self.hard_collision = float(hard_collision)
+        self.rates: tuple[np.ndarray, np.ndarray] | None = None
+        self.collisions = 0
+
+    def invalidate(self) -> None:
+        """The state was modified from outside: cached rates are stale."""
+        self.rates = None
+
+    def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
+        """Rates of ``state`` (``hook`` may modify u after the densities)."""
+        fields = self.model.evaluate(state, hook)
+        _check_finite(state, fields)
+        return fields
+
+    def _start(self, state: State, hook: Hook | None) -> tuple[np.ndarray, np.ndarray]:
+        if self.rates is not None and hook is None:
+            return self.rates
+        f0 = self.evaluate(state, hook)
+        return f0.acc, f0.dudt
+
+    def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
+        raise NotImplementedError
+
+
+class Heun(Integrator):
+    """Improved Euler: y* = y + dt f(y); y' = y + dt/2 (f(y) + f(y*))."""
+
+    name = "heun"
+
+    def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
+        acc0, dudt0 = self._start(state, hook)
+        pred = State(state.x + dt * state.v, state.v + dt * acc0, state.u + dt * dudt0,
+                     state.m, state.box, state.periodic, state.step, state.time)
+        apply_boundaries(pred.x, pred.v, pred.box, pred.periodic)
+        f1 = self.evaluate(pred)
+        # Corrector from the start state; positions move with the mean velocity.
+        state.x += dt * state.v + (0.5 * dt * dt) * acc0
+        state.v += 0.5 * dt * (acc0 + f1.acc)
+        state.u += 0.5 * dt * (dudt0 + f1.dudt)
+        apply_boundaries(state.x, state.v, state.box, state.periodic)
+        self.collisions += hard_collisions(state, self.model, self.hard_collision)
+        self.rates = None
+        state.step += 1
+        state.time += dt
+
+
+class KickDriftKick(Integrator):
+    """Velocity Verlet (kick-drift-kick) with predicted v and u for the new rates."""
+
+    name = "verlet"
+
+    def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
+        acc0, dudt0 = self._start(state, hook)
+        half = 0.5 * dt
+        # Work on a new state so that a failed evaluation leaves ``state`` as it was.
+        new = State(state.x + dt * (state.v + half * acc0), state.v + half * acc0,
+                    state.u + half * dudt0, state.m, state.box, state.periodic,
+                    state.step, state.time)
+        apply_boundaries(new.x, new.v, new.box, new.periodic)
+        collisions = hard_collisions(new, self.model, self.hard_collision)
+        pred = State(new.x, new.v + half * acc0, new.u + half * dudt0, new.m,
+                     new.box, new.periodic, new.step, new.time)
+        f1 = self.evaluate(pred)
+        state.x[:] = new.x
+        state.v[:] = new.v + half * f1.acc
+        state.u[:] = new.u + half * f1.dudt
+        state.step += 1
+        state.time += dt
+        self.collisions += collisions
+        self.rates = (f1.acc, f1.dudt)
+
+
+INTEGRATORS: dict[str, type[Integrator]] = {"heun": Heun, "verlet": KickDriftKick}
+
+
+def make_integrator(name: str, model: Model, hard_collision: float = 0.0) -> Integrator:
+    """Integrator by name: ``"heun"`` or ``"verlet"``."""
+    if name not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {name!r}; choose one of {sorted(INTEGRATORS)}")
+    return INTEGRATORS[name](model, hard_collision)

@@ -1,0 +1,253 @@
+"""The model: which terms a scene needs, and the order of the passes that compute them.
+
+One rate evaluation, for a state (x, v, u) in scaled units:
+
+1. neighbour list update (rebuilt only when needed);
+2. ``densities``: short density rho (kernel h); long density rho_L (kernel H)
+   when there is cohesion (a != 0 or M != 0); its gradient and Laplacian when
+   M != 0;
+3. the per-particle EOS (Cython): T = (u + a rho_L)/c_v, repulsive pressure,
+   cohesive pressure, signal speed;
+4. ``gradients``: the velocity gradient (when eta or eta_v != 0) and the
+   temperature gradient (when lambda != 0), both with h;
+5. pressure tensors, each as a scalar part plus an optional tensor part:
+       short: p_s = p_rep - eta_v div v,          tau_s = -2 eta (grad v)^os
+       long:  p_L = -a rho_L^2 - M (rho_L lap rho_L + |grad rho_L|^2 / 2),
+              tau_L = M grad rho_L grad rho_L
+   and the heat flux J_q = -lambda grad T;
+6. ``rates``: acceleration and du/dt from both scales, heat and artificial
+   viscosity.
+
+A term that is off costs nothing: its pass, or its part of a pass, is not
+run, and switching it off leaves the other terms' results unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vdwsph import backends, eos
+from vdwsph.fluid import Fluid
+from vdwsph.neighbours import NeighbourList
+from vdwsph.state import State
+
+__all__ = ["Terms", "Fields", "Model", "StabilityError"]
+
+Array = NDArray[np.float64]
+Hook = Callable[[State, Array, Array], None]
+
+
+class StabilityError(RuntimeError):
+    """The run left the region where the scheme is valid; the message names the particle."""
+
+    def __init__(self, message: str, particles: tuple[int, ...] = ()):
+        super().__init__(message)
+        self.particles = particles
+
+
+@dataclass(frozen=True)
+class Terms:
+    """Which physics terms are switched on; derived from the fluid and the numerics."""
+
+    long_range: bool
+    square_gradient: bool
+    shear_viscosity: bool
+    bulk_viscosity: bool
+    conduction: bool
+    artificial_viscosity: bool
+
+    @classmethod
+    def for_fluid(cls, fluid: Fluid, av_alpha: float = 0.0, av_beta: float = 0.0) -> Terms:
+        """The terms a fluid (and optional Monaghan viscosity) needs."""
+        return cls(
+            long_range=fluid.a != 0 or fluid.M != 0,
+            square_gradient=fluid.M != 0,
+            shear_viscosity=fluid.eta != 0,
+            bulk_viscosity=fluid.eta_v != 0,
+            conduction=fluid.conductivity != 0,
+            artificial_viscosity=av_alpha > 0 or av_beta > 0,
+        )
+
+    @property
+    def velocity_gradient(self) -> bool:
+        """Whether the velocity-gradient pass is needed."""
+        return self.shear_viscosity or self.bulk_viscosity
+
+
+@dataclass
+class Fields:
+    """Everything one evaluation computed, per particle (scaled units)."""
+
+    rho: Array
+    rho_long: Array
+    temperature: Array
+    p_rep: Array
+    p_coh: Array
+    sound_speed: Array
+    acc: Array
+    dudt: Array
+    grad_rho_long: Array | None = None
+    lap_rho_long: Array | None = None
+    grad_v: Array | None = None
+    grad_T: Array | None = None
+    p_short: Array | None = None
+    p_long: Array | None = None
+
+    @property
+    def pressure(self) -> Array:
+        """Isotropic local pressure p_short + p_long per particle (without tensor parts)."""
+        ps = self.p_rep if self.p_short is None else self.p_short
+        pl = self.p_coh if self.p_long is None else self.p_long
+        return ps + pl
+
+
+class Model:
+    """The SPH discretisation of the van der Waals square-gradient fluid.
+
+    Args:
+        fluid: material parameters (scaled units).
+        h: short kernel support radius (repulsion, viscosity, heat).
+        H: long kernel support radius (cohesion, square gradient); H >= h.
+        backend: backend name (``"fortran"``, ``"cython"`` or ``"numpy"``) or module.
+        neighbour_method: ``"verlet"`` (O(N^2), the paper's) or ``"cells"``.
+        skin: neighbour-list skin (scaled length).
+        av_alpha, av_beta: Monaghan artificial viscosity coefficients (0 = off).
+        threads: OpenMP threads for the compiled backends.
+    """
+
+    def __init__(
+        self,
+        fluid: Fluid,
+        h: float,
+        H: float,
+        backend: str | ModuleType = "fortran",
+        neighbour_method: str = "verlet",
+        skin: float = 0.3,
+        av_alpha: float = 0.0,
+        av_beta: float = 0.0,
+        threads: int = 1,
+    ):
+        if h <= 0:
+            raise ValueError(f"h must be positive, got {h}")
+        self.fluid = fluid
+        self.terms = Terms.for_fluid(fluid, av_alpha, av_beta)
+        if self.terms.long_range and H < h:
+            raise ValueError(f"H must be at least h, got h = {h}, H = {H}")
+        self.h = float(h)
+        self.H = float(H) if self.terms.long_range else float(h)
+        self.av_alpha = float(av_alpha)
+        self.av_beta = float(av_beta)
+        self.backend = backends.get(backend) if isinstance(backend, str) else backend
+        self.backend.set_threads(threads)
+        self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
+        self._eos: eos.EOSState | None = None
+        self.evaluations = 0
+
+    @property
+    def cutoff(self) -> float:
+        """Longest kernel support in use."""
+        return self.H
+
+    def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
+        """Compute densities, EOS and rates for ``state``; raises StabilityError.
+
+        ``hook(state, rho, rho_long)``, when given, runs after the density pass
+        and may modify ``state.u`` in place (the thermostat does).
+        """
+        f, t, be = self.fluid, self.terms, self.backend
+        x, v, m, box, per = state.x, state.v, state.m, state.box, state.periodic
+        nl = self.neighbours
+        nl.update(x, box, per)
+        geom = (box, per, nl.offsets, nl.nbrs)
+
+        rho, rho_l, grad_rl, lap_rl = be.densities(
+            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient
+        )
+        if rho_l is None:
+            rho_l = rho
+        if hook is not None:
+            hook(state, rho, rho_l)
+        self._eos = e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v, self._eos)
+        if e.bad >= 0:
+            raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
+
+        grad_v, grad_T = None, None
+        if t.velocity_gradient or t.conduction:
+            grad_v, grad_T = be.gradients(
+                x, v, m, rho, e.temperature, *geom, self.h, t.velocity_gradient, t.conduction
+            )
+
+        p_short, tau_short = e.p_rep, None
+        if grad_v is not None:
+            div_v = np.trace(grad_v, axis1=1, axis2=2)
+            if t.bulk_viscosity:
+                p_short = e.p_rep - f.eta_v * div_v
+            if t.shear_viscosity:
+                sym = 0.5 * (grad_v + grad_v.transpose(0, 2, 1))
+                sym[:, range(state.dim), range(state.dim)] -= div_v[:, None] / state.dim
+                tau_short = -2.0 * f.eta * sym
+
+        p_long, tau_long = None, None
+        if t.long_range:
+            p_long = e.p_coh
+            if t.square_gradient:
+                g2 = np.einsum("ij,ij->i", grad_rl, grad_rl)
+                p_long = e.p_coh - f.M * (rho_l * lap_rl + 0.5 * g2)
+                tau_long = f.M * grad_rl[:, :, None] * grad_rl[:, None, :]
+
+        heat_flux = -f.conductivity * grad_T if grad_T is not None else None
+        acc, dudt = be.rates(
+            x, v, m, rho, rho_l, p_short, tau_short, p_long, tau_long, heat_flux,
+            e.sound_speed if t.artificial_viscosity else None,
+            *geom, self.h, self.H, self.av_alpha, self.av_beta,
+        )
+        self.evaluations += 1
+        return Fields(
+            rho, rho_l, e.temperature.copy(), e.p_rep.copy(), e.p_coh.copy(),
+            e.sound_speed.copy(), acc, dudt, grad_rl, lap_rl, grad_v, grad_T, p_short, p_long,
+        )
+
+    def temperature(self, state: State, rho_long: Array) -> Array:
+        """T = (u + a rho_L) / c_v for a given long density."""
+        return (state.u + self.fluid.a * rho_long) / self.fluid.c_v
+
+    def internal_energy(self, temperature: Array, rho_long: Array) -> Array:
+        """u = c_v T - a rho_L, the inverse of :meth:`temperature`."""
+        return self.fluid.c_v * temperature - self.fluid.a * rho_long
+
+    def stable_time_step(self, state: State, fields: Fields) -> dict[str, float]:
+        """Stability limits of the explicit scheme (scaled time), by cause.
+
+        ``cfl``: 0.25 h / max(c + |v|) with the repulsive signal speed c;
+        ``viscous``: 0.125 h^2 min(rho) / (eta + eta_v);
+        ``conductive``: 0.125 h^2 min(rho) c_v / lambda.
+        """
+        h, f = self.h, self.fluid
+        speed = fields.sound_speed + np.sqrt(np.einsum("ij,ij->i", state.v, state.v))
+        limits = {"cfl": 0.25 * h / float(speed.max())}
+        rho_min = float(fields.rho.min())
+        if self.terms.velocity_gradient:
+            limits["viscous"] = 0.125 * h * h * rho_min / (f.eta + f.eta_v)
+        if self.terms.conduction:
+            limits["conductive"] = 0.125 * h * h * rho_min * f.c_v / f.conductivity
+        return limits
+
+
+def _eos_failure(state: State, rho: Array, e: eos.EOSState, f: Fluid) -> str:
+    i = e.bad
+    where = f"particle {i} at x = {np.array2string(state.x[i], precision=4)}"
+    if not np.isfinite(rho[i]) or not np.isfinite(state.u[i]):
+        return (f"step {state.step}: {where} has a non-finite density or energy "
+                f"(rho = {rho[i]}, u = {state.u[i]}); reduce the time step")
+    if rho[i] * f.b >= 1.0:
+        return (f"step {state.step}: {where} reached rho b = {rho[i] * f.b:.4f} >= 1 "
+                f"(rho = {rho[i]:.4f}, limit 1/b = {1 / f.b:.4f}), where the repulsion "
+                "diverges; use a larger hard-collision distance, heavier particles or a "
+                "smaller time step")
+    return (f"step {state.step}: {where} has temperature {e.temperature[i]:.4g} <= 0 "
+            f"(u = {state.u[i]:.4g}); reduce the time step or the cooling rate")

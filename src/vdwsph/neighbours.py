@@ -1,0 +1,82 @@
+"""Verlet neighbour list with a skin, rebuilt only when particles have moved.
+
+The list holds every pair closer than ``cutoff + skin`` (the cutoff is the
+longest kernel support in use).  It stays valid while no particle has moved
+more than half the skin since the last build; the box changing also forces a
+rebuild.  Pair passes skip listed pairs beyond their kernel's support, so
+when the list is rebuilt does not change any result.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["NeighbourList"]
+
+METHODS = ("verlet", "cells")
+
+
+class NeighbourList:
+    """CSR half neighbour list (see docs/engine.md) kept up to date for a backend.
+
+    Args:
+        backend: a backend module from :mod:`vdwsph.backends`.
+        cutoff: longest kernel support radius (scaled length).
+        skin: extra radius kept in the list (scaled length, >= 0).
+        method: ``"verlet"`` (all pairs, O(N^2)) or ``"cells"`` (cell list, O(N)).
+    """
+
+    def __init__(self, backend: ModuleType, cutoff: float, skin: float, method: str = "verlet"):
+        if method not in METHODS:
+            raise ValueError(f"unknown neighbour method {method!r}; choose one of {METHODS}")
+        if cutoff <= 0 or skin < 0:
+            raise ValueError(f"need cutoff > 0 and skin >= 0, got cutoff={cutoff}, skin={skin}")
+        self.backend = backend
+        self.cutoff = float(cutoff)
+        self.skin = float(skin)
+        self.method = method
+        self.offsets: NDArray[np.int64] | None = None
+        self.nbrs: NDArray[np.int32] | None = None
+        self.builds = 0
+        self._x_ref: NDArray[np.float64] | None = None
+        self._box_ref: NDArray[np.float64] | None = None
+
+    @property
+    def radius(self) -> float:
+        """Radius the list is built with: cutoff plus skin."""
+        return self.cutoff + self.skin
+
+    def invalidate(self) -> None:
+        """Force a rebuild at the next :meth:`update`."""
+        self._x_ref = None
+
+    def needs_rebuild(self, x: NDArray[np.float64], box: NDArray[np.float64]) -> bool:
+        """Whether some particle moved more than half the skin, or the box changed."""
+        if self._x_ref is None or self._x_ref.shape != x.shape:
+            return True
+        if not np.array_equal(box, self._box_ref):
+            return True
+        d = x - self._x_ref
+        # Displacements are measured unwrapped: a periodic wrap shows as a jump of L.
+        d -= box * np.rint(d / box)
+        return bool(np.einsum("ij,ij->i", d, d).max() > (0.5 * self.skin) ** 2)
+
+    def update(
+        self, x: NDArray[np.float64], box: NDArray[np.float64], periodic: NDArray[np.bool_]
+    ) -> bool:
+        """Rebuild the list if needed; returns whether it was rebuilt."""
+        if not self.needs_rebuild(x, box):
+            return False
+        self.offsets, self.nbrs = self.backend.neighbours(x, box, periodic, self.radius, self.method)
+        self._x_ref = x.copy()
+        self._box_ref = box.copy()
+        self.builds += 1
+        return True
+
+    @property
+    def n_pairs(self) -> int:
+        """Number of listed pairs (0 before the first build)."""
+        return 0 if self.nbrs is None else int(self.offsets[-1])
