@@ -212,6 +212,16 @@ class Model:
             e.sound_speed.copy(), acc, dudt, grad_rl, lap_rl, grad_v, grad_T, p_short, p_long,
         )
 
+    def long_density(self, state: State) -> Array:
+        """Summation density that enters T: rho_L with H (rho with h without cohesion)."""
+        nl = self.neighbours
+        nl.update(state.x, state.box, state.periodic)
+        rho, rho_l, _, _ = self.backend.densities(
+            state.x, state.m, state.box, state.periodic, nl.offsets, nl.nbrs, self.h, self.H,
+            self.terms.long_range, False,
+        )
+        return rho if rho_l is None else rho_l
+
     def temperature(self, state: State, rho_long: Array) -> Array:
         """T = (u + a rho_L) / c_v for a given long density."""
         return (state.u + self.fluid.a * rho_long) / self.fluid.c_v

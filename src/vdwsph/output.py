@@ -1,0 +1,129 @@
+"""Writers that a run fires on triggers: HDF5 frames, the observables log, checkpoints.
+
+:func:`attach_output` connects a :class:`~vdwsph.simulation.Simulation` to a
+run file: frames every ``frame_every`` steps, the log of conserved and mean
+quantities every ``log_every`` steps, checkpoints every ``checkpoint_every``
+steps, and on a stability failure a last frame, log entry and checkpoint of
+the last good state, so that nothing written is lost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vdwsph.io import RunWriter, save_checkpoint, write_xdmf
+from vdwsph.model import StabilityError
+from vdwsph.simulation import OBSERVABLE_NAMES, Simulation
+
+__all__ = ["FrameWriter", "LogWriter", "CheckpointWriter", "RunOutput", "attach_output",
+           "checkpoint_extra"]
+
+FRAME_FIELDS = ("position", "velocity", "density", "internal_energy", "temperature")
+
+
+def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
+    """Controller values a resumed run needs to continue with the same numbers."""
+    extra: dict[str, Any] = {"dt": sim.dt, "collisions": sim.integrator.collisions}
+    if sim.integrator.rates is not None:
+        extra["rates_acc"], extra["rates_dudt"] = sim.integrator.rates
+    return extra
+
+
+@dataclass
+class FrameWriter:
+    """Appends a frame (positions, velocities, densities, energies, temperatures)."""
+
+    run: RunWriter
+    every: int
+    last_step: int = -1
+
+    def __call__(self, sim: Simulation) -> None:
+        f = sim.fields()
+        self.run.frame(sim.state, {"density": f.rho, "temperature": f.temperature})
+        self.last_step = sim.state.step
+
+
+@dataclass
+class LogWriter:
+    """Appends the observables of :func:`vdwsph.simulation.observables`."""
+
+    run: RunWriter
+    every: int
+
+    def __call__(self, sim: Simulation) -> None:
+        self.run.log(sim.state.step, sim.state.time, sim.observables())
+
+
+@dataclass
+class CheckpointWriter:
+    """Writes a checkpoint (atomically replacing the previous one)."""
+
+    path: Path
+    scene_text: str
+    every: int
+
+    def __call__(self, sim: Simulation) -> None:
+        save_checkpoint(self.path, sim.state, checkpoint_extra(sim), self.scene_text)
+
+
+@dataclass
+class RunOutput:
+    """The writers of one run file; :meth:`close` also writes the XDMF sidecar."""
+
+    run: RunWriter
+    path: Path
+    writers: list[Any] = field(default_factory=list)
+
+    def close(self) -> None:
+        """Close the run file and write its XDMF sidecar next to it."""
+        self.run.close()
+        write_xdmf(self.path)
+
+
+def attach_output(
+    sim: Simulation,
+    path: str | Path,
+    scene_text: str,
+    frame_every: int,
+    log_every: int,
+    checkpoint_every: int = 0,
+    checkpoint_path: str | Path | None = None,
+    append: bool = False,
+) -> RunOutput:
+    """Open the run file and register frame, log and checkpoint writers on ``sim``.
+
+    With ``append`` the file of an interrupted run is continued from the
+    current step (later entries are dropped, as they are about to be redone);
+    otherwise it is created and the current state is written as frame 0.
+    """
+    path = Path(path)
+    run = RunWriter(path, sim.state, scene_text, fields=FRAME_FIELDS,
+                    observables=OBSERVABLE_NAMES, mode="a" if append else "w", author="vdwsph")
+    out = RunOutput(run, path)
+    frames, log = FrameWriter(run, frame_every), LogWriter(run, log_every)
+    out.writers += [frames, log]
+    ckpt: CheckpointWriter | None = None
+    if checkpoint_every > 0 or checkpoint_path is not None:
+        ckpt_path = Path(checkpoint_path) if checkpoint_path else path.with_suffix(".checkpoint.h5")
+        ckpt = CheckpointWriter(ckpt_path, scene_text, checkpoint_every)
+        out.writers.append(ckpt)
+    sim.writers.extend(out.writers)
+    if not append:
+        frames(sim)
+        log(sim)
+
+    def save_last_good(sim: Simulation, err: StabilityError) -> None:
+        # The state is the last good one: keep it as a frame and a checkpoint.
+        if ckpt is not None:
+            ckpt(sim)
+        if frames.last_step != sim.state.step:
+            try:
+                frames(sim)
+                log(sim)
+            except StabilityError:
+                pass  # the state itself cannot be evaluated; the checkpoint holds it
+
+    sim.on_failure.append(save_last_good)
+    return out
