@@ -1,0 +1,452 @@
+"""NumPy backend: the readable reference of the SPH engine (docs/engine.md).
+
+Every pass expands the CSR half list into pair index arrays ``i < j``,
+computes the minimum-image separations ``dx = x_i - x_j`` once, keeps the
+pairs inside the support of the kernel in use, and scatters each pair's
+contribution to both particles with ``np.bincount``.  Vectorised over pairs,
+it suits a few hundred to a few thousand particles; the compiled backends
+are tested against it.
+
+Scaled units throughout: length 2.81 nm, mass 1.247e-23 kg, temperature
+562 K, time 1 ns.  Kernels are Lucy's quartic from :mod:`vdwsph.kernels`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vdwsph import kernels
+from vdwsph.backends import _checks as chk
+
+__all__ = [
+    "set_threads",
+    "get_threads",
+    "kernel",
+    "neighbours",
+    "densities",
+    "gradients",
+    "rates",
+    "close_pairs",
+]
+
+Array = NDArray[np.float64]
+
+# Pairs examined at once by the all-pairs search: bounds its memory to
+# about _BLOCK * d * 8 bytes (24 MB in 3D) whatever N is.
+_BLOCK = 1 << 20
+
+
+def set_threads(n: int) -> None:
+    """Accepted for interface compatibility; NumPy runs its pair passes on one thread."""
+    chk.check_threads(n)
+
+
+def get_threads() -> int:
+    """Always 1."""
+    return 1
+
+
+def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
+    """Lucy kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``."""
+    r = chk.as_f64("r", r, (None,))
+    return kernels.lucy(r, h, dim), kernels.lucy_dwdr(r, h, dim)
+
+
+def _grad_factor(r: Array, h: float, dim: int) -> Array:
+    """F(r, h) = (dW/dr) / r = -12 C_d (1 - q)^2 / h^2, finite at r = 0, zero for q >= 1.
+
+    ``grad_i W(r_ij, h) = F(r_ij, h) dx_ij`` then needs no division by r.
+    """
+    q = r / h
+    return np.where(q < 1.0, -12.0 * kernels.normalisation(h, dim) * (1.0 - q) ** 2 / h**2, 0.0)
+
+
+# ---------------------------------------------------------------- geometry
+
+
+def _minimum_image(dx: Array, box: Array, periodic: NDArray[np.bool_]) -> Array:
+    """Reduce separations on periodic axes to the nearest image, in place.
+
+    np.rint rounds halves to even where Fortran's nint rounds them away from
+    zero; the two differ only at |dx| = L/2, never inside a support <= L/2.
+    """
+    for a in np.flatnonzero(periodic):
+        dx[:, a] -= box[a] * np.rint(dx[:, a] / box[a])
+    return dx
+
+
+@dataclass
+class _Pairs:
+    """Listed pairs (i < j) with their minimum-image separations."""
+
+    i: NDArray[np.int64]
+    j: NDArray[np.int64]
+    dx: Array
+    r: Array
+
+    @classmethod
+    def listed(
+        cls, x: Array, box: Array, periodic: NDArray[np.bool_],
+        offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+    ) -> _Pairs:
+        i = np.repeat(np.arange(x.shape[0], dtype=np.int64), np.diff(offsets))
+        j = nbrs.astype(np.int64)
+        dx = _minimum_image(x[i] - x[j], box, periodic)
+        return cls(i, j, dx, np.sqrt(np.einsum("pa,pa->p", dx, dx)))
+
+    def within(self, support: float) -> _Pairs:
+        """The pairs with r < support; listed pairs beyond it contribute nothing."""
+        keep = self.r < support
+        return _Pairs(self.i[keep], self.j[keep], self.dx[keep], self.r[keep])
+
+
+def _scatter(n: int, p: _Pairs, to_i: Array, to_j: Array) -> Array:
+    """Per-particle sums of pair values: ``to_i`` added to particle i, ``to_j`` to j.
+
+    Values may carry trailing axes (vectors, tensors); the result has shape
+    (n, *trailing).
+    """
+    tail = to_i.shape[1:]
+    width = int(np.prod(tail))
+    to_i = to_i.reshape(len(p.i), width)
+    to_j = to_j.reshape(len(p.j), width)
+    out = np.empty((n, width))
+    for c in range(width):
+        out[:, c] = np.bincount(p.i, to_i[:, c], n) + np.bincount(p.j, to_j[:, c], n)
+    return out.reshape((n, *tail))
+
+
+# ---------------------------------------------------------------- neighbours
+
+
+def neighbours(
+    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """CSR half neighbour list of all pairs with minimum-image r_ij < cutoff.
+
+    Returns ``(offsets, nbrs)``: row i, ``nbrs[offsets[i]:offsets[i + 1]]``,
+    holds every j > i in ascending order.  ``method`` is ``"verlet"`` (all
+    pairs, O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give
+    identical arrays.  The test is ``r_ij^2 < cutoff^2``.
+    """
+    x, n, dim = chk.positions(x)
+    chk.check_method(method)
+    box, periodic = chk.check_box(box, periodic, cutoff, dim)
+    chk.check_inside(x, box)
+    search = _all_pairs if method == "verlet" else _cell_pairs
+    i, j = search(x, box, periodic, float(cutoff))
+    return _csr(i, j, n)
+
+
+def _all_pairs(
+    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Every pair j > i within the cutoff, by broadcasting a block of rows at a time."""
+    n = x.shape[0]
+    rows = max(1, _BLOCK // max(n, 1))
+    found_i, found_j = [], []
+    for start in range(0, n, rows):
+        stop = min(start + rows, n)
+        ii, jj = np.nonzero(np.arange(start, stop)[:, None] < np.arange(n)[None, :])
+        ii += start
+        keep = _close(x, box, periodic, ii, jj, cutoff)
+        found_i.append(ii[keep])
+        found_j.append(jj[keep])
+    return _concat(found_i), _concat(found_j)
+
+
+def _cell_pairs(
+    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Every pair j > i within the cutoff, searching only the neighbouring cells.
+
+    Cells are at least ``cutoff`` wide, so partners lie in the 3^d cells
+    around a particle's own.  On a periodic axis with two cells the shifts
+    -1 and +1 name the same cell, so only one of them is searched.
+    """
+    n, dim = x.shape
+    ncell = np.maximum(1, np.floor(box / cutoff).astype(np.int64))
+    # A coordinate equal to L (allowed on walls) belongs to the last cell.
+    coord = np.minimum((x / box * ncell).astype(np.int64), ncell - 1)
+    flat = np.ravel_multi_index(tuple(coord.T), tuple(ncell))
+    order = np.argsort(flat, kind="stable")
+    count = np.bincount(flat, minlength=int(np.prod(ncell)))
+    start = np.cumsum(count) - count
+
+    shifts = []
+    for a in range(dim):
+        if periodic[a] and ncell[a] < 3:
+            shifts.append(range(ncell[a]))
+        else:
+            shifts.append(range(-1, 2))
+
+    everyone = np.arange(n, dtype=np.int64)
+    found_i, found_j = [], []
+    for shift in itertools.product(*shifts):
+        other = coord + np.array(shift, dtype=np.int64)
+        ok = np.ones(n, dtype=bool)
+        for a in range(dim):
+            if periodic[a]:
+                other[:, a] %= ncell[a]
+            else:
+                ok &= (other[:, a] >= 0) & (other[:, a] < ncell[a])
+        cell = np.ravel_multi_index(tuple(other[ok].T), tuple(ncell))
+        k = count[cell]
+        ii = np.repeat(everyone[ok], k)
+        # position of each candidate inside its cell's run of the sorted order
+        first = np.repeat(start[cell] - (np.cumsum(k) - k), k) + np.arange(k.sum())
+        jj = order[first]
+        upper = jj > ii
+        ii, jj = ii[upper], jj[upper]
+        keep = _close(x, box, periodic, ii, jj, cutoff)
+        found_i.append(ii[keep])
+        found_j.append(jj[keep])
+    return _concat(found_i), _concat(found_j)
+
+
+def _close(
+    x: Array, box: Array, periodic: NDArray[np.bool_],
+    i: NDArray[np.int64], j: NDArray[np.int64], cutoff: float,
+) -> NDArray[np.bool_]:
+    dx = _minimum_image(x[i] - x[j], box, periodic)
+    return np.einsum("pa,pa->p", dx, dx) < cutoff * cutoff
+
+
+def _concat(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
+    return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
+
+
+def _csr(
+    i: NDArray[np.int64], j: NDArray[np.int64], n: int
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    order = np.argsort(i * n + j, kind="stable")
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(i, minlength=n), out=offsets[1:])
+    return offsets, j[order].astype(np.int32)
+
+
+# ---------------------------------------------------------------- passes
+
+
+def densities(
+    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+    h: float, H: float, long_range: bool, square_gradient: bool,
+) -> tuple[Array, Array | None, Array | None, Array | None]:
+    """Summation densities (mass/length^d) and, on request, the long density's derivatives.
+
+    Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
+
+        rho_i           = m_i W(0, h) + sum_j m_j W(r_ij, h)
+        rho_long_i      = m_i W(0, H) + sum_j m_j W(r_ij, H)       if long_range
+        grad_rho_long_i = sum_j m_j F(r_ij, H) dx_ij               if square_gradient
+        lap_rho_long_i  = m_i lapW(0, H) + sum_j m_j lapW(r_ij, H) if square_gradient
+
+    ``lap_rho_long`` is the exact Laplacian of the summation density field
+    at x_i, hence the self term.  Outputs not asked for are ``None``.
+    """
+    x, n, dim = chk.positions(x)
+    m = chk.as_f64("m", m, (n,))
+    uses_H = long_range or square_gradient
+    h, H = chk.check_lengths(h, H, uses_H)
+    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
+    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+
+    listed = _Pairs.listed(x, box, periodic, offsets, nbrs)
+    short = listed.within(h)
+    w = kernels.lucy(short.r, h, dim)
+    rho = m * kernels.lucy(0.0, h, dim) + _scatter(n, short, m[short.j] * w, m[short.i] * w)
+
+    rho_long = grad_rho_long = lap_rho_long = None
+    if uses_H:
+        long = listed.within(H)
+        mi, mj = m[long.i], m[long.j]
+        if long_range:
+            w = kernels.lucy(long.r, H, dim)
+            rho_long = m * kernels.lucy(0.0, H, dim) + _scatter(n, long, mj * w, mi * w)
+        if square_gradient:
+            g = _grad_factor(long.r, H, dim)[:, None] * long.dx
+            # grad_j W_ji = -grad_i W_ij
+            grad_rho_long = _scatter(n, long, mj[:, None] * g, -mi[:, None] * g)
+            lap = kernels.lucy_laplacian(long.r, H, dim)
+            lap_rho_long = m * kernels.lucy_laplacian(0.0, H, dim) + _scatter(
+                n, long, mj * lap, mi * lap
+            )
+    return rho, rho_long, grad_rho_long, lap_rho_long
+
+
+def gradients(
+    x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
+    box: Array, periodic: NDArray[np.bool_],
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+    h: float, velocity: bool, temperature: bool,
+) -> tuple[Array | None, Array | None]:
+    """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
+
+    Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
+
+        grad_v_i[a, b] = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     if velocity
+        grad_T_i[a]    = sum_j (m_j/rho_j) (T_j - T_i) g_a         if temperature
+
+    Both summands are even under i <-> j.  Outputs not asked for are ``None``;
+    ``v`` resp. ``T`` may then be ``None``.
+    """
+    x, n, dim = chk.positions(x)
+    m = chk.as_f64("m", m, (n,))
+    rho = chk.as_f64("rho", rho, (n,))
+    chk.check_positive("rho", rho)
+    v = chk.as_f64("v", v, (n, dim)) if velocity else None
+    T = chk.as_f64("T", T, (n,)) if temperature else None
+    h, _ = chk.check_lengths(h, None, False)
+    box, periodic = chk.check_box(box, periodic, h, dim)
+    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+
+    grad_v = grad_T = None
+    if not (velocity or temperature):
+        return grad_v, grad_T
+    p = _Pairs.listed(x, box, periodic, offsets, nbrs).within(h)
+    g = _grad_factor(p.r, h, dim)[:, None] * p.dx
+    if velocity:
+        outer = g[:, :, None] * (v[p.j] - v[p.i])[:, None, :]
+        summed = _scatter(n, p, m[p.j, None, None] * outer, m[p.i, None, None] * outer)
+        grad_v = summed / rho[:, None, None]
+    if temperature:
+        dTg = (T[p.j] - T[p.i])[:, None] * g
+        grad_T = _scatter(
+            n, p, (m[p.j] / rho[p.j])[:, None] * dTg, (m[p.i] / rho[p.i])[:, None] * dTg
+        )
+    return grad_v, grad_T
+
+
+def rates(
+    x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
+    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long: Array | None,
+    heat_flux: Array | None, sound_speed: Array | None,
+    box: Array, periodic: NDArray[np.bool_],
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+    h: float, H: float, av_alpha: float, av_beta: float,
+) -> tuple[Array, Array]:
+    """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
+
+    Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
+    plus an optional tensor part ``tau`` (``None`` = zero).  The short scale
+    (kernel h, densities ``rho``) always runs and carries the heat flux
+    ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's artificial
+    viscosity; the long scale (kernel H, densities ``rho_long``) runs when
+    ``p_long`` is given.  Per pair, with g = F(r, h) dx and v_ij = v_i - v_j:
+
+        f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
+        acc_i -= m_j f,   acc_j += m_i f
+        dudt_i += m_j e,  dudt_j += m_i e,   e = v_ij.f / 2
+        s = (J_i/rho_i^2 + J_j/rho_j^2).g:   dudt_i -= m_j s,  dudt_j += m_i s
+
+    where (B.g)_a = sum_b B[a, b] g_b.  Pi (only for approaching pairs) is
+    (-av_alpha cbar mu + av_beta mu^2)/rhobar, mu = h v_ij.dx/(r^2 + 0.01 h^2),
+    with the mean signal speed cbar of ``sound_speed`` and the mean density
+    rhobar.  Every pair term is antisymmetric, so total momentum and
+    sum_i m_i (v_i^2/2 + u_i) are conserved by the sums.
+    """
+    x, n, dim = chk.positions(x)
+    v = chk.as_f64("v", v, (n, dim))
+    m = chk.as_f64("m", m, (n,))
+    rho = chk.as_f64("rho", rho, (n,))
+    chk.check_positive("rho", rho)
+    p_short = chk.as_f64("p_short", p_short, (n,))
+    tau_short = chk.as_optional_f64("tau_short", tau_short, (n, dim, dim))
+    heat_flux = chk.as_optional_f64("heat_flux", heat_flux, (n, dim))
+    sound_speed = chk.as_optional_f64("sound_speed", sound_speed, (n,))
+    av_alpha, av_beta = chk.check_viscosity(av_alpha, av_beta, sound_speed)
+    long_range = p_long is not None
+    if long_range:
+        p_long = chk.as_f64("p_long", p_long, (n,))
+        tau_long = chk.as_optional_f64("tau_long", tau_long, (n, dim, dim))
+        rho_long = chk.as_f64("rho_long", rho_long, (n,))
+        chk.check_positive("rho_long", rho_long)
+    elif tau_long is not None:
+        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
+    h, H = chk.check_lengths(h, H, long_range)
+    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
+    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+
+    listed = _Pairs.listed(x, box, periodic, offsets, nbrs)
+    acc = np.zeros((n, dim))
+    dudt = np.zeros(n)
+
+    short = listed.within(h)
+    g = _grad_factor(short.r, h, dim)[:, None] * short.dx
+    vij = v[short.i] - v[short.j]
+    f = _pressure_force(short, g, rho, p_short, tau_short)
+    if av_alpha > 0 or av_beta > 0:
+        f += _monaghan(short, g, vij, h, rho, sound_speed, av_alpha, av_beta)[:, None] * g
+    _add_pair_work(acc, dudt, short, m, f, vij)
+    if heat_flux is not None:
+        jq = heat_flux / rho[:, None] ** 2
+        s = np.einsum("pa,pa->p", jq[short.i] + jq[short.j], g)
+        dudt -= np.bincount(short.i, m[short.j] * s, n)
+        dudt += np.bincount(short.j, m[short.i] * s, n)
+
+    if long_range:
+        long = listed.within(H)
+        g = _grad_factor(long.r, H, dim)[:, None] * long.dx
+        f = _pressure_force(long, g, rho_long, p_long, tau_long)
+        _add_pair_work(acc, dudt, long, m, f, v[long.i] - v[long.j])
+    return acc, dudt
+
+
+def _pressure_force(
+    p: _Pairs, g: Array, rho: Array, pressure: Array, tau: Array | None
+) -> Array:
+    """Per pair (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g."""
+    a = pressure / rho**2
+    f = (a[p.i] + a[p.j])[:, None] * g
+    if tau is not None:
+        b = tau / (rho**2)[:, None, None]
+        f += np.einsum("pab,pb->pa", b[p.i] + b[p.j], g)
+    return f
+
+
+def _monaghan(
+    p: _Pairs, g: Array, vij: Array, h: float, rho: Array, c: Array | None,
+    alpha: float, beta: float,
+) -> Array:
+    """Monaghan's viscous pressure Pi per pair (zero for receding pairs)."""
+    vdx = np.einsum("pa,pa->p", vij, p.dx)
+    mu = np.where(vdx < 0.0, h * vdx / (p.r**2 + 0.01 * h * h), 0.0)
+    pi = beta * mu**2
+    if alpha > 0:
+        pi -= alpha * 0.5 * (c[p.i] + c[p.j]) * mu
+    return pi / (0.5 * (rho[p.i] + rho[p.j]))
+
+
+def _add_pair_work(
+    acc: Array, dudt: Array, p: _Pairs, m: Array, f: Array, vij: Array
+) -> None:
+    """acc_i -= m_j f, acc_j += m_i f; dudt_i += m_j e, dudt_j += m_i e with e = v_ij.f / 2."""
+    n = acc.shape[0]
+    mi, mj = m[p.i], m[p.j]
+    acc += _scatter(n, p, -mj[:, None] * f, mi[:, None] * f)
+    e = 0.5 * np.einsum("pa,pa->p", vij, f)
+    dudt += _scatter(n, p, mj * e, mi * e)
+
+
+def close_pairs(
+    x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
+) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """Listed pairs closer than ``distance`` (r^2 < distance^2) and approaching (v_ij.dx < 0).
+
+    Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
+    """
+    x, n, dim = chk.positions(x)
+    v = chk.as_f64("v", v, (n, dim))
+    box, periodic = chk.check_box(box, periodic, distance, dim)
+    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    p = _Pairs.listed(x, box, periodic, offsets, nbrs)
+    distance = float(distance)
+    approaching = np.einsum("pa,pa->p", v[p.i] - v[p.j], p.dx) < 0.0
+    hit = (np.einsum("pa,pa->p", p.dx, p.dx) < distance * distance) & approaching
+    return p.i[hit].astype(np.int32), p.j[hit].astype(np.int32)

@@ -1,0 +1,508 @@
+"""Run files: HDF5 in the spirit of H5MD, written so that a killed run leaves a readable file.
+
+Layout of a run file (``N`` particles in ``d`` dimensions, scaled units)::
+
+    /h5md                        attrs version = [1, 1]; groups author, creator (name, version)
+    /particles/fluid/
+        position/                step (F,) int64, time (F,) float64, value (F, N, d)
+        velocity/                ... value (F, N, d)
+        density/                 ... value (F, N)      short summation density
+        internal_energy/         ... value (F, N)      specific internal energy u
+        temperature/             ... value (F, N)
+        mass                     (N,) fixed
+        box/                     attrs dimension, boundary ("periodic" or "none" per axis)
+            edges/               step, time, value (F, d): the box may change during a run
+    /observables/<name>/         step (L,), time (L,), value (L,) or (L, d)
+    /parameters/scene            the scene text (TOML) the run was started from
+    /parameters/resumed/<k>      scene text of the k-th resumption, attrs step
+
+Every ``value`` dataset carries ``unit`` (in the scaled units, e.g. ``"mass length^-3"``),
+``si_unit`` and ``si_factor`` (multiply by it to get SI) when the quantity is known;
+``/units`` holds the four base units as attributes.  The file attributes give
+the vdwsph version and the creation date.
+
+The writer uses HDF5's single-writer/multiple-reader (SWMR) mode: all groups
+and datasets exist before the first frame, every frame and log entry is
+flushed, so readers may follow a running simulation and a run that is killed
+leaves a file holding every frame it wrote.  Such a file can be opened for
+reading only in SWMR mode (``RunFile`` does that); resuming it in append mode
+first copies it into a clean file.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+
+import h5py
+import numpy as np
+from numpy.typing import NDArray
+
+from vdwsph import units
+from vdwsph.state import State
+
+__all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes"]
+
+DEFAULT_FIELDS: tuple[str, ...] = (
+    "position", "velocity", "density", "internal_energy", "temperature",
+)
+"""Per-particle fields written in every frame unless the caller chooses others."""
+
+DEFAULT_OBSERVABLES: tuple[str, ...] = (
+    "mass", "momentum", "kinetic_energy", "thermal_energy", "cohesive_energy", "total_energy",
+    "mean_temperature", "mean_pressure", "min_density", "max_density",
+)
+"""Observables logged unless the caller chooses others; ``momentum`` is a d-vector."""
+
+# Fields taken from the State itself; the others come from the caller's dict.
+_STATE_FIELDS = {"position": "x", "velocity": "v", "internal_energy": "u"}
+_VECTORS = {"position", "velocity", "momentum"}
+
+_QUANTITY = {
+    "position": "length",
+    "velocity": "velocity",
+    "density": "density",
+    "long_density": "density",
+    "min_density": "density",
+    "max_density": "density",
+    "internal_energy": "specific_energy",
+    "temperature": "temperature",
+    "mean_temperature": "temperature",
+    "pressure": "pressure",
+    "mean_pressure": "pressure",
+    "sound_speed": "velocity",
+    "mass": "mass",
+    "momentum": "momentum",
+    "kinetic_energy": "energy",
+    "thermal_energy": "energy",
+    "cohesive_energy": "energy",
+    "total_energy": "energy",
+    "time": "time",
+    "box": "length",
+}
+# Quantities per unit volume: in d dimensions their length exponent is raised by 3 - d.
+_PER_VOLUME = {"density", "pressure"}
+_BASE_NAMES = ("length", "mass", "time", "temperature")
+_SI_NAMES = ("m", "kg", "s", "K")
+_BASE_VALUES = (units.LENGTH, units.MASS, units.TIME, units.TEMPERATURE)
+
+_STR = h5py.string_dtype()
+_CREATOR = "vdwsph"
+
+
+def _version() -> str:
+    from vdwsph import __version__
+
+    return __version__
+
+
+def _exponents(quantity: str, dim: int) -> tuple[int, ...]:
+    if quantity == "momentum":
+        exps = [1, 1, -1, 0]
+    else:
+        exps = list(units.DIMENSIONS[quantity])
+    if quantity in _PER_VOLUME:
+        exps[0] += 3 - dim
+    return tuple(exps)
+
+
+def _unit_string(names: Sequence[str], exps: Sequence[int]) -> str:
+    parts = [n if e == 1 else f"{n}^{e}" for n, e in zip(names, exps, strict=True) if e != 0]
+    return " ".join(parts) if parts else "1"
+
+
+def unit_attributes(name: str, dim: int) -> dict[str, object]:
+    """``unit``, ``si_unit`` and ``si_factor`` attributes of a field or observable name.
+
+    Empty for a name whose quantity is not known.  ``si_factor`` converts a
+    value in scaled units to SI (``value * si_factor``).
+    """
+    quantity = _QUANTITY.get(name)
+    if quantity is None:
+        return {}
+    exps = _exponents(quantity, dim)
+    factor = 1.0
+    for base, e in zip(_BASE_VALUES, exps, strict=True):
+        factor *= base**e
+    # Mass before length reads more naturally: "mass length^-3", "kg m^-3".
+    order = (1, 0, 2, 3)
+    return {
+        "unit": _unit_string([_BASE_NAMES[i] for i in order], [exps[i] for i in order]),
+        "si_unit": _unit_string([_SI_NAMES[i] for i in order], [exps[i] for i in order]),
+        "si_factor": factor,
+    }
+
+
+def _shapes(
+    spec: Sequence[str] | Mapping[str, tuple[int, ...]], dim: int
+) -> dict[str, tuple[int, ...]]:
+    """Trailing (per-entry) shape of each name: d for the known vectors, scalar otherwise."""
+    if isinstance(spec, Mapping):
+        return {str(k): tuple(int(s) for s in v) for k, v in spec.items()}
+    if isinstance(spec, str):
+        raise TypeError("give a sequence of names, not a single string")
+    return {name: (dim,) if name in _VECTORS else () for name in spec}
+
+
+def _time_series(
+    group: h5py.Group, trailing: tuple[int, ...], chunk: int, attrs: Mapping[str, object]
+) -> None:
+    """The step / time / value triple of an H5MD time-dependent element, empty and extendable."""
+    group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64)
+    group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64)
+    value = group.create_dataset(
+        "value", shape=(0, *trailing), maxshape=(None, *trailing), chunks=(chunk, *trailing),
+        dtype=np.float64,
+    )
+    value.attrs.update(attrs)
+    group["time"].attrs.update(unit_attributes("time", 3))
+
+
+def _append(group: h5py.Group, step: int, time: float, value: NDArray[np.float64]) -> None:
+    # value first, then step and time: a reader counts an entry as complete when all three
+    # datasets reach it, so a frame cut short by a kill is not mistaken for a whole one.
+    k = group["value"].shape[0]
+    for name, data in (("value", value), ("step", step), ("time", time)):
+        ds = group[name]
+        ds.resize(k + 1, axis=0)
+        ds[k] = data
+
+
+def _length(group: h5py.Group) -> int:
+    return min(group[name].shape[0] for name in ("step", "time", "value"))
+
+
+def _truncate(group: h5py.Group, keep_up_to_step: int) -> None:
+    """Drop incomplete entries and every entry with a step later than ``keep_up_to_step``."""
+    n = _length(group)
+    later = np.flatnonzero(group["step"][:n] > keep_up_to_step)
+    keep = int(later[0]) if later.size else n
+    for name in ("step", "time", "value"):
+        group[name].resize(keep, axis=0)
+
+
+def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
+    try:
+        return h5py.File(path, "r", libver="latest", swmr=True)
+    except OSError:
+        return h5py.File(path, "r")
+
+
+def _recover(path: Path) -> None:
+    """Copy a file left open by a killed SWMR writer into a clean file at the same path."""
+    with _open_swmr_read(path) as src:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        os.close(fd)
+        try:
+            with h5py.File(tmp, "w", libver="latest") as dst:
+                dst.attrs.update(src.attrs)
+                for key in src:
+                    src.copy(src[key], dst, name=key)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+class RunWriter:
+    """Appends frames and observables to a run file (see the module docstring for the layout).
+
+    Args:
+        path: the HDF5 file.
+        state: the state of the first frame to come; fixes N, the dimension and the masses.
+        scene_text: the scene (TOML text) stored in ``/parameters/scene``.
+        fields: per-particle fields of each frame; names, or a mapping name -> per-particle
+            shape.  ``position``, ``velocity`` and ``internal_energy`` come from the state,
+            every other field from the dict given to :meth:`frame`.
+        observables: names logged by :meth:`log` (``momentum`` a d-vector, others scalars),
+            or a mapping name -> shape.  HDF5's SWMR mode cannot create datasets later,
+            so all are declared here.
+        mode: ``"w"`` creates (or overwrites) the file; ``"a"`` continues an existing
+            one for a resumed run: its fields, observables and particle count must match,
+            and every entry later than ``state.step`` is dropped (that part of the run is
+            about to be redone).
+        author: the H5MD author name.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        state: State,
+        scene_text: str,
+        fields: Sequence[str] | Mapping[str, tuple[int, ...]] = DEFAULT_FIELDS,
+        observables: Sequence[str] | Mapping[str, tuple[int, ...]] = DEFAULT_OBSERVABLES,
+        mode: str = "w",
+        author: str = "unknown",
+    ) -> None:
+        self.path = Path(path)
+        self.n = state.n
+        self.dim = state.dim
+        self.fields = _shapes(fields, self.dim)
+        self.observables = _shapes(observables, self.dim)
+        if mode == "w":
+            self._file = self._create(state, scene_text, author)
+        elif mode == "a":
+            self._file = self._reopen(state, scene_text)
+        else:
+            raise ValueError(f"mode must be 'w' or 'a', got {mode!r}")
+        self._file.swmr_mode = True
+        self._particles = self._file["particles/fluid"]
+        self._obs = self._file["observables"]
+
+    def _create(self, state: State, scene_text: str, author: str) -> h5py.File:
+        f = h5py.File(self.path, "w", libver="latest")
+        try:
+            f.attrs["creator"] = _CREATOR
+            f.attrs["vdwsph_version"] = _version()
+            f.attrs["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+            h5md = f.create_group("h5md")
+            h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
+            h5md.create_group("author").attrs["name"] = author
+            creator = h5md.create_group("creator")
+            creator.attrs["name"] = _CREATOR
+            creator.attrs["version"] = _version()
+            base = f.create_group("units")
+            for name, si, value in zip(_BASE_NAMES, _SI_NAMES, _BASE_VALUES, strict=True):
+                base.attrs[name] = f"{value!r} {si}"
+            fluid = f.create_group("particles/fluid")
+            for name, trailing in self.fields.items():
+                shape = (self.n, *trailing)
+                _time_series(fluid.create_group(name), shape, 1, unit_attributes(name, self.dim))
+            mass = fluid.create_dataset("mass", data=state.m)
+            mass.attrs.update(unit_attributes("mass", self.dim))
+            box = fluid.create_group("box")
+            box.attrs["dimension"] = self.dim
+            box.attrs["boundary"] = np.array(
+                ["periodic" if p else "none" for p in state.periodic], dtype=_STR
+            )
+            _time_series(box.create_group("edges"), (self.dim,), 64,
+                         unit_attributes("box", self.dim))
+            obs = f.create_group("observables")
+            for name, trailing in self.observables.items():
+                _time_series(obs.create_group(name), trailing, 256,
+                             unit_attributes(name, self.dim))
+            params = f.create_group("parameters")
+            params.create_dataset("scene", data=scene_text, dtype=_STR)
+            params.create_group("resumed")
+        except BaseException:
+            f.close()
+            raise
+        return f
+
+    def _reopen(self, state: State, scene_text: str) -> h5py.File:
+        try:
+            f = h5py.File(self.path, "r+", libver="latest")
+        except OSError:
+            if not self.path.exists():
+                raise
+            _recover(self.path)
+            f = h5py.File(self.path, "r+", libver="latest")
+        try:
+            fluid = f["particles/fluid"]
+            for name, trailing in self.fields.items():
+                if name not in fluid:
+                    raise ValueError(f"{self.path}: no field {name!r} to append to")
+                have = fluid[name]["value"].shape[1:]
+                if have != (self.n, *trailing):
+                    raise ValueError(
+                        f"{self.path}: field {name!r} holds {have} per frame, "
+                        f"the state gives {(self.n, *trailing)}"
+                    )
+            for name, trailing in self.observables.items():
+                if f"observables/{name}" not in f:
+                    raise ValueError(f"{self.path}: no observable {name!r} to append to")
+                if f[f"observables/{name}/value"].shape[1:] != trailing:
+                    raise ValueError(f"{self.path}: observable {name!r} has another shape")
+            groups = [fluid[name] for name in self.fields] + [fluid["box/edges"]]
+            groups += [f[f"observables/{name}"] for name in self.observables]
+            for group in groups:
+                _truncate(group, state.step)
+            if f["parameters/scene"].asstr()[()] != scene_text:
+                resumed = f["parameters/resumed"]
+                entry = resumed.create_dataset(str(len(resumed)), data=scene_text, dtype=_STR)
+                entry.attrs["step"] = state.step
+        except BaseException:
+            f.close()
+            raise
+        return f
+
+    def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None) -> None:
+        """Append one frame: the state's own fields, the others from ``fields``; flush."""
+        given = dict(fields or {})
+        extra = sorted(set(given) - set(self.fields))
+        if extra:
+            raise ValueError(f"fields {extra} were not declared when the writer was created")
+        if state.n != self.n:
+            raise ValueError(f"state has {state.n} particles, the file holds {self.n}")
+        for name, trailing in self.fields.items():
+            if name in _STATE_FIELDS:
+                value = getattr(state, _STATE_FIELDS[name])
+            elif name in given:
+                value = np.asarray(given[name], dtype=np.float64)
+            else:
+                raise ValueError(f"frame is missing the field {name!r}")
+            if value.shape != (self.n, *trailing):
+                raise ValueError(
+                    f"field {name!r} has shape {value.shape}, expected {(self.n, *trailing)}"
+                )
+            _append(self._particles[name], state.step, state.time, value)
+        _append(self._particles["box/edges"], state.step, state.time, state.box)
+        self._file.flush()
+
+    def log(self, step: int, time: float, values: Mapping[str, object]) -> None:
+        """Append one entry of every declared observable; flush."""
+        missing = sorted(set(self.observables) - set(values))
+        extra = sorted(set(values) - set(self.observables))
+        if missing or extra:
+            raise ValueError(
+                f"log needs exactly the declared observables; missing {missing}, "
+                f"undeclared {extra}"
+            )
+        for name, trailing in self.observables.items():
+            value = np.asarray(values[name], dtype=np.float64)
+            if value.shape != trailing:
+                raise ValueError(
+                    f"observable {name!r} has shape {value.shape}, expected {trailing}"
+                )
+            _append(self._obs[name], step, time, value)
+        self._file.flush()
+
+    def close(self) -> None:
+        """Close the file (everything written is already flushed)."""
+        if self._file.id.valid:
+            self._file.close()
+
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class RunFile:
+    """Read a run file, also while it is being written or after its writer was killed.
+
+    ``n_frames`` counts complete frames only (each field, box, step and time present).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self._file = _open_swmr_read(self.path)
+        fluid = self._file["particles/fluid"]
+        self._fluid = fluid
+        self.fields: tuple[str, ...] = tuple(
+            k for k in fluid if isinstance(fluid[k], h5py.Group) and k != "box"
+        )
+        self.observables: tuple[str, ...] = tuple(self._file["observables"])
+        boundary = fluid["box"].attrs["boundary"]
+        self.periodic = np.array(
+            [(b.decode() if isinstance(b, bytes) else str(b)) == "periodic" for b in boundary]
+        )
+
+    def refresh(self) -> None:
+        """See frames a running writer appended since the file was opened."""
+        for ds in self._datasets():
+            ds.refresh()
+
+    def _datasets(self) -> list[h5py.Dataset]:
+        groups = [self._fluid[k] for k in self.fields] + [self._fluid["box/edges"]]
+        groups += [self._file[f"observables/{k}"] for k in self.observables]
+        return [g[name] for g in groups for name in ("step", "time", "value")]
+
+    @property
+    def n_frames(self) -> int:
+        """Number of complete frames."""
+        groups = [self._fluid[k] for k in self.fields] + [self._fluid["box/edges"]]
+        return min(_length(g) for g in groups)
+
+    @property
+    def steps(self) -> NDArray[np.int64]:
+        """Step of each frame."""
+        return self._fluid["box/edges/step"][: self.n_frames]
+
+    @property
+    def times(self) -> NDArray[np.float64]:
+        """Time of each frame."""
+        return self._fluid["box/edges/time"][: self.n_frames]
+
+    @property
+    def mass(self) -> NDArray[np.float64]:
+        """Particle masses, shape (N,)."""
+        return self._fluid["mass"][()]
+
+    @property
+    def scene_text(self) -> str:
+        """The scene text the run was started from."""
+        return self._file["parameters/scene"].asstr()[()]
+
+    @property
+    def h5(self) -> h5py.File:
+        """The open ``h5py.File`` (read-only), for direct access to the layout above."""
+        return self._file
+
+    @property
+    def attrs(self) -> dict[str, object]:
+        """File attributes (creator, vdwsph_version, created)."""
+        return dict(self._file.attrs)
+
+    def _index(self, k: int) -> int:
+        n = self.n_frames
+        if not -n <= k < n:
+            raise IndexError(f"frame {k} out of range for a file with {n} frames")
+        return k % n
+
+    def frame(self, k: int) -> dict[str, object]:
+        """Frame ``k`` (negative from the end): ``step``, ``time``, ``box`` and each field."""
+        k = self._index(k)
+        out: dict[str, object] = {
+            "step": int(self._fluid["box/edges/step"][k]),
+            "time": float(self._fluid["box/edges/time"][k]),
+            "box": self._fluid["box/edges/value"][k],
+        }
+        for name in self.fields:
+            out[name] = self._fluid[name]["value"][k]
+        return out
+
+    def state(self, k: int) -> State:
+        """The :class:`State` of frame ``k``; needs position, velocity and internal_energy."""
+        missing = [f for f in _STATE_FIELDS if f not in self.fields]
+        if missing:
+            raise ValueError(f"{self.path}: frames lack {missing}, so they hold no full state")
+        fr = self.frame(k)
+        return State(
+            x=fr["position"], v=fr["velocity"], u=fr["internal_energy"], m=self.mass,
+            box=fr["box"], periodic=self.periodic, step=fr["step"], time=fr["time"],
+        )
+
+    def log(self) -> dict[str, NDArray]:
+        """Observables as arrays, with ``step`` and ``time``, cut to the complete entries."""
+        if not self.observables:
+            return {"step": np.zeros(0, np.int64), "time": np.zeros(0)}
+        groups = {k: self._file[f"observables/{k}"] for k in self.observables}
+        n = min(_length(g) for g in groups.values())
+        first = next(iter(groups.values()))
+        out: dict[str, NDArray] = {"step": first["step"][:n], "time": first["time"][:n]}
+        for name, g in groups.items():
+            out[name] = g["value"][:n]
+        return out
+
+    def close(self) -> None:
+        """Close the file."""
+        if self._file.id.valid:
+            self._file.close()
+
+    def __enter__(self) -> RunFile:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,1013 @@
+"""Scenes: a run described in a TOML file, validated into frozen dataclasses.
+
+A scene holds the box, the fluid, the initial particles, the numerics, a
+protocol of stages and the output.  All values are in scaled units (length
+2.81 nm, mass 1.247e-23 kg, temperature 562 K, time 1 ns) except in
+``[fluid.si]``.  Every table and key is optional except ``[[stage]]`` (at
+least one); missing keys take the defaults below, which reproduce the
+paper's 3D scene.  Relative file names are relative to the working directory
+of the run.  A minimal scene::
+
+    [[stage]]
+    steps = 3000
+    thermostat = "rescale"
+    temperature = 0.5
+
+Every key is checked: an unknown key, a wrong type or an impossible value
+raises :class:`SceneError`, whose message starts with the source file name and
+the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'?``
+(stages are numbered from 1: ``stage.2.steps``).
+
+``[domain]``
+
+    dimension       2 or 3.                                            default 3
+    box             box lengths: one number (square or cube) or a list of
+                    `dimension` numbers, each > 0.                     default 10
+    boundary        "periodic" or "wall": one string for all axes, or a list
+                    with one per axis.                                 default "periodic"
+                    Every periodic length must stay >= 2 (H + skin) throughout
+                    the protocol (box_scale included): the neighbour search
+                    needs it.
+
+``[fluid]``
+
+    preset          "water" (the SI parameters of water converted to scaled
+                    units), "water-paper" (the paper's rounded scaled set) or
+                    "custom" (no preset: a, b, k_b, M, eta, eta_v and
+                    conductivity must all be given).               default "water"
+    a, b, k_b, M, c_v, eta, eta_v, conductivity
+                    scaled values replacing the preset's: cohesion a, excluded
+                    volume b, gas constant per mass k_b, square-gradient
+                    coefficient M, specific heat c_v (default: equal to k_b),
+                    shear and bulk viscosity eta and eta_v, thermal
+                    conductivity.  All >= 0; k_b and c_v > 0.
+
+``[fluid.si]``      the same keys in SI units: a in J m^3 kg^-2, b in m^3 kg^-1,
+                    k_b and c_v in J kg^-1 K^-1, M in J m^5 kg^-2, eta and
+                    eta_v in Pa s, conductivity in W m^-1 K^-1.  A key may
+                    appear in [fluid] or in [fluid.si], not in both.
+
+``[particles]``
+
+    init            how the particles are placed:               default "lattice"
+                    "lattice": a simple cubic (square) lattice filling the box,
+                        with a seeded uniform jitter of +-jitter on each
+                        coordinate (a perfect lattice never phase-separates);
+                    "random": uniform positions at least min_separation apart;
+                    "slab": a liquid lattice at liquid_density in a slab of
+                        width slab_width normal to `axis`, centred in the box,
+                        and a vapour lattice at vapour_density elsewhere;
+                    "file": positions, velocities and energies from frame
+                        `frame` of an earlier run file.
+    mass            particle mass, > 0 (not with "file").              default 0.4
+    temperature     initial temperature, > 0 (not with "file"); default: the
+                    first stage's (starting) temperature.  Sets the specific
+                    energy u = c_v T - a rho (see vdwsph.initial for rho).
+    seed            seed of the random generator (any integer >= 0).     default 1
+    count           number of particles ("lattice", "random").  For a lattice
+                    it must fill the box: n_x n_y (n_z) with n_i proportional
+                    to the box lengths (a perfect square or cube for a
+                    square or cubic box).  Give count or spacing, not both.
+    spacing         lattice spacing ("lattice"); each axis holds
+                    round(L / spacing) sites, evenly spread.     default 1 (if no count)
+    jitter          half-width of the uniform position jitter ("lattice",
+                    "slab"), >= 0 and below half the smallest lattice
+                    spacing.                                           default 0.1
+    min_separation  smallest distance between two random particles
+                    ("random"), >= 0.           default: numerics.hard_collision
+    liquid_density, vapour_density
+                    densities of the slab phases ("slab"), 0 < vapour < liquid
+                    < 1/b; default: the binodal at the initial temperature.
+    slab_width      width of the liquid slab ("slab"), 0 < width < box length
+                    along the axis.        default: half the box along the axis
+    axis            slab normal ("slab"): "x", "y" or "z".  default: the longest
+                    box axis (the last of equally long ones)
+    file            run file to start from ("file"; required).
+    frame           frame of that file, negative from the end ("file"). default -1
+
+    Lattice spacings must exceed the hard-collision distance, the initial
+    densities must keep rho b < 1, and the mass must let the liquid at the
+    coldest stage temperature form with particles further apart than the
+    hard-collision distance, (m / rho_liquid)^(1/d) > hard_collision.
+
+``[numerics]``
+
+    h               short smoothing length (kernel support), > 0.        default 2
+    H               long smoothing length (cohesion), > h.               default 4
+    dt              time step, > 0 (the first step when adaptive).     default 1e-4
+    adaptive_dt     choose each step from the stability limits.     default false
+    cfl             fraction (0, 1] of the smallest stability limit used as
+                    the adaptive step (the limits already contain the usual
+                    Courant factors).                                    default 1
+    integrator      "heun" (improved Euler, predictor-corrector) or "verlet"
+                    (kick-drift-kick).                              default "heun"
+    neighbours      "verlet" (all-pairs Verlet list) or "cells" (cell list).
+                                                                 default "verlet"
+    skin            Verlet skin added to H, >= 0.                      default 0.3
+    backend         "fortran", "cython" or "numpy".              default "fortran"
+    threads         threads of the compiled passes, >= 1.                default 2
+    hard_collision  elastic collision distance, 0 <= d < h; 0 disables.
+                                                                       default 0.6
+    av_alpha, av_beta
+                    Monaghan artificial viscosity coefficients, >= 0.    default 0
+
+``[[stage]]``       (one table per stage, run in order; at least one)
+
+    name            unique label.                         default "stage-<number>"
+    steps           number of time steps, >= 0 (required).
+    thermostat      "rescale": every step the thermal part of u is scaled so
+                        that the mean temperature equals the target;
+                    "relax": the mean temperature relaxes towards the target
+                        with time constant tau;
+                    "none": no thermostat (then no temperature).    default "none"
+    temperature     target: a number (constant) or [start, end] (linear ramp
+                    over the stage); > 0; required with a thermostat.
+    tau             relaxation time, > 0 (required with "relax", only there).
+    box_scale       box length factor reached at the end of the stage,
+                    relative to the box at its start, applied as a linear ramp;
+                    > 0, 1 = no change (> 1 expands).                    default 1
+
+``[output]``
+
+    file            run file (HDF5).             default: <scene name>.h5 ("run.h5")
+    frame_every     steps between frames, >= 0; 0 = none.              default 100
+    log_every       steps between observable log entries, >= 0.         default 10
+    checkpoint_every  steps between checkpoints, >= 0; 0 = none.      default 1000
+    checkpoint_file   checkpoint file.        default: <file stem>.checkpoint.h5
+
+Overrides (``load_scene(path, overrides=["numerics.dt=2e-4", "stage.2.steps=100"])``)
+set one key each before validation; the value is read as a TOML value, and a
+bare word that is not valid TOML is taken as a string (``numerics.backend=numpy``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.resources
+import json
+import math
+import os
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from vdwsph.fluid import WATER_SI, Fluid, water, water_paper
+
+__all__ = [
+    "SceneError",
+    "Scene",
+    "Domain",
+    "Particles",
+    "Numerics",
+    "Stage",
+    "Output",
+    "load_scene",
+    "parse_scene",
+    "find_scene",
+    "bundled_scenes",
+]
+
+
+class SceneError(ValueError):
+    """An invalid scene; the message starts with the source and the dotted key."""
+
+
+# ------------------------------------------------------------------ dataclasses
+
+
+@dataclass(frozen=True)
+class Domain:
+    """The box: ``dimension`` (2 or 3), lengths ``box`` and per-axis ``boundary``."""
+
+    dimension: int
+    box: tuple[float, ...]
+    boundary: tuple[str, ...]
+
+    @property
+    def periodic(self) -> tuple[bool, ...]:
+        """Per-axis periodicity."""
+        return tuple(b == "periodic" for b in self.boundary)
+
+
+@dataclass(frozen=True)
+class Particles:
+    """The initial particles (see the module docstring for each key).
+
+    ``count`` is the number of particles when the scene fixes it (lattice,
+    random, slab; ``None`` for "file"); ``spacing`` is the lattice spacing when
+    the scene gave it instead of a count.  ``axis`` is an index (0 = x).
+    Keys that do not apply to ``init`` are ``None``.
+    """
+
+    init: str
+    count: int | None
+    spacing: float | None
+    mass: float | None
+    temperature: float | None
+    seed: int
+    jitter: float | None
+    min_separation: float | None
+    file: str | None
+    frame: int | None
+    liquid_density: float | None
+    vapour_density: float | None
+    slab_width: float | None
+    axis: int | None
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Smoothing lengths, time stepping, neighbour search and backend."""
+
+    h: float
+    H: float
+    dt: float
+    adaptive_dt: bool
+    cfl: float
+    integrator: str
+    neighbours: str
+    skin: float
+    backend: str
+    threads: int
+    hard_collision: float
+    av_alpha: float
+    av_beta: float
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the protocol.
+
+    ``temperature`` is a number (constant target), a pair (start, end) for a
+    linear ramp over the stage, or ``None`` without thermostat.
+    """
+
+    name: str
+    steps: int
+    thermostat: str
+    temperature: float | tuple[float, float] | None
+    tau: float | None
+    box_scale: float
+
+    @property
+    def temperature_start(self) -> float | None:
+        """Target at the start of the stage."""
+        t = self.temperature
+        return t[0] if isinstance(t, tuple) else t
+
+    @property
+    def temperature_end(self) -> float | None:
+        """Target at the end of the stage."""
+        t = self.temperature
+        return t[1] if isinstance(t, tuple) else t
+
+
+@dataclass(frozen=True)
+class Output:
+    """Output files and the intervals (in steps) of frames, log entries and checkpoints."""
+
+    file: str
+    frame_every: int
+    log_every: int
+    checkpoint_every: int
+    checkpoint_file: str
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene.  ``text`` is the source text, ``source`` its file name."""
+
+    domain: Domain
+    fluid: Fluid
+    particles: Particles
+    numerics: Numerics
+    stages: tuple[Stage, ...]
+    output: Output
+    text: str
+    source: str
+    overrides: tuple[str, ...] = ()
+
+    @property
+    def total_steps(self) -> int:
+        """Steps of the whole protocol."""
+        return sum(s.steps for s in self.stages)
+
+    def to_toml(self) -> str:
+        """The resolved scene as TOML: every key explicit, parsing back to an equal scene.
+
+        A header comment names the source and the overrides applied.
+        """
+        return _to_toml(self)
+
+
+# ------------------------------------------------------------------ schema
+
+_TABLES: dict[str, tuple[str, ...]] = {
+    "domain": ("dimension", "box", "boundary"),
+    "fluid": ("preset", "a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity", "si"),
+    "fluid.si": ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"),
+    "particles": (
+        "init", "count", "spacing", "mass", "temperature", "seed", "jitter", "min_separation",
+        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis",
+    ),
+    "numerics": (
+        "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
+        "threads", "hard_collision", "av_alpha", "av_beta",
+    ),
+    "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
+    "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
+}
+_TOP = ("domain", "fluid", "particles", "numerics", "stage", "output")
+
+_FLUID_KEYS = _TABLES["fluid.si"]
+_PRESETS = ("water", "water-paper", "custom")
+_INITS = ("lattice", "random", "slab", "file")
+_INIT_KEYS = {
+    "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter"},
+    "random": {"count", "mass", "temperature", "seed", "min_separation"},
+    "slab": {"mass", "temperature", "seed", "jitter", "liquid_density", "vapour_density",
+             "slab_width", "axis"},
+    "file": {"file", "frame"},
+}
+_BOUNDARIES = ("periodic", "wall")
+_INTEGRATORS = ("heun", "verlet")
+_NEIGHBOURS = ("verlet", "cells")
+_BACKENDS = ("fortran", "cython", "numpy")
+_THERMOSTATS = ("rescale", "relax", "none")
+_AXES = "xyz"
+
+# Random sequential packing of discs/spheres jams near 0.547 (2D) and 0.38 (3D);
+# well below that, drawing positions with a minimum separation stays quick.
+_MAX_PACKING = {2: 0.4, 3: 0.25}
+
+
+# ------------------------------------------------------------------ checking helpers
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, int):
+        return f"integer {value}"
+    if isinstance(value, float):
+        return f"number {value!r}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return f"array {value!r}"
+    if isinstance(value, dict):
+        return "table"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _suggest(key: str, valid: Iterable[str]) -> str:
+    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else f"; valid keys: {', '.join(valid)}"
+
+
+class _Table:
+    """Typed access to one raw TOML table, reporting errors with the dotted key."""
+
+    def __init__(self, raw: Any, path: str, source: str, allowed: Sequence[str]) -> None:
+        self.source, self.path = source, path
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise self.error("", f"expected a table, got {_describe(raw)}")
+        for key in raw:
+            if key not in allowed:
+                raise self.error(key, "unknown key" + _suggest(key, allowed))
+        self.raw = raw
+
+    def error(self, key: str, message: str) -> SceneError:
+        dotted = f"{self.path}.{key}" if key else self.path
+        return SceneError(f"{self.source}: {dotted}: {message}")
+
+    def has(self, key: str) -> bool:
+        return key in self.raw
+
+    def number(self, key: str, default: float | None = None) -> float | None:
+        if key not in self.raw:
+            return default
+        value = self.raw[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"expected a number, got {_describe(value)}")
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value}")
+        return float(value)
+
+    def integer(self, key: str, default: int | None = None) -> int | None:
+        if key not in self.raw:
+            return default
+        value = self.raw[key]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {_describe(value)}")
+        return value
+
+    def boolean(self, key: str, default: bool) -> bool:
+        if key not in self.raw:
+            return default
+        value = self.raw[key]
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {_describe(value)}")
+        return value
+
+    def string(self, key: str, default: str | None = None) -> str | None:
+        if key not in self.raw:
+            return default
+        value = self.raw[key]
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {_describe(value)}")
+        return value
+
+    def choice(self, key: str, options: Sequence[str], default: str) -> str:
+        value = self.string(key, default)
+        assert value is not None
+        if value not in options:
+            raise self.error(key, f"unknown value {value!r}; choose one of "
+                             + ", ".join(repr(o) for o in options))
+        return value
+
+    def positive(self, key: str, default: float | None = None) -> float | None:
+        value = self.number(key, default)
+        if value is not None and value <= 0:
+            raise self.error(key, f"must be positive, got {value}")
+        return value
+
+    def non_negative(self, key: str, default: float | None = None) -> float | None:
+        value = self.number(key, default)
+        if value is not None and value < 0:
+            raise self.error(key, f"must not be negative, got {value}")
+        return value
+
+    def count(self, key: str, minimum: int, default: int | None = None) -> int | None:
+        value = self.integer(key, default)
+        if value is not None and value < minimum:
+            raise self.error(key, f"must be at least {minimum}, got {value}")
+        return value
+
+
+# ------------------------------------------------------------------ tables
+
+
+def _domain(t: _Table) -> Domain:
+    dim = t.integer("dimension", 3)
+    if dim not in (2, 3):
+        raise t.error("dimension", f"must be 2 or 3, got {dim}")
+    raw_box = t.raw.get("box", 10.0)
+    if isinstance(raw_box, list):
+        if len(raw_box) != dim:
+            raise t.error("box", f"needs {dim} lengths for dimension {dim}, got {len(raw_box)}")
+        box = []
+        for k, value in enumerate(raw_box):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise t.error("box", f"entry {k + 1}: expected a number, got {_describe(value)}")
+            box.append(float(value))
+    else:
+        if isinstance(raw_box, bool) or not isinstance(raw_box, int | float):
+            raise t.error("box", f"expected a number or a list of {dim} numbers, "
+                          f"got {_describe(raw_box)}")
+        box = [float(raw_box)] * dim
+    for k, length in enumerate(box):
+        if not (math.isfinite(length) and length > 0):
+            raise t.error("box", f"length along {_AXES[k]} must be positive, got {length}")
+    raw_bnd = t.raw.get("boundary", "periodic")
+    if isinstance(raw_bnd, list):
+        if len(raw_bnd) != dim:
+            raise t.error("boundary", f"needs {dim} entries for dimension {dim}, "
+                          f"got {len(raw_bnd)}")
+        boundary = raw_bnd
+    elif isinstance(raw_bnd, str):
+        boundary = [raw_bnd] * dim
+    else:
+        raise t.error("boundary", f"expected a string or a list of strings, "
+                      f"got {_describe(raw_bnd)}")
+    for b in boundary:
+        if b not in _BOUNDARIES:
+            raise t.error("boundary", f"unknown boundary {b!r}; choose 'periodic' or 'wall'")
+    return Domain(dim, tuple(box), tuple(boundary))
+
+
+def _si_to_scaled(si: dict[str, float]) -> dict[str, float]:
+    # Each key converts independently; water's SI values only fill the required ones.
+    converted = Fluid.from_si(**{**WATER_SI, **si})
+    return {key: getattr(converted, key) for key in si}
+
+
+def _fluid(t: _Table) -> Fluid:
+    preset = t.choice("preset", _PRESETS, "water")
+    si_table = _Table(t.raw.get("si"), f"{t.path}.si", t.source, _TABLES["fluid.si"])
+    values: dict[str, float] = {}
+    for table in (t, si_table):
+        for key in _FLUID_KEYS:
+            value = table.non_negative(key)
+            if value is None:
+                continue
+            if key in ("k_b", "c_v") and value == 0:
+                raise table.error(key, "must be positive, got 0.0")
+            if table is si_table and key in values:
+                raise table.error(key, f"also given as fluid.{key}; give each parameter once")
+            values[key] = value
+    si = {k: v for k, v in values.items() if si_table.has(k)}
+    values.update(_si_to_scaled(si) if si else {})
+    if preset == "custom":
+        missing = [k for k in _FLUID_KEYS if k != "c_v" and k not in values]
+        if missing:
+            raise t.error("preset", "'custom' needs every parameter except c_v; missing "
+                          + ", ".join(missing))
+        base = Fluid(**{k: values[k] for k in _FLUID_KEYS if k != "c_v"})
+    else:
+        base = water() if preset == "water" else water_paper()
+    # c_v follows k_b unless given (Fluid.replace resets it from None).
+    changes: dict[str, float | None] = {k: v for k, v in values.items() if k != "c_v"}
+    changes["c_v"] = values.get("c_v")
+    try:
+        return base.replace(**changes)
+    except ValueError as exc:
+        raise t.error("", str(exc)) from None
+
+
+def _numerics(t: _Table) -> Numerics:
+    h = t.positive("h", 2.0)
+    H = t.positive("H", 4.0)
+    assert h is not None and H is not None
+    if h >= H:
+        raise t.error("H", f"the long smoothing length must exceed h = {h}, got H = {H}")
+    dt = t.positive("dt", 1e-4)
+    cfl = t.positive("cfl", 1.0)
+    assert dt is not None and cfl is not None
+    if cfl > 1:
+        raise t.error("cfl", f"must be in (0, 1] (a fraction of the stability limit), got {cfl}")
+    skin = t.non_negative("skin", 0.3)
+    threads = t.count("threads", 1, 2)
+    hard = t.non_negative("hard_collision", 0.6)
+    assert skin is not None and threads is not None and hard is not None
+    if hard >= h:
+        raise t.error("hard_collision", f"must be below h = {h}, got {hard}")
+    return Numerics(
+        h=h, H=H, dt=dt,
+        adaptive_dt=t.boolean("adaptive_dt", False),
+        cfl=cfl,
+        integrator=t.choice("integrator", _INTEGRATORS, "heun"),
+        neighbours=t.choice("neighbours", _NEIGHBOURS, "verlet"),
+        skin=skin,
+        backend=t.choice("backend", _BACKENDS, "fortran"),
+        threads=threads,
+        hard_collision=hard,
+        av_alpha=t.non_negative("av_alpha", 0.0) or 0.0,
+        av_beta=t.non_negative("av_beta", 0.0) or 0.0,
+    )
+
+
+def _stage(t: _Table, number: int) -> Stage:
+    name = t.string("name", f"stage-{number}")
+    assert name is not None
+    if not t.has("steps"):
+        raise t.error("steps", "required: the number of time steps of the stage")
+    steps = t.count("steps", 0)
+    assert steps is not None
+    thermostat = t.choice("thermostat", _THERMOSTATS, "none")
+    temperature: float | tuple[float, float] | None = None
+    if thermostat == "none":
+        if t.has("temperature"):
+            raise t.error("temperature", "has no effect without a thermostat; set "
+                          "thermostat = 'rescale' or 'relax'")
+    else:
+        if not t.has("temperature"):
+            raise t.error("temperature", f"required with thermostat {thermostat!r}")
+        raw = t.raw["temperature"]
+        if isinstance(raw, list):
+            if len(raw) != 2:
+                raise t.error("temperature", f"a ramp is [start, end], got {len(raw)} entries")
+            pair = []
+            for value in raw:
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise t.error("temperature", f"expected numbers, got {_describe(value)}")
+                pair.append(float(value))
+            temperature = (pair[0], pair[1])
+            values = pair
+        else:
+            temperature = t.number("temperature")
+            values = [temperature]
+        for value in values:
+            if not (math.isfinite(value) and value > 0):
+                raise t.error("temperature", f"must be positive, got {value}")
+    tau = None
+    if thermostat == "relax":
+        if not t.has("tau"):
+            raise t.error("tau", "required with thermostat 'relax': the relaxation time")
+        tau = t.positive("tau")
+    elif t.has("tau"):
+        raise t.error("tau", "only used with thermostat 'relax'")
+    box_scale = t.positive("box_scale", 1.0)
+    assert box_scale is not None
+    return Stage(name, steps, thermostat, temperature, tau, box_scale)
+
+
+def _stages(raw: Any, source: str) -> tuple[Stage, ...]:
+    if raw is None:
+        raise SceneError(f"{source}: stage: at least one [[stage]] table is required")
+    if not isinstance(raw, list):
+        raise SceneError(f"{source}: stage: expected an array of tables ([[stage]]), "
+                         f"got {_describe(raw)}")
+    if not raw:
+        raise SceneError(f"{source}: stage: at least one [[stage]] table is required")
+    stages = []
+    for k, item in enumerate(raw, start=1):
+        stages.append(_stage(_Table(item, f"stage.{k}", source, _TABLES["stage"]), k))
+    seen: dict[str, int] = {}
+    for k, stage in enumerate(stages, start=1):
+        if stage.name in seen:
+            raise SceneError(f"{source}: stage.{k}.name: {stage.name!r} is already the name "
+                             f"of stage {seen[stage.name]}")
+        seen[stage.name] = k
+    return tuple(stages)
+
+
+def _output(t: _Table) -> Output:
+    stem = Path(t.source).stem if t.source != "<string>" else "run"
+    file = t.string("file", f"{stem}.h5")
+    assert file is not None
+    if not file:
+        raise t.error("file", "must not be empty")
+    checkpoint = t.string("checkpoint_file", f"{Path(file).with_suffix('')}.checkpoint.h5")
+    assert checkpoint is not None
+    if not checkpoint or Path(checkpoint) == Path(file):
+        raise t.error("checkpoint_file", "must be a file other than output.file")
+    every = {k: t.count(k, 0, d) for k, d in
+             (("frame_every", 100), ("log_every", 10), ("checkpoint_every", 1000))}
+    return Output(file, every["frame_every"], every["log_every"], every["checkpoint_every"],
+                  checkpoint)
+
+
+def _binodal(fluid: Fluid, temperature: float) -> tuple[float, float]:
+    from vdwsph import thermo
+
+    rho_v, rho_l, _ = thermo.binodal(fluid, temperature)
+    return float(rho_v), float(rho_l)
+
+
+def _particles(
+    t: _Table, domain: Domain, fluid: Fluid, numerics: Numerics, stages: tuple[Stage, ...]
+) -> Particles:
+    from vdwsph import initial
+
+    init = t.choice("init", _INITS, "lattice")
+    for key in t.raw:
+        if key != "init" and key not in _INIT_KEYS[init]:
+            users = [i for i in _INITS if key in _INIT_KEYS[i]]
+            raise t.error(key, f"not used with init = {init!r} (only with "
+                          + " or ".join(repr(u) for u in users) + ")")
+    seed = t.count("seed", 0, 1)
+    assert seed is not None
+    if init == "file":
+        file = t.string("file")
+        if not file:
+            raise t.error("file", "required with init = 'file': the run file to start from")
+        frame = t.integer("frame", -1)
+        return Particles(init, None, None, None, None, seed, None, None, file, frame,
+                         None, None, None, None)
+
+    mass = t.positive("mass", 0.4)
+    assert mass is not None
+    first = stages[0].temperature_start
+    if not t.has("temperature") and first is None:
+        raise t.error("temperature", "required: the first stage has no thermostat "
+                      "temperature to start from")
+    temperature = t.positive("temperature", first)
+    assert temperature is not None
+    volume = math.prod(domain.box)
+    b = fluid.b
+    count = spacing = jitter = min_sep = rho_l = rho_v = width = axis = None
+
+    if init == "lattice":
+        if t.has("count") and t.has("spacing"):
+            raise t.error("spacing", "give count or spacing, not both")
+        count = t.count("count", 1)
+        spacing = t.positive("spacing", None if count is not None else 1.0)
+        try:
+            shape = initial.lattice_shape(domain.box, count=count, spacing=spacing)
+        except ValueError as exc:
+            raise t.error("count" if count is not None else "spacing", str(exc)) from None
+        if count is not None:
+            spacing = None
+        count = math.prod(shape)
+        spacings = [length / n for length, n in zip(domain.box, shape, strict=True)]
+        key = "count" if spacing is None else "spacing"
+        _check_spacing(t, key, min(spacings), numerics)
+        jitter = _jitter(t, min(spacings))
+        _check_density(t, "mass", mass * count / volume, b, "the mean density m N / V")
+    elif init == "random":
+        if not t.has("count"):
+            raise t.error("count", "required with init = 'random'")
+        count = t.count("count", 1)
+        assert count is not None
+        min_sep = t.non_negative("min_separation", numerics.hard_collision)
+        assert min_sep is not None
+        d = domain.dimension
+        ball = math.pi * (min_sep / 2) ** 2 if d == 2 else 4 / 3 * math.pi * (min_sep / 2) ** 3
+        packing = count * ball / volume
+        if packing > _MAX_PACKING[d]:
+            raise t.error("min_separation", f"{count} particles at least {min_sep} apart fill "
+                          f"{packing:.2f} of the box, more than random placement can reach "
+                          f"({_MAX_PACKING[d]}); lower count or min_separation")
+        _check_density(t, "mass", mass * count / volume, b, "the mean density m N / V")
+    else:  # slab
+        axis_name = t.choice("axis", _AXES[: domain.dimension],
+                             _AXES[_longest_axis(domain.box)])
+        axis = _AXES.index(axis_name)
+        length = domain.box[axis]
+        width = t.positive("slab_width", length / 2)
+        assert width is not None
+        if width >= length:
+            raise t.error("slab_width", f"must be below the box length {length} along "
+                          f"{axis_name}, got {width}")
+        rho_l = t.positive("liquid_density")
+        rho_v = t.positive("vapour_density")
+        if rho_l is None or rho_v is None:
+            try:
+                binodal = _binodal(fluid, temperature)
+            except ValueError as exc:
+                raise t.error("temperature", f"needs the coexisting densities at T = "
+                              f"{temperature}: {exc}; give liquid_density and "
+                              "vapour_density") from None
+            rho_v = binodal[0] if rho_v is None else rho_v
+            rho_l = binodal[1] if rho_l is None else rho_l
+        if rho_v >= rho_l:
+            raise t.error("vapour_density", f"must be below the liquid density {rho_l}, "
+                          f"got {rho_v}")
+        _check_density(t, "liquid_density", rho_l, b, "the liquid density")
+        try:
+            layout = initial.slab_layout(domain.box, axis, width, mass, rho_l, rho_v)
+        except ValueError as exc:
+            raise t.error("slab_width", str(exc)) from None
+        count = layout.count
+        _check_spacing(t, "liquid_density", layout.min_spacing, numerics)
+        jitter = _jitter(t, layout.min_spacing)
+
+    _check_liquid_separation(t, mass, domain.dimension, fluid, numerics, stages, temperature)
+    return Particles(init, count, spacing, mass, temperature, seed, jitter, min_sep, None, None,
+                     rho_l, rho_v, width, axis)
+
+
+def _longest_axis(box: Sequence[float]) -> int:
+    longest = max(box)
+    return max(k for k, length in enumerate(box) if length == longest)
+
+
+def _jitter(t: _Table, spacing: float) -> float:
+    jitter = t.non_negative("jitter", 0.1)
+    assert jitter is not None
+    if jitter >= spacing / 2:
+        raise t.error("jitter", f"must be below half the lattice spacing ({spacing / 2:.4g}) so "
+                      f"that jittered neighbours cannot meet, got {jitter}")
+    return jitter
+
+
+def _check_spacing(t: _Table, key: str, spacing: float, numerics: Numerics) -> None:
+    if spacing <= numerics.hard_collision:
+        raise t.error(key, f"gives a lattice spacing {spacing:.4g} within the hard-collision "
+                      f"distance {numerics.hard_collision} (numerics.hard_collision)")
+
+
+def _check_density(t: _Table, key: str, rho: float, b: float, what: str) -> None:
+    if rho * b >= 1:
+        raise t.error(key, f"{what} {rho:.4g} gives rho b = {rho * b:.4g} >= 1, where the "
+                      "repulsive pressure diverges")
+
+
+def _check_liquid_separation(
+    t: _Table, mass: float, dim: int, fluid: Fluid, numerics: Numerics,
+    stages: tuple[Stage, ...], t_initial: float,
+) -> None:
+    """The liquid at the coldest target must form with particles outside collision range."""
+    if numerics.hard_collision == 0 or fluid.a == 0 or fluid.b == 0:
+        return
+    if (mass * fluid.b) ** (1 / dim) > numerics.hard_collision:
+        return  # even at the density limit 1/b the particles are far enough apart
+    from vdwsph import thermo
+
+    t_c = thermo.critical_point(fluid)[0]
+    targets = [t_initial] + [x for s in stages for x in (s.temperature_start, s.temperature_end)
+                             if x is not None]
+    coldest = min(targets)
+    if coldest >= t_c:
+        return
+    try:
+        rho_l = _binodal(fluid, coldest)[1]
+    except ValueError as exc:
+        raise t.error("temperature", f"no coexisting densities at T = {coldest}: {exc}") from None
+    separation = (mass / rho_l) ** (1 / dim)
+    if separation <= numerics.hard_collision:
+        raise t.error("mass", f"at the liquid density {rho_l:.4g} of the coldest target "
+                      f"T = {coldest:.4g}, particles of mass {mass} sit {separation:.3g} apart, "
+                      f"within the hard-collision distance {numerics.hard_collision}; use a "
+                      "larger mass or a smaller numerics.hard_collision")
+
+
+def _check_box(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...],
+               source: str) -> None:
+    """Periodic lengths >= 2 (H + skin) at the start and at the end of every stage.
+
+    The box follows a linear ramp within a stage, so its extremes are at stage ends.
+    """
+    need = 2 * (numerics.H + numerics.skin)
+    scale, where = 1.0, "domain.box"
+    for k in range(len(stages) + 1):
+        if k > 0:
+            scale *= stages[k - 1].box_scale
+            where = f"stage.{k}.box_scale"
+        for axis, (length, periodic) in enumerate(zip(domain.box, domain.periodic, strict=True)):
+            if periodic and length * scale < need:
+                raise SceneError(
+                    f"{source}: {where}: periodic axis {_AXES[axis]} has length "
+                    f"{length * scale:.4g} < 2 (H + skin) = {need:.4g}; the minimum-image "
+                    "neighbour search needs at least that"
+                )
+
+
+def _check_compression(particles: Particles, domain: Domain, fluid: Fluid,
+                       stages: tuple[Stage, ...], source: str) -> None:
+    """Mean density times b stays below 1 when stages shrink the box."""
+    if particles.count is None or particles.mass is None:
+        return
+    rho = particles.mass * particles.count / math.prod(domain.box)
+    scale = 1.0
+    for k, stage in enumerate(stages, start=1):
+        scale *= stage.box_scale
+        rho_k = rho / scale**domain.dimension
+        if rho_k * fluid.b >= 1:
+            raise SceneError(
+                f"{source}: stage.{k}.box_scale: compresses the fluid to the mean density "
+                f"{rho_k:.4g}, rho b = {rho_k * fluid.b:.4g} >= 1, where the repulsive "
+                "pressure diverges"
+            )
+
+
+# ------------------------------------------------------------------ overrides
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def _apply_override(raw: dict[str, Any], override: str, source: str) -> None:
+    if "=" not in override:
+        raise SceneError(f"{source}: override {override!r}: expected key=value, "
+                         "e.g. numerics.dt=2e-4")
+    path_text, value_text = override.split("=", 1)
+    parts = [p.strip() for p in path_text.strip().split(".")]
+    if not all(parts):
+        raise SceneError(f"{source}: override {override!r}: empty key")
+    head = parts[0]
+    if head not in _TOP:
+        raise SceneError(f"{source}: {head}: unknown table in override {override!r}"
+                         + _suggest(head, _TOP))
+    if head == "stage":
+        stages = raw.get("stage")
+        n = len(stages) if isinstance(stages, list) else 0
+        if len(parts) != 3 or not parts[1].isdigit():
+            raise SceneError(f"{source}: {path_text.strip()}: a stage override needs the stage "
+                             "number (from 1) and a key, e.g. stage.2.steps=100")
+        index = int(parts[1])
+        if not 1 <= index <= n:
+            raise SceneError(f"{source}: stage.{index}: no such stage in override "
+                             f"{override!r} (the scene has {n})")
+        table, key, allowed = stages[index - 1], parts[2], _TABLES["stage"]
+        if not isinstance(table, dict):
+            raise SceneError(f"{source}: stage.{index}: is not a table, cannot apply "
+                             f"{override!r}")
+        dotted = f"stage.{index}.{key}"
+    else:
+        table_path = ".".join(parts[:-1])
+        if table_path not in _TABLES or table_path == "stage":
+            raise SceneError(f"{source}: {path_text.strip()}: no such key in override "
+                             f"{override!r}; keys are table.key, e.g. numerics.dt")
+        table = raw
+        for part in parts[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise SceneError(f"{source}: {part}: is not a table, cannot apply {override!r}")
+        key, allowed, dotted = parts[-1], _TABLES[table_path], path_text.strip()
+    if key not in allowed or key == "si":
+        raise SceneError(f"{source}: {dotted}: unknown key in override {override!r}"
+                         + _suggest(key, [k for k in allowed if k != "si"]))
+    table[key] = _parse_value(value_text)
+
+
+# ------------------------------------------------------------------ entry points
+
+
+def parse_scene(text: str, source: str = "<string>", overrides: Iterable[str] = ()) -> Scene:
+    """Validate scene ``text`` (TOML) after applying ``overrides`` ("table.key=value")."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{source}: invalid TOML: {exc}") from None
+    overrides = tuple(overrides)
+    for override in overrides:
+        _apply_override(raw, override, source)
+    for key in raw:
+        if key not in _TOP:
+            raise SceneError(f"{source}: {key}: unknown table" + _suggest(key, _TOP))
+
+    def table(name: str) -> _Table:
+        return _Table(raw.get(name), name, source, _TABLES[name])
+
+    domain = _domain(table("domain"))
+    fluid = _fluid(table("fluid"))
+    numerics = _numerics(table("numerics"))
+    stages = _stages(raw.get("stage"), source)
+    _check_box(domain, numerics, stages, source)
+    particles = _particles(table("particles"), domain, fluid, numerics, stages)
+    _check_compression(particles, domain, fluid, stages, source)
+    output = _output(table("output"))
+    return Scene(domain, fluid, particles, numerics, stages, output, text, source, overrides)
+
+
+def bundled_scenes() -> list[str]:
+    """Names of the scenes shipped in ``vdwsph/scenes``."""
+    folder = importlib.resources.files("vdwsph.scenes")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def find_scene(name_or_path: str | os.PathLike[str]) -> Path:
+    """The file of a scene: an existing path, or the name of a bundled scene ("quench")."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    name = path.name[:-5] if path.name.endswith(".toml") else path.name
+    if path.parent == Path("."):
+        resource = importlib.resources.files("vdwsph.scenes") / f"{name}.toml"
+        if resource.is_file():
+            return Path(str(resource))
+    bundled = bundled_scenes()
+    hint = _suggest(name, bundled).replace("valid keys", "bundled scenes")
+    raise SceneError(f"{name_or_path}: no such scene file and no bundled scene of that "
+                     f"name{hint}")
+
+
+def load_scene(path_or_name: str | os.PathLike[str], overrides: Iterable[str] = ()) -> Scene:
+    """Read and validate a scene file or bundled scene; see :func:`parse_scene`."""
+    path = find_scene(path_or_name)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: cannot read the scene: {exc}") from None
+    return parse_scene(text, source=str(path), overrides=overrides)
+
+
+# ------------------------------------------------------------------ writing TOML
+
+
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _lines(pairs: Iterable[tuple[str, Any]]) -> list[str]:
+    return [f"{k} = {_toml(v)}" for k, v in pairs if v is not None]
+
+
+def _to_toml(scene: Scene) -> str:
+    out = [f"# vdwsph scene resolved from {scene.source}"]
+    if scene.overrides:
+        out.append("# overrides: " + " ".join(scene.overrides))
+    d = scene.domain
+    out += ["", "[domain]"]
+    out += _lines([("dimension", d.dimension), ("box", list(d.box)),
+                   ("boundary", list(d.boundary))])
+    out += ["", "[fluid]", 'preset = "custom"']
+    out += _lines((f.name, getattr(scene.fluid, f.name)) for f in fields(scene.fluid))
+    p = scene.particles
+    out += ["", "[particles]"]
+    keys = ["init"] + [k for k in _TABLES["particles"] if k in _INIT_KEYS[p.init]]
+    values = {f.name: getattr(p, f.name) for f in fields(p)}
+    if p.init == "lattice" and p.spacing is not None:
+        values["count"] = None
+    if p.init == "slab":
+        values["count"] = None
+        values["axis"] = _AXES[p.axis] if p.axis is not None else None
+    out += _lines((k, values[k]) for k in keys)
+    out += ["", "[numerics]"]
+    out += _lines((f.name, getattr(scene.numerics, f.name)) for f in fields(scene.numerics))
+    for stage in scene.stages:
+        out += ["", "[[stage]]"]
+        out += _lines((f.name, getattr(stage, f.name)) for f in fields(stage))
+    out += ["", "[output]"]
+    out += _lines((f.name, getattr(scene.output, f.name)) for f in fields(scene.output))
+    return "\n".join(out) + "\n"
