@@ -162,7 +162,9 @@ def run_main(argv: list[str] | None = None) -> int:
         return 0
 
     o = scene.output
-    ckpt = Path(o.checkpoint_file) if args.output is None else out_path.with_suffix(".checkpoint.h5")
+    ckpt = Path(o.checkpoint_file)
+    if args.output is not None:
+        ckpt = out_path.with_suffix(".checkpoint.h5")
     output = attach_output(sim, out_path, scene.to_toml(), o.frame_every, o.log_every,
                            o.checkpoint_every, ckpt, append=bool(args.resume))
     if not args.quiet:

@@ -70,7 +70,9 @@ class NeighbourList:
         """Rebuild the list if needed; returns whether it was rebuilt."""
         if not self.needs_rebuild(x, box):
             return False
-        self.offsets, self.nbrs = self.backend.neighbours(x, box, periodic, self.radius, self.method)
+        self.offsets, self.nbrs = self.backend.neighbours(
+            x, box, periodic, self.radius, self.method
+        )
         self._x_ref = x.copy()
         self._box_ref = box.copy()
         self.builds += 1

@@ -1,0 +1,251 @@
+"""Runs: integrators, thermostats, box rescaling, checkpoints and the stability guard."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vdwsph import backends
+from vdwsph.controls import Ramp, RescaleThermostat, mean_temperature
+from vdwsph.fluid import water
+from vdwsph.integrate import apply_boundaries
+from vdwsph.io import RunFile
+from vdwsph.model import Model, StabilityError
+from vdwsph.output import attach_output
+from vdwsph.runner import resume, simulation_from_scene
+from vdwsph.scene import parse_scene
+from vdwsph.simulation import Simulation
+from vdwsph.state import State
+
+FAST = "fortran" if "fortran" in backends.available() else "numpy"
+
+TINY_SCENE = """
+[domain]
+dimension = 3
+box = 6.0
+boundary = "periodic"
+
+[fluid]
+preset = "water"
+
+[particles]
+init = "lattice"
+count = 216
+mass = 0.4
+jitter = 0.1
+seed = 7
+
+[numerics]
+h = 1.0
+H = 2.0
+dt = 1e-4
+integrator = "{integrator}"
+backend = "{backend}"
+threads = 1
+
+[[stage]]
+name = "hot"
+steps = 6
+thermostat = "rescale"
+temperature = 1.5
+
+[[stage]]
+name = "quench"
+steps = 6
+thermostat = "rescale"
+temperature = 0.5
+
+[output]
+file = "tiny.h5"
+frame_every = 3
+log_every = 2
+checkpoint_every = 6
+"""
+
+
+def tiny_scene(backend: str = FAST, integrator: str = "heun"):
+    return parse_scene(TINY_SCENE.format(backend=backend, integrator=integrator), "tiny.toml")
+
+
+def lattice_state(n_side: int, spacing: float, mass: float, u: float, jitter: float, seed: int):
+    rng = np.random.default_rng(seed)
+    g = (np.arange(n_side) + 0.5) * spacing
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x += rng.uniform(-jitter, jitter, x.shape)
+    n = len(x)
+    box = np.full(3, n_side * spacing)
+    return State(x % box, rng.normal(0.0, 5.0, x.shape), np.full(n, u), np.full(n, mass), box,
+                 np.ones(3, bool))
+
+
+def square_lattice_state(n_side: int, spacing: float, mass: float, u: float, seed: int) -> State:
+    rng = np.random.default_rng(seed)
+    g = (np.arange(n_side) + 0.5) * spacing
+    x = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    x += rng.uniform(-0.1 * spacing, 0.1 * spacing, x.shape)
+    n = len(x)
+    box = np.full(2, n_side * spacing)
+    return State(x % box, rng.normal(0.0, 20.0, x.shape), np.full(n, u), np.full(n, mass), box,
+                 np.ones(2, bool))
+
+
+def energy_history(
+    integrator: str, dt: float, t_end: float
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Total energy every step of an inviscid 2D run, the momentum scale, the momentum change."""
+    fluid = water().replace(eta=0.0, eta_v=0.0)
+    rho0 = 0.6
+    state = square_lattice_state(18, 0.5, rho0 * 0.25, fluid.c_v * 1.5 - fluid.a * rho0, 3)
+    model = Model(fluid, 2.0, 4.0, backend=FAST)
+    sim = Simulation(state, model, dt=dt, integrator=integrator, hard_collision=0.0)
+    p_scale = float(np.abs(state.m[:, None] * state.v).sum())
+    p0 = sim.observables()["momentum"]
+    energies = [sim.observables()["total_energy"]]
+    for _ in range(round(t_end / dt)):
+        sim.run(1)
+        energies.append(sim.observables()["total_energy"])
+    return np.array(energies), p_scale, sim.observables()["momentum"] - p0
+
+
+@pytest.mark.parametrize(("integrator", "low", "high"), [("verlet", 3.0, 5.5), ("heun", 3.0, 9.0)])
+def test_energy_error_is_second_order_and_momentum_conserved(
+    integrator: str, low: float, high: float
+) -> None:
+    # The error is the largest excursion over the run, not the end value, which
+    # oscillates.  Kick-drift-kick shows its second order (ratio ~4); over this
+    # short run Heun's energy error falls faster than its second order requires
+    # (ratio ~8), so for it the test asks for at least second order.
+    e_coarse, p_scale, mom = energy_history(integrator, 2e-4, 4e-3)
+    e_fine, _, _ = energy_history(integrator, 1e-4, 4e-3)
+    coarse = np.abs(e_coarse - e_coarse[0]).max() / abs(e_coarse[0])
+    fine = np.abs(e_fine - e_fine[0]).max() / abs(e_fine[0])
+    assert coarse > 1e-11, "the error must stand above round-off for the ratio to mean much"
+    assert low < coarse / fine < high, f"error ratio {coarse / fine:.2f} for halved dt"
+    assert np.abs(mom).max() < 1e-12 * p_scale
+
+
+def test_rescale_thermostat_reaches_target_including_a_ramp() -> None:
+    fluid = water()
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
+    model = Model(fluid, 1.0, 2.0, backend=FAST)
+    sim = Simulation(state, model, dt=1e-4)
+    sim.thermostat = RescaleThermostat(fluid, Ramp(1.5, 0.8, 0, 10))
+    sim.run(10)
+    # The thermostat acts at the start of each step; one step later the mean has
+    # moved only by the heating of that step.
+    target = 0.8
+    sim.run(1)
+    t_mean = mean_temperature(state.m, sim.fields().temperature)
+    assert abs(t_mean - target) < 0.01 * target
+
+
+def test_box_rescale_keeps_mass_and_moves_particles_affinely() -> None:
+    scene = parse_scene(
+        TINY_SCENE.format(backend=FAST, integrator="heun").replace(
+            'temperature = 0.5\n', 'temperature = 0.5\nbox_scale = 1.2\n'),
+        "expand.toml")
+    sim = simulation_from_scene(scene)
+    sim.state.v[:] = 0.0
+    sim.integrator.hard_collision = 0.0
+    x0, box0, mass0 = sim.state.x.copy(), sim.state.box.copy(), sim.state.m.sum()
+    sim.box(sim.state)  # step 0: factor 1
+    np.testing.assert_array_equal(sim.state.x, x0)
+    sim.state.step = 9  # halfway through the expansion stage: factor 1.1
+    assert sim.box(sim.state)
+    np.testing.assert_allclose(sim.state.box, 1.1 * box0, rtol=1e-14)
+    np.testing.assert_allclose(sim.state.x, 1.1 * x0, rtol=1e-14)
+    assert sim.state.m.sum() == mass0
+
+
+def test_walls_reflect_and_periodic_axes_wrap() -> None:
+    x = np.array([[-0.1, 5.2, 3.0], [10.3, -0.4, 3.0]])
+    v = np.array([[-1.0, 1.0, 0.0], [2.0, -3.0, 0.0]])
+    apply_boundaries(x, v, np.array([10.0, 5.0, 6.0]), np.array([False, True, True]))
+    np.testing.assert_allclose(x, [[0.1, 0.2, 3.0], [9.7, 4.6, 3.0]])
+    np.testing.assert_allclose(v, [[1.0, 1.0, 0.0], [-2.0, -3.0, 0.0]])
+
+
+def test_hard_collisions_are_elastic() -> None:
+    fluid = water().replace(a=0.0, M=0.0, eta=0.0, eta_v=0.0, conductivity=0.0)
+    x = np.array([[2.0, 2.0, 2.0], [2.5, 2.1, 2.0], [4.5, 4.5, 4.5]])
+    v = np.array([[3.0, 0.5, 0.0], [-1.0, 0.0, 0.2], [0.0, 0.0, 0.0]])
+    m = np.array([0.4, 0.7, 0.4])
+    state = State(x, v, np.full(3, 100.0), m, np.full(3, 9.0), np.ones(3, bool))
+    sim = Simulation(state, Model(fluid, 1.0, 1.0, backend=FAST), hard_collision=0.6)
+    p0, k0 = m @ v, 0.5 * m @ (v * v).sum(1)
+    from vdwsph.integrate import hard_collisions
+
+    assert hard_collisions(state, sim.model, 0.6) == 1
+    np.testing.assert_allclose(m @ state.v, p0, rtol=1e-14)
+    assert 0.5 * m @ (state.v**2).sum(1) == pytest.approx(k0, rel=1e-14)
+    d = x[0] - x[1]
+    assert (state.v[0] - state.v[1]) @ d > 0, "the pair must separate after the bounce"
+
+
+@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+def test_checkpoint_resume_is_bit_exact(tmp_path, integrator: str) -> None:
+    scene = tiny_scene(integrator=integrator)
+    straight = simulation_from_scene(scene)
+    straight.run_protocol()
+
+    first = simulation_from_scene(scene)
+    out = attach_output(first, tmp_path / "run.h5", scene.to_toml(), 3, 2, 6,
+                        tmp_path / "run.checkpoint.h5")
+    first.run(6)
+    first.run(1)  # run past the checkpoint, as a killed run would have
+    out.close()
+    second, _ = resume(tmp_path / "run.checkpoint.h5")
+    assert second.state.step == 6
+    out2 = attach_output(second, tmp_path / "run.h5", scene.to_toml(), 3, 2, 6,
+                         tmp_path / "run.checkpoint.h5", append=True)
+    second.run_protocol()
+    out2.close()
+    for name in ("x", "v", "u"):
+        np.testing.assert_array_equal(getattr(second.state, name), getattr(straight.state, name))
+    with RunFile(tmp_path / "run.h5") as run:
+        assert list(run.steps) == [0, 3, 6, 9, 12]
+        np.testing.assert_array_equal(run.frame(-1)["position"], straight.state.x)
+
+
+def test_stability_guard_names_particle_and_keeps_last_good_state(tmp_path) -> None:
+    # Without hard collisions, a particle fired at its neighbour drives rho b past 1.
+    fluid = water().replace(eta=0.0, eta_v=0.0, conductivity=0.0)
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 0.6 - fluid.a * 0.4, 0.0, 2)
+    state.v[:] = 0.0
+    state.v[0] = [0.0, 0.0, 2000.0]
+    model = Model(fluid, 1.0, 2.0, backend=FAST)
+    sim = Simulation(state, model, dt=5e-5, hard_collision=0.0)
+    out = attach_output(sim, tmp_path / "bad.h5", "", 1, 1, 0, tmp_path / "bad.checkpoint.h5")
+    with pytest.raises(StabilityError) as err:
+        sim.run(40)
+    out.close()
+    message = str(err.value)
+    assert f"step {sim.state.step}" in message and "particle" in message
+    assert "rho b" in message or "temperature" in message
+    assert err.value.particles
+    with RunFile(tmp_path / "bad.h5") as run:
+        assert run.steps[-1] == sim.state.step
+        assert np.isfinite(run.frame(-1)["density"]).all()
+    assert (tmp_path / "bad.checkpoint.h5").is_file()
+
+
+def test_time_step_above_the_limit_is_refused() -> None:
+    fluid = water()
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
+    sim = Simulation(state, Model(fluid, 1.0, 2.0, backend=FAST), dt=0.05)
+    with pytest.raises(StabilityError, match="exceeds the .* stability limit"):
+        sim.run(1)
+    assert sim.state.step == 0
+
+
+@pytest.mark.skipif(len(backends.available()) < 2, reason="needs a compiled backend")
+def test_backends_agree_over_a_short_run() -> None:
+    finals = {}
+    for name in backends.available():
+        sim = simulation_from_scene(tiny_scene(backend=name))
+        sim.run(8)
+        finals[name] = sim.state
+    ref = finals.pop("numpy")
+    for name, st in finals.items():
+        np.testing.assert_allclose(st.x, ref.x, rtol=0, atol=1e-9, err_msg=name)
+        np.testing.assert_allclose(st.u, ref.u, rtol=1e-9, err_msg=name)
