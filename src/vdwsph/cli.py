@@ -89,6 +89,7 @@ class Progress:
 
 def _describe(sim, scene, out_path: Path) -> str:
     m, t, st = sim.model, sim.model.terms, sim.state
+    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
     on = [name for name, flag in (
         ("repulsion (h)", True), ("cohesion (H)", t.long_range),
         ("square gradient M", t.square_gradient), ("shear viscosity", t.shear_viscosity),
@@ -101,7 +102,7 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"terms      {', '.join(on)}",
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
         f"{' (adaptive)' if sim.adaptive else ''}, {sim.integrator.name} integrator, "
-        f"{m.neighbours.method} neighbour list, backend {m.backend.__name__.split('.')[-1].removesuffix('_backend')}",
+        f"{m.neighbours.method} neighbour list, backend {backend}",
         "protocol   " + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
