@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scenes_for_tests import TINY_SCENE
 
 from vdwsph import backends
 from vdwsph.controls import Ramp, RescaleThermostat, mean_temperature
@@ -18,50 +19,6 @@ from vdwsph.simulation import Simulation
 from vdwsph.state import State
 
 FAST = "fortran" if "fortran" in backends.available() else "numpy"
-
-TINY_SCENE = """
-[domain]
-dimension = 3
-box = 6.0
-boundary = "periodic"
-
-[fluid]
-preset = "water"
-
-[particles]
-init = "lattice"
-count = 216
-mass = 0.4
-jitter = 0.1
-seed = 7
-
-[numerics]
-h = 1.0
-H = 2.0
-dt = 1e-4
-integrator = "{integrator}"
-backend = "{backend}"
-threads = 1
-
-[[stage]]
-name = "hot"
-steps = 6
-thermostat = "rescale"
-temperature = 1.5
-
-[[stage]]
-name = "quench"
-steps = 6
-thermostat = "rescale"
-temperature = 0.5
-
-[output]
-file = "tiny.h5"
-frame_every = 3
-log_every = 2
-checkpoint_every = 6
-"""
-
 
 def tiny_scene(backend: str = FAST, integrator: str = "heun"):
     return parse_scene(TINY_SCENE.format(backend=backend, integrator=integrator), "tiny.toml")
