@@ -1,11 +1,14 @@
 ! Lucy's quartic kernel in 1, 2 and 3 dimensions (see src/vdwsph/kernels.py).
+!
+! lucy_norm is public for the pair passes (module pairs) but not wrapped for
+! Python (fortran/meson.build skips it).
 module kernels
   implicit none
   integer, parameter, private :: dp = kind(1.0d0)
   real(dp), parameter, private :: pi = 3.14159265358979323846264338327950288_dp
-  private :: lucy_norm
 contains
 
+  ! The normalisation C_d of W(r, h) = C_d (1 + 3q)(1 - q)^3 (units 1/length^d).
   pure function lucy_norm(h, dim) result(c)
     real(dp), intent(in) :: h
     integer, intent(in) :: dim

@@ -1,18 +1,25 @@
-# Fortran sources wrapped by f2py into one extension module, vdwsph._fortran.
-fortran_sources = files('kernels.f90')
+# Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
+# Lucy's kernel, the neighbour search and the pair passes (docs/engine.md).
+fortran_sources = files('kernels.f90', 'neighbours.f90', 'pairs.f90')
 
+# lucy_norm is shared between Fortran modules only, so f2py does not wrap it.
 fortran_wrapper = custom_target(
   'fortran_wrapper',
   input: fortran_sources,
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
-  command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower', '--build-dir', '@OUTDIR@'],
+  command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
+            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', ':'],
 )
 
+# F2PY_REPORT_ON_ARRAY_COPY makes the wrapper print "copied an array" on
+# stderr whenever an argument has to be copied at the boundary; the Python
+# wrapper never causes one, and tests/test_fortran_no_copy.py checks that.
 py.extension_module(
   '_fortran',
   [fortran_sources, fortran_wrapper, incdir_f2py / 'fortranobject.c'],
   include_directories: [inc_np, inc_f2py],
   dependencies: [py_dep, omp_f],
+  c_args: ['-DF2PY_REPORT_ON_ARRAY_COPY=1'],
   fortran_args: ['-O3', '-funroll-loops'],
   link_language: 'fortran',
   install: true,
