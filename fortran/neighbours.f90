@@ -7,6 +7,10 @@
 !   method 1, cells:  cell-linked list, O(N), cells of side >= cutoff.
 ! Each method counts the pairs of every row first and fills the rows only when
 ! the caller's buffer holds them all, so no pair is ever dropped.
+!
+! Both methods test candidates with one kernel, scan: positions are copied
+! into three coordinate arrays (in cell order for the cell list) so that a
+! run of candidates is contiguous in memory and the distance tests vectorise.
 module neighbours
   !$ use omp_lib
   implicit none
@@ -14,12 +18,23 @@ module neighbours
   public :: build_list
 
   integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
-  ! Rows handed to a thread at a time; rows differ in cost, results do not
+  ! Rows handed to a thread at a time; rows differ in cost, the list does not
   ! depend on the schedule.
-  integer, parameter :: row_chunk = 64
+  integer, parameter :: row_chunk = 32
+  ! Candidates tested at once by scan (its flag buffer).
+  integer, parameter :: block = 128
   ! At most this many cells per particle (plus a floor), so that a dilute
   ! system in a large box does not allocate a huge, mostly empty grid.
   integer(i8), parameter :: cells_per_particle = 4, min_cells = 4096
+
+  ! Candidate positions: coordinates and particle index (1-based) of entry k,
+  ! plus the minimum-image lengths (lp = L, il = 1/L on periodic axes, 0 on
+  ! walls and on the unused third axis in 2D) and the squared cutoff.
+  type :: candidates
+    real(dp), allocatable :: x(:), y(:), z(:)
+    integer, allocatable :: id(:)
+    real(dp) :: lp(3), il(3), c2
+  end type candidates
 
 contains
 
@@ -39,49 +54,215 @@ contains
     integer(8), intent(out) :: npairs
     !f2py intent(hide) :: d, n, cap
 
-    real(dp) :: lp(d), il(d)
-
-    call image_lengths(box, periodic, d, lp, il)
     if (method == 0) then
-      call verlet_list(x, d, n, lp, il, cutoff * cutoff, offsets, nbrs, cap)
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
     else
-      call cell_list(x, d, n, box, periodic, lp, il, cutoff, offsets, nbrs, cap)
+      call cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
     end if
     npairs = offsets(n + 1)
   end subroutine build_list
 
-  ! Periodic axes: lp = L, il = 1/L; walls: lp = il = 0, so min_image leaves
-  ! the separation unchanged.
-  pure subroutine image_lengths(box, periodic, d, lp, il)
-    integer(4), intent(in) :: d
-    real(dp), intent(in) :: box(d)
+  subroutine verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
     integer(4), intent(in) :: periodic(d)
-    real(dp), intent(out) :: lp(d), il(d)
-    where (periodic /= 0)
-      lp = box
-      il = 1.0_dp / box
-    elsewhere
-      lp = 0.0_dp
-      il = 0.0_dp
-    end where
-  end subroutine image_lengths
+    integer(8), intent(in) :: cap
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer(4), intent(inout) :: nbrs(cap)
+    type(candidates) :: cand
+    integer, allocatable :: order(:), buf(:)
+    integer :: i, m
 
-  ! Squared minimum-image distance between particles i and j.  The image
-  ! shift is L * nint(dx / L), rounded half away from zero with aint so that
-  ! the compiler inlines it (exact halves are at r >= L/2 >= cutoff).
-  pure function dist2(x, d, i, j, lp, il) result(r2)
-    integer(4), intent(in) :: d
-    real(dp), intent(in) :: x(d, *), lp(d), il(d)
-    integer, intent(in) :: i, j
-    real(dp) :: r2, dx
-    integer :: k
-    r2 = 0.0_dp
-    do k = 1, d
-      dx = x(k, i) - x(k, j)
-      dx = dx - lp(k) * aint(dx * il(k) + sign(0.5_dp, dx))
-      r2 = r2 + dx * dx
+    allocate (order(n))
+    do i = 1, n
+      order(i) = i
     end do
-  end function dist2
+    call set_candidates(x, d, n, box, periodic, cutoff, order, cand)
+
+    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    do i = 1, n
+      m = 0
+      call scan(cand, i, i + 1, n, m)
+      offsets(i + 1) = m
+    end do
+    !$omp end parallel do
+    call prefix_sum(offsets, n)
+    if (offsets(n + 1) > cap) return
+
+    !$omp parallel private(m, buf)
+    allocate (buf(row_capacity(offsets, n)))
+    !$omp do schedule(dynamic, row_chunk)
+    do i = 1, n
+      m = 0
+      call scan(cand, i, i + 1, n, m, buf)
+      nbrs(offsets(i) + 1:offsets(i + 1)) = buf(1:m) - 1
+    end do
+    !$omp end do
+    !$omp end parallel
+  end subroutine verlet_list
+
+  subroutine cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer(8), intent(in) :: cap
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer(4), intent(inout) :: nbrs(cap)
+
+    type(candidates) :: cand
+    integer :: nc(3), ncell, k, m
+    integer, allocatable :: pcell(:), cstart(:), cpart(:), bufa(:), bufb(:)
+
+    call grid_shape(box, d, n, cutoff, nc)
+    ncell = nc(1) * nc(2) * nc(3)
+    allocate (pcell(n), cstart(0:ncell), cpart(n))
+    call bin_particles(x, d, n, box, periodic, nc, pcell, cstart, cpart)
+    call set_candidates(x, d, n, box, periodic, cutoff, cpart, cand)
+
+    ! Rows are visited in cell order (entry k of the candidates is particle
+    ! cpart(k)), so that neighbouring cells stay in cache.
+    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    do k = 1, n
+      m = 0
+      call scan_cells(k, m)
+      offsets(cpart(k) + 1) = m
+    end do
+    !$omp end parallel do
+    call prefix_sum(offsets, n)
+    if (offsets(n + 1) > cap) return
+
+    !$omp parallel private(m, bufa, bufb)
+    allocate (bufa(row_capacity(offsets, n)), bufb(row_capacity(offsets, n)))
+    !$omp do schedule(dynamic, row_chunk)
+    do k = 1, n
+      m = 0
+      call scan_cells(k, m, bufa, bufb)
+      associate (i => cpart(k))
+        nbrs(offsets(i) + 1:offsets(i + 1)) = bufa(1:m) - 1
+      end associate
+    end do
+    !$omp end do
+    !$omp end parallel
+
+  contains
+
+    ! The j > i of row i = cpart(k) within the cutoff, over the neighbour
+    ! cells of i: their number m and, if a is present, the list ascending in
+    ! a.  Each cell lists its particles ascending, so every cell adds an
+    ! ascending run and merging the runs sorts the row.
+    subroutine scan_cells(k, m, a, b)
+      integer, intent(in) :: k
+      integer, intent(out) :: m
+      integer, intent(inout), optional :: a(:), b(:)
+      integer :: cells(27), ncl, l, nrun, rb(0:27)
+      call neighbour_cells(pcell(cpart(k)), nc, periodic, d, cells, ncl)
+      m = 0
+      nrun = 0
+      rb(0) = 0
+      do l = 1, ncl
+        call scan(cand, k, first_above(cand%id, cstart(cells(l)) + 1, cstart(cells(l) + 1), &
+                                       cand%id(k)), cstart(cells(l) + 1), m, a)
+        if (m > rb(nrun)) then
+          nrun = nrun + 1
+          rb(nrun) = m
+        end if
+      end do
+      if (present(a)) call merge_runs(a, b, rb, nrun)
+    end subroutine scan_cells
+
+  end subroutine cell_list
+
+  ! Candidate entries lo..hi within the cutoff of entry k and with a larger
+  ! particle index: m is advanced by their number and, if buf is present,
+  ! their particle indices are appended to buf (which must hold m + the
+  ! number found + 1 entries: every candidate is written, but only the ones
+  ! that qualify are kept).
+  subroutine scan(cand, k, lo, hi, m, buf)
+    type(candidates), intent(in) :: cand
+    integer, intent(in) :: k, lo, hi
+    integer, intent(inout) :: m
+    integer, intent(inout), optional :: buf(:)
+    integer :: flag(block), q0, q1, q, i
+    real(dp) :: xi, yi, zi, dx, dy, dz, r2
+
+    xi = cand%x(k)
+    yi = cand%y(k)
+    zi = cand%z(k)
+    i = cand%id(k)
+    do q0 = lo, hi, block
+      q1 = min(q0 + block - 1, hi)
+      do q = q0, q1
+        dx = image(xi - cand%x(q), cand%lp(1), cand%il(1))
+        dy = image(yi - cand%y(q), cand%lp(2), cand%il(2))
+        dz = image(zi - cand%z(q), cand%lp(3), cand%il(3))
+        r2 = dx * dx + dy * dy + dz * dz
+        flag(q - q0 + 1) = merge(1, 0, r2 < cand%c2) * merge(1, 0, cand%id(q) > i)
+      end do
+      if (present(buf)) then
+        do q = q0, q1
+          buf(m + 1) = cand%id(q)
+          m = m + flag(q - q0 + 1)
+        end do
+      else
+        m = m + sum(flag(1:q1 - q0 + 1))
+      end if
+    end do
+  end subroutine scan
+
+  ! The first entry q in lo..hi with id(q) > i (hi + 1 if none), for id
+  ! ascending over lo..hi.
+  pure integer function first_above(id, lo, hi, i) result(q)
+    integer, intent(in) :: id(:), lo, hi, i
+    integer :: top, mid
+    q = lo
+    top = hi + 1
+    do while (q < top)
+      mid = (q + top) / 2
+      if (id(mid) > i) then
+        top = mid
+      else
+        q = mid + 1
+      end if
+    end do
+  end function first_above
+
+  ! Minimum image of a separation: dx - L nint(dx / L), rounding half away
+  ! from zero through an integer conversion, which inlines and vectorises
+  ! (|dx| <= L for coordinates in the box; exact halves are at r >= L/2,
+  ! beyond the cutoff).  lp = il = 0 leaves dx unchanged.
+  elemental function image(dx, lp, il) result(s)
+    real(dp), intent(in) :: dx, lp, il
+    real(dp) :: s
+    s = dx - lp * real(int(dx * il + sign(0.5_dp, dx)), dp)
+  end function image
+
+  ! Candidates in the given order: entry k is particle order(k).
+  subroutine set_candidates(x, d, n, box, periodic, cutoff, order, cand)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer, intent(in) :: order(n)
+    type(candidates), intent(out) :: cand
+    integer :: k
+    allocate (cand%x(n), cand%y(n), cand%z(n), cand%id(n))
+    cand%id = order
+    cand%x = x(1, order)
+    cand%y = x(2, order)
+    if (d == 3) then
+      cand%z = x(3, order)
+    else
+      cand%z = 0.0_dp
+    end if
+    cand%lp = 0.0_dp
+    cand%il = 0.0_dp
+    do k = 1, d
+      if (periodic(k) /= 0) then
+        cand%lp(k) = box(k)
+        cand%il(k) = 1.0_dp / box(k)
+      end if
+    end do
+    cand%c2 = cutoff * cutoff
+  end subroutine set_candidates
 
   ! Turn the row counts in offsets(2:n+1) into row starts.
   pure subroutine prefix_sum(offsets, n)
@@ -94,128 +275,17 @@ contains
     end do
   end subroutine prefix_sum
 
-  subroutine verlet_list(x, d, n, lp, il, c2, offsets, nbrs, cap)
-    integer(4), intent(in) :: d, n
-    real(dp), intent(in) :: x(d, n), lp(d), il(d), c2
-    integer(8), intent(in) :: cap
-    integer(8), intent(inout) :: offsets(n + 1)
-    integer(4), intent(inout) :: nbrs(cap)
-    integer :: i, j
-    integer(8) :: cnt, p
-
-    !$omp parallel do schedule(dynamic, row_chunk) private(j, cnt)
+  ! Scratch length for one row: its longest count, plus one for scan.
+  pure integer function row_capacity(offsets, n)
+    integer(4), intent(in) :: n
+    integer(8), intent(in) :: offsets(n + 1)
+    integer :: i
+    row_capacity = 0
     do i = 1, n
-      cnt = 0
-      do j = i + 1, n
-        if (dist2(x, d, i, j, lp, il) < c2) cnt = cnt + 1
-      end do
-      offsets(i + 1) = cnt
+      row_capacity = max(row_capacity, int(offsets(i + 1) - offsets(i)))
     end do
-    !$omp end parallel do
-    call prefix_sum(offsets, n)
-    if (offsets(n + 1) > cap) return
-
-    !$omp parallel do schedule(dynamic, row_chunk) private(j, p)
-    do i = 1, n
-      p = offsets(i)
-      do j = i + 1, n
-        if (dist2(x, d, i, j, lp, il) < c2) then
-          p = p + 1
-          nbrs(p) = j - 1
-        end if
-      end do
-    end do
-    !$omp end parallel do
-  end subroutine verlet_list
-
-  subroutine cell_list(x, d, n, box, periodic, lp, il, cutoff, offsets, nbrs, cap)
-    integer(4), intent(in) :: d, n
-    real(dp), intent(in) :: x(d, n), box(d), lp(d), il(d), cutoff
-    integer(4), intent(in) :: periodic(d)
-    integer(8), intent(in) :: cap
-    integer(8), intent(inout) :: offsets(n + 1)
-    integer(4), intent(inout) :: nbrs(cap)
-
-    integer :: nc(3), ncell, i, k, maxrow
-    integer, allocatable :: pcell(:), cstart(:), cpart(:), bufa(:), bufb(:)
-    real(dp) :: c2
-
-    c2 = cutoff * cutoff
-    call grid_shape(box, d, n, cutoff, nc)
-    ncell = nc(1) * nc(2) * nc(3)
-    allocate (pcell(n), cstart(0:ncell), cpart(n))
-    call bin_particles(x, d, n, box, periodic, nc, pcell, cstart, cpart)
-
-    ! Count: rows are visited in cell order so that neighbouring cells stay
-    ! in cache; every row is independent, so the order does not matter.
-    !$omp parallel do schedule(dynamic, row_chunk) private(i)
-    do k = 1, n
-      i = cpart(k)
-      offsets(i + 1) = row_count(i)
-    end do
-    !$omp end parallel do
-    call prefix_sum(offsets, n)
-    if (offsets(n + 1) > cap) return
-
-    maxrow = int(maxval(offsets(2:n + 1) - offsets(1:n)))
-    !$omp parallel private(i, bufa, bufb)
-    allocate (bufa(max(maxrow, 1)), bufb(max(maxrow, 1)))
-    !$omp do schedule(dynamic, row_chunk)
-    do k = 1, n
-      i = cpart(k)
-      call row_fill(i, bufa, bufb)
-      nbrs(offsets(i) + 1:offsets(i + 1)) = bufa(1:offsets(i + 1) - offsets(i))
-    end do
-    !$omp end do
-    deallocate (bufa, bufb)
-    !$omp end parallel
-
-  contains
-
-    ! Number of j > i within the cutoff, over the neighbour cells of i.
-    integer(8) function row_count(i) result(cnt)
-      integer, intent(in) :: i
-      integer :: cells(27), ncl, l, q, j
-      call neighbour_cells(pcell(i), nc, periodic, d, cells, ncl)
-      cnt = 0
-      do l = 1, ncl
-        do q = cstart(cells(l)) + 1, cstart(cells(l) + 1)
-          j = cpart(q)
-          if (j <= i) cycle
-          if (dist2(x, d, i, j, lp, il) < c2) cnt = cnt + 1
-        end do
-      end do
-    end function row_count
-
-    ! Row i in ascending j, left in a.  Each cell contributes an ascending run
-    ! (cells list their particles in ascending index), so merging the runs
-    ! sorts the row.
-    subroutine row_fill(i, a, b)
-      integer, intent(in) :: i
-      integer, intent(inout) :: a(:), b(:)
-      integer :: cells(27), ncl, l, q, j, m, nrun, rb(0:27)
-      call neighbour_cells(pcell(i), nc, periodic, d, cells, ncl)
-      m = 0
-      nrun = 0
-      rb(0) = 0
-      do l = 1, ncl
-        do q = cstart(cells(l)) + 1, cstart(cells(l) + 1)
-          j = cpart(q)
-          if (j <= i) cycle
-          if (dist2(x, d, i, j, lp, il) < c2) then
-            m = m + 1
-            a(m) = j - 1
-          end if
-        end do
-        if (m > rb(nrun)) then
-          nrun = nrun + 1
-          rb(nrun) = m
-        end if
-      end do
-      call merge_runs(a, b, rb, nrun)
-    end subroutine row_fill
-
-  end subroutine cell_list
+    row_capacity = row_capacity + 1
+  end function row_capacity
 
   ! Cells per axis: floor(L / cutoff), at least one, so that a cell side is
   ! never below the cutoff; coarsened (still >= cutoff) if the grid would be
@@ -322,14 +392,18 @@ contains
     logical, intent(in) :: periodic
     integer, intent(out) :: list(3), m
     integer :: k
+    m = 0
     if (nck < 3) then
-      m = nck
-      list(1:m) = [(k, k = 0, nck - 1)]
+      do k = 0, nck - 1
+        m = m + 1
+        list(m) = k
+      end do
     else if (periodic) then
-      m = 3
-      list = modulo([ck - 1, ck, ck + 1], nck)
+      do k = ck - 1, ck + 1
+        m = m + 1
+        list(m) = modulo(k, nck)
+      end do
     else
-      m = 0
       do k = max(ck - 1, 0), min(ck + 1, nck - 1)
         m = m + 1
         list(m) = k

@@ -7,9 +7,14 @@
 ! given thread count gives the same bits on every run.
 !
 ! Conventions: positions x(d, n) etc. are the transposes of the C-ordered
-! (n, d) Python arrays; tensors are tau(b, a, i) = tau[i, a, b].  Periodic
-! axes have lp = L, il = 1/L, walls lp = il = 0 (see image_lengths).  Lucy's
-! kernel is inlined: with q = r/h < 1 and C its normalisation,
+! (n, d) Python arrays; tensors are tau(b, a, i) = tau[i, a, b].  Inside the
+! pair loops every vector has three slots, the third zero in 2D, so that the
+! loops have constant trip counts and strides: positions and velocities are
+! first laid out as (3, n) work arrays (O(n), negligible beside the pairs),
+! as are the per-particle factors p/rho^2 and the like.  Each public routine
+! prepares these, runs the row loop (a *_rows routine) on every part and sums
+! the parts.  Lucy's kernel is inlined: with q = r/h < 1 and C its
+! normalisation,
 !   W = C (1 + 3q)(1 - q)^3,  F = (dW/dr)/r = -12 C (1 - q)^2 / h^2,
 !   lap W = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2.
 ! Optional inputs and outputs not in use are size-1 dummies, ignored unless
@@ -22,6 +27,28 @@ module pairs
   public :: set_threads, get_threads, densities, gradients, rates, close_pairs
 
   integer, parameter :: dp = kind(1.0d0)
+
+  ! One kernel scale: support h, h^2, 1/h, normalisation C and -12 C / h^2.
+  type :: scale
+    real(dp) :: h, h2, ih, c, f
+  end type scale
+
+  ! Minimum-image geometry: lp = L, il = 1/L on periodic axes, 0 on walls
+  ! and on the unused third slot in 2D.
+  type :: geometry
+    real(dp) :: lp(3), il(3)
+  end type geometry
+
+  ! Which terms the rates pass includes, and its constants.
+  type :: rate_terms
+    logical :: tau_s, long, tau_l, heat, visc, visc_a
+    real(dp) :: alpha, beta
+    type(scale) :: short, lng
+    type(geometry) :: geo
+  end type rate_terms
+
+  ! Slots of the density accumulator record of one particle.
+  integer, parameter :: s_rho = 1, s_long = 2, s_lap = 3, s_grad = 4
 
 contains
 
@@ -52,122 +79,109 @@ contains
     !f2py intent(hide) :: d, n, npairs, nl, ng, nlap
 
     logical :: long, sg
-    integer :: np, p, i, j, k
-    integer(8) :: q
+    integer :: np, p, i, ns
     integer, allocatable :: bnd(:)
-    real(dp), allocatable :: srho(:, :), slong(:, :), sgrad(:, :, :), slap(:, :)
-    real(dp) :: lp(d), il(d), xi(d), dx(d), gi(d), r2, rc2, h2, hl2, r, ih, ihl, &
-                ch, cl, fl, s, sl, w, f, lw, qq, omq, mi, rhoi, rli, lapi
+    ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
+    real(dp), allocatable :: x3(:, :), acc(:, :, :)
+    real(dp) :: si(6)
+    type(scale) :: sh, sl
+    type(geometry) :: geo
 
     long = want_long /= 0 .and. nl >= n
     sg = want_sg /= 0 .and. ng >= n .and. nlap >= n
-    call image_lengths(box, periodic, d, lp, il)
-    h2 = h * h
-    hl2 = hl * hl
-    rc2 = h2
-    if (long .or. sg) rc2 = max(h2, hl2)
-    ih = 1.0_dp / h
-    ihl = 1.0_dp / hl
-    ch = lucy_norm(h, d)
-    cl = lucy_norm(hl, d)
-    fl = -12.0_dp * cl / hl2
-
+    ns = s_rho
+    if (long) ns = s_long
+    if (sg) ns = s_grad + 2
+    sh = kernel_scale(h, d)
+    sl = kernel_scale(hl, d)
+    geo = image_geometry(box, periodic, d)
+    call three_slots(x, d, n, x3)
     np = nparts()
-    allocate (bnd(0:np), srho(n, 0:np - 1))
-    allocate (slong(merge(n, 1, long), 0:np - 1))
-    allocate (sgrad(d, merge(n, 1, sg), 0:np - 1), slap(merge(n, 1, sg), 0:np - 1))
+    allocate (bnd(0:np), acc(ns, n, 0:np - 1))
     call split_rows(offsets, n, np, bnd)
 
-    !$omp parallel do schedule(static, 1) private(i, j, k, q, xi, dx, gi, r2, r, qq, omq, &
-    !$omp   w, f, lw, mi, rhoi, rli, lapi)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
-      srho(:, p) = 0.0_dp
-      if (long) slong(:, p) = 0.0_dp
-      if (sg) then
-        sgrad(:, :, p) = 0.0_dp
-        slap(:, p) = 0.0_dp
-      end if
-      do i = bnd(p), bnd(p + 1) - 1
-        xi = x(:, i)
-        mi = m(i)
-        rhoi = 0.0_dp
-        rli = 0.0_dp
-        lapi = 0.0_dp
-        gi = 0.0_dp
-        do q = offsets(i) + 1, offsets(i + 1)
-          j = nbrs(q) + 1
-          call separation(xi, x(:, j), lp, il, d, dx, r2)
-          if (r2 >= rc2) cycle
-          r = sqrt(r2)
-          if (r2 < h2) then
-            qq = r * ih
-            omq = 1.0_dp - qq
-            w = ch * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-            rhoi = rhoi + m(j) * w
-            srho(j, p) = srho(j, p) + mi * w
-          end if
-          if (r2 < hl2) then
-            qq = r * ihl
-            omq = 1.0_dp - qq
-            if (long) then
-              w = cl * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-              rli = rli + m(j) * w
-              slong(j, p) = slong(j, p) + mi * w
-            end if
-            if (sg) then
-              f = fl * omq * omq
-              lw = fl * omq * ((1.0_dp - 3.0_dp * qq) + (d - 1) * omq)
-              do k = 1, d
-                gi(k) = gi(k) + m(j) * f * dx(k)
-                sgrad(k, j, p) = sgrad(k, j, p) - mi * f * dx(k)
-              end do
-              lapi = lapi + m(j) * lw
-              slap(j, p) = slap(j, p) + mi * lw
-            end if
-          end if
-        end do
-        srho(i, p) = srho(i, p) + rhoi
-        if (long) slong(i, p) = slong(i, p) + rli
-        if (sg) then
-          sgrad(:, i, p) = sgrad(:, i, p) + gi
-          slap(i, p) = slap(i, p) + lapi
-        end if
-      end do
+      call density_rows(bnd(p), bnd(p + 1) - 1, x3, m, n, offsets, nbrs, geo, sh, sl, d, &
+                        long, sg, ns, acc(:, :, p))
     end do
     !$omp end parallel do
 
-    ! Self terms: W(0, h) = C, lapW(0, H) = -12 C_H d / H^2.
-    !$omp parallel do schedule(static) private(s, sl, k)
+    ! Sums over parts in part order, plus the self terms W(0, h) = C and
+    ! lapW(0, H) = -12 C_H d / H^2.
+    !$omp parallel do schedule(static) private(p, si)
     do i = 1, n
-      s = m(i) * ch
-      do p = 0, np - 1
-        s = s + srho(i, p)
+      si(1:ns) = acc(:, i, 0)
+      do p = 1, np - 1
+        si(1:ns) = si(1:ns) + acc(:, i, p)
       end do
-      rho(i) = s
-      if (long) then
-        sl = m(i) * cl
-        do p = 0, np - 1
-          sl = sl + slong(i, p)
-        end do
-        rho_long(i) = sl
-      end if
+      rho(i) = m(i) * sh%c + si(s_rho)
+      if (long) rho_long(i) = m(i) * sl%c + si(s_long)
       if (sg) then
-        sl = m(i) * fl * d
-        do p = 0, np - 1
-          sl = sl + slap(i, p)
-        end do
-        lap_long(i) = sl
-        do k = 1, d
-          sl = 0.0_dp
-          do p = 0, np - 1
-            sl = sl + sgrad(k, i, p)
-          end do
-          grad_long(k, i) = sl
-        end do
+        lap_long(i) = m(i) * sl%f * d + si(s_lap)
+        grad_long(:, i) = si(s_grad:s_grad + d - 1)
       end if
     end do
     !$omp end parallel do
   end subroutine densities
+
+  subroutine density_rows(i0, i1, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, ns, acc)
+    integer, intent(in) :: i0, i1, n, ns
+    integer(4), intent(in) :: d, nbrs(*)
+    integer(8), intent(in) :: offsets(n + 1)
+    real(dp), intent(in) :: x3(3, n), m(n)
+    type(geometry), intent(in) :: geo
+    type(scale), intent(in) :: sh, sl
+    logical, intent(in) :: long, sg
+    real(dp), intent(out) :: acc(ns, n)
+
+    integer :: i, j, k
+    integer(8) :: q
+    real(dp) :: dx(3), si(6), r2, rc2, r, qq, omq, w, f, lw, mi, mj
+
+    rc2 = sh%h2
+    if (long .or. sg) rc2 = max(sh%h2, sl%h2)
+    acc = 0.0_dp
+    do i = i0, i1
+      mi = m(i)
+      si = 0.0_dp
+      do q = offsets(i) + 1, offsets(i + 1)
+        j = nbrs(q) + 1
+        call separation(x3, i, j, geo, dx, r2)
+        if (r2 >= rc2) cycle
+        r = sqrt(r2)
+        mj = m(j)
+        if (r2 < sh%h2) then
+          qq = r * sh%ih
+          omq = 1.0_dp - qq
+          w = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+          si(s_rho) = si(s_rho) + mj * w
+          acc(s_rho, j) = acc(s_rho, j) + mi * w
+        end if
+        if (r2 < sl%h2) then
+          qq = r * sl%ih
+          omq = 1.0_dp - qq
+          if (long) then
+            w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+            si(s_long) = si(s_long) + mj * w
+            acc(s_long, j) = acc(s_long, j) + mi * w
+          end if
+          if (sg) then
+            lw = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + (d - 1) * omq)
+            si(s_lap) = si(s_lap) + mj * lw
+            acc(s_lap, j) = acc(s_lap, j) + mi * lw
+            ! grad_j W_ji = -grad_i W_ij
+            f = sl%f * omq * omq
+            do k = 0, 2
+              si(s_grad + k) = si(s_grad + k) + mj * f * dx(k + 1)
+              acc(s_grad + k, j) = acc(s_grad + k, j) - mi * f * dx(k + 1)
+            end do
+          end if
+        end if
+      end do
+      acc(:, i) = acc(:, i) + si(1:ns)
+    end do
+  end subroutine density_rows
 
   ! ---------------------------------------------------------------- gradients
 
@@ -185,95 +199,107 @@ contains
     !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt
 
     logical :: gv, gt
-    integer :: np, p, i, j, a, b
-    integer(8) :: q
+    integer :: np, p, i, nv, ntt
     integer, allocatable :: bnd(:)
-    real(dp), allocatable :: sv(:, :, :, :), st(:, :, :), mr(:)
-    real(dp) :: lp(d), il(d), xi(d), vi(d), dx(d), g(d), dv(d), svi(d, d), sti(d), &
-                r2, h2, ih, fh, qq, omq, mi, mri, ti, dt, s
+    ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
+    real(dp), allocatable :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
+    real(dp) :: svi(3, 3), sti(3)
+    type(geometry) :: geo
 
     gv = want_v /= 0 .and. ngv >= n
     gt = want_t /= 0 .and. ngt >= n .and. nt >= n
-    call image_lengths(box, periodic, d, lp, il)
-    h2 = h * h
-    ih = 1.0_dp / h
-    fh = -12.0_dp * lucy_norm(h, d) / h2
-
-    np = nparts()
-    allocate (bnd(0:np))
-    allocate (sv(d, d, merge(n, 1, gv), 0:np - 1), st(d, merge(n, 1, gt), 0:np - 1))
-    allocate (mr(merge(n, 1, gt)))
+    nv = merge(n, 1, gv)
+    ntt = merge(n, 1, gt)
+    geo = image_geometry(box, periodic, d)
+    call three_slots(x, d, n, x3)
+    call three_slots(v, d, nv, v3)
+    allocate (mr(ntt))
     if (gt) mr = m / rho
+    np = nparts()
+    allocate (bnd(0:np), sv(3, 3, nv, 0:np - 1), st(3, ntt, 0:np - 1))
     call split_rows(offsets, n, np, bnd)
 
-    !$omp parallel do schedule(static, 1) private(i, j, a, b, q, xi, vi, dx, g, dv, svi, sti, &
-    !$omp   r2, qq, omq, mi, mri, ti, dt)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
-      if (gv) sv(:, :, :, p) = 0.0_dp
-      if (gt) st(:, :, p) = 0.0_dp
-      do i = bnd(p), bnd(p + 1) - 1
-        xi = x(:, i)
-        vi = v(:, i)
-        mi = m(i)
-        if (gt) then
-          mri = mr(i)
-          ti = t(i)
-        end if
-        svi = 0.0_dp
-        sti = 0.0_dp
-        do q = offsets(i) + 1, offsets(i + 1)
-          j = nbrs(q) + 1
-          call separation(xi, x(:, j), lp, il, d, dx, r2)
-          if (r2 >= h2) cycle
-          qq = sqrt(r2) * ih
-          omq = 1.0_dp - qq
-          g = (fh * omq * omq) * dx
-          if (gv) then
-            dv = v(:, j) - vi
-            do a = 1, d
-              do b = 1, d
-                svi(b, a) = svi(b, a) + m(j) * g(a) * dv(b)
-                sv(b, a, j, p) = sv(b, a, j, p) + mi * g(a) * dv(b)
-              end do
-            end do
-          end if
-          if (gt) then
-            dt = t(j) - ti
-            sti = sti + (mr(j) * dt) * g
-            st(:, j, p) = st(:, j, p) + (mri * dt) * g
-          end if
-        end do
-        if (gv) sv(:, :, i, p) = sv(:, :, i, p) + svi
-        if (gt) st(:, i, p) = st(:, i, p) + sti
-      end do
+      call gradient_rows(bnd(p), bnd(p + 1) - 1, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, &
+                         nbrs, geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), st(:, :, p))
     end do
     !$omp end parallel do
 
-    !$omp parallel do schedule(static) private(p, a, b, s)
+    !$omp parallel do schedule(static) private(p, svi, sti)
     do i = 1, n
       if (gv) then
-        do a = 1, d
-          do b = 1, d
-            s = 0.0_dp
-            do p = 0, np - 1
-              s = s + sv(b, a, i, p)
-            end do
-            grad_v(b, a, i) = s / rho(i)
-          end do
+        svi = sv(:, :, i, 0)
+        do p = 1, np - 1
+          svi = svi + sv(:, :, i, p)
         end do
+        grad_v(:, :, i) = svi(1:d, 1:d) / rho(i)
       end if
       if (gt) then
-        do a = 1, d
-          s = 0.0_dp
-          do p = 0, np - 1
-            s = s + st(a, i, p)
-          end do
-          grad_t(a, i) = s
+        sti = st(:, i, 0)
+        do p = 1, np - 1
+          sti = sti + st(:, i, p)
         end do
+        grad_t(:, i) = sti(1:d)
       end if
     end do
     !$omp end parallel do
   end subroutine gradients
+
+  subroutine gradient_rows(i0, i1, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, geo, sh, &
+                           gv, gt, sv, st)
+    integer, intent(in) :: i0, i1, nv, ntt, n
+    integer(4), intent(in) :: nt, nbrs(*)
+    integer(8), intent(in) :: offsets(n + 1)
+    real(dp), intent(in) :: x3(3, n), v3(3, nv), m(n), mr(ntt), t(nt)
+    type(geometry), intent(in) :: geo
+    type(scale), intent(in) :: sh
+    logical, intent(in) :: gv, gt
+    real(dp), intent(out) :: sv(3, 3, nv), st(3, ntt)
+
+    integer :: i, j, a
+    integer(8) :: q
+    real(dp) :: vi(3), dx(3), g(3), dv(3), svi(3, 3), sti(3), r2, qq, omq, mi, mri, ti, dt
+
+    sv = 0.0_dp
+    st = 0.0_dp
+    vi = 0.0_dp
+    mri = 0.0_dp
+    ti = 0.0_dp
+    do i = i0, i1
+      mi = m(i)
+      if (gv) vi = v3(:, i)
+      if (gt) then
+        mri = mr(i)
+        ti = t(i)
+      end if
+      svi = 0.0_dp
+      sti = 0.0_dp
+      do q = offsets(i) + 1, offsets(i + 1)
+        j = nbrs(q) + 1
+        call separation(x3, i, j, geo, dx, r2)
+        if (r2 >= sh%h2) cycle
+        qq = sqrt(r2) * sh%ih
+        omq = 1.0_dp - qq
+        g = (sh%f * omq * omq) * dx
+        if (gv) then
+          dv = v3(:, j) - vi
+          ! sv(b, a) += m g_a dv_b
+          do a = 1, 3
+            svi(:, a) = svi(:, a) + (m(j) * g(a)) * dv
+            sv(:, a, j) = sv(:, a, j) + (mi * g(a)) * dv
+          end do
+        end if
+        if (gt) then
+          dt = t(j) - ti
+          sti = sti + (mr(j) * dt) * g
+          st(:, j) = st(:, j) + (mri * dt) * g
+        end if
+      end do
+      if (gv) sv(:, :, i) = sv(:, :, i) + svi
+      if (gt) st(:, i) = st(:, i) + sti
+    end do
+  end subroutine gradient_rows
 
   ! -------------------------------------------------------------------- rates
 
@@ -298,153 +324,177 @@ contains
     real(8), intent(inout) :: acc(d, n), dudt(n)
     !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss
 
-    logical :: tau_s, long, tau_l, heat, visc, visc_a
-    integer :: np, p, i, j, k
-    integer(8) :: q
+    type(rate_terms) :: terms
+    integer :: np, p, i, nl, nt, ntl3, nh, nc
     integer, allocatable :: bnd(:)
-    real(dp), allocatable :: sacc(:, :, :), sdu(:, :), ps(:), pl(:), ts(:, :, :), tl(:, :, :), &
-                             jr(:, :)
-    real(dp) :: lp(d), il(d), xi(d), vi(d), dx(d), vij(d), g(d), fv(d), acci(d), &
-                r2, rc2, h2, hl2, r, ih, ihl, fh, fl, qq, omq, a, e, sq, mi, dui, vdx, mu, &
-                eps2, s, ci, rhoi
+    ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
+    real(dp), allocatable :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), ts(:, :, :), &
+                             tl(:, :, :), jr(:, :)
+    real(dp) :: si(4)
 
-    tau_s = want_tau /= 0 .and. nts >= n
-    long = want_long /= 0 .and. npl >= n .and. nrl >= n
-    tau_l = long .and. want_tau_long /= 0 .and. ntl >= n
-    heat = want_heat /= 0 .and. nhf >= n
-    visc_a = av_alpha > 0.0_dp .and. nss >= n
-    visc = visc_a .or. av_beta > 0.0_dp
-    call image_lengths(box, periodic, d, lp, il)
-    h2 = h * h
-    hl2 = hl * hl
-    rc2 = h2
-    if (long) rc2 = max(h2, hl2)
-    ih = 1.0_dp / h
-    ihl = 1.0_dp / hl
-    fh = -12.0_dp * lucy_norm(h, d) / h2
-    fl = -12.0_dp * lucy_norm(hl, d) / hl2
-    eps2 = 0.01_dp * h2
+    terms%tau_s = want_tau /= 0 .and. nts >= n
+    terms%long = want_long /= 0 .and. npl >= n .and. nrl >= n
+    terms%tau_l = terms%long .and. want_tau_long /= 0 .and. ntl >= n
+    terms%heat = want_heat /= 0 .and. nhf >= n
+    terms%visc_a = av_alpha > 0.0_dp .and. nss >= n
+    terms%visc = terms%visc_a .or. av_beta > 0.0_dp
+    terms%alpha = av_alpha
+    terms%beta = av_beta
+    terms%short = kernel_scale(h, d)
+    terms%lng = kernel_scale(hl, d)
+    terms%geo = image_geometry(box, periodic, d)
 
-    ! Per-particle pressures over density squared, so the pair body has no
-    ! division.
-    allocate (ps(n), pl(merge(n, 1, long)), ts(d, d, merge(n, 1, tau_s)), &
-              tl(d, d, merge(n, 1, tau_l)), jr(d, merge(n, 1, heat)))
+    ! Per-particle pressures over density squared (tensors and heat fluxes
+    ! padded to three slots), so that the pair body has no division.
+    nl = merge(n, 1, terms%long)
+    nt = merge(n, 1, terms%tau_s)
+    ntl3 = merge(n, 1, terms%tau_l)
+    nh = merge(n, 1, terms%heat)
+    nc = merge(n, 1, terms%visc_a)
+    allocate (ps(n), pl(nl))
     ps = p_short / rho**2
-    if (long) pl = p_long(1:n) / rho_long(1:n)**2
-    if (tau_s) then
+    if (terms%long) pl = p_long(1:n) / rho_long(1:n)**2
+    call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
+    call scaled_tensors(tau_long, rho_long, d, ntl3, terms%tau_l, tl)
+    call three_slots(heat_flux, d, nh, jr)
+    if (terms%heat) then
       do i = 1, n
-        ts(:, :, i) = tau_short(:, :, i) / rho(i)**2
+        jr(:, i) = jr(:, i) / rho(i)**2
       end do
     end if
-    if (tau_l) then
-      do i = 1, n
-        tl(:, :, i) = tau_long(:, :, i) / rho_long(i)**2
-      end do
-    end if
-    if (heat) then
-      do i = 1, n
-        jr(:, i) = heat_flux(:, i) / rho(i)**2
-      end do
-    end if
-
+    call three_slots(x, d, n, x3)
+    call three_slots(v, d, n, v3)
     np = nparts()
-    allocate (bnd(0:np), sacc(d, n, 0:np - 1), sdu(n, 0:np - 1))
+    allocate (bnd(0:np), sacc(4, n, 0:np - 1))
     call split_rows(offsets, n, np, bnd)
 
-    !$omp parallel do schedule(static, 1) private(i, j, k, q, xi, vi, dx, vij, g, fv, acci, &
-    !$omp   r2, r, qq, omq, a, e, sq, s, mi, dui, vdx, mu, ci, rhoi)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
-      sacc(:, :, p) = 0.0_dp
-      sdu(:, p) = 0.0_dp
-      do i = bnd(p), bnd(p + 1) - 1
-        xi = x(:, i)
-        vi = v(:, i)
-        mi = m(i)
-        rhoi = rho(i)
-        ci = 0.0_dp
-        if (visc_a) ci = sound_speed(i)
-        acci = 0.0_dp
-        dui = 0.0_dp
-        do q = offsets(i) + 1, offsets(i + 1)
-          j = nbrs(q) + 1
-          call separation(xi, x(:, j), lp, il, d, dx, r2)
-          if (r2 >= rc2) cycle
-          r = sqrt(r2)
-          vij = vi - v(:, j)
-          if (r2 < h2) then
-            qq = r * ih
-            omq = 1.0_dp - qq
-            g = (fh * omq * omq) * dx
-            a = ps(i) + ps(j)
-            if (visc) then
-              vdx = dot(vij, dx, d)
-              if (vdx < 0.0_dp) then
-                mu = h * vdx / (r2 + eps2)
-                s = av_beta * mu * mu
-                if (visc_a) s = s - av_alpha * 0.5_dp * (ci + sound_speed(j)) * mu
-                a = a + s / (0.5_dp * (rhoi + rho(j)))
-              end if
-            end if
-            fv = a * g
-            if (tau_s) then
-              do k = 1, d
-                fv(k) = fv(k) + dot(ts(:, k, i) + ts(:, k, j), g, d)
-              end do
-            end if
-            e = 0.5_dp * dot(vij, fv, d)
-            sq = 0.0_dp
-            if (heat) sq = dot(jr(:, i) + jr(:, j), g, d)
-            acci = acci - m(j) * fv
-            sacc(:, j, p) = sacc(:, j, p) + mi * fv
-            dui = dui + m(j) * (e - sq)
-            sdu(j, p) = sdu(j, p) + mi * (e + sq)
-          end if
-          if (long .and. r2 < hl2) then
-            qq = r * ihl
-            omq = 1.0_dp - qq
-            g = (fl * omq * omq) * dx
-            fv = (pl(i) + pl(j)) * g
-            if (tau_l) then
-              do k = 1, d
-                fv(k) = fv(k) + dot(tl(:, k, i) + tl(:, k, j), g, d)
-              end do
-            end if
-            e = 0.5_dp * dot(vij, fv, d)
-            acci = acci - m(j) * fv
-            sacc(:, j, p) = sacc(:, j, p) + mi * fv
-            dui = dui + m(j) * e
-            sdu(j, p) = sdu(j, p) + mi * e
-          end if
-        end do
-        sacc(:, i, p) = sacc(:, i, p) + acci
-        sdu(i, p) = sdu(i, p) + dui
-      end do
+      call rate_rows(bnd(p), bnd(p + 1) - 1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl3, &
+                     jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p))
     end do
     !$omp end parallel do
 
-    !$omp parallel do schedule(static) private(p, k, s)
+    !$omp parallel do schedule(static) private(p, si)
     do i = 1, n
-      do k = 1, d
-        s = 0.0_dp
-        do p = 0, np - 1
-          s = s + sacc(k, i, p)
-        end do
-        acc(k, i) = s
+      si = sacc(:, i, 0)
+      do p = 1, np - 1
+        si = si + sacc(:, i, p)
       end do
-      s = 0.0_dp
-      do p = 0, np - 1
-        s = s + sdu(i, p)
-      end do
-      dudt(i) = s
+      acc(:, i) = si(1:d)
+      dudt(i) = si(4)
     end do
     !$omp end parallel do
   end subroutine rates
 
+  subroutine rate_rows(i0, i1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl, jr, nh, c, nc, n, &
+                       offsets, nbrs, terms, sacc)
+    integer, intent(in) :: i0, i1, nl, nt, ntl, nh, nc, n
+    integer(4), intent(in) :: nbrs(*)
+    integer(8), intent(in) :: offsets(n + 1)
+    real(dp), intent(in) :: x3(3, n), v3(3, n), m(n), rho(n), ps(n), pl(nl), ts(3, 3, nt), &
+                            tl(3, 3, ntl), jr(3, nh), c(nc)
+    type(rate_terms), intent(in) :: terms
+    real(dp), intent(out) :: sacc(4, n)
+
+    integer :: i, j
+    integer(8) :: q
+    real(dp) :: vi(3), dx(3), vij(3), g(3), fv(3), si(4), r2, rc2, r, qq, omq, a, e, sq, &
+                mi, mj, vdx, mu, s, ci, eps2
+
+    rc2 = terms%short%h2
+    if (terms%long) rc2 = max(rc2, terms%lng%h2)
+    eps2 = 0.01_dp * terms%short%h2
+    ci = 0.0_dp
+    sacc = 0.0_dp
+    do i = i0, i1
+      vi = v3(:, i)
+      mi = m(i)
+      if (terms%visc_a) ci = c(i)
+      si = 0.0_dp
+      do q = offsets(i) + 1, offsets(i + 1)
+        j = nbrs(q) + 1
+        call separation(x3, i, j, terms%geo, dx, r2)
+        if (r2 >= rc2) cycle
+        r = sqrt(r2)
+        mj = m(j)
+        vij = vi - v3(:, j)
+        if (r2 < terms%short%h2) then
+          qq = r * terms%short%ih
+          omq = 1.0_dp - qq
+          g = (terms%short%f * omq * omq) * dx
+          a = ps(i) + ps(j)
+          if (terms%visc) then
+            ! Monaghan's viscous pressure Pi multiplies g like the pressures.
+            vdx = sum(vij * dx)
+            if (vdx < 0.0_dp) then
+              mu = terms%short%h * vdx / (r2 + eps2)
+              s = terms%beta * mu * mu
+              if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * mu
+              a = a + s / (0.5_dp * (rho(i) + rho(j)))
+            end if
+          end if
+          fv = a * g
+          if (terms%tau_s) call add_tensor_force(ts, i, j, g, fv)
+          e = 0.5_dp * sum(vij * fv)
+          sq = 0.0_dp
+          if (terms%heat) sq = sum((jr(:, i) + jr(:, j)) * g)
+          si(1:3) = si(1:3) - mj * fv
+          sacc(1:3, j) = sacc(1:3, j) + mi * fv
+          si(4) = si(4) + mj * (e - sq)
+          sacc(4, j) = sacc(4, j) + mi * (e + sq)
+        end if
+        if (terms%long .and. r2 < terms%lng%h2) then
+          qq = r * terms%lng%ih
+          omq = 1.0_dp - qq
+          g = (terms%lng%f * omq * omq) * dx
+          fv = (pl(i) + pl(j)) * g
+          if (terms%tau_l) call add_tensor_force(tl, i, j, g, fv)
+          e = 0.5_dp * sum(vij * fv)
+          si(1:3) = si(1:3) - mj * fv
+          sacc(1:3, j) = sacc(1:3, j) + mi * fv
+          si(4) = si(4) + mj * e
+          sacc(4, j) = sacc(4, j) + mi * e
+        end if
+      end do
+      sacc(:, i) = sacc(:, i) + si
+    end do
+  end subroutine rate_rows
+
+  ! tr(:, :, i) = tau(:, :, i) / rho_i^2 for i <= m (if on, else zero),
+  ! padded with zeros to 3 x 3.
+  pure subroutine scaled_tensors(tau, rho, d, m, on, tr)
+    integer(4), intent(in) :: d
+    integer, intent(in) :: m
+    real(dp), intent(in) :: tau(d, d, *), rho(*)
+    logical, intent(in) :: on
+    real(dp), allocatable, intent(out) :: tr(:, :, :)
+    integer :: i
+    allocate (tr(3, 3, m))
+    tr = 0.0_dp
+    if (.not. on) return
+    do i = 1, m
+      tr(1:d, 1:d, i) = tau(:, :, i) / rho(i)**2
+    end do
+  end subroutine scaled_tensors
+
+  ! f += (tr_i + tr_j).g with tr(b, a, i) = tau[i, a, b] / rho_i^2, so that
+  ! (B.g)_a = sum_b B[a, b] g_b.
+  pure subroutine add_tensor_force(tr, i, j, g, f)
+    real(dp), intent(in) :: tr(3, 3, *), g(3)
+    integer, intent(in) :: i, j
+    real(dp), intent(inout) :: f(3)
+    integer :: a
+    do a = 1, 3
+      f(a) = f(a) + sum((tr(:, a, i) + tr(:, a, j)) * g)
+    end do
+  end subroutine add_tensor_force
+
   ! -------------------------------------------------------------- close pairs
 
   ! Listed pairs closer than distance and approaching (v_ij . dx < 0), in
-  ! list order, 0-based, into pi(1:cap), pj(1:cap); count is the true number
-  ! (the caller grows the buffers and calls again if count > cap).
+  ! list order, 0-based, into pair_i(1:cap), pair_j(1:cap); count is the true
+  ! number (the caller grows the buffers and calls again if count > cap).
   subroutine close_pairs(x, v, d, n, box, periodic, offsets, nbrs, npairs, distance, &
                          pair_i, pair_j, cap, count)
     integer(4), intent(in) :: d, n
@@ -456,35 +506,26 @@ contains
     integer(8), intent(out) :: count
     !f2py intent(hide) :: d, n, npairs, cap
 
-    integer :: np, p, i, j
-    integer(8) :: q, o
+    integer :: np, p, lo, hi
     integer, allocatable :: bnd(:), first(:), last(:)
     integer(8), allocatable :: cnt(:)
-    real(dp) :: lp(d), il(d), c2
+    integer(8) :: c
+    real(dp), allocatable :: x3(:, :), v3(:, :)
+    type(geometry) :: geo
 
-    call image_lengths(box, periodic, d, lp, il)
-    c2 = distance * distance
+    geo = image_geometry(box, periodic, d)
+    call three_slots(x, d, n, x3)
+    call three_slots(v, d, n, v3)
     np = nparts()
     allocate (bnd(0:np), first(0:np - 1), last(0:np - 1), cnt(0:np))
     call split_rows(offsets, n, np, bnd)
 
     ! Count per part, remembering the first and last row with a match; close
     ! pairs are rare, so the fill rescans only those rows.
-    !$omp parallel do schedule(static, 1) private(i, j, q)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
-      cnt(p + 1) = 0
-      first(p) = bnd(p + 1)
-      last(p) = bnd(p) - 1
-      do i = bnd(p), bnd(p + 1) - 1
-        do q = offsets(i) + 1, offsets(i + 1)
-          j = nbrs(q) + 1
-          if (is_close(i, j)) then
-            cnt(p + 1) = cnt(p + 1) + 1
-            first(p) = min(first(p), i)
-            last(p) = i
-          end if
-        end do
-      end do
+      call close_rows(bnd(p), bnd(p + 1) - 1, x3, v3, n, offsets, nbrs, geo, distance**2, &
+                      cnt(p + 1), first(p), last(p), .false., pair_i, pair_j, 0_8)
     end do
     !$omp end parallel do
     cnt(0) = 0
@@ -494,34 +535,53 @@ contains
     count = cnt(np)
     if (count > cap) return
 
-    !$omp parallel do schedule(static, 1) private(i, j, q, o)
+    !$omp parallel do schedule(static, 1) private(c, lo, hi)
     do p = 0, np - 1
-      o = cnt(p)
-      do i = first(p), last(p)
-        do q = offsets(i) + 1, offsets(i + 1)
-          j = nbrs(q) + 1
-          if (is_close(i, j)) then
-            o = o + 1
-            pair_i(o) = i - 1
-            pair_j(o) = j - 1
-          end if
-        end do
-      end do
+      call close_rows(first(p), last(p), x3, v3, n, offsets, nbrs, geo, distance**2, &
+                      c, lo, hi, .true., pair_i, pair_j, cnt(p))
     end do
     !$omp end parallel do
-
-  contains
-
-    ! Locals only: host variables would be shared between threads.
-    logical function is_close(i, j)
-      integer, intent(in) :: i, j
-      real(dp) :: dx(d), r2
-      call separation(x(:, i), x(:, j), lp, il, d, dx, r2)
-      is_close = .false.
-      if (r2 < c2) is_close = dot(v(:, i) - v(:, j), dx, d) < 0.0_dp
-    end function is_close
-
   end subroutine close_pairs
+
+  ! Close approaching pairs of rows i0..i1: their number, the first and last
+  ! row holding one and, if fill, the pairs themselves from pair_*(o0 + 1).
+  subroutine close_rows(i0, i1, x3, v3, n, offsets, nbrs, geo, c2, cnt, first, last, fill, &
+                        pair_i, pair_j, o0)
+    integer, intent(in) :: i0, i1, n
+    integer(4), intent(in) :: nbrs(*)
+    integer(8), intent(in) :: offsets(n + 1), o0
+    real(dp), intent(in) :: x3(3, n), v3(3, n), c2
+    type(geometry), intent(in) :: geo
+    integer(8), intent(out) :: cnt
+    integer, intent(out) :: first, last
+    logical, intent(in) :: fill
+    integer(4), intent(inout) :: pair_i(*), pair_j(*)
+
+    integer :: i, j, lo, hi
+    integer(8) :: q
+    real(dp) :: dx(3), r2
+
+    cnt = 0
+    lo = i1 + 1
+    hi = i0 - 1
+    do i = i0, i1
+      do q = offsets(i) + 1, offsets(i + 1)
+        j = nbrs(q) + 1
+        call separation(x3, i, j, geo, dx, r2)
+        if (r2 >= c2) cycle
+        if (sum((v3(:, i) - v3(:, j)) * dx) >= 0.0_dp) cycle
+        cnt = cnt + 1
+        if (fill) then
+          pair_i(o0 + cnt) = i - 1
+          pair_j(o0 + cnt) = j - 1
+        end if
+        lo = min(lo, i)
+        hi = i
+      end do
+    end do
+    first = lo
+    last = hi
+  end subroutine close_rows
 
   ! ------------------------------------------------------------------ helpers
 
@@ -559,46 +619,60 @@ contains
     bnd(np) = n + 1
   end subroutine split_rows
 
-  ! Periodic axes: lp = L, il = 1/L; walls: lp = il = 0 (no image shift).
-  pure subroutine image_lengths(box, periodic, d, lp, il)
+  pure function kernel_scale(h, d) result(s)
+    real(dp), intent(in) :: h
+    integer(4), intent(in) :: d
+    type(scale) :: s
+    s%h = h
+    s%h2 = h * h
+    s%ih = 1.0_dp / h
+    s%c = lucy_norm(h, d)
+    s%f = -12.0_dp * s%c / s%h2
+  end function kernel_scale
+
+  pure function image_geometry(box, periodic, d) result(geo)
     integer(4), intent(in) :: d
     real(dp), intent(in) :: box(d)
     integer(4), intent(in) :: periodic(d)
-    real(dp), intent(out) :: lp(d), il(d)
-    where (periodic /= 0)
-      lp = box
-      il = 1.0_dp / box
-    elsewhere
-      lp = 0.0_dp
-      il = 0.0_dp
-    end where
-  end subroutine image_lengths
+    type(geometry) :: geo
+    integer :: k
+    geo%lp = 0.0_dp
+    geo%il = 0.0_dp
+    do k = 1, d
+      if (periodic(k) /= 0) then
+        geo%lp(k) = box(k)
+        geo%il(k) = 1.0_dp / box(k)
+      end if
+    end do
+  end function image_geometry
 
-  ! Minimum-image separation dx = x_i - x_j and its square; the shift
-  ! L * nint(dx/L) is written with aint so that it is inlined (as in
-  ! module neighbours).
-  pure subroutine separation(xi, xj, lp, il, d, dx, r2)
+  ! The first m columns of a (d, *) array as a (3, m) work array, the third
+  ! row zero in 2D.
+  pure subroutine three_slots(a, d, m, a3)
     integer(4), intent(in) :: d
-    real(dp), intent(in) :: xi(d), xj(d), lp(d), il(d)
-    real(dp), intent(out) :: dx(d), r2
+    integer, intent(in) :: m
+    real(dp), intent(in) :: a(d, *)
+    real(dp), allocatable, intent(out) :: a3(:, :)
+    allocate (a3(3, m))
+    if (d < 3) a3(d + 1:, :) = 0.0_dp
+    a3(1:d, :) = a(:, 1:m)
+  end subroutine three_slots
+
+  ! Minimum-image separation dx = x_i - x_j and its square.  The shift
+  ! L * nint(dx/L) is written with aint so that it is inlined (exact halves
+  ! are at r >= L/2, beyond every cutoff).
+  pure subroutine separation(x3, i, j, geo, dx, r2)
+    real(dp), intent(in) :: x3(3, *)
+    integer, intent(in) :: i, j
+    type(geometry), intent(in) :: geo
+    real(dp), intent(out) :: dx(3), r2
     integer :: k
     r2 = 0.0_dp
-    do k = 1, d
-      dx(k) = xi(k) - xj(k)
-      dx(k) = dx(k) - lp(k) * aint(dx(k) * il(k) + sign(0.5_dp, dx(k)))
+    do k = 1, 3
+      dx(k) = x3(k, i) - x3(k, j)
+      dx(k) = dx(k) - geo%lp(k) * aint(dx(k) * geo%il(k) + sign(0.5_dp, dx(k)))
       r2 = r2 + dx(k) * dx(k)
     end do
   end subroutine separation
-
-  pure function dot(a, b, d) result(s)
-    integer(4), intent(in) :: d
-    real(dp), intent(in) :: a(d), b(d)
-    real(dp) :: s
-    integer :: k
-    s = 0.0_dp
-    do k = 1, d
-      s = s + a(k) * b(k)
-    end do
-  end function dot
 
 end module pairs
