@@ -153,6 +153,11 @@ def _dummy(*shape: int) -> Array:
     return np.zeros(shape, order="F")
 
 
+def _nonempty(nbrs: NDArray[np.int32]) -> NDArray[np.int32]:
+    """The list's neighbour array, or a never-read stand-in if it is empty (f2py rejects size 0)."""
+    return nbrs if nbrs.size else np.zeros(1, np.int32)
+
+
 def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
@@ -180,8 +185,10 @@ def densities(
     rho_long = np.empty(n) if long_range else None
     grad = np.empty((n, dim)) if square_gradient else None
     lap = np.empty(n) if square_gradient else None
+    if n == 0:
+        return rho, rho_long, grad, lap
     _fortran.pairs.densities(
-        x.T, m, box, periodic.astype(np.int32), offsets, nbrs, h, H,
+        x.T, m, box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h, H,
         _flag(long_range), _flag(square_gradient), rho,
         _dummy(1) if rho_long is None else rho_long,
         _dummy(dim, 1) if grad is None else grad.T,
@@ -219,10 +226,12 @@ def gradients(
 
     grad_v = np.empty((n, dim, dim)) if velocity else None
     grad_T = np.empty((n, dim)) if temperature else None
+    if n == 0:
+        return grad_v, grad_T
     _fortran.pairs.gradients(
         # Without velocities the (unused) velocity slot takes the positions.
         x.T, x.T if v is None else v.T, m, rho, _dummy(1) if T is None else T,
-        box, periodic.astype(np.int32), offsets, nbrs, h,
+        box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h,
         _flag(velocity), _flag(temperature),
         _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
         _dummy(dim, 1) if grad_T is None else grad_T.T,
@@ -282,6 +291,8 @@ def rates(
 
     acc = np.empty((n, dim))
     dudt = np.empty(n)
+    if n == 0:
+        return acc, dudt
     _fortran.pairs.rates(
         x.T, v.T, m, rho,
         rho_long if long_range else _dummy(1),
@@ -291,7 +302,7 @@ def rates(
         _dummy(dim, dim, 1) if tau_long is None else tau_long.T,
         _dummy(dim, 1) if heat_flux is None else heat_flux.T,
         _dummy(1) if sound_speed is None else sound_speed,
-        box, periodic.astype(np.int32), offsets, nbrs, h, H, av_alpha, av_beta,
+        box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h, H, av_alpha, av_beta,
         _flag(tau_short is not None), _flag(long_range), _flag(tau_long is not None),
         _flag(heat_flux is not None), acc.T, dudt,
     )
@@ -316,13 +327,15 @@ def close_pairs(
     v = chk.as_f64("v", v, (n, dim))
     box, periodic = chk.check_box(box, periodic, distance, dim)
     offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    if n == 0:
+        return np.empty(0, np.int32), np.empty(0, np.int32)
     per = periodic.astype(np.int32)
     while True:
         cap = _PairBuffer.capacity
         pi = np.empty(cap, np.int32)
         pj = np.empty(cap, np.int32)
         count = int(_fortran.pairs.close_pairs(
-            x.T, v.T, box, per, offsets, nbrs, float(distance), pi, pj
+            x.T, v.T, box, per, offsets, _nonempty(nbrs), float(distance), pi, pj
         ))
         if count <= cap:
             return pi[:count], pj[:count]
