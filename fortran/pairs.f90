@@ -26,7 +26,7 @@ module pairs
   private
   public :: set_threads, get_threads, densities, gradients, rates, close_pairs
 
-  integer, parameter :: dp = kind(1.0d0)
+  integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
 
   ! One kernel scale: support h, h^2, 1/h, normalisation C and -12 C / h^2.
   type :: scale
@@ -658,9 +658,10 @@ contains
     a3(1:d, :) = a(:, 1:m)
   end subroutine three_slots
 
-  ! Minimum-image separation dx = x_i - x_j and its square.  The shift
-  ! L * nint(dx/L) is written with aint so that it is inlined (exact halves
-  ! are at r >= L/2, beyond every cutoff).
+  ! Minimum-image separation dx = x_i - x_j and its square.  The shift is
+  ! L * nint(dx/L), rounded half away from zero through a 64-bit integer
+  ! conversion, which compiles to two instructions without a branch (exact
+  ! halves are at r >= L/2, beyond every cutoff).
   pure subroutine separation(x3, i, j, geo, dx, r2)
     real(dp), intent(in) :: x3(3, *)
     integer, intent(in) :: i, j
@@ -670,7 +671,7 @@ contains
     r2 = 0.0_dp
     do k = 1, 3
       dx(k) = x3(k, i) - x3(k, j)
-      dx(k) = dx(k) - geo%lp(k) * aint(dx(k) * geo%il(k) + sign(0.5_dp, dx(k)))
+      dx(k) = dx(k) - geo%lp(k) * real(int(dx(k) * geo%il(k) + sign(0.5_dp, dx(k)), i8), dp)
       r2 = r2 + dx(k) * dx(k)
     end do
   end subroutine separation
