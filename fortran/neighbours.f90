@@ -114,6 +114,12 @@ contains
     integer, allocatable :: pcell(:), cstart(:), cpart(:), bufa(:), bufb(:)
 
     call grid_shape(box, d, n, cutoff, nc)
+    ! With fewer than three cells on every axis each cell neighbours every
+    ! other: the all-pairs scan finds the same list without the cell walk.
+    if (all(nc < 3)) then
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+      return
+    end if
     ncell = nc(1) * nc(2) * nc(3)
     allocate (pcell(n), cstart(0:ncell), cpart(n))
     call bin_particles(x, d, n, box, periodic, nc, pcell, cstart, cpart)
