@@ -70,9 +70,11 @@ def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
 class _ListBuffers:
     """CSR buffers reused from one neighbour search to the next.
 
-    A buffer is reused only when no caller still holds a view of it, so a
-    list already returned is never overwritten; two sets cover the usual
-    pattern of replacing the previous list by the new one.
+    A buffer is reused only when no caller still holds it or a view of it
+    (a NumPy view keeps a reference to its base, so the base's reference
+    count tells), so a list already returned is never overwritten.  Two sets
+    cover the usual pattern of replacing the previous list by the new one;
+    if both are held, a fresh set is made for that call.
     """
 
     _KEEP = 2
