@@ -1,0 +1,479 @@
+! Neighbour search: the half list of every pair closer than a cutoff, in CSR form.
+!
+! Row i holds every j > i whose minimum-image distance is below the cutoff, in
+! ascending j; indices are stored 0-based for Python.  Two methods give
+! identical arrays:
+!   method 0, verlet: all pairs, O(N^2) (the paper's list);
+!   method 1, cells:  cell-linked list, O(N), cells of side >= cutoff.
+! Each method counts the pairs of every row first and fills the rows only when
+! the caller's buffer holds them all, so no pair is ever dropped.
+!
+! Both methods test candidates with one kernel, scan: positions are copied
+! into three coordinate arrays (in cell order for the cell list) so that a
+! run of candidates is contiguous in memory and the distance tests vectorise.
+module neighbours
+  !$ use omp_lib
+  implicit none
+  private
+  public :: build_list
+
+  integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
+  ! Rows handed to a thread at a time; rows differ in cost, the list does not
+  ! depend on the schedule.
+  integer, parameter :: row_chunk = 32
+  ! Candidates tested at once by scan (its flag buffer).
+  integer, parameter :: block = 128
+  ! At most this many cells per particle (plus a floor), so that a dilute
+  ! system in a large box does not allocate a huge, mostly empty grid.
+  integer(i8), parameter :: cells_per_particle = 4, min_cells = 4096
+
+  ! Candidate positions: coordinates and particle index (1-based) of entry k,
+  ! plus the minimum-image lengths (lp = L, il = 1/L on periodic axes, 0 on
+  ! walls and on the unused third axis in 2D) and the squared cutoff.
+  type :: candidates
+    real(dp), allocatable :: x(:), y(:), z(:)
+    integer, allocatable :: id(:)
+    real(dp) :: lp(3), il(3), c2
+  end type candidates
+
+contains
+
+  ! Build the half list of the n positions x(d, n) in the box (lengths box,
+  ! periodic(k) /= 0 for periodic axes, walls otherwise).
+  !
+  ! On return offsets(1:n+1) holds the row starts (offsets(1) = 0) and npairs
+  ! the number of pairs.  nbrs(1:npairs) is filled only if npairs <= cap;
+  ! otherwise the caller must grow nbrs and call again.
+  subroutine build_list(x, d, n, box, periodic, cutoff, method, offsets, nbrs, cap, npairs)
+    integer(4), intent(in) :: d, n, method
+    real(8), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer(8), intent(in) :: cap
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer(4), intent(inout) :: nbrs(cap)
+    integer(8), intent(out) :: npairs
+    !f2py intent(hide) :: d, n, cap
+
+    if (method == 0) then
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    else
+      call cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    end if
+    npairs = offsets(n + 1)
+  end subroutine build_list
+
+  subroutine verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer(8), intent(in) :: cap
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer(4), intent(inout) :: nbrs(cap)
+    type(candidates) :: cand
+    integer, allocatable :: order(:), buf(:)
+    integer :: i, m
+
+    allocate (order(n))
+    do i = 1, n
+      order(i) = i
+    end do
+    call set_candidates(x, d, n, box, periodic, cutoff, order, cand)
+
+    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    do i = 1, n
+      m = 0
+      call scan(cand, i, i + 1, n, m)
+      offsets(i + 1) = m
+    end do
+    !$omp end parallel do
+    call prefix_sum(offsets, n)
+    if (offsets(n + 1) > cap) return
+
+    !$omp parallel private(m, buf)
+    allocate (buf(row_capacity(offsets, n)))
+    !$omp do schedule(dynamic, row_chunk)
+    do i = 1, n
+      m = 0
+      call scan(cand, i, i + 1, n, m, buf)
+      nbrs(offsets(i) + 1:offsets(i + 1)) = buf(1:m) - 1
+    end do
+    !$omp end do
+    !$omp end parallel
+  end subroutine verlet_list
+
+  subroutine cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer(8), intent(in) :: cap
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer(4), intent(inout) :: nbrs(cap)
+
+    type(candidates) :: cand
+    integer :: nc(3), ncell, k, m
+    integer, allocatable :: pcell(:), cstart(:), cpart(:), bufa(:), bufb(:)
+
+    call grid_shape(box, d, n, cutoff, nc)
+    ! With fewer than three cells on every axis each cell neighbours every
+    ! other: the all-pairs scan finds the same list without the cell walk.
+    if (all(nc < 3)) then
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+      return
+    end if
+    ncell = nc(1) * nc(2) * nc(3)
+    allocate (pcell(n), cstart(0:ncell), cpart(n))
+    call bin_particles(x, d, n, box, periodic, nc, pcell, cstart, cpart)
+    call set_candidates(x, d, n, box, periodic, cutoff, cpart, cand)
+
+    ! Rows are visited in cell order (entry k of the candidates is particle
+    ! cpart(k)), so that neighbouring cells stay in cache.
+    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    do k = 1, n
+      m = 0
+      call scan_cells(k, m)
+      offsets(cpart(k) + 1) = m
+    end do
+    !$omp end parallel do
+    call prefix_sum(offsets, n)
+    if (offsets(n + 1) > cap) return
+
+    !$omp parallel private(m, bufa, bufb)
+    allocate (bufa(row_capacity(offsets, n)), bufb(row_capacity(offsets, n)))
+    !$omp do schedule(dynamic, row_chunk)
+    do k = 1, n
+      m = 0
+      call scan_cells(k, m, bufa, bufb)
+      associate (i => cpart(k))
+        nbrs(offsets(i) + 1:offsets(i + 1)) = bufa(1:m) - 1
+      end associate
+    end do
+    !$omp end do
+    !$omp end parallel
+
+  contains
+
+    ! The j > i of row i = cpart(k) within the cutoff, over the neighbour
+    ! cells of i: their number m and, if a is present, the list ascending in
+    ! a.  Each cell lists its particles ascending, so every cell adds an
+    ! ascending run and merging the runs sorts the row.
+    subroutine scan_cells(k, m, a, b)
+      integer, intent(in) :: k
+      integer, intent(out) :: m
+      integer, intent(inout), optional :: a(:), b(:)
+      integer :: cells(27), ncl, l, nrun, rb(0:27)
+      call neighbour_cells(pcell(cpart(k)), nc, periodic, d, cells, ncl)
+      m = 0
+      nrun = 0
+      rb(0) = 0
+      do l = 1, ncl
+        call scan(cand, k, first_above(cand%id, cstart(cells(l)) + 1, cstart(cells(l) + 1), &
+                                       cand%id(k)), cstart(cells(l) + 1), m, a)
+        if (m > rb(nrun)) then
+          nrun = nrun + 1
+          rb(nrun) = m
+        end if
+      end do
+      if (present(a)) call merge_runs(a, b, rb, nrun)
+    end subroutine scan_cells
+
+  end subroutine cell_list
+
+  ! Candidate entries lo..hi within the cutoff of entry k and with a larger
+  ! particle index: m is advanced by their number and, if buf is present,
+  ! their particle indices are appended to buf (which must hold m + the
+  ! number found + 1 entries: every candidate is written, but only the ones
+  ! that qualify are kept).
+  subroutine scan(cand, k, lo, hi, m, buf)
+    type(candidates), intent(in) :: cand
+    integer, intent(in) :: k, lo, hi
+    integer, intent(inout) :: m
+    integer, intent(inout), optional :: buf(:)
+    integer :: flag(block), q0, q1, q, i
+    real(dp) :: xi, yi, zi, dx, dy, dz, r2
+
+    xi = cand%x(k)
+    yi = cand%y(k)
+    zi = cand%z(k)
+    i = cand%id(k)
+    do q0 = lo, hi, block
+      q1 = min(q0 + block - 1, hi)
+      do q = q0, q1
+        dx = image(xi - cand%x(q), cand%lp(1), cand%il(1))
+        dy = image(yi - cand%y(q), cand%lp(2), cand%il(2))
+        dz = image(zi - cand%z(q), cand%lp(3), cand%il(3))
+        r2 = dx * dx + dy * dy + dz * dz
+        flag(q - q0 + 1) = merge(1, 0, r2 < cand%c2) * merge(1, 0, cand%id(q) > i)
+      end do
+      if (present(buf)) then
+        do q = q0, q1
+          buf(m + 1) = cand%id(q)
+          m = m + flag(q - q0 + 1)
+        end do
+      else
+        m = m + sum(flag(1:q1 - q0 + 1))
+      end if
+    end do
+  end subroutine scan
+
+  ! The first entry q in lo..hi with id(q) > i (hi + 1 if none), for id
+  ! ascending over lo..hi.
+  pure integer function first_above(id, lo, hi, i) result(q)
+    integer, intent(in) :: id(:), lo, hi, i
+    integer :: top, mid
+    q = lo
+    top = hi + 1
+    do while (q < top)
+      mid = (q + top) / 2
+      if (id(mid) > i) then
+        top = mid
+      else
+        q = mid + 1
+      end if
+    end do
+  end function first_above
+
+  ! Minimum image of a separation: dx - L nint(dx / L), rounding half away
+  ! from zero through an integer conversion, which inlines and vectorises
+  ! (|dx| <= L for coordinates in the box; exact halves are at r >= L/2,
+  ! beyond the cutoff).  lp = il = 0 leaves dx unchanged.
+  elemental function image(dx, lp, il) result(s)
+    real(dp), intent(in) :: dx, lp, il
+    real(dp) :: s
+    s = dx - lp * real(int(dx * il + sign(0.5_dp, dx)), dp)
+  end function image
+
+  ! Candidates in the given order: entry k is particle order(k).
+  subroutine set_candidates(x, d, n, box, periodic, cutoff, order, cand)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d), cutoff
+    integer(4), intent(in) :: periodic(d)
+    integer, intent(in) :: order(n)
+    type(candidates), intent(out) :: cand
+    integer :: k
+    allocate (cand%x(n), cand%y(n), cand%z(n), cand%id(n))
+    cand%id = order
+    cand%x = x(1, order)
+    cand%y = x(2, order)
+    if (d == 3) then
+      cand%z = x(3, order)
+    else
+      cand%z = 0.0_dp
+    end if
+    cand%lp = 0.0_dp
+    cand%il = 0.0_dp
+    do k = 1, d
+      if (periodic(k) /= 0) then
+        cand%lp(k) = box(k)
+        cand%il(k) = 1.0_dp / box(k)
+      end if
+    end do
+    cand%c2 = cutoff * cutoff
+  end subroutine set_candidates
+
+  ! Turn the row counts in offsets(2:n+1) into row starts.
+  pure subroutine prefix_sum(offsets, n)
+    integer(4), intent(in) :: n
+    integer(8), intent(inout) :: offsets(n + 1)
+    integer :: i
+    offsets(1) = 0
+    do i = 1, n
+      offsets(i + 1) = offsets(i + 1) + offsets(i)
+    end do
+  end subroutine prefix_sum
+
+  ! Scratch length for one row: its longest count, plus one for scan.
+  pure integer function row_capacity(offsets, n)
+    integer(4), intent(in) :: n
+    integer(8), intent(in) :: offsets(n + 1)
+    integer :: i
+    row_capacity = 0
+    do i = 1, n
+      row_capacity = max(row_capacity, int(offsets(i + 1) - offsets(i)))
+    end do
+    row_capacity = row_capacity + 1
+  end function row_capacity
+
+  ! Cells per axis: floor(L / cutoff), at least one, so that a cell side is
+  ! never below the cutoff; coarsened (still >= cutoff) if the grid would be
+  ! far larger than the number of particles.
+  pure subroutine grid_shape(box, d, n, cutoff, nc)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: box(d), cutoff
+    integer, intent(out) :: nc(3)
+    integer(i8) :: ncl(3), limit
+    integer :: k
+    ncl = 1
+    do k = 1, d
+      ncl(k) = max(1_i8, int(min(box(k) / cutoff, 1.0e9_dp), i8))
+    end do
+    limit = max(min_cells, cells_per_particle * int(n, i8))
+    do while (product(ncl) > limit)
+      k = maxloc(ncl, 1)
+      ncl(k) = max(1_i8, ncl(k) / 2)
+    end do
+    nc = int(ncl)
+  end subroutine grid_shape
+
+  ! Cell of every particle and a counting sort of the particles by cell:
+  ! cell c (0-based) holds cpart(cstart(c)+1 : cstart(c+1)), ascending.
+  ! Periodic axes wrap the cell index, wall axes clamp it into the grid.
+  subroutine bin_particles(x, d, n, box, periodic, nc, pcell, cstart, cpart)
+    integer(4), intent(in) :: d, n
+    real(dp), intent(in) :: x(d, n), box(d)
+    integer(4), intent(in) :: periodic(d)
+    integer, intent(in) :: nc(3)
+    integer, intent(out) :: pcell(n), cstart(0:), cpart(n)
+    integer :: i, k, ck, c, stride, ncell
+    real(dp) :: inv_side(d), t
+
+    ncell = nc(1) * nc(2) * nc(3)
+    inv_side = nc(1:d) / box
+    do i = 1, n
+      c = 0
+      stride = 1
+      do k = 1, d
+        t = x(k, i) * inv_side(k)
+        ! Periodic: wrap into [0, nc) (the list stays correct for images
+        ! outside the box).  Clamp in real arithmetic before the integer
+        ! conversion so that far-away coordinates cannot overflow it.
+        if (periodic(k) /= 0) t = t - nc(k) * floor(t / nc(k))
+        ck = int(floor(max(-1.0_dp, min(t, real(nc(k), dp)))))
+        ck = min(max(ck, 0), nc(k) - 1)
+        c = c + stride * ck
+        stride = stride * nc(k)
+      end do
+      pcell(i) = c
+    end do
+
+    cstart = 0
+    do i = 1, n
+      cstart(pcell(i) + 1) = cstart(pcell(i) + 1) + 1
+    end do
+    do c = 1, ncell
+      cstart(c) = cstart(c) + cstart(c - 1)
+    end do
+    ! Fill in ascending i, advancing a per-cell cursor (reset afterwards).
+    do i = 1, n
+      cstart(pcell(i)) = cstart(pcell(i)) + 1
+      cpart(cstart(pcell(i))) = i
+    end do
+    do c = ncell, 1, -1
+      cstart(c) = cstart(c - 1)
+    end do
+    cstart(0) = 0
+  end subroutine bin_particles
+
+  ! The distinct cells adjacent to (and including) cell c.  An axis with
+  ! fewer than three cells lists each of its cells once.
+  pure subroutine neighbour_cells(c, nc, periodic, d, cells, ncl)
+    integer, intent(in) :: c, nc(3)
+    integer(4), intent(in) :: d
+    integer(4), intent(in) :: periodic(d)
+    integer, intent(out) :: cells(27), ncl
+    integer :: ax(3, 3), na(3), cc(3), k, a1, a2, a3, rest
+
+    rest = c
+    do k = 1, 3
+      cc(k) = mod(rest, nc(k))
+      rest = rest / nc(k)
+    end do
+    na = 1
+    ax(1, :) = cc
+    do k = 1, d
+      call axis_cells(cc(k), nc(k), periodic(k) /= 0, ax(:, k), na(k))
+    end do
+    ncl = 0
+    do a3 = 1, na(3)
+      do a2 = 1, na(2)
+        do a1 = 1, na(1)
+          ncl = ncl + 1
+          cells(ncl) = ax(a1, 1) + nc(1) * (ax(a2, 2) + nc(2) * ax(a3, 3))
+        end do
+      end do
+    end do
+  end subroutine neighbour_cells
+
+  pure subroutine axis_cells(ck, nck, periodic, list, m)
+    integer, intent(in) :: ck, nck
+    logical, intent(in) :: periodic
+    integer, intent(out) :: list(3), m
+    integer :: k
+    m = 0
+    if (nck < 3) then
+      do k = 0, nck - 1
+        m = m + 1
+        list(m) = k
+      end do
+    else if (periodic) then
+      do k = ck - 1, ck + 1
+        m = m + 1
+        list(m) = modulo(k, nck)
+      end do
+    else
+      do k = max(ck - 1, 0), min(ck + 1, nck - 1)
+        m = m + 1
+        list(m) = k
+      end do
+    end if
+  end subroutine axis_cells
+
+  ! Merge the nr ascending runs a(rb(r-1)+1 : rb(r)), r = 1..nr, into one
+  ! ascending run in a, using b as scratch (bottom-up, pairs of runs).
+  pure subroutine merge_runs(a, b, rb, nr)
+    integer, intent(inout) :: a(:), b(:), rb(0:), nr
+    integer :: m
+    logical :: in_a
+    m = rb(nr)
+    in_a = .true.
+    do while (nr > 1)
+      if (in_a) then
+        call merge_pass(a, b, rb, nr)
+      else
+        call merge_pass(b, a, rb, nr)
+      end if
+      in_a = .not. in_a
+    end do
+    if (.not. in_a) a(1:m) = b(1:m)
+  end subroutine merge_runs
+
+  ! One pass: runs (1,2), (3,4), ... of src merged into dst; an odd last run
+  ! is copied.  rb is rewritten in place (entry r//2 is written only after
+  ! entries up to r were read).
+  pure subroutine merge_pass(src, dst, rb, nr)
+    integer, intent(in) :: src(:)
+    integer, intent(inout) :: dst(:), rb(0:), nr
+    integer :: r, k, lo, mid, hi, p, q, o
+    k = 0
+    do r = 1, nr, 2
+      lo = rb(r - 1)
+      if (r == nr) then
+        hi = rb(r)
+        dst(lo + 1:hi) = src(lo + 1:hi)
+      else
+        mid = rb(r)
+        hi = rb(r + 1)
+        p = lo + 1
+        q = mid + 1
+        do o = lo + 1, hi
+          if (q > hi) then
+            dst(o) = src(p)
+            p = p + 1
+          else if (p > mid) then
+            dst(o) = src(q)
+            q = q + 1
+          else if (src(p) < src(q)) then
+            dst(o) = src(p)
+            p = p + 1
+          else
+            dst(o) = src(q)
+            q = q + 1
+          end if
+        end do
+      end if
+      k = k + 1
+      rb(k) = hi
+    end do
+    nr = k
+  end subroutine merge_pass
+
+end module neighbours
