@@ -1,17 +1,58 @@
 # cython: language_level=3
-"""Cython pair loops: Lucy kernel, neighbour search and the SPH pair passes.
+"""Cython pair loops: Lucy kernel and the SPH pair passes of docs/engine.md.
 
 The formulas are those of docs/engine.md and vdwsph.kernels; the NumPy
 backend is the reference these are tested against.
+
+Every pass runs over the CSR half list: each listed pair (i, j) is visited
+once, by the thread that owns row i, and its contribution is added to both
+particles.  Each thread adds into its own accumulator slice (n, ncomp), zeroed
+first; the slices are summed in thread order afterwards, so a fixed thread
+count gives the same bits on every run.  Rows are dealt to threads in fixed
+interleaved chunks (a static schedule) for the same reason.
+
+Positions, velocities and vectors arrive with three components and tensors
+with 3 x 3: a 2D system is passed in with zero z components (see
+_geometry.pxd); ``dim`` only enters the kernel normalisation and the
+Laplacian.  Kernel, with q = r/h < 1 and C the normalisation:
+
+    W    = C (1 + 3q)(1 - q)^3
+    F    = (dW/dr)/r = -12 C (1 - q)^2 / h^2          (grad_i W_ij = F dx_ij)
+    lapW = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2
+
+Pairs beyond a kernel's support are skipped by comparing r^2 with h^2 before
+any square root.
 """
 
-from libc.math cimport M_PI
+from cython.parallel cimport prange, threadid
+from libc.math cimport M_PI, sqrt
+from libc.string cimport memset
 
 import numpy as np
 
-cimport numpy as cnp
+from ._geometry cimport Box, make_box, separation
 
-cnp.import_array()
+cdef extern from *:
+    """
+    #ifdef _OPENMP
+    #include <omp.h>
+    static int vdwsph_max_threads(void) { return omp_get_max_threads(); }
+    #else
+    static int vdwsph_max_threads(void) { return 1; }
+    #endif
+    """
+    int vdwsph_max_threads() noexcept nogil
+
+
+def default_threads():
+    """OpenMP's default thread count (OMP_NUM_THREADS or the cores); 1 without OpenMP."""
+    return vdwsph_max_threads()
+
+
+# Rows handed to a thread at a time: row lengths of a half list fall with i,
+# interleaved chunks balance the threads.
+cdef enum:
+    CHUNK = 32
 
 
 cdef inline double lucy_norm(double h, int dim) noexcept nogil:
@@ -40,3 +81,506 @@ def lucy_kernel(const double[::1] r, double h, int dim):
                 w[k] = 0.0
                 dw[k] = 0.0
     return w_arr, dw_arr
+
+
+# ---------------------------------------------------------------------------
+# Kernel constants and per-thread accumulators
+
+cdef struct Kernel:
+    double h          # support radius
+    double h2         # h^2
+    double inv_h      # 1/h
+    double w0         # C: W(0, h)
+    double f0         # -12 C / h^2: F(0, h), also the prefactor of lapW
+    double dim1       # d - 1
+
+
+cdef Kernel make_kernel(double h, int dim) noexcept nogil:
+    cdef Kernel k
+    k.h = h
+    k.h2 = h * h
+    k.inv_h = 1.0 / h
+    k.w0 = lucy_norm(h, dim)
+    k.f0 = -12.0 * k.w0 / (h * h)
+    k.dim1 = dim - 1.0
+    return k
+
+
+cdef void zero_slices(double[:, :, ::1] acc, int nthreads) noexcept nogil:
+    """Zero every thread's slice, each thread its own."""
+    cdef Py_ssize_t t, size = acc.shape[1] * acc.shape[2] * sizeof(double)
+    for t in prange(acc.shape[0], schedule="static", chunksize=1, num_threads=nthreads):
+        memset(&acc[t, 0, 0], 0, size)
+
+
+cdef inline double thread_sum(const double[:, :, ::1] acc, Py_ssize_t i, Py_ssize_t c) noexcept nogil:
+    """Sum of component c of particle i over the thread slices, in thread order."""
+    cdef Py_ssize_t t
+    cdef double s = 0.0
+    for t in range(acc.shape[0]):
+        s += acc[t, i, c]
+    return s
+
+
+# ---------------------------------------------------------------------------
+# Densities
+
+cdef struct DensityPass:
+    Box box
+    const double* x
+    const double* m
+    const long long* offsets
+    const int* nbrs
+    Kernel ks              # short kernel (h)
+    Kernel kl              # long kernel (H)
+    double cut2            # largest support in use, squared
+    int long_range         # rho_long wanted
+    int square_gradient    # grad and lap of rho_long wanted
+    int any_long           # either of the two
+    Py_ssize_t ncomp       # accumulator components: rho [, rho_long] [, grad (3), lap]
+    Py_ssize_t c_long, c_grad, c_lap
+
+
+cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc) noexcept nogil:
+    cdef double dx[3]
+    cdef double rho_i = 0.0, rhol_i = 0.0, lap_i = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0
+    cdef double mi = p.m[i], mj, r2, r, q, omq, w, f, lw
+    cdef double* accj
+    cdef double* acci
+    cdef Py_ssize_t k, j
+    for k in range(p.offsets[i], p.offsets[i + 1]):
+        j = p.nbrs[k]
+        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
+        if r2 >= p.cut2:
+            continue
+        r = sqrt(r2)
+        mj = p.m[j]
+        accj = acc + j * p.ncomp
+        if r2 < p.ks.h2:
+            q = r * p.ks.inv_h
+            omq = 1.0 - q
+            w = p.ks.w0 * (1.0 + 3.0 * q) * omq * omq * omq
+            rho_i += mj * w
+            accj[0] += mi * w
+        if p.any_long and r2 < p.kl.h2:
+            q = r * p.kl.inv_h
+            omq = 1.0 - q
+            if p.long_range:
+                w = p.kl.w0 * (1.0 + 3.0 * q) * omq * omq * omq
+                rhol_i += mj * w
+                accj[p.c_long] += mi * w
+            if p.square_gradient:
+                f = p.kl.f0 * omq * omq
+                g0 += mj * f * dx[0]
+                g1 += mj * f * dx[1]
+                g2 += mj * f * dx[2]
+                accj[p.c_grad] -= mi * f * dx[0]
+                accj[p.c_grad + 1] -= mi * f * dx[1]
+                accj[p.c_grad + 2] -= mi * f * dx[2]
+                lw = p.kl.f0 * omq * ((1.0 - 3.0 * q) + p.kl.dim1 * omq)
+                lap_i += mj * lw
+                accj[p.c_lap] += mi * lw
+    acci = acc + i * p.ncomp
+    acci[0] += rho_i
+    if p.long_range:
+        acci[p.c_long] += rhol_i
+    if p.square_gradient:
+        acci[p.c_grad] += g0
+        acci[p.c_grad + 1] += g1
+        acci[p.c_grad + 2] += g2
+        acci[p.c_lap] += lap_i
+
+
+def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box,
+              const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
+              double h, double H, int dim, bint long_range, bint square_gradient,
+              double[::1] rho, double[::1] rho_long, double[:, ::1] grad_rho_long,
+              double[::1] lap_rho_long, int nthreads):
+    """Fill rho (n,) and, if asked, rho_long (n,), grad_rho_long (n, 3), lap_rho_long (n,).
+
+    Arrays not asked for may be dummies of any length; they are not touched.
+    Units: m mass, lengths in scaled length; densities mass/length^d.
+    """
+    cdef Py_ssize_t n = x.shape[0], i
+    cdef DensityPass p
+    make_box(&p.box, box, periodic)
+    p.x = &x[0, 0]
+    p.m = &m[0]
+    p.offsets = &offsets[0]
+    p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
+    p.ks = make_kernel(h, dim)
+    p.kl = make_kernel(H, dim)
+    p.long_range = long_range
+    p.square_gradient = square_gradient
+    p.any_long = long_range or square_gradient
+    p.cut2 = max(p.ks.h2, p.kl.h2) if p.any_long else p.ks.h2
+    p.ncomp = 1
+    p.c_long = p.c_grad = p.c_lap = 0
+    if long_range:
+        p.c_long = p.ncomp
+        p.ncomp += 1
+    if square_gradient:
+        p.c_grad = p.ncomp
+        p.c_lap = p.ncomp + 3
+        p.ncomp += 4
+    cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    cdef double lap0 = p.kl.f0 * dim  # lapW(0, H)
+    with nogil:
+        zero_slices(acc, nthreads)
+        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+            densities_row(&p, i, &acc[threadid(), 0, 0])
+        for i in prange(n, schedule="static", num_threads=nthreads):
+            rho[i] = m[i] * p.ks.w0 + thread_sum(acc, i, 0)
+            if long_range:
+                rho_long[i] = m[i] * p.kl.w0 + thread_sum(acc, i, p.c_long)
+            if square_gradient:
+                grad_rho_long[i, 0] = thread_sum(acc, i, p.c_grad)
+                grad_rho_long[i, 1] = thread_sum(acc, i, p.c_grad + 1)
+                grad_rho_long[i, 2] = thread_sum(acc, i, p.c_grad + 2)
+                lap_rho_long[i] = m[i] * lap0 + thread_sum(acc, i, p.c_lap)
+
+
+# ---------------------------------------------------------------------------
+# Gradients
+
+cdef struct GradientPass:
+    Box box
+    const double* x
+    const double* v
+    const double* m
+    const double* T
+    const double* m_over_rho
+    const long long* offsets
+    const int* nbrs
+    Kernel ks
+    int velocity
+    int temperature
+    Py_ssize_t ncomp       # [sum m_j g_a dv_b (9)] [, grad_T (3)]
+    Py_ssize_t c_T
+
+
+cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc) noexcept nogil:
+    cdef double dx[3]
+    cdef double g[3]
+    cdef double dv[3]
+    cdef double sv[9]
+    cdef double st[3]
+    cdef double mi = p.m[i], mj, r2, omq, f, dT, wi, wj
+    cdef double* accj
+    cdef double* acci
+    cdef Py_ssize_t k, j, a, b
+    for a in range(9):
+        sv[a] = 0.0
+    for a in range(3):
+        st[a] = 0.0
+    for k in range(p.offsets[i], p.offsets[i + 1]):
+        j = p.nbrs[k]
+        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
+        if r2 >= p.ks.h2:
+            continue
+        omq = 1.0 - sqrt(r2) * p.ks.inv_h
+        f = p.ks.f0 * omq * omq
+        for a in range(3):
+            g[a] = f * dx[a]
+        accj = acc + j * p.ncomp
+        if p.velocity:
+            mj = p.m[j]
+            for b in range(3):
+                dv[b] = p.v[3 * j + b] - p.v[3 * i + b]
+            for a in range(3):
+                for b in range(3):
+                    sv[3 * a + b] += mj * g[a] * dv[b]
+                    accj[3 * a + b] += mi * g[a] * dv[b]
+        if p.temperature:
+            dT = p.T[j] - p.T[i]
+            wj = p.m_over_rho[j] * dT
+            wi = p.m_over_rho[i] * dT
+            for a in range(3):
+                st[a] += wj * g[a]
+                accj[p.c_T + a] += wi * g[a]
+    acci = acc + i * p.ncomp
+    if p.velocity:
+        for a in range(9):
+            acci[a] += sv[a]
+    if p.temperature:
+        for a in range(3):
+            acci[p.c_T + a] += st[a]
+
+
+def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
+              const double[::1] rho, const double[::1] T, const double[::1] box,
+              const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
+              double h, int dim, bint velocity, bint temperature,
+              double[:, :, ::1] grad_v, double[:, ::1] grad_T, int nthreads):
+    """Fill grad_v (n, 3, 3), grad_v[i, a, b] = d v_b / d x_a, and grad_T (n, 3) if asked.
+
+    Arrays not needed (v and grad_v without velocity, T and grad_T without
+    temperature) may be dummies; they are not touched.
+    Units: velocity gradient 1/time, temperature gradient temperature/length.
+    """
+    cdef Py_ssize_t n = x.shape[0], i, a, b
+    cdef GradientPass p
+    make_box(&p.box, box, periodic)
+    p.x = &x[0, 0]
+    p.v = &v[0, 0]
+    p.m = &m[0]
+    p.T = &T[0]
+    p.offsets = &offsets[0]
+    p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
+    p.ks = make_kernel(h, dim)
+    p.velocity = velocity
+    p.temperature = temperature
+    p.ncomp = 9 if velocity else 0
+    p.c_T = p.ncomp
+    if temperature:
+        p.ncomp += 3
+    m_over_rho_arr = np.empty(n if temperature else 1)
+    cdef double[::1] m_over_rho = m_over_rho_arr
+    p.m_over_rho = &m_over_rho[0]
+    cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    with nogil:
+        if temperature:
+            for i in range(n):
+                m_over_rho[i] = m[i] / rho[i]
+        zero_slices(acc, nthreads)
+        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+            gradients_row(&p, i, &acc[threadid(), 0, 0])
+        for i in prange(n, schedule="static", num_threads=nthreads):
+            if velocity:
+                for a in range(3):
+                    for b in range(3):
+                        grad_v[i, a, b] = thread_sum(acc, i, 3 * a + b) / rho[i]
+            if temperature:
+                for a in range(3):
+                    grad_T[i, a] = thread_sum(acc, i, p.c_T + a)
+
+
+# ---------------------------------------------------------------------------
+# Rates
+
+cdef struct RatesPass:
+    Box box
+    const double* x
+    const double* v
+    const double* m
+    const double* rho
+    const double* c          # sound speed (used only with av_alpha > 0)
+    const long long* offsets
+    const int* nbrs
+    const double* a_short    # p/rho^2 (n,)
+    const double* b_short    # tau/rho^2 (n, 9)
+    const double* j_heat     # J_q/rho^2 (n, 3)
+    const double* a_long     # p_long/rho_long^2 (n,)
+    const double* b_long     # tau_long/rho_long^2 (n, 9)
+    Kernel ks
+    Kernel kl
+    double cut2
+    double av_alpha
+    double av_beta
+    int tau_short
+    int tau_long
+    int heat
+    int viscosity
+    int long_range
+
+
+cdef inline void tensor_g(const double* bi, const double* bj, const double* g,
+                          double* bg) noexcept nogil:
+    """bg = (B_i + B_j).g, bg_a = sum_b B_ab g_b, for 3 x 3 row-major B."""
+    cdef int a
+    for a in range(3):
+        bg[a] = ((bi[3 * a] + bj[3 * a]) * g[0] + (bi[3 * a + 1] + bj[3 * a + 1]) * g[1]
+                 + (bi[3 * a + 2] + bj[3 * a + 2]) * g[2])
+
+
+cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc) noexcept nogil:
+    cdef double dx[3]
+    cdef double vij[3]
+    cdef double g[3]
+    cdef double f[3]
+    cdef double bg[3]
+    cdef double fi[3]
+    cdef double mi = p.m[i], mj, r2, r, omq, F, A, vg, e, s, vdx, mu
+    cdef double du_i = 0.0
+    cdef double* accj
+    cdef double* acci
+    cdef Py_ssize_t k, j, a
+    for a in range(3):
+        fi[a] = 0.0
+    for k in range(p.offsets[i], p.offsets[i + 1]):
+        j = p.nbrs[k]
+        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
+        if r2 >= p.cut2:
+            continue
+        r = sqrt(r2)
+        for a in range(3):
+            vij[a] = p.v[3 * i + a] - p.v[3 * j + a]
+            f[a] = 0.0
+        e = 0.0
+        s = 0.0
+        if r2 < p.ks.h2:
+            omq = 1.0 - r * p.ks.inv_h
+            F = p.ks.f0 * omq * omq
+            for a in range(3):
+                g[a] = F * dx[a]
+            A = p.a_short[i] + p.a_short[j]
+            if p.viscosity:
+                vdx = vij[0] * dx[0] + vij[1] * dx[1] + vij[2] * dx[2]
+                if vdx < 0.0:
+                    # Monaghan's Pi enters exactly like an extra p/rho^2.
+                    mu = p.ks.h * vdx / (r2 + 0.01 * p.ks.h2)
+                    if p.av_alpha > 0.0:
+                        A += ((-p.av_alpha * 0.5 * (p.c[i] + p.c[j]) + p.av_beta * mu) * mu
+                              / (0.5 * (p.rho[i] + p.rho[j])))
+                    else:
+                        A += p.av_beta * mu * mu / (0.5 * (p.rho[i] + p.rho[j]))
+            vg = vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2]
+            for a in range(3):
+                f[a] = A * g[a]
+            e = 0.5 * A * vg
+            if p.tau_short:
+                tensor_g(p.b_short + 9 * i, p.b_short + 9 * j, g, bg)
+                for a in range(3):
+                    f[a] += bg[a]
+                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
+            if p.heat:
+                for a in range(3):
+                    s += (p.j_heat[3 * i + a] + p.j_heat[3 * j + a]) * g[a]
+        if p.long_range and r2 < p.kl.h2:
+            omq = 1.0 - r * p.kl.inv_h
+            F = p.kl.f0 * omq * omq
+            for a in range(3):
+                g[a] = F * dx[a]
+            A = p.a_long[i] + p.a_long[j]
+            vg = vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2]
+            for a in range(3):
+                f[a] += A * g[a]
+            e += 0.5 * A * vg
+            if p.tau_long:
+                tensor_g(p.b_long + 9 * i, p.b_long + 9 * j, g, bg)
+                for a in range(3):
+                    f[a] += bg[a]
+                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
+        mj = p.m[j]
+        accj = acc + 4 * j
+        for a in range(3):
+            fi[a] -= mj * f[a]
+            accj[a] += mi * f[a]
+        du_i += mj * (e - s)
+        accj[3] += mi * (e + s)
+    acci = acc + 4 * i
+    for a in range(3):
+        acci[a] += fi[a]
+    acci[3] += du_i
+
+
+def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
+          const double[::1] rho, const double[::1] rho_long,
+          const double[::1] p_short, const double[:, :, ::1] tau_short,
+          const double[::1] p_long, const double[:, :, ::1] tau_long,
+          const double[:, ::1] heat_flux, const double[::1] sound_speed,
+          const double[::1] box, const int[::1] periodic,
+          const long long[::1] offsets, const int[::1] nbrs,
+          double h, double H, int dim, double av_alpha, double av_beta,
+          bint long_range, bint use_tau_short, bint use_tau_long, bint use_heat,
+          double[:, ::1] acc_out, double[::1] dudt, int nthreads):
+    """Fill acc_out (n, 3) (acceleration) and dudt (n,) (specific energy rate).
+
+    Optional inputs that are switched off (rho_long, p_long, tau_long without
+    long_range; tau_short, tau_long, heat_flux without their flags;
+    sound_speed with av_alpha = 0) may be dummies; they are not touched.
+    Viscosity is on when av_alpha or av_beta is positive.
+    """
+    cdef Py_ssize_t n = x.shape[0], i, a
+    cdef RatesPass p
+    make_box(&p.box, box, periodic)
+    p.x = &x[0, 0]
+    p.v = &v[0, 0]
+    p.m = &m[0]
+    p.rho = &rho[0]
+    p.c = &sound_speed[0]
+    p.offsets = &offsets[0]
+    p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
+    p.ks = make_kernel(h, dim)
+    p.kl = make_kernel(H, dim)
+    p.long_range = long_range
+    p.tau_short = use_tau_short
+    p.tau_long = use_tau_long and long_range
+    p.heat = use_heat
+    p.av_alpha = av_alpha
+    p.av_beta = av_beta
+    p.viscosity = av_alpha > 0.0 or av_beta > 0.0
+    p.cut2 = max(p.ks.h2, p.kl.h2) if long_range else p.ks.h2
+
+    # Per-particle factors of the pair terms, formed once.
+    a_short_arr = np.empty(n)
+    a_long_arr = np.empty(n if long_range else 1)
+    b_short_arr = np.empty((n if p.tau_short else 1, 9))
+    b_long_arr = np.empty((n if p.tau_long else 1, 9))
+    j_heat_arr = np.empty((n if use_heat else 1, 3))
+    cdef double[::1] a_short = a_short_arr, a_long = a_long_arr
+    cdef double[:, ::1] b_short = b_short_arr, b_long = b_long_arr, j_heat = j_heat_arr
+    cdef double ir2, il2
+    with nogil:
+        for i in range(n):
+            ir2 = 1.0 / (rho[i] * rho[i])
+            a_short[i] = p_short[i] * ir2
+            if p.tau_short:
+                for a in range(9):
+                    b_short[i, a] = tau_short[i, a // 3, a % 3] * ir2
+            if use_heat:
+                for a in range(3):
+                    j_heat[i, a] = heat_flux[i, a] * ir2
+            if long_range:
+                il2 = 1.0 / (rho_long[i] * rho_long[i])
+                a_long[i] = p_long[i] * il2
+                if p.tau_long:
+                    for a in range(9):
+                        b_long[i, a] = tau_long[i, a // 3, a % 3] * il2
+    p.a_short = &a_short[0]
+    p.a_long = &a_long[0]
+    p.b_short = &b_short[0, 0]
+    p.b_long = &b_long[0, 0]
+    p.j_heat = &j_heat[0, 0]
+
+    cdef double[:, :, ::1] acc = np.empty((nthreads, n, 4))
+    with nogil:
+        zero_slices(acc, nthreads)
+        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+            rates_row(&p, i, &acc[threadid(), 0, 0])
+        for i in prange(n, schedule="static", num_threads=nthreads):
+            for a in range(3):
+                acc_out[i, a] = thread_sum(acc, i, a)
+            dudt[i] = thread_sum(acc, i, 3)
+
+
+# ---------------------------------------------------------------------------
+# Close pairs
+
+def close_pairs(const double[:, ::1] x, const double[:, ::1] v, const double[::1] box,
+                const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
+                double distance, int[::1] out_i, int[::1] out_j):
+    """Listed pairs closer than ``distance`` that approach (v_ij . dx < 0), in list order.
+
+    Writes up to len(out_i) of them to out_i, out_j and returns how many there
+    are in all (the caller enlarges the buffers and repeats if that is more).
+    """
+    cdef Py_ssize_t n = x.shape[0], capacity = out_i.shape[0], count = 0, i, j, k
+    cdef Box b
+    cdef double dx[3]
+    cdef double d2 = distance * distance, vdx
+    make_box(&b, box, periodic)
+    with nogil:
+        for i in range(n):
+            for k in range(offsets[i], offsets[i + 1]):
+                j = nbrs[k]
+                if separation(&x[i, 0], &x[j, 0], &b, dx) >= d2:
+                    continue
+                vdx = ((v[i, 0] - v[j, 0]) * dx[0] + (v[i, 1] - v[j, 1]) * dx[1]
+                       + (v[i, 2] - v[j, 2]) * dx[2])
+                if vdx < 0.0:
+                    if count < capacity:
+                        out_i[count] = <int>i
+                        out_j[count] = <int>j
+                    count += 1
+    return count

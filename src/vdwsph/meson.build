@@ -3,7 +3,7 @@ cython_args = ['-X', 'boundscheck=False', '-X', 'wraparound=False', '-X', 'cdivi
                '-X', 'initializedcheck=False', '-X', 'language_level=3']
 c_args = ['-O3', '-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION']
 
-foreach name : ['_eos', '_pairs']
+foreach name : ['_eos', '_neighbours', '_pairs']
   py.extension_module(
     name,
     name + '.pyx',

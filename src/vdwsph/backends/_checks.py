@@ -1,0 +1,204 @@
+"""Argument checks shared by every backend's public functions (see docs/engine.md).
+
+Each check either returns its argument in the form the loops need (C-ordered,
+of the dtype the contract fixes) or raises: ``TypeError`` for a wrong dtype,
+``ValueError`` for a wrong shape or value.  The compiled backends' wrappers
+call the same checks, so every backend rejects the same input with the same
+message.  All checks cost O(N) or O(pairs) at most, far below one pair pass.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "METHODS",
+    "as_f64",
+    "as_optional_f64",
+    "positions",
+    "check_box",
+    "check_inside",
+    "check_lengths",
+    "check_positive",
+    "check_neighbour_list",
+    "check_method",
+    "check_threads",
+    "check_viscosity",
+]
+
+METHODS: tuple[str, ...] = ("verlet", "cells")
+_AXES = "xyz"
+
+Shape = tuple[int | None, ...]
+
+
+def _shape_text(shape: Shape) -> str:
+    text = ", ".join("any" if s is None else str(s) for s in shape)
+    return f"({text},)" if len(shape) == 1 else f"({text})"
+
+
+def as_f64(name: str, array: ArrayLike, shape: Shape) -> NDArray[np.float64]:
+    """``array`` as a C-ordered float64 array of ``shape`` (``None`` matches any length).
+
+    Raises ``TypeError`` unless the data are already float64 (no silent casts:
+    positions must stay float64), ``ValueError`` for a wrong shape.
+    """
+    a = np.asarray(array)
+    if a.dtype != np.float64:
+        raise TypeError(f"{name} must be float64, got dtype {a.dtype}")
+    if a.ndim != len(shape) or any(
+        s is not None and s != t for s, t in zip(shape, a.shape, strict=True)
+    ):
+        raise ValueError(f"{name} has shape {a.shape}, expected {_shape_text(shape)}")
+    return np.ascontiguousarray(a)
+
+
+def as_optional_f64(name: str, array: ArrayLike | None, shape: Shape) -> NDArray[np.float64] | None:
+    """:func:`as_f64` for an optional argument: ``None`` passes through."""
+    return None if array is None else as_f64(name, array, shape)
+
+
+def positions(x: ArrayLike) -> tuple[NDArray[np.float64], int, int]:
+    """Positions as an (N, d) float64 array with d = 2 or 3; returns ``(x, N, d)``."""
+    x = as_f64("x", x, (None, None))
+    n, dim = x.shape
+    if dim not in (2, 3):
+        raise ValueError(f"x must have 2 or 3 columns (the dimension), got {dim}")
+    return x, n, dim
+
+
+def _length(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be positive and finite, got {value}")
+    return value
+
+
+def check_box(
+    box: ArrayLike, periodic: ArrayLike, cutoff: float, dim: int
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Box lengths (d,) float64 and per-axis periodicity (d,) bool, checked against ``cutoff``.
+
+    A periodic length below ``2 * cutoff`` is a ``ValueError`` naming the axis:
+    the minimum image would then miss pairs that interact through two images.
+    """
+    box = as_f64("box", box, (dim,))
+    if not np.all(np.isfinite(box) & (box > 0)):
+        raise ValueError(f"box lengths must be positive and finite, got {box}")
+    per = np.asarray(periodic)
+    if per.dtype.kind not in "bi":
+        raise TypeError(f"periodic must be booleans, got dtype {per.dtype}")
+    if per.shape != (dim,):
+        raise ValueError(f"periodic has shape {per.shape}, expected ({dim},)")
+    per = np.ascontiguousarray(per, dtype=bool)
+    cutoff = _length("cutoff", cutoff)
+    for a in range(dim):
+        if per[a] and box[a] < 2.0 * cutoff:
+            raise ValueError(
+                f"periodic box length {box[a]:g} along axis {a} ({_AXES[a]}) is below twice "
+                f"the cutoff, 2 * {cutoff:g} = {2.0 * cutoff:g}; enlarge the box or shorten "
+                "the kernel support"
+            )
+    return box, per
+
+
+def check_inside(x: NDArray[np.float64], box: NDArray[np.float64]) -> None:
+    """Every coordinate finite and in [0, L] (periodic ones are kept in [0, L) by the caller).
+
+    L itself is accepted on every axis: wrapping a tiny negative coordinate
+    with ``np.mod`` can round to exactly L.
+    """
+    bad = ~(np.isfinite(x) & (x >= 0.0) & (x <= box))
+    if bad.any():
+        i, a = (int(k) for k in np.argwhere(bad)[0])
+        raise ValueError(
+            f"particle {i} has coordinate {x[i, a]!r} along axis {a} ({_AXES[a]}), "
+            f"outside the box [0, {box[a]:g}]"
+        )
+
+
+def check_lengths(h: float, H: float | None, long_range: bool) -> tuple[float, float]:
+    """Kernel supports: ``h > 0``; when the long kernel is used also ``H >= h``.
+
+    Returns ``(h, H)`` as floats (``H`` is returned as ``h`` when unused).
+    """
+    h = _length("h", h)
+    if not long_range:
+        return h, h
+    if H is None:
+        raise ValueError("H is required when the long-range kernel is used")
+    H = _length("H", H)
+    if h > H:
+        raise ValueError(f"the long support H must be at least h, got h = {h:g} > H = {H:g}")
+    return h, H
+
+
+def check_positive(name: str, array: NDArray[np.float64]) -> None:
+    """All entries > 0 (densities that the pair sums divide by)."""
+    if array.size and not np.all(array > 0):
+        i = int(np.argmin(array > 0))
+        raise ValueError(f"{name} must be positive, got {name}[{i}] = {array[i]!r}")
+
+
+def check_neighbour_list(
+    offsets: ArrayLike, nbrs: ArrayLike, n: int
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """A CSR half list for ``n`` particles: offsets int64 (n+1,), nbrs int32 in [0, n)."""
+    offsets = np.asarray(offsets)
+    nbrs = np.asarray(nbrs)
+    if offsets.dtype != np.int64:
+        raise TypeError(f"offsets must be int64, got dtype {offsets.dtype}")
+    if nbrs.dtype != np.int32:
+        raise TypeError(f"nbrs must be int32, got dtype {nbrs.dtype}")
+    if offsets.shape != (n + 1,):
+        raise ValueError(
+            f"offsets has shape {offsets.shape}, expected ({n + 1},) for {n} particles"
+        )
+    if nbrs.ndim != 1:
+        raise ValueError(f"nbrs must be one-dimensional, got shape {nbrs.shape}")
+    if offsets[0] != 0 or offsets[-1] != nbrs.shape[0] or np.any(np.diff(offsets) < 0):
+        raise ValueError(
+            "offsets must rise from 0 to len(nbrs) "
+            f"(got offsets[0] = {offsets[0]}, offsets[-1] = {offsets[-1]}, len(nbrs) = {nbrs.size})"
+        )
+    if nbrs.size and (nbrs.min() < 0 or nbrs.max() >= n):
+        raise ValueError(f"nbrs holds indices outside [0, {n})")
+    return np.ascontiguousarray(offsets), np.ascontiguousarray(nbrs)
+
+
+def check_method(method: str) -> str:
+    """The neighbour method, ``"verlet"`` or ``"cells"``."""
+    if method not in METHODS:
+        raise ValueError(f"unknown neighbour method {method!r}; choose one of {', '.join(METHODS)}")
+    return method
+
+
+def check_threads(n: int) -> int:
+    """A thread count: an integer >= 1."""
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
+        raise TypeError(f"thread count must be an integer, got {n!r}")
+    if n < 1:
+        raise ValueError(f"thread count must be at least 1, got {n}")
+    return int(n)
+
+
+def check_viscosity(
+    av_alpha: float, av_beta: float, sound_speed: NDArray[np.float64] | None
+) -> tuple[float, float]:
+    """Monaghan coefficients >= 0; the linear (alpha) term needs the signal speeds."""
+    values = []
+    for name, value in (("av_alpha", av_alpha), ("av_beta", av_beta)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value}")
+        values.append(float(value))
+    if values[0] > 0 and sound_speed is None:
+        raise ValueError("av_alpha > 0 needs sound_speed")
+    return values[0], values[1]
