@@ -43,6 +43,8 @@ cdef struct Search:
     const double* cz
     # cells search only:
     int ncell[3]            # cells per axis
+    double cell_width[3]    # L / ncell
+    double prune2           # a cell this far (squared) from a particle holds no partner
     const int* cell_of      # (n, 3) cell coordinates of each particle
     const long long* start  # (ncells + 1) first member of each cell
     const int* members      # particles ordered by cell, ascending within a cell
@@ -91,25 +93,36 @@ cdef Py_ssize_t verlet_row(const Search* s, Py_ssize_t i, int* out) noexcept nog
     return scan(s, i, i + 1, s.n, NULL, out)
 
 
-cdef int axis_cells(int c, int n, int periodic, int* out) noexcept nogil:
+cdef int axis_cells(double y, int c, int n, double width, int periodic, int* cells,
+                    double* gaps) noexcept nogil:
     """The distinct cells among c-1, c, c+1 on one axis (wrapped or clipped); returns how many.
 
-    With fewer than 3 cells a wrapped neighbour can be the cell itself or the
-    other neighbour: it must not be visited twice.
+    y is the particle's coordinate (wrapped into [0, L) on a periodic axis),
+    c its cell, width the cell side; gaps[k] is the distance from y to cell
+    cells[k] along the axis.  With fewer than 3 cells a wrapped neighbour can
+    be the cell itself or the other neighbour: it is listed once, with the
+    smaller gap.
     """
     cdef int k = 0, off, cc, t, seen
+    cdef double gap, below = y - c * width, above = (c + 1) * width - y
     for off in range(-1, 2):
         cc = c + off
         if periodic:
             cc = (cc + n) % n
         elif cc < 0 or cc >= n:
             continue
+        gap = below if off < 0 else (above if off > 0 else 0.0)
+        if gap < 0.0:  # round-off in the cell coordinate
+            gap = 0.0
         seen = 0
         for t in range(k):
-            if out[t] == cc:
+            if cells[t] == cc:
                 seen = 1
+                if gap < gaps[t]:
+                    gaps[t] = gap
         if not seen:
-            out[k] = cc
+            cells[k] = cc
+            gaps[k] = gap
             k += 1
     return k
 
@@ -136,7 +149,7 @@ cdef void merge_runs(int* a, int* tmp, Py_ssize_t* bounds, int nruns) noexcept n
     cdef int* src = a
     cdef int* dst = tmp
     cdef int* swap
-    cdef int r, m
+    cdef int r, m, take_q, u, w
     cdef Py_ssize_t lo, mid, hi, p, q, k
     while nruns > 1:
         m = 0
@@ -149,13 +162,14 @@ cdef void merge_runs(int* a, int* tmp, Py_ssize_t* bounds, int nruns) noexcept n
                 p = lo
                 q = mid
                 k = lo
+                # Branch-free merge step: which side is taken is unpredictable.
                 while p < mid and q < hi:
-                    if src[p] < src[q]:
-                        dst[k] = src[p]
-                        p += 1
-                    else:
-                        dst[k] = src[q]
-                        q += 1
+                    u = src[p]
+                    w = src[q]
+                    take_q = w < u
+                    dst[k] = w if take_q else u
+                    q += take_q
+                    p += 1 - take_q
                     k += 1
                 while p < mid:
                     dst[k] = src[p]
@@ -183,20 +197,31 @@ cdef void merge_runs(int* a, int* tmp, Py_ssize_t* bounds, int nruns) noexcept n
 cdef Py_ssize_t cells_row(const Search* s, Py_ssize_t i, int* out, int* tmp) noexcept nogil:
     """Neighbours j > i of particle i from its own and the adjacent cells.
 
-    Written to ``out`` (sorted, with ``tmp`` as scratch) unless ``out`` is NULL;
-    both need one spare entry beyond the count.
+    Cells farther from the particle than the cutoff are skipped.  Written to
+    ``out`` (sorted, with ``tmp`` as scratch) unless ``out`` is NULL; both need
+    one spare entry beyond the count.
     """
     cdef int cells[3][3]
+    cdef double gaps[3][3]
     cdef int ncells[3]
     cdef Py_ssize_t bounds[MAX_RUNS + 1]
     cdef int nruns = 0, a, b, c, cell
     cdef Py_ssize_t lo, hi, count = 0
+    cdef double y, gx, gxy
     for a in range(3):
-        ncells[a] = axis_cells(s.cell_of[3 * i + a], s.ncell[a], s.box.periodic[a], cells[a])
+        y = s.x[3 * i + a]
+        if s.box.periodic[a]:
+            y -= s.box.length[a] * floor(y * s.box.inv_length[a])
+        ncells[a] = axis_cells(y, s.cell_of[3 * i + a], s.ncell[a], s.cell_width[a],
+                               s.box.periodic[a], cells[a], gaps[a])
     bounds[0] = 0
     for a in range(ncells[0]):
+        gx = gaps[0][a] * gaps[0][a]
         for b in range(ncells[1]):
+            gxy = gx + gaps[1][b] * gaps[1][b]
             for c in range(ncells[2]):
+                if gxy + gaps[2][c] * gaps[2][c] >= s.prune2:
+                    continue
                 cell = (cells[0][a] * s.ncell[1] + cells[1][b]) * s.ncell[2] + cells[2][c]
                 hi = s.start[cell + 1]
                 # Members are ascending: skip the j <= i at once.
@@ -306,6 +331,9 @@ def build(const double[:, ::1] x, const double[::1] box, const int[::1] periodic
         cell_of, ncell, start, members, coords = _cell_grid(x, box, periodic, cutoff)
         for i in range(3):
             s.ncell[i] = ncell[i]
+            s.cell_width[i] = box[i] / ncell[i]
+        # Far above round-off in the cell coordinates, far below any gap that matters.
+        s.prune2 = s.cut2 * (1.0 + 1e-9)
         s.cell_of = &cell_of[0, 0]
         s.start = &start[0]
         s.members = &members[0]

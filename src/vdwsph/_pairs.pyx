@@ -30,7 +30,7 @@ from libc.string cimport memset
 
 import numpy as np
 
-from ._geometry cimport Box, make_box, separation
+from ._geometry cimport Box, make_box, separation, wrap
 
 cdef extern from *:
     """
@@ -84,7 +84,7 @@ def lucy_kernel(const double[::1] r, double h, int dim):
 
 
 # ---------------------------------------------------------------------------
-# Kernel constants and per-thread accumulators
+# Kernel constants, per-thread accumulators, and the staged treatment of a row
 
 cdef struct Kernel:
     double h          # support radius
@@ -113,12 +113,153 @@ cdef void zero_slices(double[:, :, ::1] acc, int nthreads) noexcept nogil:
         memset(&acc[t, 0, 0], 0, size)
 
 
-cdef inline double thread_sum(const double[:, :, ::1] acc, Py_ssize_t i, Py_ssize_t c) noexcept nogil:
+cdef inline double thread_sum(const double[:, :, ::1] acc, Py_ssize_t i,
+                              Py_ssize_t c) noexcept nogil:
     """Sum of component c of particle i over the thread slices, in thread order."""
     cdef Py_ssize_t t
     cdef double s = 0.0
     for t in range(acc.shape[0]):
         s += acc[t, i, c]
+    return s
+
+
+# A row (particle i and its listed partners) is treated in three stages:
+#   1. gather: separations of all listed partners, sorted without branches
+#      into compacted sets of the pairs inside each support (r^2 < h^2);
+#   2. kernel columns for a set: r, W, F, lapW, in loops the compiler
+#      vectorises (square roots two at a time);
+#   3. the pair sums over each set, adding to particle i and scattering to j.
+# Skipping pairs by branching on r would mispredict often (a tenth of the
+# listed pairs are inside h) and keeps the square roots from vectorising.
+
+cdef enum:
+    NCOLS = 8    # dx, dy, dz, r2, r, w, f, lap
+
+
+cdef struct PairSet:
+    Py_ssize_t count
+    int* j
+    double* dx
+    double* dy
+    double* dz
+    double* r2
+    double* r
+    double* w
+    double* f
+    double* lap
+
+
+cdef inline void bind_set(PairSet* s, double* cols, int* js, Py_ssize_t width) noexcept nogil:
+    """Point the columns of ``s`` into scratch ``cols`` (NCOLS x width) and ``js`` (width)."""
+    s.count = 0
+    s.j = js
+    s.dx = cols
+    s.dy = cols + width
+    s.dz = cols + 2 * width
+    s.r2 = cols + 3 * width
+    s.r = cols + 4 * width
+    s.w = cols + 5 * width
+    s.f = cols + 6 * width
+    s.lap = cols + 7 * width
+
+
+cdef void gather(const Box* box, const double* x, Py_ssize_t i, const int* nb, Py_ssize_t nrow,
+                 PairSet* near, double near2, PairSet* far, double far2) noexcept nogil:
+    """Separations dx = x_i - x_j of the listed partners nb[0:nrow] of particle i.
+
+    Pairs with r^2 < near2 go to ``near``, those with r^2 < far2 to ``far``
+    (which may be NULL), each keeping list order.  Every pair is written and
+    only the accepted ones are kept, so each set needs nrow + 1 entries.
+    """
+    cdef double lx = box.length[0], ly = box.length[1], lz = box.length[2]
+    cdef double ilx = box.inv_length[0], ily = box.inv_length[1], ilz = box.inv_length[2]
+    cdef double xi = x[3 * i], yi = x[3 * i + 1], zi = x[3 * i + 2], d0, d1, d2, r2
+    cdef Py_ssize_t k, cn = 0, cf = 0
+    cdef int j
+    for k in range(nrow):
+        j = nb[k]
+        d0 = wrap(xi - x[3 * j], lx, ilx)
+        d1 = wrap(yi - x[3 * j + 1], ly, ily)
+        d2 = wrap(zi - x[3 * j + 2], lz, ilz)
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        near.j[cn] = j
+        near.dx[cn] = d0
+        near.dy[cn] = d1
+        near.dz[cn] = d2
+        near.r2[cn] = r2
+        cn += r2 < near2
+        if far != NULL:
+            far.j[cf] = j
+            far.dx[cf] = d0
+            far.dy[cf] = d1
+            far.dz[cf] = d2
+            far.r2[cf] = r2
+            cf += r2 < far2
+    near.count = cn
+    if far != NULL:
+        far.count = cf
+
+
+cdef void kernel_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
+                         bint want_lap) noexcept nogil:
+    """Fill r and, as asked, W, F and lapW for the pairs of ``s`` (all inside the support)."""
+    cdef Py_ssize_t k, count = s.count
+    cdef double inv_h = kn.inv_h, w0 = kn.w0, f0 = kn.f0, dim1 = kn.dim1, q, omq
+    cdef double* r = s.r
+    cdef double* r2 = s.r2
+    cdef double* out
+    for k in range(count):
+        r[k] = sqrt(r2[k])
+    if want_w:
+        out = s.w
+        for k in range(count):
+            q = r[k] * inv_h
+            omq = 1.0 - q
+            out[k] = w0 * (1.0 + 3.0 * q) * omq * omq * omq
+    if want_f:
+        out = s.f
+        for k in range(count):
+            omq = 1.0 - r[k] * inv_h
+            out[k] = f0 * omq * omq
+    if want_lap:
+        out = s.lap
+        for k in range(count):
+            q = r[k] * inv_h
+            omq = 1.0 - q
+            out[k] = f0 * omq * ((1.0 - 3.0 * q) + dim1 * omq)
+
+
+cdef Py_ssize_t longest_row(const long long[::1] offsets) noexcept nogil:
+    cdef Py_ssize_t i, longest = 0
+    for i in range(offsets.shape[0] - 1):
+        if offsets[i + 1] - offsets[i] > longest:
+            longest = offsets[i + 1] - offsets[i]
+    return longest
+
+
+cdef struct Scratch:
+    double* cols      # (nthreads, 2, NCOLS * width)
+    int* js           # (nthreads, 2, width)
+    Py_ssize_t width
+
+
+cdef inline void thread_sets(const Scratch* s, int t, PairSet* near, PairSet* far) noexcept nogil:
+    """Bind thread t's two pair sets (they must be locals of the thread's own frame)."""
+    bind_set(near, s.cols + 2 * t * NCOLS * s.width, s.js + 2 * t * s.width, s.width)
+    bind_set(far, s.cols + (2 * t + 1) * NCOLS * s.width, s.js + (2 * t + 1) * s.width, s.width)
+
+
+def scratch_arrays(int nthreads, const long long[::1] offsets):
+    """Storage for Scratch: per thread two sets as long as the longest row plus one."""
+    cdef Py_ssize_t width = longest_row(offsets) + 1
+    return np.empty((nthreads, 2, NCOLS * width)), np.empty((nthreads, 2, width), dtype=np.int32)
+
+
+cdef Scratch make_scratch(double[:, :, ::1] cols, int[:, :, ::1] js) noexcept:
+    cdef Scratch s
+    s.cols = &cols[0, 0, 0]
+    s.js = &js[0, 0, 0]
+    s.width = js.shape[2]
     return s
 
 
@@ -133,62 +274,61 @@ cdef struct DensityPass:
     const int* nbrs
     Kernel ks              # short kernel (h)
     Kernel kl              # long kernel (H)
-    double cut2            # largest support in use, squared
     int long_range         # rho_long wanted
     int square_gradient    # grad and lap of rho_long wanted
-    int any_long           # either of the two
     Py_ssize_t ncomp       # accumulator components: rho [, rho_long] [, grad (3), lap]
     Py_ssize_t c_long, c_grad, c_lap
 
 
-cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc) noexcept nogil:
-    cdef double dx[3]
-    cdef double rho_i = 0.0, rhol_i = 0.0, lap_i = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0
-    cdef double mi = p.m[i], mj, r2, r, q, omq, w, f, lw
+cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
+                        const Scratch* scratch, int t) noexcept nogil:
+    cdef PairSet near_set, far_set
+    cdef PairSet* near = &near_set
+    cdef PairSet* far = &far_set
+    thread_sets(scratch, t, near, far)
+    cdef Py_ssize_t k, lo = p.offsets[i], c_long = p.c_long, c_grad = p.c_grad, c_lap = p.c_lap
+    cdef Py_ssize_t ncomp = p.ncomp
+    cdef double mi = p.m[i], mj, w, f, sum_i = 0.0, lap_i = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0
     cdef double* accj
-    cdef double* acci
-    cdef Py_ssize_t k, j
-    for k in range(p.offsets[i], p.offsets[i + 1]):
-        j = p.nbrs[k]
-        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
-        if r2 >= p.cut2:
-            continue
-        r = sqrt(r2)
-        mj = p.m[j]
-        accj = acc + j * p.ncomp
-        if r2 < p.ks.h2:
-            q = r * p.ks.inv_h
-            omq = 1.0 - q
-            w = p.ks.w0 * (1.0 + 3.0 * q) * omq * omq * omq
-            rho_i += mj * w
-            accj[0] += mi * w
-        if p.any_long and r2 < p.kl.h2:
-            q = r * p.kl.inv_h
-            omq = 1.0 - q
-            if p.long_range:
-                w = p.kl.w0 * (1.0 + 3.0 * q) * omq * omq * omq
-                rhol_i += mj * w
-                accj[p.c_long] += mi * w
-            if p.square_gradient:
-                f = p.kl.f0 * omq * omq
-                g0 += mj * f * dx[0]
-                g1 += mj * f * dx[1]
-                g2 += mj * f * dx[2]
-                accj[p.c_grad] -= mi * f * dx[0]
-                accj[p.c_grad + 1] -= mi * f * dx[1]
-                accj[p.c_grad + 2] -= mi * f * dx[2]
-                lw = p.kl.f0 * omq * ((1.0 - 3.0 * q) + p.kl.dim1 * omq)
-                lap_i += mj * lw
-                accj[p.c_lap] += mi * lw
-    acci = acc + i * p.ncomp
-    acci[0] += rho_i
+    cdef bint any_long = p.long_range or p.square_gradient
+    gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
+           far if any_long else NULL, p.kl.h2)
+
+    kernel_columns(near, &p.ks, True, False, False)
+    for k in range(near.count):
+        w = near.w[k]
+        sum_i += p.m[near.j[k]] * w
+        acc[near.j[k] * ncomp] += mi * w
+    acc[i * ncomp] += sum_i
+
+    if not any_long:
+        return
+    kernel_columns(far, &p.kl, p.long_range, p.square_gradient, p.square_gradient)
     if p.long_range:
-        acci[p.c_long] += rhol_i
+        sum_i = 0.0
+        for k in range(far.count):
+            w = far.w[k]
+            sum_i += p.m[far.j[k]] * w
+            acc[far.j[k] * ncomp + c_long] += mi * w
+        acc[i * ncomp + c_long] += sum_i
     if p.square_gradient:
-        acci[p.c_grad] += g0
-        acci[p.c_grad + 1] += g1
-        acci[p.c_grad + 2] += g2
-        acci[p.c_lap] += lap_i
+        for k in range(far.count):
+            mj = p.m[far.j[k]]
+            accj = acc + far.j[k] * ncomp
+            f = far.f[k]
+            g0 += mj * f * far.dx[k]
+            g1 += mj * f * far.dy[k]
+            g2 += mj * f * far.dz[k]
+            accj[c_grad] -= mi * f * far.dx[k]
+            accj[c_grad + 1] -= mi * f * far.dy[k]
+            accj[c_grad + 2] -= mi * f * far.dz[k]
+            lap_i += mj * far.lap[k]
+            accj[c_lap] += mi * far.lap[k]
+        accj = acc + i * ncomp
+        accj[c_grad] += g0
+        accj[c_grad + 1] += g1
+        accj[c_grad + 2] += g2
+        accj[c_lap] += lap_i
 
 
 def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box,
@@ -212,8 +352,6 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
     p.kl = make_kernel(H, dim)
     p.long_range = long_range
     p.square_gradient = square_gradient
-    p.any_long = long_range or square_gradient
-    p.cut2 = max(p.ks.h2, p.kl.h2) if p.any_long else p.ks.h2
     p.ncomp = 1
     p.c_long = p.c_grad = p.c_lap = 0
     if long_range:
@@ -224,11 +362,15 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
         p.c_lap = p.ncomp + 3
         p.ncomp += 4
     cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    cols, js = scratch_arrays(nthreads, offsets)
+    cdef Scratch scratch = make_scratch(cols, js)
+    cdef int t
     cdef double lap0 = p.kl.f0 * dim  # lapW(0, H)
     with nogil:
         zero_slices(acc, nthreads)
         for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
-            densities_row(&p, i, &acc[threadid(), 0, 0])
+            t = threadid()
+            densities_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
             rho[i] = m[i] * p.ks.w0 + thread_sum(acc, i, 0)
             if long_range:
@@ -259,30 +401,32 @@ cdef struct GradientPass:
     Py_ssize_t c_T
 
 
-cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc) noexcept nogil:
-    cdef double dx[3]
+cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc,
+                        const Scratch* scratch, int t) noexcept nogil:
+    cdef PairSet near_set, far_set
+    cdef PairSet* near = &near_set
+    thread_sets(scratch, t, near, &far_set)
     cdef double g[3]
     cdef double dv[3]
     cdef double sv[9]
     cdef double st[3]
-    cdef double mi = p.m[i], mj, r2, omq, f, dT, wi, wj
+    cdef double mi = p.m[i], mj, f, dT, wi, wj
     cdef double* accj
     cdef double* acci
-    cdef Py_ssize_t k, j, a, b
+    cdef Py_ssize_t k, j, a, b, lo = p.offsets[i], ncomp = p.ncomp, c_T = p.c_T
+    gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2, NULL, 0.0)
+    kernel_columns(near, &p.ks, False, True, False)
     for a in range(9):
         sv[a] = 0.0
     for a in range(3):
         st[a] = 0.0
-    for k in range(p.offsets[i], p.offsets[i + 1]):
-        j = p.nbrs[k]
-        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
-        if r2 >= p.ks.h2:
-            continue
-        omq = 1.0 - sqrt(r2) * p.ks.inv_h
-        f = p.ks.f0 * omq * omq
-        for a in range(3):
-            g[a] = f * dx[a]
-        accj = acc + j * p.ncomp
+    for k in range(near.count):
+        j = near.j[k]
+        f = near.f[k]
+        g[0] = f * near.dx[k]
+        g[1] = f * near.dy[k]
+        g[2] = f * near.dz[k]
+        accj = acc + j * ncomp
         if p.velocity:
             mj = p.m[j]
             for b in range(3):
@@ -297,14 +441,14 @@ cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc) noexce
             wi = p.m_over_rho[i] * dT
             for a in range(3):
                 st[a] += wj * g[a]
-                accj[p.c_T + a] += wi * g[a]
-    acci = acc + i * p.ncomp
+                accj[c_T + a] += wi * g[a]
+    acci = acc + i * ncomp
     if p.velocity:
         for a in range(9):
             acci[a] += sv[a]
     if p.temperature:
         for a in range(3):
-            acci[p.c_T + a] += st[a]
+            acci[c_T + a] += st[a]
 
 
 def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
@@ -338,13 +482,17 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     cdef double[::1] m_over_rho = m_over_rho_arr
     p.m_over_rho = &m_over_rho[0]
     cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    cols, js = scratch_arrays(nthreads, offsets)
+    cdef Scratch scratch = make_scratch(cols, js)
+    cdef int t
     with nogil:
         if temperature:
             for i in range(n):
                 m_over_rho[i] = m[i] / rho[i]
         zero_slices(acc, nthreads)
         for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
-            gradients_row(&p, i, &acc[threadid(), 0, 0])
+            t = threadid()
+            gradients_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
             if velocity:
                 for a in range(3):
@@ -374,7 +522,6 @@ cdef struct RatesPass:
     const double* b_long     # tau_long/rho_long^2 (n, 9)
     Kernel ks
     Kernel kl
-    double cut2
     double av_alpha
     double av_beta
     int tau_short
@@ -393,74 +540,58 @@ cdef inline void tensor_g(const double* bi, const double* bj, const double* g,
                  + (bi[3 * a + 2] + bj[3 * a + 2]) * g[2])
 
 
-cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc) noexcept nogil:
-    cdef double dx[3]
+cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
+                    const Scratch* scratch, int t) noexcept nogil:
+    cdef PairSet near_set, far_set
+    cdef PairSet* near = &near_set
+    cdef PairSet* far = &far_set
+    thread_sets(scratch, t, near, far)
     cdef double vij[3]
     cdef double g[3]
     cdef double f[3]
     cdef double bg[3]
     cdef double fi[3]
-    cdef double mi = p.m[i], mj, r2, r, omq, F, A, vg, e, s, vdx, mu
-    cdef double du_i = 0.0
+    cdef double mi = p.m[i], mj, A, e, s, vdx, mu, du_i = 0.0
+    cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2, alpha = p.av_alpha, beta = p.av_beta
     cdef double* accj
-    cdef double* acci
-    cdef Py_ssize_t k, j, a
+    cdef Py_ssize_t k, j, a, lo = p.offsets[i]
+    gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
+           far if p.long_range else NULL, p.kl.h2)
     for a in range(3):
         fi[a] = 0.0
-    for k in range(p.offsets[i], p.offsets[i + 1]):
-        j = p.nbrs[k]
-        r2 = separation(p.x + 3 * i, p.x + 3 * j, &p.box, dx)
-        if r2 >= p.cut2:
-            continue
-        r = sqrt(r2)
+
+    # Short scale: pressure, tensor part, heat flux and viscosity, kernel h.
+    kernel_columns(near, &p.ks, False, True, False)
+    for k in range(near.count):
+        j = near.j[k]
         for a in range(3):
             vij[a] = p.v[3 * i + a] - p.v[3 * j + a]
-            f[a] = 0.0
-        e = 0.0
+        g[0] = near.f[k] * near.dx[k]
+        g[1] = near.f[k] * near.dy[k]
+        g[2] = near.f[k] * near.dz[k]
+        A = p.a_short[i] + p.a_short[j]
+        if p.viscosity:
+            # Monaghan's Pi enters exactly like an extra p/rho^2; mu = 0 (no
+            # viscosity) for receding pairs, without a branch.
+            vdx = vij[0] * near.dx[k] + vij[1] * near.dy[k] + vij[2] * near.dz[k]
+            vdx = vdx if vdx < 0.0 else 0.0
+            mu = h * vdx / (near.r2[k] + eps2)
+            if alpha > 0.0:
+                A += (beta * mu - alpha * 0.5 * (p.c[i] + p.c[j])) * mu / (0.5 * (p.rho[i] + p.rho[j]))
+            else:
+                A += beta * mu * mu / (0.5 * (p.rho[i] + p.rho[j]))
+        for a in range(3):
+            f[a] = A * g[a]
+        e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
+        if p.tau_short:
+            tensor_g(p.b_short + 9 * i, p.b_short + 9 * j, g, bg)
+            for a in range(3):
+                f[a] += bg[a]
+            e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
         s = 0.0
-        if r2 < p.ks.h2:
-            omq = 1.0 - r * p.ks.inv_h
-            F = p.ks.f0 * omq * omq
+        if p.heat:
             for a in range(3):
-                g[a] = F * dx[a]
-            A = p.a_short[i] + p.a_short[j]
-            if p.viscosity:
-                vdx = vij[0] * dx[0] + vij[1] * dx[1] + vij[2] * dx[2]
-                if vdx < 0.0:
-                    # Monaghan's Pi enters exactly like an extra p/rho^2.
-                    mu = p.ks.h * vdx / (r2 + 0.01 * p.ks.h2)
-                    if p.av_alpha > 0.0:
-                        A += ((-p.av_alpha * 0.5 * (p.c[i] + p.c[j]) + p.av_beta * mu) * mu
-                              / (0.5 * (p.rho[i] + p.rho[j])))
-                    else:
-                        A += p.av_beta * mu * mu / (0.5 * (p.rho[i] + p.rho[j]))
-            vg = vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2]
-            for a in range(3):
-                f[a] = A * g[a]
-            e = 0.5 * A * vg
-            if p.tau_short:
-                tensor_g(p.b_short + 9 * i, p.b_short + 9 * j, g, bg)
-                for a in range(3):
-                    f[a] += bg[a]
-                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
-            if p.heat:
-                for a in range(3):
-                    s += (p.j_heat[3 * i + a] + p.j_heat[3 * j + a]) * g[a]
-        if p.long_range and r2 < p.kl.h2:
-            omq = 1.0 - r * p.kl.inv_h
-            F = p.kl.f0 * omq * omq
-            for a in range(3):
-                g[a] = F * dx[a]
-            A = p.a_long[i] + p.a_long[j]
-            vg = vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2]
-            for a in range(3):
-                f[a] += A * g[a]
-            e += 0.5 * A * vg
-            if p.tau_long:
-                tensor_g(p.b_long + 9 * i, p.b_long + 9 * j, g, bg)
-                for a in range(3):
-                    f[a] += bg[a]
-                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
+                s += (p.j_heat[3 * i + a] + p.j_heat[3 * j + a]) * g[a]
         mj = p.m[j]
         accj = acc + 4 * j
         for a in range(3):
@@ -468,10 +599,38 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc) noexcept nogi
             accj[a] += mi * f[a]
         du_i += mj * (e - s)
         accj[3] += mi * (e + s)
-    acci = acc + 4 * i
+
+    # Long scale: pressure and tensor part, kernel H.
+    if p.long_range:
+        kernel_columns(far, &p.kl, False, True, False)
+        for k in range(far.count):
+            j = far.j[k]
+            for a in range(3):
+                vij[a] = p.v[3 * i + a] - p.v[3 * j + a]
+            g[0] = far.f[k] * far.dx[k]
+            g[1] = far.f[k] * far.dy[k]
+            g[2] = far.f[k] * far.dz[k]
+            A = p.a_long[i] + p.a_long[j]
+            for a in range(3):
+                f[a] = A * g[a]
+            e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
+            if p.tau_long:
+                tensor_g(p.b_long + 9 * i, p.b_long + 9 * j, g, bg)
+                for a in range(3):
+                    f[a] += bg[a]
+                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
+            mj = p.m[j]
+            accj = acc + 4 * j
+            for a in range(3):
+                fi[a] -= mj * f[a]
+                accj[a] += mi * f[a]
+            du_i += mj * e
+            accj[3] += mi * e
+
+    accj = acc + 4 * i
     for a in range(3):
-        acci[a] += fi[a]
-    acci[3] += du_i
+        accj[a] += fi[a]
+    accj[3] += du_i
 
 
 def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
@@ -510,7 +669,6 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.av_alpha = av_alpha
     p.av_beta = av_beta
     p.viscosity = av_alpha > 0.0 or av_beta > 0.0
-    p.cut2 = max(p.ks.h2, p.kl.h2) if long_range else p.ks.h2
 
     # Per-particle factors of the pair terms, formed once.
     a_short_arr = np.empty(n)
@@ -544,10 +702,14 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.j_heat = &j_heat[0, 0]
 
     cdef double[:, :, ::1] acc = np.empty((nthreads, n, 4))
+    cols, js = scratch_arrays(nthreads, offsets)
+    cdef Scratch scratch = make_scratch(cols, js)
+    cdef int t
     with nogil:
         zero_slices(acc, nthreads)
         for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
-            rates_row(&p, i, &acc[threadid(), 0, 0])
+            t = threadid()
+            rates_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
             for a in range(3):
                 acc_out[i, a] = thread_sum(acc, i, a)

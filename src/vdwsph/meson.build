@@ -1,7 +1,7 @@
 # Cython extension modules: per-particle EOS updates and the Cython pair loops.
 cython_args = ['-X', 'boundscheck=False', '-X', 'wraparound=False', '-X', 'cdivision=True',
                '-X', 'initializedcheck=False', '-X', 'language_level=3']
-c_args = ['-O3', '-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION']
+c_args = ['-O3', '-fno-math-errno', '-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION']
 
 foreach name : ['_eos', '_neighbours', '_pairs']
   py.extension_module(
