@@ -11,7 +11,8 @@ cdef struct Box:
     int periodic[3]
 
 
-cdef inline void make_box(Box* box, const double[::1] length, const int[::1] periodic) noexcept nogil:
+cdef inline void make_box(Box* box, const double[::1] length,
+                          const int[::1] periodic) noexcept nogil:
     """Fill ``box`` from lengths (3,) and periodic flags (3,)."""
     cdef int a
     for a in range(3):

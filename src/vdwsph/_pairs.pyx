@@ -577,7 +577,8 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
             vdx = vdx if vdx < 0.0 else 0.0
             mu = h * vdx / (near.r2[k] + eps2)
             if alpha > 0.0:
-                A += (beta * mu - alpha * 0.5 * (p.c[i] + p.c[j])) * mu / (0.5 * (p.rho[i] + p.rho[j]))
+                A += ((beta * mu - alpha * 0.5 * (p.c[i] + p.c[j])) * mu
+                      / (0.5 * (p.rho[i] + p.rho[j])))
             else:
                 A += beta * mu * mu / (0.5 * (p.rho[i] + p.rho[j]))
         for a in range(3):
@@ -719,30 +720,54 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
 # ---------------------------------------------------------------------------
 # Close pairs
 
+cdef Py_ssize_t close_block(const double* x, const double* v, const Box* box,
+                            const long long* offsets, const int* nbrs, Py_ssize_t first,
+                            Py_ssize_t last, double d2, int* out_i, int* out_j,
+                            Py_ssize_t capacity) noexcept nogil:
+    """Close approaching pairs of rows first <= i < last, in list order; returns their number.
+
+    Up to ``capacity`` of them are written to out_i, out_j.
+    """
+    cdef Py_ssize_t count = 0, i, j, k
+    cdef double dx[3]
+    cdef double vdx
+    for i in range(first, last):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = nbrs[k]
+            if separation(x + 3 * i, x + 3 * j, box, dx) >= d2:
+                continue
+            vdx = ((v[3 * i] - v[3 * j]) * dx[0] + (v[3 * i + 1] - v[3 * j + 1]) * dx[1]
+                   + (v[3 * i + 2] - v[3 * j + 2]) * dx[2])
+            if vdx < 0.0:
+                if count < capacity:
+                    out_i[count] = <int>i
+                    out_j[count] = <int>j
+                count += 1
+    return count
+
+
 def close_pairs(const double[:, ::1] x, const double[:, ::1] v, const double[::1] box,
                 const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
-                double distance, int[::1] out_i, int[::1] out_j):
-    """Listed pairs closer than ``distance`` that approach (v_ij . dx < 0), in list order.
+                double distance, int[:, ::1] out_i, int[:, ::1] out_j, long long[::1] counts):
+    """Listed pairs closer than ``distance`` that approach (v_ij . dx < 0).
 
-    Writes up to len(out_i) of them to out_i, out_j and returns how many there
-    are in all (the caller enlarges the buffers and repeats if that is more).
+    The rows are cut into len(counts) consecutive blocks of about equal
+    numbers of listed pairs, one per thread.  Block t's pairs, in list order,
+    go to out_i[t], out_j[t] (as many as fit) and their number to counts[t];
+    the blocks in turn are the pairs in list order.  The caller enlarges the
+    buffers and repeats if a count exceeds their length.
     """
-    cdef Py_ssize_t n = x.shape[0], capacity = out_i.shape[0], count = 0, i, j, k
+    cdef Py_ssize_t n = x.shape[0], nblocks = counts.shape[0], t
+    cdef Py_ssize_t capacity = out_i.shape[1], total = offsets[n]
     cdef Box b
-    cdef double dx[3]
-    cdef double d2 = distance * distance, vdx
     make_box(&b, box, periodic)
+    bounds_arr = np.searchsorted(np.asarray(offsets), np.arange(nblocks + 1) * total // nblocks)
+    bounds_arr[0] = 0
+    bounds_arr[nblocks] = n
+    cdef const long long[::1] bounds = bounds_arr.astype(np.int64)
+    cdef const int* pairs = &nbrs[0] if total > 0 else NULL
     with nogil:
-        for i in range(n):
-            for k in range(offsets[i], offsets[i + 1]):
-                j = nbrs[k]
-                if separation(&x[i, 0], &x[j, 0], &b, dx) >= d2:
-                    continue
-                vdx = ((v[i, 0] - v[j, 0]) * dx[0] + (v[i, 1] - v[j, 1]) * dx[1]
-                       + (v[i, 2] - v[j, 2]) * dx[2])
-                if vdx < 0.0:
-                    if count < capacity:
-                        out_i[count] = <int>i
-                        out_j[count] = <int>j
-                    count += 1
-    return count
+        for t in prange(nblocks, schedule="static", chunksize=1, num_threads=nblocks):
+            counts[t] = close_block(&x[0, 0], &v[0, 0], &b, &offsets[0], pairs, bounds[t],
+                                    bounds[t + 1], distance * distance, &out_i[t, 0],
+                                    &out_j[t, 0], capacity)

@@ -320,14 +320,13 @@ def rates(
 
 
 class _PairBuffers:
-    """Output storage for close_pairs, enlarged (with headroom) when a call finds more pairs."""
+    """Per-thread output storage for close_pairs, enlarged (with headroom) when too small."""
 
     def __init__(self) -> None:
-        self.i = np.empty(1024, dtype=np.int32)
-        self.j = np.empty(1024, dtype=np.int32)
+        self.grow(1, 256)
 
-    def grow(self, size: int) -> None:
-        self.i = np.empty(int(1.25 * size) + 16, dtype=np.int32)
+    def grow(self, threads: int, size: int) -> None:
+        self.i = np.empty((threads, int(1.25 * size) + 16), dtype=np.int32)
         self.j = np.empty_like(self.i)
 
 
@@ -350,8 +349,13 @@ def close_pairs(
         return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32)
     box3, per3 = _box3(box, periodic, 1.0)
     args = (_vectors3(x), _vectors3(v), box3, per3, offsets, nbrs, float(distance))
-    count = _pairs.close_pairs(*args, _pair_buffers.i, _pair_buffers.j)
-    if count > _pair_buffers.i.size:
-        _pair_buffers.grow(count)
-        count = _pairs.close_pairs(*args, _pair_buffers.i, _pair_buffers.j)
-    return _pair_buffers.i[:count].copy(), _pair_buffers.j[:count].copy()
+    counts = np.zeros(_threads, dtype=np.int64)
+    buf = _pair_buffers
+    if buf.i.shape[0] != _threads:
+        buf.grow(_threads, buf.i.shape[1])
+    _pairs.close_pairs(*args, buf.i, buf.j, counts)
+    if counts.max() > buf.i.shape[1]:
+        buf.grow(_threads, int(counts.max()))
+        _pairs.close_pairs(*args, buf.i, buf.j, counts)
+    return (np.concatenate([buf.i[t, :c] for t, c in enumerate(counts)]),
+            np.concatenate([buf.j[t, :c] for t, c in enumerate(counts)]))
