@@ -14,6 +14,8 @@ from types import ModuleType
 import numpy as np
 from numpy.typing import NDArray
 
+from vdwsph.backends._checks import trust_neighbour_list
+
 __all__ = ["NeighbourList"]
 
 METHODS = ("verlet", "cells")
@@ -73,6 +75,7 @@ class NeighbourList:
         self.offsets, self.nbrs = self.backend.neighbours(
             x, box, periodic, self.radius, self.method
         )
+        trust_neighbour_list(self.nbrs)
         self._x_ref = x.copy()
         self._box_ref = box.copy()
         self.builds += 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import weakref
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -146,6 +147,18 @@ def check_positive(name: str, array: NDArray[np.float64]) -> None:
         raise ValueError(f"{name} must be positive, got {name}[{i}] = {array[i]!r}")
 
 
+# Neighbour arrays produced by the project's own builders: their indices are
+# known to be in range, so the O(pairs) scan below is skipped for them.  Keyed
+# by id with a weak value, so a hit is the very same (read-only) array object.
+_TRUSTED_NBRS: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
+
+
+def trust_neighbour_list(nbrs: NDArray[np.int32]) -> None:
+    """Mark a neighbour array built by a backend as valid (and make it read-only)."""
+    nbrs.flags.writeable = False
+    _TRUSTED_NBRS[id(nbrs)] = nbrs
+
+
 def check_neighbour_list(
     offsets: ArrayLike, nbrs: ArrayLike, n: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
@@ -167,7 +180,8 @@ def check_neighbour_list(
             "offsets must rise from 0 to len(nbrs) "
             f"(got offsets[0] = {offsets[0]}, offsets[-1] = {offsets[-1]}, len(nbrs) = {nbrs.size})"
         )
-    if nbrs.size and (nbrs.min() < 0 or nbrs.max() >= n):
+    trusted = _TRUSTED_NBRS.get(id(nbrs)) is nbrs
+    if nbrs.size and not trusted and (nbrs.min() < 0 or nbrs.max() >= n):
         raise ValueError(f"nbrs holds indices outside [0, {n})")
     return np.ascontiguousarray(offsets), np.ascontiguousarray(nbrs)
 
