@@ -1,0 +1,68 @@
+"""The per-particle EOS update: Cython against its NumPy reference, and against thermo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vdwsph import eos, thermo
+from vdwsph.fluid import water
+
+
+def random_inputs(n: int, seed: int):
+    fluid = water()
+    rng = np.random.default_rng(seed)
+    rho = rng.uniform(0.01, 0.99 / fluid.b, n)
+    rho_long = rho * rng.uniform(0.8, 1.2, n)
+    t = rng.uniform(0.2, 2.0, n)
+    u = fluid.c_v * t - fluid.a * rho_long
+    return fluid, rho, rho_long, u, t
+
+
+def test_cython_update_equals_numpy_reference() -> None:
+    fluid, rho, rho_long, u, _ = random_inputs(5000, 1)
+    args = (rho, rho_long, u, fluid.a, fluid.b, fluid.k_b, fluid.c_v)
+    fast, ref = eos.update(*args), eos.update_numpy(*args)
+    assert fast.bad == ref.bad == -1
+    for name in ("temperature", "p_rep", "p_coh", "sound_speed"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-14,
+                                   err_msg=name)
+
+
+def test_update_matches_thermodynamics() -> None:
+    fluid, rho, rho_long, u, t = random_inputs(200, 2)
+    out = eos.update(rho, rho, fluid.c_v * t - fluid.a * rho, fluid.a, fluid.b, fluid.k_b,
+                     fluid.c_v)
+    np.testing.assert_allclose(out.temperature, t, rtol=1e-12)
+    # With equal short and long densities the two parts add up to the vdW pressure.
+    np.testing.assert_allclose(out.p_rep + out.p_coh, thermo.pressure(fluid, rho, t),
+                               rtol=1e-10, atol=1e-9 * np.abs(out.p_coh).max())
+
+
+def test_signal_speed_bounds_the_adiabatic_sound_speed() -> None:
+    fluid, rho, _, _, t = random_inputs(500, 3)
+    out = eos.update(rho, rho, fluid.c_v * t - fluid.a * rho, fluid.a, fluid.b, fluid.k_b,
+                     fluid.c_v)
+    # Adiabatic c^2 = (dp/drho)_T + T (dp/dT)^2 / (rho^2 c_v), by finite differences.
+    d = 1e-6
+    p = thermo.pressure
+    dp_drho = (p(fluid, rho * (1 + d), t) - p(fluid, rho * (1 - d), t)) / (2 * d * rho)
+    dp_dt = (p(fluid, rho, t * (1 + d)) - p(fluid, rho, t * (1 - d))) / (2 * d * t)
+    c2 = dp_drho + t * dp_dt**2 / (rho**2 * fluid.c_v)
+    assert np.all(out.sound_speed > 0)
+    assert np.all(out.sound_speed**2 >= c2 * (1 - 1e-6))
+    # ... and equals it when the cohesion is switched off.
+    ideal = eos.update(rho, rho, fluid.c_v * t, 0.0, fluid.b, fluid.k_b, fluid.c_v)
+    c2_rep = c2 + 2 * fluid.a * rho
+    np.testing.assert_allclose(ideal.sound_speed**2, c2_rep, rtol=1e-5)
+
+
+@pytest.mark.parametrize("update", [eos.update, eos.update_numpy])
+def test_bad_particles_are_reported_not_returned_as_numbers(update) -> None:
+    fluid, rho, rho_long, u, _ = random_inputs(10, 4)
+    rho[3] = 1.0 / fluid.b  # rho b = 1: the repulsion diverges
+    u[7] = -fluid.a * rho_long[7] - 1.0  # negative temperature
+    out = update(rho, rho_long, u, fluid.a, fluid.b, fluid.k_b, fluid.c_v)
+    assert out.bad == 3
+    assert np.isnan(out.p_rep[3]) and np.isnan(out.p_rep[7])
+    assert np.isfinite(np.delete(out.p_rep, [3, 7])).all()
