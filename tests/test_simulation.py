@@ -7,7 +7,7 @@ import pytest
 from scenes_for_tests import TINY_SCENE
 
 from vdwsph import backends
-from vdwsph.controls import Ramp, RescaleThermostat, mean_temperature
+from vdwsph.controls import Ramp, RelaxationThermostat, RescaleThermostat, mean_temperature
 from vdwsph.fluid import water
 from vdwsph.integrate import apply_boundaries
 from vdwsph.io import RunFile
@@ -206,3 +206,41 @@ def test_backends_agree_over_a_short_run() -> None:
     for name, st in finals.items():
         np.testing.assert_allclose(st.x, ref.x, rtol=0, atol=1e-9, err_msg=name)
         np.testing.assert_allclose(st.u, ref.u, rtol=1e-9, err_msg=name)
+
+
+def test_relaxation_thermostat_approaches_target_at_its_rate() -> None:
+    fluid = water()
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
+    model = Model(fluid, 1.0, 2.0, backend=FAST)
+    sim = Simulation(state, model, dt=1e-4)
+    tau = 2e-3
+    sim.thermostat = RelaxationThermostat(fluid, 1.0, tau)
+    t0 = mean_temperature(state.m, sim.fields().temperature)
+    sim.run(20)  # t = tau: the excess over the target falls by about 1/e
+    t1 = mean_temperature(state.m, sim.fields().temperature)
+    ratio = (t1 - 1.0) / (t0 - 1.0)
+    assert abs(ratio - np.exp(-1.0)) < 0.05
+
+
+def test_adaptive_time_step_stays_within_the_limits() -> None:
+    fluid = water()
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
+    sim = Simulation(state, Model(fluid, 1.0, 2.0, backend=FAST), dt=1.0, adaptive=True,
+                     dt_safety=0.5)
+    limits = sim.model.stable_time_step(state, sim.fields())
+    sim.run(5)
+    assert sim.state.time == pytest.approx(5 * sim.next_dt(), rel=0.05)
+    assert sim.next_dt() <= 0.5 * min(limits.values()) * 1.05
+
+
+def test_particle_escaping_through_a_wall_stops_the_run() -> None:
+    fluid = water().replace(a=0.0, M=0.0, eta=0.0, eta_v=0.0, conductivity=0.0)
+    state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.0, 0.0, 1)
+    state.periodic[:] = False
+    state.v[:] = 0.0
+    state.v[5] = [0.0, 0.0, 1e5]  # crosses the box and the reflection in one step
+    x_before = state.x.copy()
+    sim = Simulation(state, Model(fluid, 1.0, 1.0, backend=FAST), dt=1e-4, hard_collision=0.0)
+    with pytest.raises(StabilityError, match="particle 5 escaped the box along axis 2"):
+        sim.integrator.step(state, 1e-4)
+    np.testing.assert_array_equal(state.x, x_before)

@@ -69,6 +69,20 @@ def hard_collisions(state: State, model: Model, distance: float) -> int:
     return len(i)
 
 
+def check_inside(state: State) -> None:
+    """StabilityError for a particle that left the box (a step far too large for it)."""
+    x, box = state.x, state.box
+    outside = ~np.isfinite(x) | (x < 0.0) | (x > box)
+    if outside.any():
+        k, a = (int(i) for i in np.argwhere(outside)[0])
+        raise StabilityError(
+            f"step {state.step}: particle {k} escaped the box along axis {a} "
+            f"(x = {x[k, a]:.6g}, box length {box[a]:.6g}, speed "
+            f"{np.linalg.norm(state.v[k]):.4g}); reduce the time step",
+            (k,),
+        )
+
+
 def _check_finite(state: State, fields: Fields) -> None:
     bad = ~(np.isfinite(fields.acc).all(axis=1) & np.isfinite(fields.dudt))
     if bad.any():
@@ -126,12 +140,15 @@ class Heun(Integrator):
         pred = State(state.x + dt * state.v, state.v + dt * acc0, state.u + dt * dudt0,
                      state.m, state.box, state.periodic, state.step, state.time)
         apply_boundaries(pred.x, pred.v, pred.box, pred.periodic)
+        check_inside(pred)
         f1 = self.evaluate(pred)
         # Corrector from the start state; positions move with the mean velocity.
-        state.x += dt * state.v + (0.5 * dt * dt) * acc0
-        state.v += 0.5 * dt * (acc0 + f1.acc)
-        state.u += 0.5 * dt * (dudt0 + f1.dudt)
-        apply_boundaries(state.x, state.v, state.box, state.periodic)
+        new = State(state.x + dt * state.v + (0.5 * dt * dt) * acc0,
+                    state.v + 0.5 * dt * (acc0 + f1.acc), state.u + 0.5 * dt * (dudt0 + f1.dudt),
+                    state.m, state.box, state.periodic, state.step, state.time)
+        apply_boundaries(new.x, new.v, new.box, new.periodic)
+        check_inside(new)
+        state.x[:], state.v[:], state.u[:] = new.x, new.v, new.u
         self.collisions += hard_collisions(state, self.model, self.hard_collision)
         self.rates = None
         state.step += 1
@@ -151,6 +168,7 @@ class KickDriftKick(Integrator):
                     state.u + half * dudt0, state.m, state.box, state.periodic,
                     state.step, state.time)
         apply_boundaries(new.x, new.v, new.box, new.periodic)
+        check_inside(new)
         collisions = hard_collisions(new, self.model, self.hard_collision)
         pred = State(new.x, new.v + half * acc0, new.u + half * dudt0, new.m,
                      new.box, new.periodic, new.step, new.time)
