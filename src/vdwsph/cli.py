@@ -24,7 +24,8 @@ examples:
   sph-run examples/slab.toml -o slab.h5
   sph-run quench --set numerics.dt=5e-5 --set stage.2.steps=6000
   sph-run quench --dry-run              validate, show the work and a time estimate
-  sph-run --resume quench.checkpoint.h5       continue an interrupted run exactly
+  sph-run --resume quench.checkpoint.h5 continue an interrupted run exactly
+  sph-run quench --report               also write quench_report.md with the figures
 
 The scene format is documented in the vdwsph.scene module (python -m pydoc vdwsph.scene).
 Bundled scenes: {scenes}.
@@ -52,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true",
                    help="validate the scene, print what will be computed and how long it "
                    "should take, and exit")
+    p.add_argument("--report", action="store_true",
+                   help="at the end, write the run report (Markdown with figures and the "
+                   "phase analysis against the binodal) next to the run file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     return p
 
@@ -189,6 +193,10 @@ def run_main(argv: list[str] | None = None) -> int:
         print(f"done       {sim.state.step} steps in {sim.wall_time:.1f} s; "
               f"mean T = {obs['mean_temperature']:.4f}, density {obs['min_density']:.4f}"
               f" - {obs['max_density']:.4f}; wrote {out_path}")
+        if args.report:
+            from vdwsph.report import write_report
+
+            print(f"report     {write_report(out_path)}")
     return status
 
 
