@@ -237,12 +237,17 @@ def test_neighbour_lists_equal_the_brute_force_pairs(dim, walls, threads):
         np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
 
 
-@pytest.mark.parametrize("lengths", [(5.0, 5.0, 1.0), (7.0, 11.0, 30.0), (6.9, 9.2, 13.8)],
-                         ids=["2-2-1-cells", "3-4-13-cells", "multiples-of-cutoff"])
+@pytest.mark.parametrize(
+    "lengths",
+    [(5.0, 11.0, 1.0), (5.0, 5.0, 1.0), (7.0, 11.0, 30.0), (6.9, 9.2, 13.8), (60.0, 70.0, 80.0)],
+    ids=["2-4-1-cells", "2-2-1-cells", "3-4-13-cells", "multiples-of-cutoff", "dilute"],
+)
 def test_cell_grids_with_few_cells_per_axis(lengths):
-    """Two cells on periodic axes, one on a wall axis, L a multiple of the cutoff.
+    """Two cells on a periodic axis, one on a wall axis, L a multiple of the cutoff.
 
-    Particles sit on cell faces and on the walls.
+    Particles sit on cell faces and on the walls.  With fewer than three
+    cells on every axis the cells method scans all pairs; in the dilute box
+    the grid would have many more cells than particles and is coarsened.
     """
     cutoff = 2.3
     rng = np.random.default_rng(3)
@@ -348,13 +353,19 @@ def test_close_pairs_against_direct_search_and_beyond_the_first_capacity():
     s = make_system(3, 1, n=1500, density=3.0)
     distance = 1.0
     lst = listed(s)
-    got_i, got_j = cy.close_pairs(s.x, s.v, s.box, s.periodic, *lst, distance)
     dx, r = separations(s)
     approaching = np.einsum("ija,ija->ij", s.v[:, None, :] - s.v[None, :, :], dx) < 0
     want = np.column_stack(np.nonzero(np.triu((r < distance) & approaching, k=1)))
     assert len(want) > 2000  # more than the buffers first hold
-    assert got_i.dtype == np.int32 and got_j.dtype == np.int32
-    np.testing.assert_array_equal(np.column_stack([got_i, got_j]), want)
+    before = cy.get_threads()
+    try:
+        for threads in (1, 2, 3):  # each thread takes a block of rows
+            cy.set_threads(threads)
+            got_i, got_j = cy.close_pairs(s.x, s.v, s.box, s.periodic, *lst, distance)
+            assert got_i.dtype == np.int32 and got_j.dtype == np.int32
+            np.testing.assert_array_equal(np.column_stack([got_i, got_j]), want)
+    finally:
+        cy.set_threads(before)
 
 
 # ---------------------------------------------------------------- threads

@@ -329,6 +329,10 @@ def build(const double[:, ::1] x, const double[::1] box, const int[::1] periodic
     cdef const double[:, ::1] coords
     if use_cells:
         cell_of, ncell, start, members, coords = _cell_grid(x, box, periodic, cutoff)
+        # With fewer than 3 cells on every axis each particle would visit
+        # every cell: the all-pairs scan finds the same pairs faster.
+        use_cells = ncell[0] >= 3 or ncell[1] >= 3 or ncell[2] >= 3
+    if use_cells:
         for i in range(3):
             s.ncell[i] = ncell[i]
             s.cell_width[i] = box[i] / ncell[i]
