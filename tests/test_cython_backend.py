@@ -263,6 +263,22 @@ def test_cell_grids_with_few_cells_per_axis(lengths):
         np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
 
 
+def test_particles_exactly_at_the_periodic_length():
+    """x = L is the same point as x = 0: its partners just below L must all be found."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        box = rng.uniform(8.0, 20.0, 3)
+        periodic = np.array([True, True, True])
+        x = rng.uniform(0.0, 1.0, (200, 3)) * box
+        for a in range(3):
+            x[:20, a] = box[a]
+            x[20:40, a] = box[a] * rng.uniform(0.97, 1.0, 20)
+        expected = reference_pairs(x, box, periodic, 2.0)
+        for method in ("verlet", "cells"):
+            offsets, nbrs = cy.neighbours(x, box, periodic, 2.0, method)
+            np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
+
+
 def test_a_kept_list_is_never_overwritten_and_a_released_buffer_is_reused():
     s = make_system(3, 0, n=200)
     kept = listed(s)

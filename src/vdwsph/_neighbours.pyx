@@ -88,6 +88,17 @@ cdef inline Py_ssize_t scan(const Search* s, Py_ssize_t i, Py_ssize_t lo, Py_ssi
     return count
 
 
+cdef inline double cell_coordinate(double x, double length, int periodic) noexcept nogil:
+    """The coordinate the cell grid sees: wrapped into [0, L) on a periodic axis.
+
+    The grid and the search must wrap in exactly the same way (a particle at
+    x = L belongs to the first cell), hence this one function for both.
+    """
+    if periodic:
+        return x - length * floor(x / length)
+    return x
+
+
 cdef Py_ssize_t verlet_row(const Search* s, Py_ssize_t i, int* out) noexcept nogil:
     """Neighbours j > i of particle i by testing every j; written to ``out`` unless NULL."""
     return scan(s, i, i + 1, s.n, NULL, out)
@@ -209,9 +220,7 @@ cdef Py_ssize_t cells_row(const Search* s, Py_ssize_t i, int* out, int* tmp) noe
     cdef Py_ssize_t lo, hi, count = 0
     cdef double y, gx, gxy
     for a in range(3):
-        y = s.x[3 * i + a]
-        if s.box.periodic[a]:
-            y -= s.box.length[a] * floor(y * s.box.inv_length[a])
+        y = cell_coordinate(s.x[3 * i + a], s.box.length[a], s.box.periodic[a])
         ncells[a] = axis_cells(y, s.cell_of[3 * i + a], s.ncell[a], s.cell_width[a],
                                s.box.periodic[a], cells[a], gaps[a])
     bounds[0] = 0
@@ -277,9 +286,7 @@ def _cell_grid(const double[:, ::1] x, const double[::1] box, const int[::1] per
     with nogil:
         for i in range(n):
             for a in range(3):
-                y = x[i, a]
-                if periodic[a]:
-                    y -= box[a] * floor(y / box[a])
+                y = cell_coordinate(x[i, a], box[a], periodic[a])
                 c = <int>(y / box[a] * ncell[a])
                 if c < 0:
                     c = 0
