@@ -84,7 +84,8 @@ def test_bundled_scenes_load_by_name_and_match_the_example_links():
     for name in names:
         by_name = load_scene(name)
         link = EXAMPLES / f"{name}.toml"
-        assert link.resolve() == find_scene(name).resolve()
+        # The installed copy (site-packages, or the source tree when editable).
+        assert link.read_text() == find_scene(name).read_text()
         assert same_scene(by_name, load_scene(link))
 
 
