@@ -81,15 +81,16 @@ def test_energy_error_is_second_order_and_momentum_conserved(
     assert np.abs(mom).max() < 1e-12 * p_scale
 
 
-def test_rescale_thermostat_reaches_target_including_a_ramp() -> None:
+@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+def test_rescale_thermostat_reaches_target_including_a_ramp(integrator: str) -> None:
     fluid = water()
     state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
     model = Model(fluid, 1.0, 2.0, backend=FAST)
-    sim = Simulation(state, model, dt=1e-4)
+    sim = Simulation(state, model, dt=1e-4, integrator=integrator)
     sim.thermostat = RescaleThermostat(fluid, Ramp(1.5, 0.8, 0, 10))
     sim.run(10)
-    # The thermostat acts at the start of each step; one step later the mean has
-    # moved only by the heating of that step.
+    # The thermostat acts within each step; after it the mean has moved only by
+    # the heating of (part of) that step.
     target = 0.8
     sim.run(1)
     t_mean = mean_temperature(state.m, sim.fields().temperature)

@@ -10,8 +10,9 @@ Two second-order explicit schemes advance (x, v, u):
   evaluation per step when nothing modified the state in between.
 
 Both take an optional ``hook`` that the model calls between the density pass
-and the EOS of the evaluation at the start of the step; the thermostat acts
-there, so it costs no extra evaluation.
+and the EOS of an evaluation (Heun: the one at the start of the step;
+kick-drift-kick: the one at the predicted end of the step); the thermostat
+acts there, so it costs no extra evaluation.
 """
 
 from __future__ import annotations
@@ -103,6 +104,7 @@ class Integrator:
     """
 
     name = ""
+    hook_at_start = True  # the hook (thermostat) acts in the start-of-step evaluation
 
     def __init__(self, model: Model, hard_collision: float = 0.0):
         self.model = model
@@ -156,12 +158,19 @@ class Heun(Integrator):
 
 
 class KickDriftKick(Integrator):
-    """Velocity Verlet (kick-drift-kick) with predicted v and u for the new rates."""
+    """Velocity Verlet (kick-drift-kick) with predicted v and u for the new rates.
+
+    One evaluation per step, also under a thermostat: the hook acts on the
+    predicted end-of-step state inside that evaluation, and the energy it adds
+    or removes is carried over to the final u, so the cached rates stay
+    consistent with the state to the order of the scheme.
+    """
 
     name = "verlet"
+    hook_at_start = False
 
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
-        acc0, dudt0 = self._start(state, hook)
+        acc0, dudt0 = self._start(state, None)
         half = 0.5 * dt
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.
         new = State(state.x + dt * (state.v + half * acc0), state.v + half * acc0,
@@ -172,10 +181,13 @@ class KickDriftKick(Integrator):
         collisions = hard_collisions(new, self.model, self.hard_collision)
         pred = State(new.x, new.v + half * acc0, new.u + half * dudt0, new.m,
                      new.box, new.periodic, new.step, new.time)
-        f1 = self.evaluate(pred)
+        u_pred = pred.u.copy() if hook is not None else None
+        f1 = self.evaluate(pred, hook)
         state.x[:] = new.x
         state.v[:] = new.v + half * f1.acc
         state.u[:] = new.u + half * f1.dudt
+        if u_pred is not None:
+            state.u += pred.u - u_pred  # the thermostat's change of the predicted energy
         state.step += 1
         state.time += dt
         self.collisions += collisions

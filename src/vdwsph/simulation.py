@@ -205,7 +205,10 @@ class Simulation:
         thermostat = self._thermostat_for(state.step)
         if thermostat is not None:
             thermostat.dt = dt
-        if self._fields is not None and self._fields_step == state.step and thermostat is None:
-            self.integrator.rates = self.integrator.rates or (self._fields.acc, self._fields.dudt)
+        fresh = self._fields is not None and self._fields_step == state.step
+        if fresh and self.integrator.rates is None and (
+            thermostat is None or not self.integrator.hook_at_start
+        ):
+            self.integrator.rates = (self._fields.acc, self._fields.dudt)
         self.integrator.step(state, dt, thermostat)
         self._fields = None
