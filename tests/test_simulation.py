@@ -245,3 +245,23 @@ def test_particle_escaping_through_a_wall_stops_the_run() -> None:
     with pytest.raises(StabilityError, match="particle 5 escaped the box along axis 2"):
         sim.integrator.step(state, 1e-4)
     np.testing.assert_array_equal(state.x, x_before)
+
+
+def test_close_list_holds_every_close_pair_until_the_next_rebuild() -> None:
+    rng = np.random.default_rng(5)
+    n, box = 400, np.full(3, 8.0)
+    x = rng.uniform(0, 8.0, (n, 3))
+    v = rng.normal(0, 1, (n, 3))
+    model = Model(water(), 1.0, 2.0, backend=FAST, skin=0.4)
+    nl, be, per = model.neighbours, model.backend, np.ones(3, bool)
+    nl.update(x, box, per)
+    builds = nl.builds
+    for _ in range(5):  # moves below half the skin keep both lists valid
+        x = (x + rng.uniform(-0.035, 0.035, x.shape)) % box
+        assert not nl.update(x, box, per)
+        full = be.close_pairs(x, v, box, per, nl.offsets, nl.nbrs, 0.6)
+        short = be.close_pairs(x, v, box, per, *nl.close_list(0.6), 0.6)
+        assert len(full[0]) > 0
+        for a, b in zip(full, short, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert nl.builds == builds

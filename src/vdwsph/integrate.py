@@ -50,8 +50,9 @@ def hard_collisions(state: State, model: Model, distance: float) -> int:
         return 0
     nl = model.neighbours
     nl.update(state.x, state.box, state.periodic)
+    offsets, nbrs = nl.close_list(distance)
     i, j = model.backend.close_pairs(
-        state.x, state.v, state.box, state.periodic, nl.offsets, nl.nbrs, distance
+        state.x, state.v, state.box, state.periodic, offsets, nbrs, distance
     )
     x, v, m, box, per = state.x, state.v, state.m, state.box, state.periodic
     for a, b in zip(i.tolist(), j.tolist(), strict=True):
