@@ -257,7 +257,7 @@ def test_close_list_holds_every_close_pair_until_the_next_rebuild() -> None:
     nl.update(x, box, per)
     builds = nl.builds
     for _ in range(5):  # moves below half the skin keep both lists valid
-        x = (x + rng.uniform(-0.035, 0.035, x.shape)) % box
+        x = (x + rng.uniform(-0.02, 0.02, x.shape)) % box  # at most 0.17 in all
         assert not nl.update(x, box, per)
         full = be.close_pairs(x, v, box, per, nl.offsets, nl.nbrs, 0.6)
         short = be.close_pairs(x, v, box, per, *nl.close_list(0.6), 0.6)
