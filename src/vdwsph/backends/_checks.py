@@ -2,9 +2,11 @@
 
 Each check either returns its argument in the form the loops need (C-ordered,
 of the dtype the contract fixes) or raises: ``TypeError`` for a wrong dtype,
-``ValueError`` for a wrong shape or value.  The compiled backends' wrappers
-call the same checks, so every backend rejects the same input with the same
-message.  All checks cost O(N) or O(pairs) at most, far below one pair pass.
+``ValueError`` for a wrong shape or value.  Every backend's
+``neighbours`` and pair passes take their arguments through the per-pass
+functions at the end (``neighbour_inputs``, ``density_inputs``, ...), so
+every backend rejects the same input with the same message.  All checks cost
+O(N) or O(pairs) at most, far below one pair pass.
 """
 
 from __future__ import annotations
@@ -12,9 +14,12 @@ from __future__ import annotations
 import math
 import numbers
 import weakref
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from vdwsph import kernels
 
 __all__ = [
     "METHODS",
@@ -29,12 +34,26 @@ __all__ = [
     "check_method",
     "check_threads",
     "check_viscosity",
+    "kernel_inputs",
+    "BoxInputs",
+    "ListInputs",
+    "NeighbourInputs",
+    "neighbour_inputs",
+    "DensityInputs",
+    "density_inputs",
+    "GradientInputs",
+    "gradient_inputs",
+    "RateInputs",
+    "rate_inputs",
+    "ClosePairInputs",
+    "close_pair_inputs",
 ]
 
 METHODS: tuple[str, ...] = ("verlet", "cells")
 _AXES = "xyz"
 
 Shape = tuple[int | None, ...]
+Array = NDArray[np.float64]
 
 
 def _shape_text(shape: Shape) -> str:
@@ -216,3 +235,207 @@ def check_viscosity(
     if values[0] > 0 and sound_speed is None:
         raise ValueError("av_alpha > 0 needs sound_speed")
     return values[0], values[1]
+
+
+# ---------------------------------------------------------------- per pass
+#
+# One function per array-taking function of a backend (docs/engine.md): it
+# runs that function's checks in a fixed order and returns the checked
+# values (for ``neighbours`` and the pair passes together with the particle
+# count ``n`` and the dimension ``dim``).
+
+
+def kernel_inputs(r: ArrayLike, h: float, dim: int) -> Array:
+    """Separations ``r`` (float64, >= 0) for the compiled kernels; ``h`` and ``dim`` checked."""
+    r = as_f64("r", r, (None,))
+    kernels.normalisation(h, dim)  # rejects h <= 0 and dimensions other than 1, 2, 3
+    if np.any(r < 0):
+        raise ValueError("kernel distances must be non-negative")
+    return r
+
+
+@dataclass(slots=True)
+class BoxInputs:
+    """Checked positions (n, dim) and box, common to every pass."""
+
+    x: Array
+    n: int
+    dim: int
+    box: Array
+    periodic: NDArray[np.bool_]
+
+
+@dataclass(slots=True)
+class ListInputs(BoxInputs):
+    """:class:`BoxInputs` and a checked neighbour list, common to the pair passes."""
+
+    offsets: NDArray[np.int64]
+    nbrs: NDArray[np.int32]
+
+
+@dataclass(slots=True)
+class NeighbourInputs(BoxInputs):
+    """Checked arguments of ``neighbours``."""
+
+    cutoff: float
+    method: str
+
+
+def neighbour_inputs(
+    x: ArrayLike, box: ArrayLike, periodic: ArrayLike, cutoff: float, method: str
+) -> NeighbourInputs:
+    """Positions inside the box, a known method, and a box that fits ``cutoff``."""
+    x, n, dim = positions(x)
+    check_method(method)
+    box, periodic = check_box(box, periodic, cutoff, dim)
+    check_inside(x, box)
+    return NeighbourInputs(x, n, dim, box, periodic, float(cutoff), method)
+
+
+@dataclass(slots=True)
+class DensityInputs(ListInputs):
+    """Checked arguments of ``densities``; ``H`` equals ``h`` when the long kernel is unused."""
+
+    m: Array
+    h: float
+    H: float
+    long_range: bool
+    square_gradient: bool
+    uses_H: bool
+
+
+def density_inputs(
+    x: ArrayLike, m: ArrayLike, box: ArrayLike, periodic: ArrayLike,
+    offsets: ArrayLike, nbrs: ArrayLike,
+    h: float, H: float | None, long_range: bool, square_gradient: bool,
+) -> DensityInputs:
+    """The box is checked against the larger support in use."""
+    x, n, dim = positions(x)
+    m = as_f64("m", m, (n,))
+    long_range = bool(long_range)
+    square_gradient = bool(square_gradient)
+    uses_H = long_range or square_gradient
+    h, H = check_lengths(h, H, uses_H)
+    box, periodic = check_box(box, periodic, max(h, H), dim)
+    offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
+    return DensityInputs(
+        x, n, dim, box, periodic, offsets, nbrs, m, h, H, long_range, square_gradient, uses_H
+    )
+
+
+@dataclass(slots=True)
+class GradientInputs(ListInputs):
+    """Checked arguments of ``gradients``; ``v`` resp. ``T`` is ``None`` when not asked for."""
+
+    v: Array | None
+    m: Array
+    rho: Array
+    T: Array | None
+    h: float
+    velocity: bool
+    temperature: bool
+
+
+def gradient_inputs(
+    x: ArrayLike, v: ArrayLike | None, m: ArrayLike, rho: ArrayLike, T: ArrayLike | None,
+    box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
+    h: float, velocity: bool, temperature: bool,
+) -> GradientInputs:
+    """Positive densities; ``v`` and ``T`` are checked only when their gradient is asked for."""
+    x, n, dim = positions(x)
+    m = as_f64("m", m, (n,))
+    rho = as_f64("rho", rho, (n,))
+    check_positive("rho", rho)
+    velocity = bool(velocity)
+    temperature = bool(temperature)
+    v = as_f64("v", v, (n, dim)) if velocity else None
+    T = as_f64("T", T, (n,)) if temperature else None
+    h, _ = check_lengths(h, None, False)
+    box, periodic = check_box(box, periodic, h, dim)
+    offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
+    return GradientInputs(
+        x, n, dim, box, periodic, offsets, nbrs, v, m, rho, T, h, velocity, temperature
+    )
+
+
+@dataclass(slots=True)
+class RateInputs(ListInputs):
+    """Checked arguments of ``rates``.
+
+    ``long_range`` tells whether ``p_long`` was given; only then are
+    ``rho_long`` and ``tau_long`` checked (otherwise ``tau_long`` is ``None``
+    and ``rho_long`` is passed on as given, unread).  ``H`` equals ``h`` when
+    the long scale is off.
+    """
+
+    v: Array
+    m: Array
+    rho: Array
+    rho_long: ArrayLike | None
+    p_short: Array
+    tau_short: Array | None
+    p_long: Array | None
+    tau_long: Array | None
+    heat_flux: Array | None
+    sound_speed: Array | None
+    h: float
+    H: float
+    av_alpha: float
+    av_beta: float
+    long_range: bool
+
+
+def rate_inputs(
+    x: ArrayLike, v: ArrayLike, m: ArrayLike, rho: ArrayLike, rho_long: ArrayLike | None,
+    p_short: ArrayLike, tau_short: ArrayLike | None,
+    p_long: ArrayLike | None, tau_long: ArrayLike | None,
+    heat_flux: ArrayLike | None, sound_speed: ArrayLike | None,
+    box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
+    h: float, H: float | None, av_alpha: float, av_beta: float,
+) -> RateInputs:
+    """Positive densities of each scale in use; ``tau_long`` only together with ``p_long``."""
+    x, n, dim = positions(x)
+    v = as_f64("v", v, (n, dim))
+    m = as_f64("m", m, (n,))
+    rho = as_f64("rho", rho, (n,))
+    check_positive("rho", rho)
+    p_short = as_f64("p_short", p_short, (n,))
+    tau_short = as_optional_f64("tau_short", tau_short, (n, dim, dim))
+    heat_flux = as_optional_f64("heat_flux", heat_flux, (n, dim))
+    sound_speed = as_optional_f64("sound_speed", sound_speed, (n,))
+    av_alpha, av_beta = check_viscosity(av_alpha, av_beta, sound_speed)
+    long_range = p_long is not None
+    if long_range:
+        p_long = as_f64("p_long", p_long, (n,))
+        tau_long = as_optional_f64("tau_long", tau_long, (n, dim, dim))
+        rho_long = as_f64("rho_long", rho_long, (n,))
+        check_positive("rho_long", rho_long)
+    elif tau_long is not None:
+        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
+    h, H = check_lengths(h, H, long_range)
+    box, periodic = check_box(box, periodic, max(h, H), dim)
+    offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
+    return RateInputs(
+        x, n, dim, box, periodic, offsets, nbrs, v, m, rho, rho_long, p_short, tau_short,
+        p_long, tau_long, heat_flux, sound_speed, h, H, av_alpha, av_beta, long_range,
+    )
+
+
+@dataclass(slots=True)
+class ClosePairInputs(ListInputs):
+    """Checked arguments of ``close_pairs``."""
+
+    v: Array
+    distance: float
+
+
+def close_pair_inputs(
+    x: ArrayLike, v: ArrayLike, box: ArrayLike, periodic: ArrayLike,
+    offsets: ArrayLike, nbrs: ArrayLike, distance: float,
+) -> ClosePairInputs:
+    """The box is checked against ``distance``."""
+    x, n, dim = positions(x)
+    v = as_f64("v", v, (n, dim))
+    box, periodic = check_box(box, periodic, distance, dim)
+    offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
+    return ClosePairInputs(x, n, dim, box, periodic, offsets, nbrs, v, float(distance))

@@ -16,8 +16,9 @@ The loops run on OpenMP threads (``set_threads``), each adding into its own
 accumulator slice; the slices are summed in thread order, so a given thread
 count gives the same bits on every run.
 
-Scaled units throughout: length 2.81 nm, mass 1.247e-23 kg, temperature
-562 K, time 1 ns.
+Formulas and units are those of the NumPy reference,
+:mod:`vdwsph.backends.numpy_backend`, which this backend agrees with to
+round-off.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import sys
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import _neighbours, _pairs, kernels
+from vdwsph import _neighbours, _pairs
 from vdwsph.backends import _checks as chk
 
 __all__ = [
@@ -63,11 +64,8 @@ def get_threads() -> int:
 
 
 def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
-    """Lucy kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``."""
-    r = chk.as_f64("r", r, (None,))
-    kernels.normalisation(h, dim)  # rejects h <= 0 and dimensions other than 1, 2, 3
-    if np.any(r < 0):
-        raise ValueError("kernel distances must be non-negative")
+    """Lucy kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+    r = chk.kernel_inputs(r, h, dim)
     return _pairs.lucy_kernel(r, float(h), int(dim))
 
 
@@ -152,21 +150,12 @@ _list_buffer = _ListBuffer()
 def neighbours(
     x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half neighbour list of all pairs with minimum-image r_ij < cutoff.
-
-    Returns ``(offsets, nbrs)``: row i, ``nbrs[offsets[i]:offsets[i + 1]]``,
-    holds every j > i in ascending order.  ``method`` is ``"verlet"`` (all
-    pairs, O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give
-    identical arrays.  The test is ``r_ij^2 < cutoff^2``.
-    """
-    x, n, dim = chk.positions(x)
-    chk.check_method(method)
-    box, periodic = chk.check_box(box, periodic, cutoff, dim)
-    chk.check_inside(x, box)
+    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md)."""
+    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
     # A 2D system's z wall as long as the cutoff: one cell along z.
-    box3, per3 = _box3(box, periodic, float(cutoff))
+    box3, per3 = _box3(a.box, a.periodic, a.cutoff)
     return _neighbours.build(
-        _vectors3(x), box3, per3, float(cutoff), method == "cells", _threads, _list_buffer.get
+        _vectors3(a.x), box3, per3, a.cutoff, a.method == "cells", _threads, _list_buffer.get
     )
 
 
@@ -178,33 +167,19 @@ def densities(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Summation densities (mass/length^d) and, on request, the long density's derivatives.
-
-    Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
-
-        rho_i           = m_i W(0, h) + sum_j m_j W(r_ij, h)
-        rho_long_i      = m_i W(0, H) + sum_j m_j W(r_ij, H)       if long_range
-        grad_rho_long_i = sum_j m_j F(r_ij, H) dx_ij               if square_gradient
-        lap_rho_long_i  = m_i lapW(0, H) + sum_j m_j lapW(r_ij, H) if square_gradient
-
-    Outputs not asked for are ``None``.
-    """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    uses_H = bool(long_range or square_gradient)
-    h, H = chk.check_lengths(h, H, uses_H)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
+    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
+    n, dim = a.n, a.dim
 
     rho = np.empty(n)
-    rho_long = np.empty(n) if long_range else None
-    grad = np.empty((n, 3)) if square_gradient else None
-    lap = np.empty(n) if square_gradient else None
+    rho_long = np.empty(n) if a.long_range else None
+    grad = np.empty((n, 3)) if a.square_gradient else None
+    lap = np.empty(n) if a.square_gradient else None
     if n > 0:
-        box3, per3 = _box3(box, periodic, 1.0)
+        box3, per3 = _box3(a.box, a.periodic, 1.0)
         _pairs.densities(
-            _vectors3(x), m, box3, per3, offsets, nbrs, h, H, dim,
-            bool(long_range), bool(square_gradient),
+            _vectors3(a.x), a.m, box3, per3, a.offsets, a.nbrs, a.h, a.H, dim,
+            a.long_range, a.square_gradient,
             rho, _NO_SCALAR if rho_long is None else rho_long,
             _NO_VECTOR if grad is None else grad, _NO_SCALAR if lap is None else lap,
             _threads,
@@ -220,35 +195,22 @@ def gradients(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, velocity: bool, temperature: bool,
 ) -> tuple[Array | None, Array | None]:
-    """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
+    """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
+    a = chk.gradient_inputs(
+        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
+    )
+    n, dim = a.n, a.dim
 
-    Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
-
-        grad_v_i[a, b] = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     if velocity
-        grad_T_i[a]    = sum_j (m_j/rho_j) (T_j - T_i) g_a         if temperature
-
-    Outputs not asked for are ``None``; ``v`` resp. ``T`` may then be ``None``.
-    """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    v = chk.as_f64("v", v, (n, dim)) if velocity else None
-    T = chk.as_f64("T", T, (n,)) if temperature else None
-    h, _ = chk.check_lengths(h, None, False)
-    box, periodic = chk.check_box(box, periodic, h, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
-
-    if not (velocity or temperature):
+    if not (a.velocity or a.temperature):
         return None, None
-    grad_v = np.empty((n, 3, 3)) if velocity else None
-    grad_T = np.empty((n, 3)) if temperature else None
+    grad_v = np.empty((n, 3, 3)) if a.velocity else None
+    grad_T = np.empty((n, 3)) if a.temperature else None
     if n > 0:
-        box3, per3 = _box3(box, periodic, 1.0)
+        box3, per3 = _box3(a.box, a.periodic, 1.0)
         _pairs.gradients(
-            _vectors3(x), _NO_VECTOR if v is None else _vectors3(v), m, rho,
-            _NO_SCALAR if T is None else T, box3, per3, offsets, nbrs, h, dim,
-            bool(velocity), bool(temperature),
+            _vectors3(a.x), _NO_VECTOR if a.v is None else _vectors3(a.v), a.m, a.rho,
+            _NO_SCALAR if a.T is None else a.T, box3, per3, a.offsets, a.nbrs, a.h, dim,
+            a.velocity, a.temperature,
             _NO_TENSOR if grad_v is None else grad_v, _NO_VECTOR if grad_T is None else grad_T,
             _threads,
         )
@@ -267,54 +229,28 @@ def rates(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
 ) -> tuple[Array, Array]:
-    """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
-
-    Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
-    plus an optional tensor part ``tau`` (``None`` = zero, no tensor work).
-    The short scale (kernel h, densities ``rho``) always runs and carries the
-    heat flux ``heat_flux`` and Monaghan's artificial viscosity (on when
-    ``av_alpha`` or ``av_beta`` > 0; ``av_alpha`` needs ``sound_speed``); the
-    long scale (kernel H, densities ``rho_long``) runs when ``p_long`` is
-    given.  The pair terms are those of docs/engine.md, (B.g)_a = sum_b
-    B[a, b] g_b; they conserve momentum and sum_i m_i (v_i^2/2 + u_i).
-    """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    p_short = chk.as_f64("p_short", p_short, (n,))
-    tau_short = chk.as_optional_f64("tau_short", tau_short, (n, dim, dim))
-    heat_flux = chk.as_optional_f64("heat_flux", heat_flux, (n, dim))
-    sound_speed = chk.as_optional_f64("sound_speed", sound_speed, (n,))
-    av_alpha, av_beta = chk.check_viscosity(av_alpha, av_beta, sound_speed)
-    long_range = p_long is not None
-    if long_range:
-        p_long = chk.as_f64("p_long", p_long, (n,))
-        tau_long = chk.as_optional_f64("tau_long", tau_long, (n, dim, dim))
-        rho_long = chk.as_f64("rho_long", rho_long, (n,))
-        chk.check_positive("rho_long", rho_long)
-    elif tau_long is not None:
-        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
-    h, H = chk.check_lengths(h, H, long_range)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
+    a = chk.rate_inputs(
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
+    )
+    n, dim = a.n, a.dim
 
     acc = np.empty((n, 3))
     dudt = np.empty(n)
     if n > 0:
-        box3, per3 = _box3(box, periodic, 1.0)
+        box3, per3 = _box3(a.box, a.periodic, 1.0)
         _pairs.rates(
-            _vectors3(x), _vectors3(v), m, rho,
-            _NO_SCALAR if rho_long is None else rho_long,
-            p_short, _NO_TENSOR if tau_short is None else _tensors3(tau_short),
-            _NO_SCALAR if p_long is None else p_long,
-            _NO_TENSOR if tau_long is None else _tensors3(tau_long),
-            _NO_VECTOR if heat_flux is None else _vectors3(heat_flux),
-            _NO_SCALAR if sound_speed is None else sound_speed,
-            box3, per3, offsets, nbrs, h, H, dim, av_alpha, av_beta,
-            long_range, tau_short is not None, tau_long is not None, heat_flux is not None,
-            acc, dudt, _threads,
+            _vectors3(a.x), _vectors3(a.v), a.m, a.rho,
+            _NO_SCALAR if a.rho_long is None else a.rho_long,
+            a.p_short, _NO_TENSOR if a.tau_short is None else _tensors3(a.tau_short),
+            _NO_SCALAR if a.p_long is None else a.p_long,
+            _NO_TENSOR if a.tau_long is None else _tensors3(a.tau_long),
+            _NO_VECTOR if a.heat_flux is None else _vectors3(a.heat_flux),
+            _NO_SCALAR if a.sound_speed is None else a.sound_speed,
+            box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
+            a.long_range, a.tau_short is not None, a.tau_long is not None,
+            a.heat_flux is not None, acc, dudt, _threads,
         )
     return np.ascontiguousarray(acc[:, :dim]), dudt
 
@@ -337,18 +273,12 @@ def close_pairs(
     x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
 ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """Listed pairs closer than ``distance`` (r^2 < distance^2) and approaching (v_ij.dx < 0).
-
-    Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
-    """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    box, periodic = chk.check_box(box, periodic, distance, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
-    if n == 0:
+    """Close approaching pairs, as numpy_backend.close_pairs (docs/engine.md)."""
+    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
+    if a.n == 0:
         return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32)
-    box3, per3 = _box3(box, periodic, 1.0)
-    args = (_vectors3(x), _vectors3(v), box3, per3, offsets, nbrs, float(distance))
+    box3, per3 = _box3(a.box, a.periodic, 1.0)
+    args = (_vectors3(a.x), _vectors3(a.v), box3, per3, a.offsets, a.nbrs, a.distance)
     counts = np.zeros(_threads, dtype=np.int64)
     buf = _pair_buffers
     if buf.i.shape[0] != _threads:

@@ -1,18 +1,15 @@
 """Fortran backend: neighbour search and pair passes compiled with f2py and OpenMP.
 
-The functions and their arguments are those of docs/engine.md (and of the
-NumPy reference, :mod:`vdwsph.backends.numpy_backend`, which this backend
-agrees with to round-off).  The loops live in ``fortran/neighbours.f90``
-and ``fortran/pairs.f90``.
+The functions, their arguments and units are those of docs/engine.md and
+of the NumPy reference, :mod:`vdwsph.backends.numpy_backend` (which this
+backend agrees with to round-off, and whose docstrings give the formulas).
+The loops live in ``fortran/neighbours.f90`` and ``fortran/pairs.f90``.
 
 Arrays cross into Fortran without copies: an (N, d) C-ordered float64 array
 is passed as its transpose, a (d, N) Fortran-ordered array; (N, d, d)
 tensors likewise as (d, d, N).  Outputs are allocated here in the same way
 and filled in place.  Optional inputs that are ``None`` become size-1
 dummies with an integer flag, so the compiled code skips that work.
-
-Scaled units throughout: length 2.81 nm, mass 1.247e-23 kg, temperature
-562 K, time 1 ns.
 """
 
 from __future__ import annotations
@@ -22,7 +19,7 @@ import sys
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import _fortran, kernels
+from vdwsph import _fortran
 from vdwsph.backends import _checks as chk
 
 __all__ = [
@@ -55,11 +52,8 @@ def get_threads() -> int:
 
 
 def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
-    """Lucy kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``."""
-    r = chk.as_f64("r", r, (None,))
-    kernels.normalisation(h, dim)  # rejects h <= 0 and dimensions other than 1, 2, 3
-    if np.any(r < 0):
-        raise ValueError("kernel distances must be non-negative")
+    """Lucy kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+    r = chk.kernel_inputs(r, h, dim)
     w, dwdr = _fortran.kernels.lucy_kernel(r, float(h), int(dim))
     return w, dwdr
 
@@ -116,26 +110,18 @@ _buffers = _ListBuffers()
 def neighbours(
     x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half neighbour list of all pairs with minimum-image r_ij < cutoff.
-
-    Returns ``(offsets, nbrs)``: row i, ``nbrs[offsets[i]:offsets[i + 1]]``,
-    holds every j > i in ascending order.  ``method`` is ``"verlet"`` (all
-    pairs, O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give
-    identical arrays.  The test is ``r_ij^2 < cutoff^2``.
+    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md).
 
     The arrays are views of buffers that later calls reuse once no view of
     them is left, and that grow (with headroom) when the list outgrows them.
     """
-    x, n, dim = chk.positions(x)
-    chk.check_method(method)
-    box, periodic = chk.check_box(box, periodic, cutoff, dim)
-    chk.check_inside(x, box)
-    per = periodic.astype(np.int32)
-    bufs = _buffers.take(n)
+    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
+    per = a.periodic.astype(np.int32)
+    bufs = _buffers.take(a.n)
     while True:
         offsets, nbrs = bufs
         npairs = int(_fortran.neighbours.build_list(
-            x.T, box, per, float(cutoff), _METHOD_CODES[method], offsets, nbrs
+            a.x.T, a.box, per, a.cutoff, _METHOD_CODES[a.method], offsets, nbrs
         ))
         _buffers.last_pairs = npairs
         if npairs <= nbrs.size:
@@ -165,33 +151,19 @@ def densities(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Summation densities (mass/length^d) and, on request, the long density's derivatives.
-
-    Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
-
-        rho_i           = m_i W(0, h) + sum_j m_j W(r_ij, h)
-        rho_long_i      = m_i W(0, H) + sum_j m_j W(r_ij, H)       if long_range
-        grad_rho_long_i = sum_j m_j F(r_ij, H) dx_ij               if square_gradient
-        lap_rho_long_i  = m_i lapW(0, H) + sum_j m_j lapW(r_ij, H) if square_gradient
-
-    Outputs not asked for are ``None``.
-    """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    uses_H = long_range or square_gradient
-    h, H = chk.check_lengths(h, H, uses_H)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
+    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
+    n, dim = a.n, a.dim
 
     rho = np.empty(n)
-    rho_long = np.empty(n) if long_range else None
-    grad = np.empty((n, dim)) if square_gradient else None
-    lap = np.empty(n) if square_gradient else None
+    rho_long = np.empty(n) if a.long_range else None
+    grad = np.empty((n, dim)) if a.square_gradient else None
+    lap = np.empty(n) if a.square_gradient else None
     if n == 0:
         return rho, rho_long, grad, lap
     _fortran.pairs.densities(
-        x.T, m, box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h, H,
-        _flag(long_range), _flag(square_gradient), rho,
+        a.x.T, a.m, a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+        _flag(a.long_range), _flag(a.square_gradient), rho,
         _dummy(1) if rho_long is None else rho_long,
         _dummy(dim, 1) if grad is None else grad.T,
         _dummy(1) if lap is None else lap,
@@ -205,36 +177,23 @@ def gradients(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, velocity: bool, temperature: bool,
 ) -> tuple[Array | None, Array | None]:
-    """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
-
-    Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
-
-        grad_v_i[a, b] = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     if velocity
-        grad_T_i[a]    = sum_j (m_j/rho_j) (T_j - T_i) g_a         if temperature
-
-    Outputs not asked for are ``None``; ``v`` resp. ``T`` may then be ``None``.
-    """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    v = chk.as_f64("v", v, (n, dim)) if velocity else None
-    T = chk.as_f64("T", T, (n,)) if temperature else None
-    h, _ = chk.check_lengths(h, None, False)
-    box, periodic = chk.check_box(box, periodic, h, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
-    if not (velocity or temperature):
+    """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
+    a = chk.gradient_inputs(
+        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
+    )
+    n, dim = a.n, a.dim
+    if not (a.velocity or a.temperature):
         return None, None
 
-    grad_v = np.empty((n, dim, dim)) if velocity else None
-    grad_T = np.empty((n, dim)) if temperature else None
+    grad_v = np.empty((n, dim, dim)) if a.velocity else None
+    grad_T = np.empty((n, dim)) if a.temperature else None
     if n == 0:
         return grad_v, grad_T
     _fortran.pairs.gradients(
         # Without velocities the (unused) velocity slot takes the positions.
-        x.T, x.T if v is None else v.T, m, rho, _dummy(1) if T is None else T,
-        box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h,
-        _flag(velocity), _flag(temperature),
+        a.x.T, a.x.T if a.v is None else a.v.T, a.m, a.rho, _dummy(1) if a.T is None else a.T,
+        a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h,
+        _flag(a.velocity), _flag(a.temperature),
         _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
         _dummy(dim, 1) if grad_T is None else grad_T.T,
     )
@@ -249,64 +208,30 @@ def rates(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
 ) -> tuple[Array, Array]:
-    """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
-
-    Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
-    plus an optional tensor part ``tau`` (``None`` = zero).  The short scale
-    (kernel h, densities ``rho``) always runs and carries the heat flux
-    ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's artificial
-    viscosity; the long scale (kernel H, densities ``rho_long``) runs when
-    ``p_long`` is given.  Per pair, with g = F(r, h) dx and v_ij = v_i - v_j:
-
-        f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
-        acc_i -= m_j f,   acc_j += m_i f
-        dudt_i += m_j e,  dudt_j += m_i e,   e = v_ij.f / 2
-        s = (J_i/rho_i^2 + J_j/rho_j^2).g:   dudt_i -= m_j s,  dudt_j += m_i s
-
-    where (B.g)_a = sum_b B[a, b] g_b.  Pi (only for approaching pairs) is
-    (-av_alpha cbar mu + av_beta mu^2)/rhobar, mu = h v_ij.dx/(r^2 + 0.01 h^2),
-    with the mean signal speed cbar of ``sound_speed`` and the mean density
-    rhobar.  Total momentum and sum_i m_i (v_i^2/2 + u_i) are conserved by
-    the sums.
-    """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    p_short = chk.as_f64("p_short", p_short, (n,))
-    tau_short = chk.as_optional_f64("tau_short", tau_short, (n, dim, dim))
-    heat_flux = chk.as_optional_f64("heat_flux", heat_flux, (n, dim))
-    sound_speed = chk.as_optional_f64("sound_speed", sound_speed, (n,))
-    av_alpha, av_beta = chk.check_viscosity(av_alpha, av_beta, sound_speed)
-    long_range = p_long is not None
-    if long_range:
-        p_long = chk.as_f64("p_long", p_long, (n,))
-        tau_long = chk.as_optional_f64("tau_long", tau_long, (n, dim, dim))
-        rho_long = chk.as_f64("rho_long", rho_long, (n,))
-        chk.check_positive("rho_long", rho_long)
-    elif tau_long is not None:
-        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
-    h, H = chk.check_lengths(h, H, long_range)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
+    a = chk.rate_inputs(
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
+    )
+    n, dim = a.n, a.dim
 
     acc = np.empty((n, dim))
     dudt = np.empty(n)
     if n == 0:
         return acc, dudt
     _fortran.pairs.rates(
-        x.T, v.T, m, rho,
-        rho_long if long_range else _dummy(1),
-        p_short,
-        _dummy(dim, dim, 1) if tau_short is None else tau_short.T,
-        _dummy(1) if p_long is None else p_long,
-        _dummy(dim, dim, 1) if tau_long is None else tau_long.T,
-        _dummy(dim, 1) if heat_flux is None else heat_flux.T,
-        _dummy(1) if sound_speed is None else sound_speed,
-        box, periodic.astype(np.int32), offsets, _nonempty(nbrs), h, H, av_alpha, av_beta,
-        _flag(tau_short is not None), _flag(long_range), _flag(tau_long is not None),
-        _flag(heat_flux is not None), acc.T, dudt,
+        a.x.T, a.v.T, a.m, a.rho,
+        a.rho_long if a.long_range else _dummy(1),
+        a.p_short,
+        _dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
+        _dummy(1) if a.p_long is None else a.p_long,
+        _dummy(dim, dim, 1) if a.tau_long is None else a.tau_long.T,
+        _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
+        _dummy(1) if a.sound_speed is None else a.sound_speed,
+        a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+        a.av_alpha, a.av_beta,
+        _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long is not None),
+        _flag(a.heat_flux is not None), acc.T, dudt,
     )
     return acc, dudt
 
@@ -321,23 +246,17 @@ def close_pairs(
     x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
 ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """Listed pairs closer than ``distance`` (r^2 < distance^2) and approaching (v_ij.dx < 0).
-
-    Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
-    """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    box, periodic = chk.check_box(box, periodic, distance, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
-    if n == 0:
+    """Close approaching pairs, as numpy_backend.close_pairs (docs/engine.md)."""
+    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
+    if a.n == 0:
         return np.empty(0, np.int32), np.empty(0, np.int32)
-    per = periodic.astype(np.int32)
+    per = a.periodic.astype(np.int32)
     while True:
         cap = _PairBuffer.capacity
         pi = np.empty(cap, np.int32)
         pj = np.empty(cap, np.int32)
         count = int(_fortran.pairs.close_pairs(
-            x.T, v.T, box, per, offsets, _nonempty(nbrs), float(distance), pi, pj
+            a.x.T, a.v.T, a.box, per, a.offsets, _nonempty(a.nbrs), a.distance, pi, pj
         ))
         if count <= cap:
             return pi[:count], pj[:count]

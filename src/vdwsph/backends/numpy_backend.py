@@ -133,13 +133,10 @@ def neighbours(
     pairs, O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give
     identical arrays.  The test is ``r_ij^2 < cutoff^2``.
     """
-    x, n, dim = chk.positions(x)
-    chk.check_method(method)
-    box, periodic = chk.check_box(box, periodic, cutoff, dim)
-    chk.check_inside(x, box)
-    search = _all_pairs if method == "verlet" else _cell_pairs
-    i, j = search(x, box, periodic, float(cutoff))
-    return _csr(i, j, n)
+    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
+    search = _all_pairs if a.method == "verlet" else _cell_pairs
+    i, j = search(a.x, a.box, a.periodic, a.cutoff)
+    return _csr(i, j, a.n)
 
 
 def _all_pairs(
@@ -249,26 +246,22 @@ def densities(
     ``lap_rho_long`` is the exact Laplacian of the summation density field
     at x_i, hence the self term.  Outputs not asked for are ``None``.
     """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    uses_H = long_range or square_gradient
-    h, H = chk.check_lengths(h, H, uses_H)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
+    n, dim, m, h, H = a.n, a.dim, a.m, a.h, a.H
 
-    listed = _Pairs.listed(x, box, periodic, offsets, nbrs)
+    listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
     short = listed.within(h)
     w = kernels.lucy(short.r, h, dim)
     rho = m * kernels.lucy(0.0, h, dim) + _scatter(n, short, m[short.j] * w, m[short.i] * w)
 
     rho_long = grad_rho_long = lap_rho_long = None
-    if uses_H:
+    if a.uses_H:
         long = listed.within(H)
         mi, mj = m[long.i], m[long.j]
-        if long_range:
+        if a.long_range:
             w = kernels.lucy(long.r, H, dim)
             rho_long = m * kernels.lucy(0.0, H, dim) + _scatter(n, long, mj * w, mi * w)
-        if square_gradient:
+        if a.square_gradient:
             g = _grad_factor(long.r, H, dim)[:, None] * long.dx
             # grad_j W_ji = -grad_i W_ij
             grad_rho_long = _scatter(n, long, mj[:, None] * g, -mi[:, None] * g)
@@ -295,26 +288,21 @@ def gradients(
     Both summands are even under i <-> j.  Outputs not asked for are ``None``;
     ``v`` resp. ``T`` may then be ``None``.
     """
-    x, n, dim = chk.positions(x)
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    v = chk.as_f64("v", v, (n, dim)) if velocity else None
-    T = chk.as_f64("T", T, (n,)) if temperature else None
-    h, _ = chk.check_lengths(h, None, False)
-    box, periodic = chk.check_box(box, periodic, h, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    a = chk.gradient_inputs(
+        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
+    )
+    n, v, m, rho, T = a.n, a.v, a.m, a.rho, a.T
 
     grad_v = grad_T = None
-    if not (velocity or temperature):
+    if not (a.velocity or a.temperature):
         return grad_v, grad_T
-    p = _Pairs.listed(x, box, periodic, offsets, nbrs).within(h)
-    g = _grad_factor(p.r, h, dim)[:, None] * p.dx
-    if velocity:
+    p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs).within(a.h)
+    g = _grad_factor(p.r, a.h, a.dim)[:, None] * p.dx
+    if a.velocity:
         outer = g[:, :, None] * (v[p.j] - v[p.i])[:, None, :]
         summed = _scatter(n, p, m[p.j, None, None] * outer, m[p.i, None, None] * outer)
         grad_v = summed / rho[:, None, None]
-    if temperature:
+    if a.temperature:
         dTg = (T[p.j] - T[p.i])[:, None] * g
         grad_T = _scatter(
             n, p, (m[p.j] / rho[p.j])[:, None] * dTg, (m[p.i] / rho[p.i])[:, None] * dTg
@@ -333,11 +321,13 @@ def rates(
     """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
 
     Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
-    plus an optional tensor part ``tau`` (``None`` = zero).  The short scale
-    (kernel h, densities ``rho``) always runs and carries the heat flux
-    ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's artificial
-    viscosity; the long scale (kernel H, densities ``rho_long``) runs when
-    ``p_long`` is given.  Per pair, with g = F(r, h) dx and v_ij = v_i - v_j:
+    plus an optional tensor part ``tau`` (``None`` = zero, no tensor work).
+    The short scale (kernel h, densities ``rho``) always runs and carries the
+    heat flux ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's
+    artificial viscosity (on when ``av_alpha`` or ``av_beta`` > 0;
+    ``av_alpha`` needs ``sound_speed``); the long scale (kernel H, densities
+    ``rho_long``) runs when ``p_long`` is given (``tau_long`` without it is an
+    error).  Per pair, with g = F(r, h) dx and v_ij = v_i - v_j:
 
         f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
         acc_i -= m_j f,   acc_j += m_i f
@@ -350,49 +340,33 @@ def rates(
     rhobar.  Every pair term is antisymmetric, so total momentum and
     sum_i m_i (v_i^2/2 + u_i) are conserved by the sums.
     """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    m = chk.as_f64("m", m, (n,))
-    rho = chk.as_f64("rho", rho, (n,))
-    chk.check_positive("rho", rho)
-    p_short = chk.as_f64("p_short", p_short, (n,))
-    tau_short = chk.as_optional_f64("tau_short", tau_short, (n, dim, dim))
-    heat_flux = chk.as_optional_f64("heat_flux", heat_flux, (n, dim))
-    sound_speed = chk.as_optional_f64("sound_speed", sound_speed, (n,))
-    av_alpha, av_beta = chk.check_viscosity(av_alpha, av_beta, sound_speed)
-    long_range = p_long is not None
-    if long_range:
-        p_long = chk.as_f64("p_long", p_long, (n,))
-        tau_long = chk.as_optional_f64("tau_long", tau_long, (n, dim, dim))
-        rho_long = chk.as_f64("rho_long", rho_long, (n,))
-        chk.check_positive("rho_long", rho_long)
-    elif tau_long is not None:
-        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
-    h, H = chk.check_lengths(h, H, long_range)
-    box, periodic = chk.check_box(box, periodic, max(h, H), dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
+    a = chk.rate_inputs(
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
+    )
+    n, dim, v, m, rho, h = a.n, a.dim, a.v, a.m, a.rho, a.h
 
-    listed = _Pairs.listed(x, box, periodic, offsets, nbrs)
+    listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
     acc = np.zeros((n, dim))
     dudt = np.zeros(n)
 
     short = listed.within(h)
     g = _grad_factor(short.r, h, dim)[:, None] * short.dx
     vij = v[short.i] - v[short.j]
-    f = _pressure_force(short, g, rho, p_short, tau_short)
-    if av_alpha > 0 or av_beta > 0:
-        f += _monaghan(short, g, vij, h, rho, sound_speed, av_alpha, av_beta)[:, None] * g
+    f = _pressure_force(short, g, rho, a.p_short, a.tau_short)
+    if a.av_alpha > 0 or a.av_beta > 0:
+        f += _monaghan(short, g, vij, h, rho, a.sound_speed, a.av_alpha, a.av_beta)[:, None] * g
     _add_pair_work(acc, dudt, short, m, f, vij)
-    if heat_flux is not None:
-        jq = heat_flux / rho[:, None] ** 2
+    if a.heat_flux is not None:
+        jq = a.heat_flux / rho[:, None] ** 2
         s = np.einsum("pa,pa->p", jq[short.i] + jq[short.j], g)
         dudt -= np.bincount(short.i, m[short.j] * s, n)
         dudt += np.bincount(short.j, m[short.i] * s, n)
 
-    if long_range:
-        long = listed.within(H)
-        g = _grad_factor(long.r, H, dim)[:, None] * long.dx
-        f = _pressure_force(long, g, rho_long, p_long, tau_long)
+    if a.long_range:
+        long = listed.within(a.H)
+        g = _grad_factor(long.r, a.H, dim)[:, None] * long.dx
+        f = _pressure_force(long, g, a.rho_long, a.p_long, a.tau_long)
         _add_pair_work(acc, dudt, long, m, f, v[long.i] - v[long.j])
     return acc, dudt
 
@@ -441,12 +415,8 @@ def close_pairs(
 
     Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
     """
-    x, n, dim = chk.positions(x)
-    v = chk.as_f64("v", v, (n, dim))
-    box, periodic = chk.check_box(box, periodic, distance, dim)
-    offsets, nbrs = chk.check_neighbour_list(offsets, nbrs, n)
-    p = _Pairs.listed(x, box, periodic, offsets, nbrs)
-    distance = float(distance)
-    approaching = np.einsum("pa,pa->p", v[p.i] - v[p.j], p.dx) < 0.0
-    hit = (np.einsum("pa,pa->p", p.dx, p.dx) < distance * distance) & approaching
+    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
+    p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
+    approaching = np.einsum("pa,pa->p", a.v[p.i] - a.v[p.j], p.dx) < 0.0
+    hit = (np.einsum("pa,pa->p", p.dx, p.dx) < a.distance * a.distance) & approaching
     return p.i[hit].astype(np.int32), p.j[hit].astype(np.int32)
