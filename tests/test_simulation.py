@@ -260,7 +260,7 @@ def test_close_list_holds_every_close_pair_until_the_next_rebuild() -> None:
         x = (x + rng.uniform(-0.02, 0.02, x.shape)) % box  # at most 0.17 in all
         assert not nl.update(x, box, per)
         full = be.close_pairs(x, v, box, per, nl.offsets, nl.nbrs, 0.6)
-        short = be.close_pairs(x, v, box, per, *nl.close_list(0.6), 0.6)
+        short = be.close_pairs(x, v, box, per, *nl.sublist(0.6), 0.6)
         assert len(full[0]) > 0
         for a, b in zip(full, short, strict=True):
             np.testing.assert_array_equal(a, b)

@@ -50,7 +50,7 @@ def hard_collisions(state: State, model: Model, distance: float) -> int:
         return 0
     nl = model.neighbours
     nl.update(state.x, state.box, state.periodic)
-    offsets, nbrs = nl.close_list(distance)
+    offsets, nbrs = nl.sublist(distance)
     i, j = model.backend.close_pairs(
         state.x, state.v, state.box, state.periodic, offsets, nbrs, distance
     )

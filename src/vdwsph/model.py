@@ -178,8 +178,10 @@ class Model:
 
         grad_v, grad_T = None, None
         if t.velocity_gradient or t.conduction:
+            short = nl.sublist(self.h)  # the h pairs: a small part of the H list
             grad_v, grad_T = be.gradients(
-                x, v, m, rho, e.temperature, *geom, self.h, t.velocity_gradient, t.conduction
+                x, v, m, rho, e.temperature, box, per, *short, self.h, t.velocity_gradient,
+                t.conduction,
             )
 
         p_short, tau_short = e.p_rep, None

@@ -45,7 +45,7 @@ class NeighbourList:
         self.builds = 0
         self._x_ref: NDArray[np.float64] | None = None
         self._box_ref: NDArray[np.float64] | None = None
-        self._close: tuple[float, int, NDArray[np.int64], NDArray[np.int32]] | None = None
+        self._sublists: dict[tuple[float, int], tuple[NDArray[np.int64], NDArray[np.int32]]] = {}
 
     @property
     def radius(self) -> float:
@@ -83,24 +83,28 @@ class NeighbourList:
         self.builds += 1
         return True
 
-    def close_list(self, distance: float) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-        """Half list of the pairs within ``distance + skin`` at the last build.
+    def sublist(self, radius: float) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+        """Half list of the pairs within ``radius + skin`` at the last build.
 
         Valid as long as the main list is (no particle has moved half the
-        skin), so it holds every pair now closer than ``distance``: the hard
-        collisions scan it instead of the whole list.  Built with the cell
-        list, which is O(N) at this short range, and cached until the next
-        rebuild.
+        skin), so it holds every pair now closer than ``radius``: passes of a
+        shorter range (the h kernel, hard collisions) scan it instead of the
+        whole list.  Built with the cell list, which is O(N), and cached until
+        the next rebuild.
         """
         if self._x_ref is None:
             raise RuntimeError("the neighbour list has not been built yet")
-        if self._close is None or self._close[:2] != (distance, self.builds):
+        if radius >= self.cutoff:
+            return self.offsets, self.nbrs
+        key = (radius, self.builds)
+        if key not in self._sublists:
             offsets, nbrs = self.backend.neighbours(
-                self._x_ref, self._box_ref, self._periodic_ref, distance + self.skin, "cells"
+                self._x_ref, self._box_ref, self._periodic_ref, radius + self.skin, "cells"
             )
             trust_neighbour_list(nbrs)
-            self._close = (distance, self.builds, offsets, nbrs)
-        return self._close[2], self._close[3]
+            self._sublists = {k: v for k, v in self._sublists.items() if k[1] == self.builds}
+            self._sublists[key] = (offsets, nbrs)
+        return self._sublists[key]
 
     @property
     def n_pairs(self) -> int:

@@ -1,0 +1,48 @@
+"""The model: which passes run for which terms, and the short pair sublist."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vdwsph import backends
+from vdwsph.fluid import water
+from vdwsph.model import Model, Terms
+from vdwsph.state import State
+
+
+def random_state(seed: int = 3) -> State:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 9.0, (600, 3))
+    return State(x, rng.normal(0, 30, x.shape), rng.uniform(2e4, 5e4, 600), np.full(600, 0.4),
+                 np.full(3, 9.0), np.ones(3, bool))
+
+
+@pytest.mark.parametrize("name", backends.available())
+def test_gradients_on_the_short_sublist_equal_the_full_list(name: str) -> None:
+    state = random_state()
+    model = Model(water(), 2.0, 4.0, backend=name, skin=0.3)
+    fields = model.evaluate(state)
+    nl, be = model.neighbours, model.backend
+    grad_v, grad_T = be.gradients(state.x, state.v, state.m, fields.rho, fields.temperature,
+                                  state.box, state.periodic, nl.offsets, nl.nbrs, 2.0, True, True)
+    assert nl.sublist(2.0)[1].size < 0.3 * nl.nbrs.size
+    for got, want in ((fields.grad_v, grad_v), (fields.grad_T, grad_T)):
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+
+
+def test_terms_follow_the_fluid() -> None:
+    w = water()
+    assert Terms.for_fluid(w) == Terms(True, True, True, True, True, False)
+    ideal = w.replace(a=0.0, M=0.0, eta=0.0, eta_v=0.0, conductivity=0.0)
+    assert Terms.for_fluid(ideal, av_alpha=0.1) == Terms(False, False, False, False, False, True)
+    t = Terms.for_fluid(w.replace(M=0.0, eta=0.0))
+    assert t.long_range and not t.square_gradient and t.velocity_gradient
+
+
+def test_switching_a_term_off_skips_its_work() -> None:
+    state = random_state()
+    ideal = water().replace(a=0.0, M=0.0, eta=0.0, eta_v=0.0, conductivity=0.0)
+    fields = Model(ideal, 2.0, 4.0, backend="numpy").evaluate(state)
+    assert fields.grad_v is None and fields.grad_T is None and fields.grad_rho_long is None
+    np.testing.assert_array_equal(fields.rho_long, fields.rho)  # no long density computed
