@@ -1,12 +1,17 @@
 """Simulation: a state, a model, an integrator and the controls and writers of a run.
 
-In the style of HOOMD-blue: build a :class:`Simulation` (from a scene, or from
-a state and a model), then call :meth:`Simulation.run` as often as you like.
-Temperature and box follow variants, so a quench is declared::
+In the style of HOOMD-blue: build a :class:`Simulation` (from a scene with
+:func:`vdwsph.runner.simulation_from_scene`, or from a state and a model),
+then call :meth:`Simulation.run` as often as you like.  Temperature and box
+follow variants, so a quench is declared::
 
-    sim = Simulation.from_scene("quench")
+    sim = simulation_from_scene(load_scene("quench"))
     sim.run(50)                       # the scene's protocol drives the controls
     sim.run_protocol()                # ... or run what is left of it
+
+    sim = Simulation(state, model, dt=1e-4)          # or by hand:
+    sim.thermostat = RescaleThermostat(fluid, Steps((0, 50), (1.5, 0.5)))
+    sim.run(3050)
 
 Writers are callables fired every ``every`` steps (after the step).
 """
