@@ -1,7 +1,8 @@
 """``python -m validation [--quick] [--only NAME,...] [--out DIR]``: run the validation suite.
 
-Writes ``<name>.json`` for each case as soon as it finishes and ``report.md``
-after each, so an interrupted suite keeps what it measured.  A case that
+Writes ``<name>.json`` for each case as soon as it finishes and rebuilds
+``report.md`` from every case's JSON in the folder after each, so an
+interrupted suite keeps what it measured and cases can be rerun one at a time.  A case that
 raises is recorded with status "error" and its traceback; the others still
 run.  The exit status is 0 when every check of every case passed, 1 otherwise.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from benchmarks.machine import machine_info
 from validation import CASES, runner
-from validation.record import CaseResult, Context, write_case_json, write_report
+from validation.record import CaseResult, Context, read_cases, write_case_json, write_report
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run_case(name, ctx)
         results.append(result)
         write_case_json(result, machine, out)
-        write_report(results, machine, out)
+        write_report(read_cases(out, list(CASES)), out)
         n_ok = sum(c.passed for c in result.checks)
         ctx.log(f"--- {name}: {result.status}, {n_ok}/{len(result.checks)} checks passed "
                 f"in {result.elapsed_s:.1f} s")

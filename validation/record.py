@@ -22,7 +22,9 @@ __all__ = [
     "CaseResult",
     "Table",
     "save_figure",
+    "case_document",
     "write_case_json",
+    "read_cases",
     "write_report",
 ]
 
@@ -86,18 +88,18 @@ class CaseResult(Result):
         return [c.describe() for c in self.checks if not c.passed]
 
 
-def _checks_table(checks: list[Check]) -> Table:
+def _checks_table(checks: list[dict[str, Any]]) -> Table:
     t = Table("Checks against theory",
               ["check", "measured", "theory", "error", "tolerance", "kind", "pass"])
     for c in checks:
-        t.add(c.name, c.measured, c.expected, c.error, c.tolerance,
-              "relative" if c.relative else "absolute", c.passed)
+        t.add(c["name"], c["measured"], c["expected"], c["error"], c["tolerance"],
+              "relative" if c["relative"] else "absolute", c["passed"])
     return t
 
 
-def write_case_json(result: CaseResult, machine: dict[str, Any], out: Path) -> Path:
-    """Write ``<out>/<name>.json``; returns its path."""
-    doc = {
+def case_document(result: CaseResult, machine: dict[str, Any]) -> dict[str, Any]:
+    """The JSON-ready record of a case."""
+    return _plain({
         "schema": "vdwsph-validation/1",
         "name": result.name,
         "title": result.title,
@@ -114,37 +116,64 @@ def write_case_json(result: CaseResult, machine: dict[str, Any], out: Path) -> P
                    for t in result.tables],
         "notes": result.notes,
         "figures": result.figures,
-    }
+    })
+
+
+def write_case_json(result: CaseResult, machine: dict[str, Any], out: Path) -> Path:
+    """Write ``<out>/<name>.json``; returns its path."""
     path = out / f"{result.name}.json"
-    path.write_text(json.dumps(_plain(doc), indent=1) + "\n")
+    path.write_text(json.dumps(case_document(result, machine), indent=1) + "\n")
     return path
 
 
-def write_report(results: list[CaseResult], machine: dict[str, Any], out: Path) -> Path:
-    """Write ``<out>/report.md``: an overview of every check, then each case in full."""
-    lines = ["# vdwsph validation report", ""]
-    lines += [f"- {key}: {_cell(value)}" for key, value in machine.items()]
-    lines += ["", "## Overview", ""]
-    overview = Table("Cases", ["case", "level", "checks passed", "status", "time (s)"])
-    for r in results:
-        n_ok = sum(c.passed for c in r.checks)
-        overview.add(r.name, r.level, f"{n_ok}/{len(r.checks)}", r.status, r.elapsed_s)
+def read_cases(out: Path, order: list[str]) -> list[dict[str, Any]]:
+    """The case documents in ``out``, in ``order`` (cases without a JSON file are left out)."""
+    docs = []
+    for name in order:
+        path = out / f"{name}.json"
+        if path.exists():
+            docs.append(json.loads(path.read_text()))
+    return docs
+
+
+def write_report(docs: list[dict[str, Any]], out: Path) -> Path:
+    """Write ``<out>/report.md`` from case documents: an overview, then each case in full.
+
+    Cases may come from separate invocations (``--only``): each records its
+    own machine line, date and level.
+    """
+    lines = ["# vdwsph validation report", "",
+             "Regenerate with `python -m validation` (all cases) or "
+             "`python -m validation --only NAME` (one case; the report is rebuilt from every "
+             "case's JSON in the folder).", "", "## Overview", ""]
+    overview = Table("Cases", ["case", "level", "checks passed", "status", "date (UTC)",
+                               "load at start", "time (s)"])
+    for d in docs:
+        n_ok = sum(c["passed"] for c in d["checks"])
+        overview.add(d["name"], d["level"], f"{n_ok}/{len(d['checks'])}", d["status"],
+                     d["machine"].get("date_utc"), d["machine"].get("load_average_1min_at_start"),
+                     d["elapsed_s"])
     lines += [markdown_table(overview), ""]
-    for r in results:
-        lines += [f"## {r.title} (`{r.name}`)", "",
-                  f"status {r.status}, level {r.level}, {r.elapsed_s:.1f} s", ""]
-        if r.error:
-            lines += ["```", r.error.strip(), "```", ""]
-        if r.headline:
-            lines += [f"- {key}: {_cell(value)}" for key, value in r.headline.items()] + [""]
-        if r.checks:
-            lines += [markdown_table(_checks_table(r.checks)), ""]
-            lines += [f"- {c.name}: {c.detail}" for c in r.checks if c.detail] + [""]
-        for t in r.tables:
-            lines += [f"**{t.title}**", "", markdown_table(t), ""]
-        for note in r.notes:
+    if docs:
+        machine = {k: v for k, v in docs[0]["machine"].items()
+                   if k not in ("date_utc", "load_average_1min_at_start")}
+        lines += [f"- {key}: {_cell(value)}" for key, value in machine.items()] + [""]
+    for d in docs:
+        lines += [f"## {d['title']} (`{d['name']}`)", "",
+                  f"status {d['status']}, level {d['level']}, {d['elapsed_s']:.1f} s", ""]
+        if d["error"]:
+            lines += ["```", d["error"].strip(), "```", ""]
+        if d["headline"]:
+            lines += [f"- {key}: {_cell(value)}" for key, value in d["headline"].items()] + [""]
+        if d["checks"]:
+            lines += [markdown_table(_checks_table(d["checks"])), ""]
+            lines += [f"- {c['name']}: {c['detail']}" for c in d["checks"] if c["detail"]] + [""]
+        for t in d["tables"]:
+            lines += [f"**{t['title']}**", "",
+                      markdown_table(Table(t["title"], t["columns"], t["rows"])), ""]
+        for note in d["notes"]:
             lines += [f"> {note}", ""]
-        for fig in r.figures:
+        for fig in d["figures"]:
             lines += [f"![{fig}]({fig})", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))

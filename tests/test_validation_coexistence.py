@@ -1,0 +1,60 @@
+"""Reduced coexistence validation: a 2D slab's bulk densities against the binodal."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from validation.coexistence import coexistence, smoothing_gradient_coefficient  # noqa: E402
+from validation.record import Context  # noqa: E402
+from validation.slabs import SlabSamples, SlabSetup, densities, window  # noqa: E402
+from vdwsph import water  # noqa: E402
+
+
+def test_slab_at_t07_reaches_the_binodal(tmp_path: Path) -> None:
+    result = coexistence(Context("test", tmp_path, 1, verbose=False))
+    assert result.checks, "the case made no comparison"
+    assert result.passed, result.failures()
+    assert (tmp_path / "coexistence_binodal.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("dim, closed_form", [(3, 1 / 12), (2, 5 / 56)])
+def test_smoothing_gradient_coefficient_is_a_second_moment_of_lucy(
+    dim: int, closed_form: float
+) -> None:
+    # <r^2> of Lucy's kernel: H^2/4 in 3D and 5 H^2/28 in 2D, so a <r^2>/d = a H^2 * closed_form
+    a, H = 2.0, 3.0
+    assert smoothing_gradient_coefficient(a, H, dim) == pytest.approx(a * H * H * closed_form,
+                                                                       rel=1e-7)
+
+
+def test_window_ramps_smoothly_between_regions() -> None:
+    d = np.linspace(0.0, 10.0, 1001)
+    inside = window(d, 5.0, 1.0, True)
+    assert inside[d < 4.0] == pytest.approx(1.0) and inside[d > 6.0] == pytest.approx(0.0)
+    np.testing.assert_allclose(inside + window(d, 5.0, 1.0, False), 1.0)
+    assert np.all(np.diff(inside) <= 1e-15)
+
+
+def test_densities_of_an_ideal_profile_are_exact() -> None:
+    # Particles filling the liquid and vapour regions uniformly (many layers, random z) give
+    # the mass per volume of each region to sampling accuracy.
+    rng = np.random.default_rng(3)
+    setup = SlabSetup(T=0.7, dim=2, thickness=10.0, vapour=30.0, transverse=10.0)
+    n_l, n_v = 200_000, 20_000
+    z = np.concatenate([rng.uniform(15.0, 25.0, n_l),
+                        rng.uniform(25.0, 55.0, n_v) % 40.0])
+    mass = np.concatenate([np.full(n_l, 1e-3), np.full(n_v, 1e-4)])
+    rho = np.concatenate([np.full(n_l, 2.0), np.full(n_v, 0.1)])
+    samples = SlabSamples(setup, water(), np.array([10.0, 40.0]), mass, [z], [rho], 0.0, 0,
+                          0.0, 0.7)
+    d = densities(samples)
+    assert d.liquid == pytest.approx(n_l * 1e-3 / (10.0 * 10.0), rel=0.02)
+    assert d.vapour == pytest.approx(n_v * 1e-4 / (10.0 * 30.0), rel=0.05)

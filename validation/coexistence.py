@@ -1,0 +1,230 @@
+"""Case ``coexistence``: liquid and vapour densities of planar slabs against the binodal.
+
+Planar slabs (see :mod:`validation.slabs`) at temperatures from 0.5 to 1.05,
+in 3D and in 2D, each held at its temperature until the bulk phases settle,
+give the coexisting densities: mass per volume in the slab's core and in the
+far vapour.  They are compared with the Maxwell binodal of the same
+equation of state (:func:`vdwsph.thermo.binodal`).  Then, one setting changed
+at a time, how the liquid density depends on the slab's thickness relative
+to H, on h and H, and on the particle mass; and the paper's own scene (a
+1000-particle quench whose liquid is a thin cylinder) for comparison with
+the authors' code.
+
+Why a thin film is too dilute: the cohesive pressure -a rho_L^2 uses the
+density smoothed over H.  Inside a film thinner than about 2H the smoothing
+reaches the vapour, rho_L < rho, the cohesion that holds the liquid together
+is weaker, and the film expands until the repulsion balances what is left.
+A slab several H thick has a core where rho_L = rho, and there the bulk
+equation of state, hence the binodal, holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from validation.record import CaseResult, Context, Table
+from validation.slabs import SlabDensities, SlabSetup, densities, run_slab
+from vdwsph import thermo, water
+from vdwsph.analysis import phase_split
+from vdwsph.kernels import lucy
+from vdwsph.runner import simulation_from_scene
+from vdwsph.scene import load_scene
+
+__all__ = ["coexistence", "recommended", "measure", "smoothing_gradient_coefficient"]
+
+LIQUID_TOLERANCE = 0.01
+"""Liquid density within 1% of the binodal (the issue's target)."""
+VAPOUR_TOLERANCE = 0.20
+"""Vapour density within 20% of the binodal where it is resolved (T >= 0.7)."""
+VAPOUR_RESOLVED_T = 0.7
+
+
+def smoothing_gradient_coefficient(a: float, H: float, dim: int) -> float:
+    """a <r^2>_H / d: the square-gradient coefficient of cohesion smoothed over H.
+
+    -a int int rho rho' W_H = -a int rho^2 + (a <r^2>_H / (2d)) int |grad rho|^2 + ...,
+    i.e. (M_H / 2) |grad rho|^2 with M_H = a <r^2>_H / d.  Used here only to
+    size slabs from the expected interface width.
+    """
+    r = np.linspace(0.0, H, 20001)
+    shell = 2 * np.pi * r if dim == 2 else 4 * np.pi * r * r
+    second_moment = np.trapezoid(r * r * lucy(r, H, dim) * shell, r)
+    return float(a * second_moment / dim)
+
+
+def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
+    """The settings that reach the binodal: a slab >= 3 H and >= 3 widths thick.
+
+    2D uses mass 0.25 (liquid spacing 0.41, hard collisions at 0.3), 3D the
+    paper's 0.4 (spacing 0.65, collisions at 0.6).  Near T_c the interfaces
+    widen and the slab and vapour grow with the expected width.
+    """
+    fluid = water()
+    H = 4.0
+    m_total = fluid.M + smoothing_gradient_coefficient(fluid.a, H, dim)
+    width = float(thermo.interface_width(fluid.replace(M=m_total), T))
+    thickness = max(3 * H, round(3 * width))
+    base = SlabSetup(T=T, dim=dim, thickness=thickness, vapour=2 * thickness, H=H)
+    if dim == 2:
+        base = base.with_(mass=0.25, hard_collision=0.3)
+    steps = {"test": (500, 300, 50), "quick": (1000, 1000, 50), "full": (2000, 2000, 50)}
+    eq, sample, every = steps[level]
+    return base.with_(equilibrate=eq, sample=sample, every=every)
+
+
+def measure(setup: SlabSetup, ctx: Context) -> SlabDensities:
+    """Run one slab and return its bulk densities."""
+    return densities(run_slab(setup, log=ctx.log))
+
+
+def _row(setup: SlabSetup, d: SlabDensities) -> list[object]:
+    return [setup.dim, setup.T, setup.thickness, setup.thickness / setup.H, setup.mass,
+            setup.h, setup.H, d.liquid, d.liquid_err, d.liquid_sph, d.liquid_theory,
+            100 * d.liquid_error, d.vapour, d.vapour_err, d.vapour_sph, d.vapour_theory,
+            100 * d.vapour_error]
+
+
+_COLUMNS = ["dim", "T", "slab", "slab/H", "mass", "h", "H", "rho_l", "+-", "rho_l (SPH)",
+            "binodal rho_l", "rho_l error %", "rho_v", "+-", "rho_v (SPH)", "binodal rho_v",
+            "rho_v error %"]
+
+
+def _series(result: CaseResult, ctx: Context, title: str,
+            setups: Iterable[SlabSetup]) -> list[tuple[SlabSetup, SlabDensities]]:
+    table = result.table(title, _COLUMNS)
+    out = []
+    for setup in setups:
+        d = measure(setup, ctx)
+        table.add(*_row(setup, d))
+        out.append((setup, d))
+    return out
+
+
+def _check_binodal(result: CaseResult, runs: list[tuple[SlabSetup, SlabDensities]]) -> None:
+    for setup, d in runs:
+        tag = f"{setup.dim}D T={setup.T:g}"
+        result.check(f"{tag} liquid density", d.liquid, d.liquid_theory, LIQUID_TOLERANCE,
+                     detail="Maxwell binodal of the vdW EOS (vdwsph.thermo.binodal)")
+        if setup.T >= VAPOUR_RESOLVED_T:
+            result.check(f"{tag} vapour density", d.vapour, d.vapour_theory, VAPOUR_TOLERANCE,
+                         detail="Maxwell binodal; mass per volume of the far vapour")
+
+
+def _paper_scene(result: CaseResult, ctx: Context, variants: dict[str, list[str]]) -> Table:
+    """The paper's quench with a few settings changed: its density-histogram liquid peak."""
+    table = result.table(
+        "The paper's scene (examples/quench.toml: 1000 particles, box 10, quench to T = 0.5)",
+        ["variant", "overrides", "liquid peak", "+-", "median", "max rho", "peak error %"])
+    rho_l = float(thermo.binodal(water(), 0.5)[1])
+    for name, overrides in variants.items():
+        scene = load_scene("quench", overrides=["numerics.backend=cython", *overrides])
+        sim = simulation_from_scene(scene)
+        sim.run_protocol()
+        fields = sim.fields()
+        split = phase_split(fields.rho, sim.state.m)
+        liquid = split.liquid if split.two_phase else split.single
+        table.add(name, " ".join(overrides) or "-", liquid.peak, liquid.peak_se, liquid.median,
+                  float(fields.rho.max()), 100 * (liquid.peak / rho_l - 1))
+        ctx.log(f"paper scene {name}: liquid peak {liquid.peak:.4f} ({sim.wall_time:.1f} s)")
+    return table
+
+
+def _plot_binodal(ctx: Context, runs: list[tuple[SlabSetup, SlabDensities]]) -> str:
+    from validation.record import save_figure
+
+    fluid = water()
+    t_c = thermo.critical_point(fluid)[0]
+    temps = np.linspace(0.45, 0.999 * t_c, 200)
+    rho_v, rho_l, _ = thermo.binodal(fluid, temps)
+
+    def draw(ax) -> None:
+        ax.plot(rho_v, temps, "k-", lw=1, label="binodal (Maxwell)")
+        ax.plot(rho_l, temps, "k-", lw=1)
+        for dim, marker in ((2, "s"), (3, "o")):
+            pts = [(s, d) for s, d in runs if s.dim == dim]
+            if not pts:
+                continue
+            t = [s.T for s, _ in pts]
+            ax.errorbar([d.liquid for _, d in pts], t, xerr=[d.liquid_err for _, d in pts],
+                        fmt=marker, mfc="none", color="C0" if dim == 3 else "C1",
+                        label=f"{dim}D slab, liquid")
+            ax.errorbar([d.vapour for _, d in pts], t, xerr=[d.vapour_err for _, d in pts],
+                        fmt=marker, color="C0" if dim == 3 else "C1", label=f"{dim}D slab, vapour")
+        ax.set_xscale("log")
+        ax.set_xlabel("density (scaled, 562 kg/m^3)")
+        ax.set_ylabel("T (scaled, 562 K)")
+        ax.set_title("Coexisting densities of planar slabs against the binodal")
+        ax.legend(fontsize=7)
+
+    return save_figure(ctx.out, "coexistence_binodal", draw)
+
+
+def _plot_thickness(ctx: Context, runs: list[tuple[SlabSetup, SlabDensities]]) -> str:
+    from validation.record import save_figure
+
+    def draw(ax) -> None:
+        for dim, marker in ((2, "s-"), (3, "o-")):
+            pts = sorted(((s.thickness / s.H, d) for s, d in runs if s.dim == dim),
+                         key=lambda p: p[0])
+            if pts:
+                ax.errorbar([p[0] for p in pts], [100 * p[1].liquid_error for p in pts],
+                            yerr=[100 * p[1].liquid_err / p[1].liquid_theory for p in pts],
+                            fmt=marker, label=f"{dim}D, T = {runs[0][0].T:g}")
+        ax.axhspan(-100 * LIQUID_TOLERANCE, 100 * LIQUID_TOLERANCE, color="0.9")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xlabel("slab thickness / H")
+        ax.set_ylabel("liquid density error vs binodal (%)")
+        ax.set_title("Thin films are too dilute: the cohesion is smoothed over H")
+        ax.legend()
+
+    return save_figure(ctx.out, "coexistence_thickness", draw)
+
+
+def coexistence(ctx: Context) -> CaseResult:
+    """Coexisting densities of slabs against the binodal; thickness, h, H and mass studies."""
+    result = CaseResult("coexistence", "Coexistence curve: planar slabs against the binodal")
+    temps2 = ctx.pick({"test": (0.7,), "quick": (0.5, 0.7, 0.9, 1.0),
+                       "full": (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.05)})
+    temps3 = ctx.pick({"test": (), "quick": (0.7,), "full": (0.5, 0.7, 0.9, 1.0)})
+    level = ctx.level
+    series = [recommended(T, 2, level) for T in temps2] + [recommended(T, 3, level) for T in temps3]
+    runs = _series(result, ctx, "Temperature series at the recommended settings", series)
+    _check_binodal(result, runs)
+    result.figures.append(_plot_binodal(ctx, runs))
+
+    if level != "test":
+        t_thin = 0.5
+        dims = (2,) if level == "quick" else (2, 3)
+        factors = {"quick": (0.5, 1.0, 2.0, 3.0), "full": (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)}[level]
+        thin = []
+        for dim in dims:
+            base = recommended(t_thin, dim, level)
+            thin += [base.with_(thickness=f * base.H, vapour=max(2 * f * base.H, 2 * base.H))
+                     for f in factors if dim == 2 or f <= 3.0]
+        thin_runs = _series(result, ctx, f"Slab thickness relative to H (T = {t_thin:g})", thin)
+        result.figures.append(_plot_thickness(ctx, thin_runs))
+
+        base = recommended(0.7, 2, level)
+        numerics = [base.with_(h=1.5, H=3.0), base.with_(h=2.0, H=3.0), base.with_(H=5.0),
+                    base.with_(mass=0.1, hard_collision=0.2), base.with_(mass=0.4)]
+        if level == "full":
+            numerics += [base.with_(h=3.0, H=6.0, thickness=18.0, vapour=36.0)]
+        _series(result, ctx, "Numerics one at a time (2D, T = 0.7; base: m 0.25, h 2, H 4)",
+                numerics)
+
+        variants = {"as bundled (M = 833)": [], "M = 0 (the authors' 3D setting)": ["fluid.M=0"]}
+        if level == "full":
+            variants["6000 quench steps"] = ["stage.2.steps=6000"]
+        _paper_scene(result, ctx, variants)
+
+    result.parameters = {"levels": level, "temperatures_2d": temps2, "temperatures_3d": temps3}
+    result.notes.append(
+        "Densities are mass per volume: the liquid in the slab's core (the inner half), the "
+        "vapour in the outer half of the vapour on each side, both with region edges ramped over "
+        "+-1 length unit so that whole lattice layers are not counted in or out. 'SPH' columns "
+        "are the median summation densities of the particles there; in the vapour a lone "
+        "particle's own kernel, m W(0, h), sets a floor (0.104 in 3D at m = 0.4, h = 2), so the "
+        "SPH vapour density is not a measure of the vapour below T ~ 0.9.")
+    return result
