@@ -623,9 +623,10 @@ def shear(ctx: Context) -> CaseResult:
         "Shear waves v_y = A sin(k x) and the vortex v = A (sin kx cos ky, -cos kx sin ky), "
         f"A = {runs[0].setup.amplitude}, in a fluid without cohesion whose pressure is "
         "negligible.  On a lattice the background pressure p gives shear waves an elastic "
-        "restoring force (lattice sums, proportional to p); in water it is comparable to the "
-        "viscous rate and would make the decay oscillate.  Here it shifts the rate by at most "
-        f"{max(shifts):.1e} (relative)."
+        "force, omega_T^2 xi (lattice sums, proportional to p).  In water at spacing 0.45, "
+        "wavelengths 40 and 80, |omega_T^2| is 1 to 60 times the squared viscous rate, and "
+        "negative: it would make the wave grow rather than decay.  Here it shifts the rate "
+        f"by at most {max(shifts):.1e} (relative)."
     )
     return result
 
