@@ -32,7 +32,10 @@ from vdwsph.kernels import lucy
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import load_scene
 
-__all__ = ["coexistence", "recommended", "measure", "smoothing_gradient_coefficient"]
+__all__ = [
+    "coexistence", "recommended", "measure", "smoothing_gradient_coefficient",
+    "cohesion_fraction", "film_density_estimate",
+]
 
 LIQUID_TOLERANCE = 0.01
 """Liquid density within 1% of the binodal (the issue's target)."""
@@ -54,19 +57,79 @@ def smoothing_gradient_coefficient(a: float, H: float, dim: int) -> float:
     return float(a * second_moment / dim)
 
 
+def projected_kernel(s: np.ndarray, H: float, dim: int) -> np.ndarray:
+    """Lucy's kernel integrated over the plane (line) at normal distance ``s`` (1/length)."""
+    s = np.abs(np.atleast_1d(np.asarray(s, dtype=np.float64)))
+    out = np.zeros_like(s)
+    for k, z in enumerate(s):
+        if z >= H:
+            continue
+        if dim == 3:  # 2 pi int_z^H W(r) r dr
+            r = np.linspace(z, H, 2001)
+            out[k] = 2 * np.pi * np.trapezoid(lucy(r, H, 3) * r, r)
+        else:  # 2 int_0^sqrt(H^2 - z^2) W(sqrt(z^2 + y^2)) dy
+            y = np.linspace(0.0, np.sqrt(H * H - z * z), 2001)
+            out[k] = 2 * np.trapezoid(lucy(np.hypot(z, y), H, 2), y)
+    return out
+
+
+def cohesion_fraction(thickness: float, H: float, dim: int) -> float:
+    """Fraction of the bulk cohesive pressure a aho^2 acting across a uniform film's mid-plane.
+
+    For the pair potential -2 a m_i m_j W_H the attraction across a plane is
+    rho^2 int_0^inf s F(s) ds in bulk, F(s) = -2a dW_1/ds with W_1 the projected
+    kernel; within a film of thickness t only pairs inside it count, with weight
+    min(s, t - s): g(t) = int_0^t min(s, t - s) W_1'(s) ds / int_0^H s W_1'(s) ds,
+    1 for t >= 2H.
+    """
+    s = np.linspace(0.0, H, 4001)
+    slope = np.gradient(projected_kernel(s, H, dim), s)
+    bulk = np.trapezoid(s * slope, s)
+    film = np.trapezoid(np.clip(np.minimum(s, thickness - s), 0.0, None) * slope, s)
+    return float(film / bulk)
+
+
+def film_density_estimate(T: float, thickness: float, H: float, dim: int) -> float:
+    """Liquid density of a uniform film at mechanical balance across its mid-plane.
+
+    Solves rho k_b T / (1 - rho b) - g(t) a rho^2 = p_sat(T) on the liquid branch,
+    g(t) = :func:`cohesion_fraction`: a thin film keeps its repulsion whole but
+    loses the cohesion of the pairs that would reach beyond it.
+    """
+    from scipy.optimize import brentq
+
+    fluid = water()
+    g = cohesion_fraction(thickness, H, dim)
+    p_sat = float(thermo.binodal(fluid, T)[2])
+
+    def balance(rho: float) -> float:
+        return rho * fluid.k_b * T / (1 - rho * fluid.b) - g * fluid.a * rho * rho - p_sat
+
+    weak = fluid.replace(a=g * fluid.a)
+    if g <= 0 or T >= thermo.critical_point(weak)[0]:
+        return float("nan")  # too thin to hold a liquid at all
+    rho_spin = float(thermo.spinodal(weak, T)[1])
+    if balance(rho_spin) > 0:
+        return float("nan")
+    return float(brentq(balance, rho_spin, (1 - 1e-9) / fluid.b))
+
+
 def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
-    """The settings that reach the binodal: a slab >= 3 H and >= 3 widths thick.
+    """The settings that reach the binodal: h = 1.5, H = 3, a slab >= 3 H and >= 5 widths thick.
 
     2D uses mass 0.25 (liquid spacing 0.41, hard collisions at 0.3), 3D the
     paper's 0.4 (spacing 0.65, collisions at 0.6).  Near T_c the interfaces
-    widen and the slab and vapour grow with the expected width.
+    widen (width from square-gradient theory with M + M_H) and the slab and
+    the vapour grow with them.  The transverse box is the smallest the
+    neighbour search allows, 2 (H + skin) = 6.6, rounded up.
     """
     fluid = water()
-    H = 4.0
+    h, H = 1.5, 3.0
     m_total = fluid.M + smoothing_gradient_coefficient(fluid.a, H, dim)
     width = float(thermo.interface_width(fluid.replace(M=m_total), T))
-    thickness = max(3 * H, round(3 * width))
-    base = SlabSetup(T=T, dim=dim, thickness=thickness, vapour=2 * thickness, H=H)
+    thickness = float(max(3 * H, round(5 * width)))
+    base = SlabSetup(T=T, dim=dim, thickness=thickness, vapour=2 * thickness, transverse=7.0,
+                     h=h, H=H)
     if dim == 2:
         base = base.with_(mass=0.25, hard_collision=0.3)
     steps = {"test": (500, 300, 50), "quick": (1000, 1000, 50), "full": (2000, 2000, 50)}
@@ -171,11 +234,20 @@ def _plot_thickness(ctx: Context, runs: list[tuple[SlabSetup, SlabDensities]]) -
             if pts:
                 ax.errorbar([p[0] for p in pts], [100 * p[1].liquid_error for p in pts],
                             yerr=[100 * p[1].liquid_err / p[1].liquid_theory for p in pts],
-                            fmt=marker, label=f"{dim}D, T = {runs[0][0].T:g}")
+                            fmt=marker, label=f"{dim}D slabs, T = {runs[0][0].T:g}")
+        T, H = runs[0][0].T, runs[0][0].H
+        ratios = np.linspace(0.7, max(s.thickness / s.H for s, _ in runs), 60)
+        rho_l = float(thermo.binodal(water(), T)[1])
+        for dim, style in ((2, "C1--"), (3, "C0:")):
+            if any(s.dim == dim for s, _ in runs):
+                est = [film_density_estimate(T, r * H, H, dim) / rho_l - 1 for r in ratios]
+                ax.plot(ratios, 100 * np.array(est), style, lw=1,
+                        label=f"{dim}D uniform-film estimate (mid-plane balance)")
         ax.axhspan(-100 * LIQUID_TOLERANCE, 100 * LIQUID_TOLERANCE, color="0.9")
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xlabel("slab thickness / H")
         ax.set_ylabel("liquid density error vs binodal (%)")
+        ax.set_ylim(-25, 5)
         ax.set_title("Thin films are too dilute: the cohesion is smoothed over H")
         ax.legend()
 
@@ -207,21 +279,25 @@ def coexistence(ctx: Context) -> CaseResult:
         result.figures.append(_plot_thickness(ctx, thin_runs))
 
         base = recommended(0.7, 2, level)
-        numerics = [base.with_(h=1.5, H=3.0), base.with_(h=2.0, H=3.0), base.with_(H=5.0),
+        numerics = [base.with_(h=2.0, H=4.0, transverse=9.0, thickness=12.0, vapour=24.0),
+                    base.with_(h=1.5, H=2.5), base.with_(H=4.0, transverse=9.0),
                     base.with_(mass=0.1, hard_collision=0.2), base.with_(mass=0.4)]
         if level == "full":
-            numerics += [base.with_(h=3.0, H=6.0, thickness=18.0, vapour=36.0)]
-        _series(result, ctx, "Numerics one at a time (2D, T = 0.7; base: m 0.25, h 2, H 4)",
+            numerics += [base.with_(h=1.0, H=2.0, mass=0.1, hard_collision=0.2)]
+        _series(result, ctx, "Numerics one at a time (2D, T = 0.7; base: m 0.25, h 1.5, H 3)",
                 numerics)
 
-        variants = {"as bundled (M = 833)": [], "M = 0 (the authors' 3D setting)": ["fluid.M=0"]}
+        variants = {"as bundled (h = 2, H = 4)": [],
+                    "h = 1.5, H = 3": ["numerics.h=1.5", "numerics.H=3.0"]}
         if level == "full":
-            variants["6000 quench steps"] = ["stage.2.steps=6000"]
+            variants["M = 0 (the authors' 3D setting)"] = ["fluid.M=0"]
+            variants["h = 1.5, H = 3, 6000 quench steps"] = [
+                "numerics.h=1.5", "numerics.H=3.0", "stage.2.steps=6000"]
         _paper_scene(result, ctx, variants)
 
     result.parameters = {"levels": level, "temperatures_2d": temps2, "temperatures_3d": temps3}
     result.notes.append(
-        "Densities are mass per volume: the liquid in the slab's core (the inner half), the "
+        "Densities are mass per volume: the liquid in the slab's core (the inner third), the "
         "vapour in the outer half of the vapour on each side, both with region edges ramped over "
         "+-1 length unit so that whole lattice layers are not counted in or out. 'SPH' columns "
         "are the median summation densities of the particles there; in the vapour a lone "

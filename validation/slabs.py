@@ -273,14 +273,15 @@ def _region_density(d: Array, mass: Array, area: float, edge: float, taper: floa
 def densities(samples: SlabSamples, taper: float = 1.0) -> SlabDensities:
     """Bulk liquid and vapour densities of ``samples``.
 
-    The core is the inner half of the liquid, the far vapour the outer half of
-    the vapour on each side (both at least a quarter slab or vapour width from
-    the nominal interfaces), with edges ramped over +-``taper``.
+    The core is the inner third of the liquid, the far vapour the outer half of
+    the vapour on each side (at least a third of the slab's or a quarter of the
+    vapour's width from the nominal interfaces), with edges ramped over
+    +-``taper``.
     """
     s = samples.setup
     length = samples.box[-1]
     area = float(np.prod(samples.box[:-1]))
-    core = max(taper, 0.25 * s.thickness)
+    core = max(taper, s.thickness / 6)
     far = 0.5 * s.thickness + 0.25 * s.vapour
     liquid, vapour, core_rho, far_rho = [], [], [], []
     for z, rho in zip(samples.z, samples.rho, strict=True):

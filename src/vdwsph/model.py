@@ -261,5 +261,11 @@ def _eos_failure(state: State, rho: Array, e: eos.EOSState, f: Fluid) -> str:
                 f"(rho = {rho[i]:.4f}, limit 1/b = {1 / f.b:.4f}), where the repulsion "
                 "diverges; use a larger hard-collision distance, heavier particles or a "
                 "smaller time step")
-    return (f"step {state.step}: {where} has temperature {e.temperature[i]:.4g} <= 0 "
-            f"(u = {state.u[i]:.4g}); reduce the time step or the cooling rate")
+    message = (f"step {state.step}: {where} has temperature {e.temperature[i]:.4g} <= 0 "
+               f"(u = {state.u[i]:.4g}); reduce the time step or the cooling rate")
+    if rho[i] * f.b > 0.9:
+        message += (f"; it is at rho b = {rho[i] * f.b:.3f}, close to 1, where the steep "
+                    "repulsion lets a fast compression take more energy out of one particle "
+                    "than it holds whatever the time step: slow the flow, or add artificial "
+                    "viscosity (numerics.av_alpha)")
+    return message
