@@ -135,50 +135,68 @@ contains
     logical, intent(in) :: long, sg
     real(dp), intent(out) :: acc(ns, n)
 
-    integer :: i, j, k
-    integer(8) :: q
-    real(dp) :: dx(3), si(6), r2, rc2, r, qq, omq, w, f, lw, mi, mj
+    integer :: i, j, k, cn, cf, width
+    real(dp) :: si(6), qq, omq, w, f, lw, mi, mj, dm1
+    ! Compacted pairs of one row: near (r < h) and far (r < H) sets.
+    integer, allocatable :: jn(:), jf(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), rn(:), df(:, :), r2f(:), rf(:)
 
-    rc2 = sh%h2
-    if (long .or. sg) rc2 = max(sh%h2, sl%h2)
+    width = longest_row(offsets, n, i0, i1) + 1
+    allocate (jn(width), dn(3, width), r2n(width), rn(width))
+    allocate (jf(width), df(3, width), r2f(width), rf(width))
+    dm1 = real(d - 1, dp)
     acc = 0.0_dp
     do i = i0, i1
       mi = m(i)
       si = 0.0_dp
-      do q = offsets(i) + 1, offsets(i + 1)
-        j = nbrs(q) + 1
-        call separation(x3, i, j, geo, dx, r2)
-        if (r2 >= rc2) cycle
-        r = sqrt(r2)
-        mj = m(j)
-        if (r2 < sh%h2) then
-          qq = r * sh%ih
-          omq = 1.0_dp - qq
-          w = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-          si(s_rho) = si(s_rho) + mj * w
-          acc(s_rho, j) = acc(s_rho, j) + mi * w
-        end if
-        if (r2 < sl%h2) then
-          qq = r * sl%ih
-          omq = 1.0_dp - qq
-          if (long) then
-            w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-            si(s_long) = si(s_long) + mj * w
-            acc(s_long, j) = acc(s_long, j) + mi * w
-          end if
-          if (sg) then
-            lw = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + (d - 1) * omq)
-            si(s_lap) = si(s_lap) + mj * lw
-            acc(s_lap, j) = acc(s_lap, j) + mi * lw
-            ! grad_j W_ji = -grad_i W_ij
-            f = sl%f * omq * omq
-            do k = 0, 2
-              si(s_grad + k) = si(s_grad + k) + mj * f * dx(k + 1)
-              acc(s_grad + k, j) = acc(s_grad + k, j) - mi * f * dx(k + 1)
-            end do
-          end if
-        end if
+      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                      int(offsets(i + 1) - offsets(i)), geo, sh%h2, sl%h2, long .or. sg, &
+                      jn, dn, r2n, cn, jf, df, r2f, cf)
+      do k = 1, cn
+        rn(k) = sqrt(r2n(k))
       end do
+      do k = 1, cn
+        j = jn(k)
+        qq = rn(k) * sh%ih
+        omq = 1.0_dp - qq
+        w = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+        si(s_rho) = si(s_rho) + m(j) * w
+        acc(s_rho, j) = acc(s_rho, j) + mi * w
+      end do
+      if (long .or. sg) then
+        do k = 1, cf
+          rf(k) = sqrt(r2f(k))
+        end do
+      end if
+      if (long) then
+        do k = 1, cf
+          j = jf(k)
+          qq = rf(k) * sl%ih
+          omq = 1.0_dp - qq
+          w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+          si(s_long) = si(s_long) + m(j) * w
+          acc(s_long, j) = acc(s_long, j) + mi * w
+        end do
+      end if
+      if (sg) then
+        do k = 1, cf
+          j = jf(k)
+          mj = m(j)
+          qq = rf(k) * sl%ih
+          omq = 1.0_dp - qq
+          lw = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
+          si(s_lap) = si(s_lap) + mj * lw
+          acc(s_lap, j) = acc(s_lap, j) + mi * lw
+          ! grad_j W_ji = -grad_i W_ij
+          f = sl%f * omq * omq
+          si(s_grad) = si(s_grad) + mj * f * df(1, k)
+          si(s_grad + 1) = si(s_grad + 1) + mj * f * df(2, k)
+          si(s_grad + 2) = si(s_grad + 2) + mj * f * df(3, k)
+          acc(s_grad, j) = acc(s_grad, j) - mi * f * df(1, k)
+          acc(s_grad + 1, j) = acc(s_grad + 1, j) - mi * f * df(2, k)
+          acc(s_grad + 2, j) = acc(s_grad + 2, j) - mi * f * df(3, k)
+        end do
+      end if
       acc(:, i) = acc(:, i) + si(1:ns)
     end do
   end subroutine density_rows
@@ -397,66 +415,82 @@ contains
     type(rate_terms), intent(in) :: terms
     real(dp), intent(out) :: sacc(4, n)
 
-    integer :: i, j
-    integer(8) :: q
-    real(dp) :: vi(3), dx(3), vij(3), g(3), fv(3), si(4), r2, rc2, r, qq, omq, a, e, sq, &
-                mi, mj, vdx, mu, s, ci, eps2
+    integer :: i, j, k, cn, cf, width
+    real(dp) :: vi(3), dx(3), vij(3), g(3), fv(3), si(4), omq, a, e, sq, &
+                mi, mj, vdx, mu, s, ci, eps2, psi, rhoi, pli
+    integer, allocatable :: jn(:), jf(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), fn(:), df(:, :), r2f(:), ff(:)
 
-    rc2 = terms%short%h2
-    if (terms%long) rc2 = max(rc2, terms%lng%h2)
+    width = longest_row(offsets, n, i0, i1) + 1
+    allocate (jn(width), dn(3, width), r2n(width), fn(width))
+    allocate (jf(width), df(3, width), r2f(width), ff(width))
     eps2 = 0.01_dp * terms%short%h2
     ci = 0.0_dp
+    pli = 0.0_dp
     sacc = 0.0_dp
     do i = i0, i1
       vi = v3(:, i)
       mi = m(i)
+      psi = ps(i)
+      rhoi = rho(i)
       if (terms%visc_a) ci = c(i)
+      if (terms%long) pli = pl(i)
       si = 0.0_dp
-      do q = offsets(i) + 1, offsets(i + 1)
-        j = nbrs(q) + 1
-        call separation(x3, i, j, terms%geo, dx, r2)
-        if (r2 >= rc2) cycle
-        r = sqrt(r2)
+      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                      int(offsets(i + 1) - offsets(i)), terms%geo, terms%short%h2, &
+                      terms%lng%h2, terms%long, jn, dn, r2n, cn, jf, df, r2f, cf)
+      ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
+      do k = 1, cn
+        omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
+        fn(k) = terms%short%f * omq * omq
+      end do
+      do k = 1, cn
+        j = jn(k)
         mj = m(j)
+        dx = dn(:, k)
         vij = vi - v3(:, j)
-        if (r2 < terms%short%h2) then
-          qq = r * terms%short%ih
-          omq = 1.0_dp - qq
-          g = (terms%short%f * omq * omq) * dx
-          a = ps(i) + ps(j)
-          if (terms%visc) then
-            ! Monaghan's viscous pressure Pi multiplies g like the pressures.
-            vdx = sum(vij * dx)
-            if (vdx < 0.0_dp) then
-              mu = terms%short%h * vdx / (r2 + eps2)
-              s = terms%beta * mu * mu
-              if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * mu
-              a = a + s / (0.5_dp * (rho(i) + rho(j)))
-            end if
+        g = fn(k) * dx
+        a = psi + ps(j)
+        if (terms%visc) then
+          ! Monaghan's viscous pressure Pi multiplies g like the pressures.
+          vdx = vij(1) * dx(1) + vij(2) * dx(2) + vij(3) * dx(3)
+          if (vdx < 0.0_dp) then
+            mu = terms%short%h * vdx / (r2n(k) + eps2)
+            s = terms%beta * mu * mu
+            if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * mu
+            a = a + s / (0.5_dp * (rhoi + rho(j)))
           end if
-          fv = a * g
-          if (terms%tau_s) call add_tensor_force(ts, i, j, g, fv)
-          e = 0.5_dp * sum(vij * fv)
-          sq = 0.0_dp
-          if (terms%heat) sq = sum((jr(:, i) + jr(:, j)) * g)
-          si(1:3) = si(1:3) - mj * fv
-          sacc(1:3, j) = sacc(1:3, j) + mi * fv
-          si(4) = si(4) + mj * (e - sq)
-          sacc(4, j) = sacc(4, j) + mi * (e + sq)
         end if
-        if (terms%long .and. r2 < terms%lng%h2) then
-          qq = r * terms%lng%ih
-          omq = 1.0_dp - qq
-          g = (terms%lng%f * omq * omq) * dx
-          fv = (pl(i) + pl(j)) * g
+        fv = a * g
+        if (terms%tau_s) call add_tensor_force(ts, i, j, g, fv)
+        e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
+        sq = 0.0_dp
+        if (terms%heat) sq = (jr(1, i) + jr(1, j)) * g(1) + (jr(2, i) + jr(2, j)) * g(2) &
+                             + (jr(3, i) + jr(3, j)) * g(3)
+        si(1:3) = si(1:3) - mj * fv
+        sacc(1:3, j) = sacc(1:3, j) + mi * fv
+        si(4) = si(4) + mj * (e - sq)
+        sacc(4, j) = sacc(4, j) + mi * (e + sq)
+      end do
+      if (terms%long) then
+        do k = 1, cf
+          omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
+          ff(k) = terms%lng%f * omq * omq
+        end do
+        do k = 1, cf
+          j = jf(k)
+          mj = m(j)
+          vij = vi - v3(:, j)
+          g = ff(k) * df(:, k)
+          fv = (pli + pl(j)) * g
           if (terms%tau_l) call add_tensor_force(tl, i, j, g, fv)
-          e = 0.5_dp * sum(vij * fv)
+          e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
           si(4) = si(4) + mj * e
           sacc(4, j) = sacc(4, j) + mi * e
-        end if
-      end do
+        end do
+      end if
       sacc(:, i) = sacc(:, i) + si
     end do
   end subroutine rate_rows
@@ -657,6 +691,69 @@ contains
     if (d < 3) a3(d + 1:, :) = 0.0_dp
     a3(1:d, :) = a(:, 1:m)
   end subroutine three_slots
+
+  ! Longest row among rows i0..i1 (0 if none).
+  pure integer function longest_row(offsets, n, i0, i1)
+    integer, intent(in) :: n, i0, i1
+    integer(8), intent(in) :: offsets(n + 1)
+    integer :: i
+    longest_row = 0
+    do i = i0, i1
+      longest_row = max(longest_row, int(offsets(i + 1) - offsets(i)))
+    end do
+  end function longest_row
+
+  ! Separations dx = x_i - x_j (minimum image) of row i's listed partners nb,
+  ! compacted into the pairs with r^2 < c2n (jn, dn, r2n; cn of them) and, if
+  ! far, those with r^2 < c2f (jf, df, r2f; cf), both in list order.  Every
+  ! pair is written and only the accepted ones kept, without a branch on r
+  ! (which would mispredict often), so each set needs size(nb) + 1 slots.
+  ! The image shift is L rint(dx/L): adding and subtracting 1.5 * 2^52
+  ! rounds to an integer (ties to even) in two instructions.
+  pure subroutine gather_row(x3, i, nb, nrow, geo, c2n, c2f, far, jn, dn, r2n, cn, &
+                             jf, df, r2f, cf)
+    real(dp), intent(in) :: x3(3, *), c2n, c2f
+    integer, intent(in) :: i, nrow
+    integer(4), intent(in) :: nb(nrow)
+    type(geometry), intent(in) :: geo
+    logical, intent(in) :: far
+    integer, intent(inout) :: jn(*), jf(*)
+    real(dp), intent(inout) :: dn(3, *), r2n(*), df(3, *), r2f(*)
+    integer, intent(out) :: cn, cf
+    real(dp), parameter :: magic = 6755399441055744.0_dp
+    real(dp) :: xi(3), lp(3), il(3), d1, d2, d3, r2
+    integer :: k, j
+
+    xi = x3(:, i)
+    lp = geo%lp
+    il = geo%il
+    cn = 0
+    cf = 0
+    do k = 1, nrow
+      j = nb(k) + 1
+      d1 = xi(1) - x3(1, j)
+      d2 = xi(2) - x3(2, j)
+      d3 = xi(3) - x3(3, j)
+      d1 = d1 - lp(1) * ((d1 * il(1) + magic) - magic)
+      d2 = d2 - lp(2) * ((d2 * il(2) + magic) - magic)
+      d3 = d3 - lp(3) * ((d3 * il(3) + magic) - magic)
+      r2 = d1 * d1 + d2 * d2 + d3 * d3
+      jn(cn + 1) = j
+      dn(1, cn + 1) = d1
+      dn(2, cn + 1) = d2
+      dn(3, cn + 1) = d3
+      r2n(cn + 1) = r2
+      cn = cn + merge(1, 0, r2 < c2n)
+      if (far) then
+        jf(cf + 1) = j
+        df(1, cf + 1) = d1
+        df(2, cf + 1) = d2
+        df(3, cf + 1) = d3
+        r2f(cf + 1) = r2
+        cf = cf + merge(1, 0, r2 < c2f)
+      end if
+    end do
+  end subroutine gather_row
 
   ! Minimum-image separation dx = x_i - x_j and its square.  The shift is
   ! L * nint(dx/L), rounded half away from zero through a 64-bit integer
