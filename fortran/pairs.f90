@@ -19,6 +19,15 @@
 !   lap W = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2.
 ! Optional inputs and outputs not in use are size-1 dummies, ignored unless
 ! their flag is set (and never indexed beyond their size).
+!
+! A row (particle i and its listed partners) is treated in stages, as in the
+! Cython backend: gather_row computes every separation and keeps, without a
+! branch, the pairs inside each support (r^2 < h^2, r^2 < H^2) in compacted
+! sets in list order; the kernel factors of a set are then formed in a loop
+! that vectorises, and a last loop over the set adds to particle i and
+! scatters to j.  Skipping pairs by a branch on r mispredicts often (a third
+! to nine tenths of the listed pairs are outside a support) and made these
+! loops about twice as slow.
 module pairs
   !$ use omp_lib
   use kernels, only: lucy_norm
@@ -275,10 +284,14 @@ contains
     logical, intent(in) :: gv, gt
     real(dp), intent(out) :: sv(3, 3, nv), st(3, ntt)
 
-    integer :: i, j, a
-    integer(8) :: q
-    real(dp) :: vi(3), dx(3), g(3), dv(3), svi(3, 3), sti(3), r2, qq, omq, mi, mri, ti, dt
+    integer :: i, j, a, k, cn, cf, width
+    real(dp) :: vi(3), g(3), dv(3), svi(3, 3), sti(3), omq, mi, mri, ti, dt
+    ! The near set (r < h) of one row; the far set is not used (size-1 dummies).
+    integer, allocatable :: jn(:), jf(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), fn(:), df(:, :), r2f(:)
 
+    width = longest_row(offsets, n, i0, i1) + 1
+    allocate (jn(width), dn(3, width), r2n(width), fn(width), jf(1), df(3, 1), r2f(1))
     sv = 0.0_dp
     st = 0.0_dp
     vi = 0.0_dp
@@ -293,13 +306,16 @@ contains
       end if
       svi = 0.0_dp
       sti = 0.0_dp
-      do q = offsets(i) + 1, offsets(i + 1)
-        j = nbrs(q) + 1
-        call separation(x3, i, j, geo, dx, r2)
-        if (r2 >= sh%h2) cycle
-        qq = sqrt(r2) * sh%ih
-        omq = 1.0_dp - qq
-        g = (sh%f * omq * omq) * dx
+      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                      int(offsets(i + 1) - offsets(i)), geo, sh%h2, sh%h2, .false., &
+                      jn, dn, r2n, cn, jf, df, r2f, cf)
+      do k = 1, cn
+        omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
+        fn(k) = sh%f * omq * omq
+      end do
+      do k = 1, cn
+        j = jn(k)
+        g = fn(k) * dn(:, k)
         if (gv) then
           dv = v3(:, j) - vi
           ! sv(b, a) += m g_a dv_b
