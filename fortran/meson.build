@@ -11,6 +11,11 @@ fortran_wrapper = custom_target(
             '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', ':'],
 )
 
+fortran_args = ['-O3', '-funroll-loops']
+if get_option('native')
+  fortran_args += ['-march=native']
+endif
+
 # F2PY_REPORT_ON_ARRAY_COPY makes the wrapper print "copied an array" on
 # stderr whenever an argument has to be copied at the boundary; the Python
 # wrapper never causes one, and tests/test_fortran_no_copy.py checks that.
@@ -20,7 +25,7 @@ py.extension_module(
   include_directories: [inc_np, inc_f2py],
   dependencies: [py_dep, omp_f],
   c_args: ['-DF2PY_REPORT_ON_ARRAY_COPY=1'],
-  fortran_args: ['-O3', '-funroll-loops'],
+  fortran_args: fortran_args,
   link_language: 'fortran',
   install: true,
   subdir: 'vdwsph',

@@ -2,6 +2,9 @@
 cython_args = ['-X', 'boundscheck=False', '-X', 'wraparound=False', '-X', 'cdivision=True',
                '-X', 'initializedcheck=False', '-X', 'language_level=3']
 c_args = ['-O3', '-fno-math-errno', '-DNPY_NO_DEPRECATED_API=NPY_1_9_API_VERSION']
+if get_option('native')
+  c_args += ['-march=native', '-ffp-contract=fast']
+endif
 
 foreach name : ['_eos', '_neighbours', '_pairs']
   py.extension_module(
