@@ -18,7 +18,7 @@ from libc.string cimport memcpy
 
 import numpy as np
 
-from ._geometry cimport Box, make_box, wrap
+from ._geometry cimport Box, make_box, nearest_integer, wrap
 
 # Rows handed to a thread at a time.  Row lengths of a half list fall with i
 # (steeply for the all-pairs list), so contiguous blocks would load the last
@@ -387,3 +387,28 @@ def build(const double[:, ::1] x, const double[::1] box, const int[::1] periodic
                     count = verlet_row(&s, i, row)
                 memcpy(&nbrs[0] + offsets[i], row, count * sizeof(int))
     return offsets_arr, nbrs_arr[:total]
+
+
+def max_displacement2(const double[:, ::1] x, const double[:, ::1] x_ref,
+                      const double[::1] box):
+    """Largest squared displacement |x_i - x_ref_i|^2 over the particles (length^2).
+
+    x, x_ref: (n, d) positions; box: (d,) lengths.  Each component is taken
+    modulo the box length to the nearest image, so a periodic wrap (a jump of
+    L) counts as no move; 0 for n = 0.  One pass without temporaries: the
+    neighbour list's rebuild test at every evaluation.
+    """
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, a
+    cdef double worst = 0.0, s, d
+    with nogil:
+        for i in range(n):
+            s = 0.0
+            for a in range(dim):
+                d = x[i, a] - x_ref[i, a]
+                d = d - box[a] * nearest_integer(d / box[a])
+                s = s + d * d
+            if s > worst or s != s:
+                worst = s
+                if s != s:
+                    break
+    return worst

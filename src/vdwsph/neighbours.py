@@ -14,6 +14,7 @@ from types import ModuleType
 import numpy as np
 from numpy.typing import NDArray
 
+from vdwsph import _neighbours
 from vdwsph.backends._checks import trust_neighbour_list
 
 __all__ = ["NeighbourList"]
@@ -62,10 +63,12 @@ class NeighbourList:
             return True
         if not np.array_equal(box, self._box_ref):
             return True
-        d = x - self._x_ref
         # Displacements are measured unwrapped: a periodic wrap shows as a jump of L.
-        d -= box * np.rint(d / box)
-        return bool(np.einsum("ij,ij->i", d, d).max() > (0.5 * self.skin) ** 2)
+        moved2 = _neighbours.max_displacement2(
+            np.ascontiguousarray(x, dtype=np.float64), self._x_ref,
+            np.ascontiguousarray(box, dtype=np.float64),
+        )
+        return bool(moved2 > (0.5 * self.skin) ** 2)
 
     def update(
         self, x: NDArray[np.float64], box: NDArray[np.float64], periodic: NDArray[np.bool_]
