@@ -555,6 +555,16 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2, alpha = p.av_alpha, beta = p.av_beta
     cdef double* accj
     cdef Py_ssize_t k, j, a, lo = p.offsets[i]
+    # Particle i's values and the flags, held in locals: the scatter stores
+    # through accj could alias p's arrays, so the compiler would reload them.
+    cdef const double* v = p.v
+    cdef const double* m = p.m
+    cdef const double* rho = p.rho
+    cdef const double* c = p.c
+    cdef const double* a_short = p.a_short
+    cdef double vi0 = v[3 * i], vi1 = v[3 * i + 1], vi2 = v[3 * i + 2]
+    cdef double a_i = a_short[i], rho_i = rho[i], c_i = c[i] if alpha > 0.0 else 0.0
+    cdef bint viscosity = p.viscosity, tau_short = p.tau_short, heat = p.heat
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
            far if p.long_range else NULL, p.kl.h2)
     for a in range(3):
@@ -564,36 +574,37 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     kernel_columns(near, &p.ks, False, True, False)
     for k in range(near.count):
         j = near.j[k]
-        for a in range(3):
-            vij[a] = p.v[3 * i + a] - p.v[3 * j + a]
+        vij[0] = vi0 - v[3 * j]
+        vij[1] = vi1 - v[3 * j + 1]
+        vij[2] = vi2 - v[3 * j + 2]
         g[0] = near.f[k] * near.dx[k]
         g[1] = near.f[k] * near.dy[k]
         g[2] = near.f[k] * near.dz[k]
-        A = p.a_short[i] + p.a_short[j]
-        if p.viscosity:
+        A = a_i + a_short[j]
+        if viscosity:
             # Monaghan's Pi enters exactly like an extra p/rho^2; mu = 0 (no
             # viscosity) for receding pairs, without a branch.
             vdx = vij[0] * near.dx[k] + vij[1] * near.dy[k] + vij[2] * near.dz[k]
             vdx = vdx if vdx < 0.0 else 0.0
             mu = h * vdx / (near.r2[k] + eps2)
             if alpha > 0.0:
-                A += ((beta * mu - alpha * 0.5 * (p.c[i] + p.c[j])) * mu
-                      / (0.5 * (p.rho[i] + p.rho[j])))
+                A += ((beta * mu - alpha * 0.5 * (c_i + c[j])) * mu
+                      / (0.5 * (rho_i + rho[j])))
             else:
-                A += beta * mu * mu / (0.5 * (p.rho[i] + p.rho[j]))
+                A += beta * mu * mu / (0.5 * (rho_i + rho[j]))
         for a in range(3):
             f[a] = A * g[a]
         e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
-        if p.tau_short:
+        if tau_short:
             tensor_g(p.b_short + 9 * i, p.b_short + 9 * j, g, bg)
             for a in range(3):
                 f[a] += bg[a]
             e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
         s = 0.0
-        if p.heat:
+        if heat:
             for a in range(3):
                 s += (p.j_heat[3 * i + a] + p.j_heat[3 * j + a]) * g[a]
-        mj = p.m[j]
+        mj = m[j]
         accj = acc + 4 * j
         for a in range(3):
             fi[a] -= mj * f[a]
@@ -602,16 +613,19 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         accj[3] += mi * (e + s)
 
     # Long scale: pressure and tensor part, kernel H.
+    cdef double a_long_i
     if p.long_range:
+        a_long_i = p.a_long[i]
         kernel_columns(far, &p.kl, False, True, False)
         for k in range(far.count):
             j = far.j[k]
-            for a in range(3):
-                vij[a] = p.v[3 * i + a] - p.v[3 * j + a]
+            vij[0] = vi0 - v[3 * j]
+            vij[1] = vi1 - v[3 * j + 1]
+            vij[2] = vi2 - v[3 * j + 2]
             g[0] = far.f[k] * far.dx[k]
             g[1] = far.f[k] * far.dy[k]
             g[2] = far.f[k] * far.dz[k]
-            A = p.a_long[i] + p.a_long[j]
+            A = a_long_i + p.a_long[j]
             for a in range(3):
                 f[a] = A * g[a]
             e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
@@ -620,7 +634,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
                 for a in range(3):
                     f[a] += bg[a]
                 e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
-            mj = p.m[j]
+            mj = m[j]
             accj = acc + 4 * j
             for a in range(3):
                 fi[a] -= mj * f[a]
