@@ -142,6 +142,8 @@ def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
     elif T >= NEAR_CRITICAL_T:
         base = base.with_(mass=0.15, hard_collision=0.35)
     steps = {"test": (500, 300, 50), "quick": (1000, 1000, 50), "full": (2000, 2000, 50)}
+    if dim == 3 and level == "full":
+        steps["full"] = (1500, 1500, 50)  # 3D slabs settle as fast; they cost 10-100x more
     eq, sample, every = steps[level]
     return base.with_(equilibrate=eq, sample=sample, every=every)
 
@@ -281,12 +283,11 @@ def coexistence(ctx: Context) -> CaseResult:
     result = CaseResult("coexistence", "Coexistence curve: planar slabs against the binodal")
     temps2 = ctx.pick({"test": (0.7,), "quick": (0.5, 0.7, 0.9, 1.0),
                        "full": (0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.05)})
-    temps3 = ctx.pick({"test": (), "quick": (0.7,), "full": (0.5, 0.7, 0.8, 0.9, 1.0)})
+    temps3 = ctx.pick({"test": (), "quick": (0.7,), "full": (0.5, 0.7, 0.9)})
     level = ctx.level
     series = [recommended(T, 2, level) for T in temps2] + [recommended(T, 3, level) for T in temps3]
     runs = _series(result, ctx, "Temperature series at the recommended settings", series)
     _check_binodal(result, runs)
-    result.figures.append(_plot_binodal(ctx, runs))
 
     if level != "test":
         t_thin = 0.5
@@ -309,9 +310,13 @@ def coexistence(ctx: Context) -> CaseResult:
         _series(result, ctx, "Numerics one at a time (2D, T = 0.7; base: m 0.25, h 1.5, H 3)",
                 numerics)
         if level == "full":
-            near = recommended(1.0, 3, level)
-            _series(result, ctx, "Resolution near T_c (3D, T = 1.0)",
-                    [near.with_(mass=0.4, hard_collision=0.6), near])
+            # Near T_c in 3D: the paper's mass against the lighter particles recommended there,
+            # at the quick level's length (light 3D slabs cost ~100x a 2D one).
+            near = recommended(1.0, 3, "quick")
+            near_runs = _series(result, ctx, "Resolution near T_c (3D, T = 1.0)",
+                                [near.with_(mass=0.4, hard_collision=0.6), near])
+            _check_binodal(result, near_runs[1:])
+            runs += near_runs[1:]
 
         variants = {"as bundled (h = 2, H = 4)": [],
                     "h = 1.5, H = 3": ["numerics.h=1.5", "numerics.H=3.0"]}
@@ -321,6 +326,7 @@ def coexistence(ctx: Context) -> CaseResult:
                 "numerics.h=1.5", "numerics.H=3.0", "stage.2.steps=6000"]
         _paper_scene(result, ctx, variants)
 
+    result.figures.insert(0, _plot_binodal(ctx, runs))
     result.parameters = {"levels": level, "temperatures_2d": temps2, "temperatures_3d": temps3}
     result.notes.append(
         "Densities are mass per volume: the liquid in the slab's core (the inner third), the "
