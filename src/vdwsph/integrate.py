@@ -40,11 +40,15 @@ def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np
         vel[low | high] *= -1.0
 
 
-def hard_collisions(state: State, model: Model, distance: float) -> int:
+def hard_collisions(state: State, model: Model, distance: float,
+                    log: list | None = None) -> int:
     """Elastic bounce of approaching pairs closer than ``distance``; returns how many.
 
     The normal component of the relative velocity is reversed with the impulse
     2 m_i m_j / (m_i + m_j) (v_ij . n), conserving momentum and kinetic energy.
+    With a ``log`` list, each bounce appends ``(i, j, x_i, r_ij, dp_i)``: the
+    particles, x_i, the minimum-image r_ij = x_i - x_j and the momentum given
+    to i (j receives -dp_i); the collisions' momentum flux is computed from it.
     """
     if distance <= 0:
         return 0
@@ -68,6 +72,8 @@ def hard_collisions(state: State, model: Model, distance: float) -> int:
         impulse = 2.0 * m[a] * m[b] / (m[a] + m[b]) * vn
         v[a] -= impulse / m[a] * n
         v[b] += impulse / m[b] * n
+        if log is not None:
+            log.append((a, b, x[a].copy(), d, -impulse * n))
     return len(i)
 
 
@@ -112,6 +118,7 @@ class Integrator:
         self.hard_collision = float(hard_collision)
         self.rates: tuple[np.ndarray, np.ndarray] | None = None
         self.collisions = 0
+        self.collision_log: list | None = None  # a list to record bounces in (hard_collisions)
 
     def invalidate(self) -> None:
         """The state was modified from outside: cached rates are stale."""
@@ -152,7 +159,8 @@ class Heun(Integrator):
         apply_boundaries(new.x, new.v, new.box, new.periodic)
         check_inside(new)
         state.x[:], state.v[:], state.u[:] = new.x, new.v, new.u
-        self.collisions += hard_collisions(state, self.model, self.hard_collision)
+        self.collisions += hard_collisions(state, self.model, self.hard_collision,
+                                           self.collision_log)
         self.rates = None
         state.step += 1
         state.time += dt
@@ -179,7 +187,7 @@ class KickDriftKick(Integrator):
                     state.step, state.time)
         apply_boundaries(new.x, new.v, new.box, new.periodic)
         check_inside(new)
-        collisions = hard_collisions(new, self.model, self.hard_collision)
+        collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
         pred = State(new.x, new.v + half * acc0, new.u + half * dudt0, new.m,
                      new.box, new.periodic, new.step, new.time)
         u_pred = pred.u.copy() if hook is not None else None
