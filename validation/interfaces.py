@@ -100,7 +100,8 @@ vapour spacing is 1.6 h: a table row."""
 SIGMA_TOL = 0.10
 """sigma against the mean field: the bulk phases of a particle arrangement at rest
 hold a frozen shear stress of a few tens of pressure units (measured in the table),
-which moves (L/2)(P_N - P_T) by a few percent at these box lengths."""
+which moves (L/2)(P_N - P_T) by a few percent at these box lengths; four seeds of the
+test-size slab scatter by +-4% about +5%."""
 
 SIGMA_LOCAL_TOL = 0.15
 """sigma against square-gradient theory with M_total: that theory leaves out the
@@ -253,7 +254,8 @@ def _checks(result: CaseResult, run: SlabRun, s: SlabSummary, t: SlabTheory) -> 
 
 
 SIGMA_TOL_TEXT = ("Tolerance 10%: bulk phases of a particle arrangement at rest hold a frozen "
-                  "shear stress (the table's anisotropies), a few percent of sigma here.")
+                  "shear stress (the table's anisotropies); seeds of one slab scatter by "
+                  "+-4% about +5%.")
 SIGMA_LOCAL_TOL_TEXT = ("Tolerance 15%: the local theory omits the repulsion's K_h, -9% of sigma "
                         "at T_c and -10 to -12% at T = 0.95-1.05.")
 WIDTH_TOL_TEXT = ("Tolerance 10%: the two interfaces of a run differ by a few percent "
@@ -265,8 +267,8 @@ PRESSURE_TOL_TEXT = ("Tolerance 3%: summation densities of particles differ from
 
 def _tables(result: CaseResult):
     sig = result.table("Surface tension (virial route) against theory", [
-        "slab", "N", "sigma", "+-", "sigma w/o collisions", "sigma less bulk anisotropy",
-        "mean field", "square gradient M_total", "with K_h(rho)", "checks"])
+        "slab", "N", "sigma", "+-", "sigma w/o collisions", "mean field",
+        "square gradient M_total", "with K_h(rho)", "checks"])
     width = result.table("Interface width (10-90) and bulk state", [
         "slab", "tanh fit of rho", "mean field (fit)", "h-smoothed rho", "mean field rho_h",
         "square gradient M_total", "with K_h(rho)", "rho_v", "rho_l", "binodal rho_v",
@@ -281,7 +283,7 @@ def _add_rows(tables, run: SlabRun, s: SlabSummary, t: SlabTheory, n: int,
               collisions_per_step: float) -> None:
     sig, width, mech = tables
     sig.add(run.label, n, s.tension, s.tension_err, s.tension_no_collisions,
-            s.tension_corrected, t.tension, t.tension_local, t.tension_local_k,
+            t.tension, t.tension_local, t.tension_local_k,
             ", ".join(sorted(run.checks)) or "no")
     width.add(run.label, s.width_fit, t.width_fit, s.width_short, t.width_short,
               t.width_local, t.width_local_k, s.rho_v, s.rho_l, t.rho_v, t.rho_l)
@@ -399,6 +401,10 @@ NOTES = [
     "liquid is resolved, its vapour nearly empty, so P_N is not the vapour pressure there.",
     "Collisions and the frozen structure relax slowly near T_c: at T = 1.05 the virial tension "
     "of a 2D slab falls from +17% to -2% of the mean field between 3000 and 6000 steps.",
+    "The block standard error is the noise of one arrangement, not the uncertainty: four "
+    "seeds of the test-size slab (2D, T = 1, 9 x 32, 3000 steps) gave sigma +1.3, +8.0, +2.3 "
+    "and +6.9% off the mean field, with block errors of 0.5%. The frozen arrangement differs "
+    "from seed to seed; this scatter is what SIGMA_TOL allows for.",
 ]
 
 

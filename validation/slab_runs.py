@@ -283,7 +283,8 @@ class SlabSummary:
             the collisions' flux, and its standard error.
         tension_no_collisions: the same without the collisions.
         tension_corrected: sigma less the bulk phases' own anisotropy (see
-            :func:`bulk_anisotropy`), with ``tension_corrected_err``.
+            :func:`bulk_anisotropy`), with ``tension_corrected_err``; a diagnostic
+            only: bulk regions a few layers wide give noisy anisotropies.
         anisotropy_vapour, anisotropy_liquid: P_N - P_T in the bulk phases.
         p_normal, p_normal_err: P_N of the box.
         p_normal_spread: max |P_N(z) - P_N| of the averaged profile over P_N.
