@@ -29,6 +29,7 @@ from validation.slabs import SlabDensities, SlabSetup, densities, run_slab
 from vdwsph import thermo, water
 from vdwsph.analysis import phase_split
 from vdwsph.kernels import lucy
+from vdwsph.model import StabilityError
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import load_scene
 
@@ -175,7 +176,12 @@ def _series(result: CaseResult, ctx: Context, title: str,
     table = result.table(title, _COLUMNS)
     out = []
     for setup in setups:
-        d = measure(setup, ctx)
+        try:
+            d = measure(setup, ctx)
+        except StabilityError as err:  # a setting outside the envelope is a result, not a crash
+            result.notes.append(f"{title}: {setup.describe()} stopped: {err}")
+            ctx.log(f"stopped: {err}")
+            continue
         table.add(*_row(setup, d))
         out.append((setup, d))
     return out

@@ -146,6 +146,7 @@ class SlabSamples:
 def run_slab(setup: SlabSetup, log=None) -> SlabSamples:
     """Equilibrate the slab of ``setup`` and sample it; ``log(msg)`` reports progress."""
     sim = simulation_from_scene(slab_scene(setup))
+    _fit_time_step(sim, setup.dt)
     t0 = time.perf_counter()
     sim.run(setup.equilibrate)
     p0 = sim.state.m @ sim.state.v
@@ -159,10 +160,23 @@ def run_slab(setup: SlabSetup, log=None) -> SlabSamples:
     wall = time.perf_counter() - t0
     drift = float(np.abs(sim.state.m @ sim.state.v - p0).max() / max(_momentum_scale(sim), 1e-300))
     if log is not None:
-        log(f"slab {setup.describe()}: N = {sim.state.n}, {sim.state.step} steps "
+        adaptive = f" (adaptive dt, {sim.dt_safety:g} of the limit)" if sim.adaptive else ""
+        log(f"slab {setup.describe()}{adaptive}: N = {sim.state.n}, {sim.state.step} steps "
             f"in {wall:.1f} s")
     return SlabSamples(setup, sim.model.fluid, sim.state.box.copy(), sim.state.m.copy(), zs,
                        rhos, wall, sim.state.step, drift, float(np.mean(temps)))
+
+
+def _fit_time_step(sim: Simulation, dt: float, safety: float = 0.8) -> None:
+    """Step at ``dt``, or adaptively at ``safety`` times the stability limit where that is lower.
+
+    Light particles thin the vapour's summation density and with it the
+    conductive limit (0.125 h^2 rho_min c_v / lambda); a fixed dt above it
+    would be refused.
+    """
+    limit = min(sim.model.stable_time_step(sim.state, sim.fields()).values())
+    if dt > safety * limit:
+        sim.adaptive, sim.dt_safety = True, safety
 
 
 def _momentum_scale(sim: Simulation) -> float:
