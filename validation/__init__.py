@@ -23,6 +23,7 @@ CASES: dict[str, str] = {
     "heat": "validation.terms:heat",
     "sod": "validation.terms:sod",
     "coexistence": "validation.coexistence:coexistence",
+    "vapour": "validation.coexistence:vapour_resolution",
     "interface": "validation.interfaces:interface",
     "drops": "validation.drops:drops",
     "extremes": "validation.extremes:extremes",

@@ -342,3 +342,25 @@ def coexistence(ctx: Context) -> CaseResult:
         "particle's own kernel, m W(0, h), sets a floor (0.104 in 3D at m = 0.4, h = 2), so the "
         "SPH vapour density is not a measure of the vapour below T ~ 0.9.")
     return result
+
+
+def vapour_resolution(ctx: Context) -> CaseResult:
+    """Vapour at T = 0.9, where m W(0, h) of the recommended mass is about twice rho_v.
+
+    Lighter particles bring a lone particle's own kernel below the vapour
+    density: 2D mass 0.1 (m W(0, h) = 0.071 against rho_v = 0.12), 3D mass
+    0.15 (0.093).
+    """
+    result = CaseResult("vapour", "Vapour resolution at T = 0.9: lighter particles")
+    level = "test" if ctx.level == "test" else "quick"
+    setups = [recommended(0.9, 2, level).with_(mass=0.1, hard_collision=0.2)]
+    if ctx.level != "test":
+        setups.append(recommended(0.9, 3, level).with_(mass=0.15, hard_collision=0.35))
+    runs = _series(result, ctx, "T = 0.9 with lighter particles", setups)
+    _check_binodal(result, runs)
+    result.notes.append(
+        "At the recommended masses (0.25 in 2D, 0.4 in 3D) a lone particle's own kernel "
+        "m W(0, h) is 0.18 and 0.25, above the binodal vapour density 0.12: the vapour "
+        "particles then count themselves as a denser fluid and the vapour density is off by "
+        "35-68% (the coexistence case). These runs use the quick level's length.")
+    return result
