@@ -215,6 +215,213 @@ def test_killed_writer_leaves_a_readable_file(tmp_path):
         assert f["particles/fluid/position/step"][-1] == n
 
 
+def log_on_disk(run: RunFile) -> list[int]:
+    """Steps of the complete log entries a running writer has written so far."""
+    run.refresh()
+    return [int(k) for k in run.log()["step"]]
+
+
+def write_log_sequence(w: RunWriter, state: State, steps) -> None:
+    for k in steps:
+        w.log(k, 1e-4 * k, observables(state, k))
+
+
+def test_buffered_log_is_written_when_full_and_on_flush_frame_and_close(tmp_path):
+    state = make_state()
+    plain, held = tmp_path / "plain.h5", tmp_path / "held.h5"
+    with RunWriter(plain, state, SCENE) as w:  # the default: every entry at once
+        with RunFile(plain) as live:
+            for k in range(11):
+                w.log(k, 1e-4 * k, observables(state, k))
+                assert log_on_disk(live) == list(range(k + 1))
+                if k == 4:
+                    w.frame(state, per_particle(state, 0))
+    w = RunWriter(held, state, SCENE, log_buffer=4)
+    try:
+        with RunFile(held) as live:
+            write_log_sequence(w, state, range(3))
+            assert log_on_disk(live) == []
+            w.flush()
+            assert log_on_disk(live) == [0, 1, 2]
+            write_log_sequence(w, state, range(3, 5))
+            assert log_on_disk(live) == [0, 1, 2]
+            w.frame(state, per_particle(state, 0))
+            assert log_on_disk(live) == [0, 1, 2, 3, 4]
+            assert live.n_frames == 1
+            write_log_sequence(w, state, range(5, 8))
+            assert log_on_disk(live) == [0, 1, 2, 3, 4]
+            write_log_sequence(w, state, [8])  # the fourth held entry: a full buffer
+            assert log_on_disk(live) == list(range(9))
+            w.flush()  # nothing held: no change
+            assert log_on_disk(live) == list(range(9))
+            write_log_sequence(w, state, range(9, 11))
+            assert log_on_disk(live) == list(range(9))
+            w.close()
+            assert log_on_disk(live) == list(range(11))
+    finally:
+        w.close()
+    with RunFile(held) as run:
+        assert log_on_disk(run) == list(range(11))
+    with h5py.File(plain, "r") as a, h5py.File(held, "r") as b:
+        for name in DEFAULT_OBSERVABLES:
+            for ds in ("step", "time", "value"):
+                key = f"observables/{name}/{ds}"
+                assert a[key].dtype == b[key].dtype
+                np.testing.assert_array_equal(a[key][()], b[key][()], err_msg=key)
+
+
+def test_buffered_log_checks_entries_at_once_and_copies_them(tmp_path):
+    state = make_state()
+    with RunWriter(tmp_path / "r.h5", state, SCENE, log_buffer=10) as w:
+        with pytest.raises(ValueError, match="'momentum' has shape"):
+            w.log(0, 0.0, {**observables(state, 0), "momentum": np.zeros(2)})
+        with pytest.raises(ValueError, match="missing \\['mass'\\]"):
+            w.log(0, 0.0, {k: v for k, v in observables(state, 0).items() if k != "mass"})
+        values = observables(state, 0)
+        w.log(0, 0.0, values)
+        values["momentum"][:] = -1.0  # the caller reuses its array while the entry is held
+    with RunFile(tmp_path / "r.h5") as run:
+        log = run.log()
+        assert list(log["step"]) == [0]  # the rejected entries left nothing behind
+        np.testing.assert_array_equal(log["momentum"][0], observables(state, 0)["momentum"])
+    for bad in ({"log_buffer": 0}, {"log_buffer": 2.5}, {"log_flush_seconds": -1.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            RunWriter(tmp_path / "q.h5", state, SCENE, **bad)
+
+
+def test_log_time_limit_writes_old_entries(tmp_path):
+    state = make_state()
+    path = tmp_path / "run.h5"
+    with RunWriter(path, state, SCENE, log_buffer=1000, log_flush_seconds=0.0) as w:
+        with RunFile(path) as live:
+            for k in range(5):
+                w.log(k, 1e-4 * k, observables(state, k))
+                assert log_on_disk(live) == list(range(k + 1))
+    path = tmp_path / "slow.h5"
+    with RunWriter(path, state, SCENE, log_buffer=1000, log_flush_seconds=0.05) as w:
+        with RunFile(path) as live:
+            w.log(0, 0.0, observables(state, 0))
+            assert log_on_disk(live) == []
+            time.sleep(0.1)
+            w.log(1, 1e-4, observables(state, 1))  # the held entry is now too old
+            assert log_on_disk(live) == [0, 1]
+
+
+KILLED_BUFFERED_WRITER = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from vdwsph.io import RunWriter
+    from vdwsph.state import State
+
+    n = 100
+    x = np.zeros((n, 3)); box = np.full(3, 10.0)
+    state = State(x, np.zeros((n, 3)), np.zeros(n), np.full(n, 0.4), box, np.ones(3, bool))
+    names = ("kinetic_energy", "momentum")
+    with RunWriter(sys.argv[1], state, "scene", observables=names, log_buffer=10**6) as w:
+        for k in range(10**6):
+            w.log(k, 1e-4 * k, {"kinetic_energy": 2.0 * k, "momentum": np.full(3, k)})
+            if k % 7 == 0:
+                state.step, state.time = k, 1e-4 * k
+                state.x[:] = k
+                w.frame(state, {"density": np.full(n, k), "temperature": np.full(n, -k)})
+                print(k, flush=True)
+    """
+)
+
+
+def test_killed_buffered_writer_keeps_the_log_up_to_the_last_frame(tmp_path):
+    path = tmp_path / "killed.h5"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_BUFFERED_WRITER, str(path)],
+                            stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    try:
+        reported = -1
+        while reported < 7 * 40:
+            line = proc.stdout.readline()
+            assert line, "writer exited early"
+            reported = int(line)
+            assert time.monotonic() < deadline
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+    assert proc.returncode == -signal.SIGKILL
+    with RunFile(path) as run:
+        last = int(run.steps[-1])
+        assert last >= reported
+        log = run.log()
+        n = len(log["step"])
+        assert n >= last + 1  # complete up to the last frame on disk
+        assert n <= last + 7 + 1  # held entries after it are lost, no more
+        np.testing.assert_array_equal(log["step"], np.arange(n))
+        np.testing.assert_array_equal(log["time"], 1e-4 * np.arange(n))
+        np.testing.assert_array_equal(log["kinetic_energy"], 2.0 * np.arange(n))
+        np.testing.assert_array_equal(log["momentum"], np.repeat(np.arange(n), 3).reshape(n, 3))
+        state = run.state(-1)
+    # a resumed run drops the entries after its state and continues without a repeat
+    with RunWriter(path, state, "scene", observables=("kinetic_energy", "momentum"),
+                   mode="a", log_buffer=100) as w:
+        for k in range(last + 1, last + 4):
+            w.log(k, 1e-4 * k, {"kinetic_energy": 2.0 * k, "momentum": np.full(3, k)})
+    with RunFile(path) as run:
+        np.testing.assert_array_equal(run.log()["step"], np.arange(last + 4))
+
+
+KILLED_RUN = textwrap.dedent(
+    """
+    import os, signal, sys
+    from pathlib import Path
+    from vdwsph.output import attach_output
+    from vdwsph.runner import simulation_from_scene
+    from vdwsph.scene import parse_scene
+
+    scene = parse_scene(Path(sys.argv[1]).read_text(), "tiny.toml")
+    sim = simulation_from_scene(scene)
+    attach_output(sim, sys.argv[2], scene.to_toml(), 5, 2, 4, sys.argv[3])
+    sim.run(9)  # log at 0, 2, ..., 8; frames at 0, 5; checkpoints at 4, 8
+    os.kill(os.getpid(), signal.SIGKILL)
+    """
+)
+
+
+def test_killed_and_resumed_run_has_the_log_of_a_straight_run(tmp_path):
+    from scenes_for_tests import TINY_SCENE
+
+    from vdwsph.output import attach_output
+    from vdwsph.runner import resume, simulation_from_scene
+    from vdwsph.scene import parse_scene
+
+    text = TINY_SCENE.format(backend="numpy", integrator="verlet")
+    (tmp_path / "tiny.toml").write_text(text)
+    scene = parse_scene(text, "tiny.toml")
+    straight = simulation_from_scene(scene)
+    out = attach_output(straight, tmp_path / "straight.h5", scene.to_toml(), 5, 2, 4,
+                        tmp_path / "straight.checkpoint.h5")
+    straight.run_protocol()
+    out.close()
+
+    path, ckpt = tmp_path / "part.h5", tmp_path / "part.checkpoint.h5"
+    killed = subprocess.run([sys.executable, "-c", KILLED_RUN, str(tmp_path / "tiny.toml"),
+                             str(path), str(ckpt)], timeout=120)
+    assert killed.returncode == -signal.SIGKILL
+    with RunFile(path) as run:  # the checkpoints wrote the entries held since frame 0
+        assert list(run.steps) == [0, 5]
+        assert list(run.log()["step"]) == [0, 2, 4, 6, 8]
+    sim, _ = resume(ckpt)
+    assert sim.state.step == 8
+    out = attach_output(sim, path, scene.to_toml(), 5, 2, 4, ckpt, append=True)
+    sim.run_protocol()
+    out.close()
+    with RunFile(tmp_path / "straight.h5") as full, RunFile(path) as part:
+        assert list(part.steps) == list(full.steps) == [0, 5, 10]
+        a, b = full.log(), part.log()
+        assert list(b["step"]) == list(range(0, 13, 2))
+        for name in a:
+            np.testing.assert_array_equal(b[name], a[name], err_msg=name)
+
+
 def test_checkpoint_round_trip_is_bit_exact(tmp_path):
     state = make_state(n=64, seed=3)
     state.x[0, 0] = np.nextafter(0.0, 1.0)  # a subnormal

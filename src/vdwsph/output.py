@@ -5,6 +5,12 @@ run file: frames every ``frame_every`` steps, the log of conserved and mean
 quantities every ``log_every`` steps, checkpoints every ``checkpoint_every``
 steps, and on a stability failure a last frame, log entry and checkpoint of
 the last good state, so that nothing written is lost.
+
+The log is buffered (:data:`LOG_BUFFER` entries or :data:`LOG_FLUSH_SECONDS`
+wall seconds, see :class:`~vdwsph.io.RunWriter`): the held entries are written
+before every frame and every checkpoint, on a stability failure and on close,
+so a run file holds the log up to its last frame and a resumed run continues
+the log of its checkpoint without a gap or a repeated entry.
 """
 
 from __future__ import annotations
@@ -21,6 +27,10 @@ __all__ = ["FrameWriter", "LogWriter", "CheckpointWriter", "RunOutput", "attach_
            "checkpoint_extra"]
 
 FRAME_FIELDS = ("position", "velocity", "density", "internal_energy", "temperature")
+LOG_BUFFER = 64
+"""Log entries the run file holds in memory before writing them as one block."""
+LOG_FLUSH_SECONDS = 5.0
+"""Held log entries are also written once the oldest is this many wall seconds old."""
 
 
 def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
@@ -51,20 +61,29 @@ class LogWriter:
 
     run: RunWriter
     every: int
+    last_step: int = -1
 
     def __call__(self, sim: Simulation) -> None:
         self.run.log(sim.state.step, sim.state.time, sim.observables())
+        self.last_step = sim.state.step
 
 
 @dataclass
 class CheckpointWriter:
-    """Writes a checkpoint (atomically replacing the previous one)."""
+    """Writes a checkpoint (atomically replacing the previous one).
+
+    With ``run``, its held log entries are written first, so the run file
+    holds the log up to the checkpoint a resumed run starts from.
+    """
 
     path: Path
     scene_text: str
     every: int
+    run: RunWriter | None = None
 
     def __call__(self, sim: Simulation) -> None:
+        if self.run is not None:
+            self.run.flush()
         save_checkpoint(self.path, sim.state, checkpoint_extra(sim), self.scene_text)
 
 
@@ -77,8 +96,8 @@ class RunOutput:
     writers: list[Any] = field(default_factory=list)
 
     def close(self) -> None:
-        """Close the run file and write its XDMF sidecar next to it."""
-        self.run.close()
+        """Write the held log entries, close the run file and write its XDMF sidecar."""
+        self.run.close()  # flushes the log buffer first
         write_xdmf(self.path)
 
 
@@ -100,30 +119,37 @@ def attach_output(
     """
     path = Path(path)
     run = RunWriter(path, sim.state, scene_text, fields=FRAME_FIELDS,
-                    observables=OBSERVABLE_NAMES, mode="a" if append else "w", author="vdwsph")
+                    observables=OBSERVABLE_NAMES, mode="a" if append else "w", author="vdwsph",
+                    log_buffer=LOG_BUFFER, log_flush_seconds=LOG_FLUSH_SECONDS)
     out = RunOutput(run, path)
+    # The log before the frames: a frame writes the held log entries, its own step's included.
     frames, log = FrameWriter(run, frame_every), LogWriter(run, log_every)
-    out.writers += [frames, log]
+    out.writers += [log, frames]
     ckpt: CheckpointWriter | None = None
     if checkpoint_every > 0 or checkpoint_path is not None:
         ckpt_path = Path(checkpoint_path) if checkpoint_path else path.with_suffix(".checkpoint.h5")
-        ckpt = CheckpointWriter(ckpt_path, scene_text, checkpoint_every)
+        ckpt = CheckpointWriter(ckpt_path, scene_text, checkpoint_every, run)
         out.writers.append(ckpt)
     sim.writers.extend(out.writers)
     if not append:
-        frames(sim)
         log(sim)
+        frames(sim)
 
     def save_last_good(sim: Simulation, err: StabilityError) -> None:
-        # The state is the last good one: keep it as a frame and a checkpoint.
-        if ckpt is not None:
-            ckpt(sim)
-        if frames.last_step != sim.state.step:
-            try:
-                frames(sim)
-                log(sim)
-            except StabilityError:
-                pass  # the state itself cannot be evaluated; the checkpoint holds it
+        # The state is the last good one: keep it as a frame and a checkpoint, and
+        # leave every logged entry on disk.
+        try:
+            if ckpt is not None:
+                ckpt(sim)
+            if frames.last_step != sim.state.step:
+                try:
+                    if log.last_step != sim.state.step:  # not twice at one step
+                        log(sim)
+                    frames(sim)
+                except StabilityError:
+                    pass  # the state itself cannot be evaluated; the checkpoint holds it
+        finally:
+            run.flush()
 
     sim.on_failure.append(save_last_good)
     return out

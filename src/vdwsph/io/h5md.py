@@ -22,11 +22,20 @@ Every ``value`` dataset carries ``unit`` (in the scaled units, e.g. ``"mass leng
 the vdwsph version and the creation date.
 
 The writer uses HDF5's single-writer/multiple-reader (SWMR) mode: all groups
-and datasets exist before the first frame, every frame and log entry is
-flushed, so readers may follow a running simulation and a run that is killed
-leaves a file holding every frame it wrote.  Such a file can be opened for
-reading only in SWMR mode (``RunFile`` does that); resuming it in append mode
-first copies it into a clean file.
+and datasets exist before the first frame and every frame is flushed, so
+readers may follow a running simulation and a run that is killed leaves a file
+holding every frame it wrote.  Log entries may be held in memory
+(``log_buffer``, ``log_flush_seconds`` of :class:`RunWriter`) and written as one
+block per dataset; the held entries are written and flushed before every frame,
+on :meth:`RunWriter.flush` and on close, so the log on disk is complete up to
+the last frame.  A killed run loses at most the log entries still held, that
+is logged since the last frame or flush: fewer than ``log_buffer`` of them,
+and with ``log_flush_seconds`` only entries logged less than that many seconds
+before the latest :meth:`RunWriter.log` call (the age is checked when an entry
+is logged; there is no timer).  The default ``log_buffer = 1`` writes and flushes
+every entry.  Such a file can be opened for reading only in SWMR mode
+(``RunFile`` does that); resuming it in append mode first copies it into a
+clean file.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import tempfile
+import time as _time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -172,6 +182,19 @@ def _append(group: h5py.Group, step: int, time: float, value: NDArray[np.float64
         ds[k] = data
 
 
+def _extend(
+    group: h5py.Group, steps: NDArray[np.int64], times: NDArray[np.float64],
+    values: NDArray[np.float64],
+) -> None:
+    """Append a block of entries: one resize and one slice write per dataset, as :func:`_append`."""
+    k = group["value"].shape[0]
+    end = k + len(steps)
+    for name, data in (("value", values), ("step", steps), ("time", times)):
+        ds = group[name]
+        ds.resize(end, axis=0)
+        ds[k:end] = data
+
+
 def _length(group: h5py.Group) -> int:
     return min(group[name].shape[0] for name in ("step", "time", "value"))
 
@@ -226,6 +249,11 @@ class RunWriter:
             and every entry later than ``state.step`` is dropped (that part of the run is
             about to be redone).
         author: the H5MD author name.
+        log_buffer: log entries held in memory before they are written as one block; 1
+            writes and flushes every entry.  Held entries are also written before every
+            frame, by :meth:`flush` and on :meth:`close`.
+        log_flush_seconds: also write the held entries when the oldest is older than this
+            many wall seconds (checked when an entry is logged); None: no time limit.
     """
 
     def __init__(
@@ -237,7 +265,21 @@ class RunWriter:
         observables: Sequence[str] | Mapping[str, tuple[int, ...]] = DEFAULT_OBSERVABLES,
         mode: str = "w",
         author: str = "unknown",
+        log_buffer: int = 1,
+        log_flush_seconds: float | None = None,
     ) -> None:
+        if int(log_buffer) != log_buffer or log_buffer < 1:
+            raise ValueError(f"log_buffer must be a positive integer, got {log_buffer!r}")
+        if log_flush_seconds is not None and not log_flush_seconds >= 0:
+            raise ValueError(
+                f"log_flush_seconds must be >= 0 or None, got {log_flush_seconds!r}"
+            )
+        self.log_buffer = int(log_buffer)
+        self.log_flush_seconds = None if log_flush_seconds is None else float(log_flush_seconds)
+        self._held_steps: list[int] = []
+        self._held_times: list[float] = []
+        self._held_values: dict[str, list[NDArray[np.float64]]] = {}
+        self._held_since = 0.0
         self.path = Path(path)
         self.n = state.n
         self.dim = state.dim
@@ -252,6 +294,7 @@ class RunWriter:
         self._file.swmr_mode = True
         self._particles = self._file["particles/fluid"]
         self._obs = self._file["observables"]
+        self._held_values = {name: [] for name in self.observables}
 
     def _create(self, state: State, scene_text: str, author: str) -> h5py.File:
         f = h5py.File(self.path, "w", libver="latest")
@@ -331,13 +374,18 @@ class RunWriter:
         return f
 
     def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None) -> None:
-        """Append one frame: the state's own fields, the others from ``fields``; flush."""
+        """Append one frame: the state's own fields, the others from ``fields``; flush.
+
+        Held log entries are written (and flushed) first, so the log on disk is
+        complete up to every frame on disk.
+        """
         given = dict(fields or {})
         extra = sorted(set(given) - set(self.fields))
         if extra:
             raise ValueError(f"fields {extra} were not declared when the writer was created")
         if state.n != self.n:
             raise ValueError(f"state has {state.n} particles, the file holds {self.n}")
+        values = {}
         for name, trailing in self.fields.items():
             if name in _STATE_FIELDS:
                 value = getattr(state, _STATE_FIELDS[name])
@@ -349,12 +397,21 @@ class RunWriter:
                 raise ValueError(
                     f"field {name!r} has shape {value.shape}, expected {(self.n, *trailing)}"
                 )
+            values[name] = value
+        self._write_log()
+        for name, value in values.items():
             _append(self._particles[name], state.step, state.time, value)
         _append(self._particles["box/edges"], state.step, state.time, state.box)
         self._file.flush()
 
     def log(self, step: int, time: float, values: Mapping[str, object]) -> None:
-        """Append one entry of every declared observable; flush."""
+        """Append one entry of every declared observable.
+
+        The entry is checked at once; it is held in memory and written (then
+        flushed) when ``log_buffer`` entries are held or the oldest is older
+        than ``log_flush_seconds``, before the next frame, on :meth:`flush` or
+        on :meth:`close`.  With ``log_buffer = 1`` it is written and flushed now.
+        """
         missing = sorted(set(self.observables) - set(values))
         extra = sorted(set(values) - set(self.observables))
         if missing or extra:
@@ -362,19 +419,57 @@ class RunWriter:
                 f"log needs exactly the declared observables; missing {missing}, "
                 f"undeclared {extra}"
             )
+        entry = {}
         for name, trailing in self.observables.items():
-            value = np.asarray(values[name], dtype=np.float64)
+            # a copy: the caller may change its arrays while the entry is held
+            value = np.array(values[name], dtype=np.float64)
             if value.shape != trailing:
                 raise ValueError(
                     f"observable {name!r} has shape {value.shape}, expected {trailing}"
                 )
-            _append(self._obs[name], step, time, value)
+            entry[name] = value
+        step, time = int(step), float(time)
+        now = _time.monotonic()
+        if not self._held_steps:
+            self._held_since = now
+        self._held_steps.append(step)
+        self._held_times.append(time)
+        for name, value in entry.items():
+            self._held_values[name].append(value)
+        if len(self._held_steps) >= self.log_buffer or (
+            self.log_flush_seconds is not None
+            and now - self._held_since >= self.log_flush_seconds
+        ):
+            self._write_log()
+
+    def _write_log(self) -> None:
+        """Write the held log entries, one block per dataset, and flush; nothing if none."""
+        if not self._held_steps:
+            return
+        steps = np.array(self._held_steps, dtype=np.int64)
+        times = np.array(self._held_times, dtype=np.float64)
+        held = self._held_values
+        self._held_steps, self._held_times = [], []
+        self._held_values = {name: [] for name in self.observables}
+        for name, trailing in self.observables.items():
+            values = np.stack(held[name]).reshape(len(steps), *trailing)
+            _extend(self._obs[name], steps, times, values)
         self._file.flush()
 
+    def flush(self) -> None:
+        """Write the held log entries and flush the file."""
+        if self._held_steps:
+            self._write_log()
+        else:
+            self._file.flush()
+
     def close(self) -> None:
-        """Close the file (everything written is already flushed)."""
+        """Write the held log entries and close the file."""
         if self._file.id.valid:
-            self._file.close()
+            try:
+                self._write_log()
+            finally:
+                self._file.close()
 
     def __enter__(self) -> RunWriter:
         return self
