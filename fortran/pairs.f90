@@ -177,7 +177,7 @@ contains
           rf(k) = sqrt(r2f(k))
         end do
       end if
-      if (long) then
+      if (long .and. .not. sg) then
         do k = 1, cf
           j = jf(k)
           qq = rf(k) * sl%ih
@@ -186,13 +186,18 @@ contains
           si(s_long) = si(s_long) + m(j) * w
           acc(s_long, j) = acc(s_long, j) + mi * w
         end do
-      end if
-      if (sg) then
+      else if (sg) then
+        ! rho_long (if long), lap and grad in one loop: j's record is touched once.
         do k = 1, cf
           j = jf(k)
           mj = m(j)
           qq = rf(k) * sl%ih
           omq = 1.0_dp - qq
+          if (long) then
+            w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+            si(s_long) = si(s_long) + mj * w
+            acc(s_long, j) = acc(s_long, j) + mi * w
+          end if
           lw = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
           si(s_lap) = si(s_lap) + mj * lw
           acc(s_lap, j) = acc(s_lap, j) + mi * lw
@@ -432,13 +437,13 @@ contains
     real(dp), intent(out) :: sacc(4, n)
 
     integer :: i, j, k, cn, cf, width
-    real(dp) :: vi(3), dx(3), vij(3), g(3), fv(3), si(4), omq, a, e, sq, &
-                mi, mj, vdx, mu, s, ci, eps2, psi, rhoi, pli
+    real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), omq, a, e, sq, &
+                mi, mj, vdx, hv, den, s, ci, eps2, psi, rhoi, pli
     integer, allocatable :: jn(:), jf(:)
-    real(dp), allocatable :: dn(:, :), r2n(:), fn(:), df(:, :), r2f(:), ff(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
 
     width = longest_row(offsets, n, i0, i1) + 1
-    allocate (jn(width), dn(3, width), r2n(width), fn(width))
+    allocate (jn(width), dn(3, width), r2n(width), fn(width), an(width), vn(width))
     allocate (jf(width), df(3, width), r2f(width), ff(width))
     eps2 = 0.01_dp * terms%short%h2
     ci = 0.0_dp
@@ -460,26 +465,41 @@ contains
         omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
         fn(k) = terms%short%f * omq * omq
       end do
+      ! The scalar factor of each pair (p/rho^2 of both and Monaghan's Pi),
+      ! and v_ij.dx, in a loop without stores to the accumulators whose pairs
+      ! the CPU overlaps; then the forces.  Pi = (beta mu - alpha cbar) mu /
+      ! rhobar with mu = h vdx / den, den = r^2 + eps^2, is formed as one
+      ! fraction, 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)),
+      ! with vdx = 0 for receding pairs (no viscosity), without a branch.
+      do k = 1, cn
+        j = jn(k)
+        vdx = (vi(1) - v3(1, j)) * dn(1, k) + (vi(2) - v3(2, j)) * dn(2, k) &
+              + (vi(3) - v3(3, j)) * dn(3, k)
+        vn(k) = vdx
+        a = psi + ps(j)
+        if (terms%visc) then
+          hv = terms%short%h * min(vdx, 0.0_dp)
+          den = r2n(k) + eps2
+          s = terms%beta * hv
+          if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * den
+          a = a + 2.0_dp * hv * s / (den * den * (rhoi + rho(j)))
+        end if
+        an(k) = a
+      end do
       do k = 1, cn
         j = jn(k)
         mj = m(j)
-        dx = dn(:, k)
-        vij = vi - v3(:, j)
-        g = fn(k) * dx
-        a = psi + ps(j)
-        if (terms%visc) then
-          ! Monaghan's viscous pressure Pi multiplies g like the pressures.
-          vdx = vij(1) * dx(1) + vij(2) * dx(2) + vij(3) * dx(3)
-          if (vdx < 0.0_dp) then
-            mu = terms%short%h * vdx / (r2n(k) + eps2)
-            s = terms%beta * mu * mu
-            if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * mu
-            a = a + s / (0.5_dp * (rhoi + rho(j)))
-          end if
-        end if
+        g = fn(k) * dn(:, k)
+        a = an(k)
         fv = a * g
-        if (terms%tau_s) call add_tensor_force(ts, i, j, g, fv)
-        e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
+        e = 0.5_dp * a * fn(k) * vn(k)
+        if (terms%tau_s) then
+          vij = vi - v3(:, j)
+          tg = 0.0_dp
+          call add_tensor_force(ts, i, j, g, tg)
+          fv = fv + tg
+          e = e + 0.5_dp * (vij(1) * tg(1) + vij(2) * tg(2) + vij(3) * tg(3))
+        end if
         sq = 0.0_dp
         if (terms%heat) sq = (jr(1, i) + jr(1, j)) * g(1) + (jr(2, i) + jr(2, j)) * g(2) &
                              + (jr(3, i) + jr(3, j)) * g(3)

@@ -265,3 +265,52 @@ def test_close_list_holds_every_close_pair_until_the_next_rebuild() -> None:
         for a, b in zip(full, short, strict=True):
             np.testing.assert_array_equal(a, b)
     assert nl.builds == builds
+
+
+def test_fields_after_a_kick_drift_kick_step_match_a_fresh_evaluation() -> None:
+    # The step's own evaluation at the new positions, refreshed with the final v and u,
+    # gives the fields a fresh evaluation gives (every term on: viscosities, conduction,
+    # square gradient); only the rates are the scheme's predicted ones.
+    sim = simulation_from_scene(tiny_scene(integrator="verlet"))
+    sim.run(4)  # under the rescale thermostat, which changes u inside the evaluation
+    evaluations = sim.model.evaluations
+    reused = sim.fields()
+    assert sim.model.evaluations == evaluations, "no extra density and rate pass"
+    fresh = sim.model.evaluate(sim.state.copy())
+    for name in ("rho", "rho_long", "grad_rho_long", "lap_rho_long", "temperature", "p_rep",
+                 "p_coh", "sound_speed", "grad_v", "grad_T", "p_short", "p_long"):
+        a, b = getattr(reused, name), getattr(fresh, name)
+        scale = np.abs(b).max()
+        assert np.abs(a - b).max() <= 1e-12 * scale, name
+    # Rates at the predicted v and u: the same to first order in dt.
+    assert np.abs(reused.acc - fresh.acc).max() <= 1e-2 * np.abs(fresh.acc).max()
+    # Moving a particle from outside makes the step's evaluation unusable.
+    sim.state.x[0, 0] = (sim.state.x[0, 0] + 0.01) % sim.state.box[0]
+    sim._fields = None
+    assert sim.integrator.evaluated_at(sim.state) is None
+    sim.fields()
+    assert sim.model.evaluations == evaluations + 2
+
+
+def test_boundaries_match_wrapping_every_coordinate() -> None:
+    # apply_boundaries wraps only the coordinates outside [0, L); the result must be
+    # that of np.mod on every coordinate, bit for bit, far outside and at L included.
+    rng = np.random.default_rng(11)
+    box = np.array([20.0, 7.0, 9.0])
+    periodic = np.array([True, False, True])
+    x = rng.uniform(-0.05, 1.05, (500, 3)) * box
+    x[:3] = [[-1e-300, 3.0, 9.0], [45.0, -2.0, -30.0], [20.0 - 1e-15, 7.5, -5e-17]]
+    v = rng.normal(size=x.shape)
+    expected_x, expected_v = x.copy(), v.copy()
+    for a in range(3):
+        col = expected_x[:, a]
+        if periodic[a]:
+            np.mod(col, box[a], out=col)
+            col[col >= box[a]] = 0.0
+        else:
+            low, high = col < 0.0, col > box[a]
+            col[low] = -col[low]
+            col[high] = 2.0 * box[a] - col[high]
+            expected_v[low | high, a] *= -1.0
+    apply_boundaries(x, v, box, periodic)
+    assert x.tobytes() == expected_x.tobytes() and v.tobytes() == expected_v.tobytes()

@@ -197,7 +197,10 @@ def check_lattice_virial(result: CaseResult, dim: int, mass: float, n: int) -> N
 
 def check_pair_forces(result: CaseResult, sim) -> None:
     """sum_j F_ij / m_i of :func:`vdwsph.stress.pair_forces` reproduces the backend's acc."""
-    state, fields = sim.state, sim.fields()
+    # A fresh evaluation: sim.fields() after a kick-drift-kick step holds the
+    # rates at the predicted v and u, not those of the state itself.
+    state = sim.state
+    fields = sim.model.evaluate(state)
     acc = stress.pair_accelerations(state, stress.pair_forces(state, fields, sim.model))
     err = float(np.abs(acc - fields.acc).max() / np.abs(fields.acc).max())
     result.check("pair forces reproduce the backend's acceleration", err, 0.0, 1e-10,

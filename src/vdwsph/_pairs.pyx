@@ -25,7 +25,7 @@ any square root.
 """
 
 from cython.parallel cimport prange, threadid
-from libc.math cimport M_PI, sqrt
+from libc.math cimport M_PI, fabs, sqrt
 from libc.string cimport memset
 
 import numpy as np
@@ -290,6 +290,7 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     cdef Py_ssize_t ncomp = p.ncomp
     cdef double mi = p.m[i], mj, w, f, sum_i = 0.0, lap_i = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0
     cdef double* accj
+    cdef bint long_range = p.long_range
     cdef bint any_long = p.long_range or p.square_gradient
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
            far if any_long else NULL, p.kl.h2)
@@ -304,17 +305,21 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     if not any_long:
         return
     kernel_columns(far, &p.kl, p.long_range, p.square_gradient, p.square_gradient)
-    if p.long_range:
-        sum_i = 0.0
+    sum_i = 0.0
+    if not p.square_gradient:
         for k in range(far.count):
             w = far.w[k]
             sum_i += p.m[far.j[k]] * w
             acc[far.j[k] * ncomp + c_long] += mi * w
-        acc[i * ncomp + c_long] += sum_i
-    if p.square_gradient:
+    else:
+        # rho_long (if wanted), grad and lap in one loop: j's record is touched once.
         for k in range(far.count):
             mj = p.m[far.j[k]]
             accj = acc + far.j[k] * ncomp
+            if long_range:
+                w = far.w[k]
+                sum_i += mj * w
+                accj[c_long] += mi * w
             f = far.f[k]
             g0 += mj * f * far.dx[k]
             g1 += mj * f * far.dy[k]
@@ -324,7 +329,10 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
             accj[c_grad + 2] -= mi * f * far.dz[k]
             lap_i += mj * far.lap[k]
             accj[c_lap] += mi * far.lap[k]
-        accj = acc + i * ncomp
+    accj = acc + i * ncomp
+    if long_range:
+        accj[c_long] += sum_i
+    if p.square_gradient:
         accj[c_grad] += g0
         accj[c_grad + 1] += g1
         accj[c_grad + 2] += g2
@@ -551,7 +559,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double f[3]
     cdef double bg[3]
     cdef double fi[3]
-    cdef double mi = p.m[i], mj, A, e, s, vdx, mu, du_i = 0.0
+    cdef double mi = p.m[i], mj, A, e, s, vdx, den, du_i = 0.0
     cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2, alpha = p.av_alpha, beta = p.av_beta
     cdef double* accj
     cdef Py_ssize_t k, j, a, lo = p.offsets[i]
@@ -565,45 +573,67 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double vi0 = v[3 * i], vi1 = v[3 * i + 1], vi2 = v[3 * i + 2]
     cdef double a_i = a_short[i], rho_i = rho[i], c_i = c[i] if alpha > 0.0 else 0.0
     cdef bint viscosity = p.viscosity, tau_short = p.tau_short, heat = p.heat
+    cdef double b_short_i[9]
+    cdef double j_heat_i[3]
+    if tau_short:
+        for a in range(9):
+            b_short_i[a] = p.b_short[9 * i + a]
+    if heat:
+        for a in range(3):
+            j_heat_i[a] = p.j_heat[3 * i + a]
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
            far if p.long_range else NULL, p.kl.h2)
     for a in range(3):
         fi[a] = 0.0
 
     # Short scale: pressure, tensor part, heat flux and viscosity, kernel h.
+    # First the scalar factor A of each pair (p/rho^2 of both and Monaghan's
+    # Pi) and v_ij.dx, into free columns (w, lap): a loop without stores
+    # to the accumulators, whose pairs the CPU overlaps; then the forces.
     kernel_columns(near, &p.ks, False, True, False)
+    cdef double* col_a = near.w
+    cdef double* col_vdx = near.lap
     for k in range(near.count):
         j = near.j[k]
-        vij[0] = vi0 - v[3 * j]
-        vij[1] = vi1 - v[3 * j + 1]
-        vij[2] = vi2 - v[3 * j + 2]
+        vdx = ((vi0 - v[3 * j]) * near.dx[k] + (vi1 - v[3 * j + 1]) * near.dy[k]
+               + (vi2 - v[3 * j + 2]) * near.dz[k])
+        col_vdx[k] = vdx
+        A = a_i + a_short[j]
+        if viscosity:
+            # Monaghan's Pi = (beta mu - alpha cbar) mu / rhobar with
+            # mu = h vdx / den, den = r^2 + eps^2, enters exactly like an extra
+            # p/rho^2.  As one fraction it costs one division:
+            #   Pi = 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)).
+            # vdx = 0 (no viscosity) for receding pairs, without a branch:
+            # (vdx - |vdx|)/2 is vdx (exactly) when negative and 0 otherwise.
+            vdx = 0.5 * h * (vdx - fabs(vdx))
+            den = near.r2[k] + eps2
+            s = beta * vdx
+            if alpha > 0.0:  # c is read only then
+                s -= alpha * 0.5 * (c_i + c[j]) * den
+            A += 2.0 * vdx * s / (den * den * (rho_i + rho[j]))
+        col_a[k] = A
+    for k in range(near.count):
+        j = near.j[k]
         g[0] = near.f[k] * near.dx[k]
         g[1] = near.f[k] * near.dy[k]
         g[2] = near.f[k] * near.dz[k]
-        A = a_i + a_short[j]
-        if viscosity:
-            # Monaghan's Pi enters exactly like an extra p/rho^2; mu = 0 (no
-            # viscosity) for receding pairs, without a branch.
-            vdx = vij[0] * near.dx[k] + vij[1] * near.dy[k] + vij[2] * near.dz[k]
-            vdx = vdx if vdx < 0.0 else 0.0
-            mu = h * vdx / (near.r2[k] + eps2)
-            if alpha > 0.0:
-                A += ((beta * mu - alpha * 0.5 * (c_i + c[j])) * mu
-                      / (0.5 * (rho_i + rho[j])))
-            else:
-                A += beta * mu * mu / (0.5 * (rho_i + rho[j]))
+        A = col_a[k]
         for a in range(3):
             f[a] = A * g[a]
-        e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
+        e = 0.5 * A * near.f[k] * col_vdx[k]
         if tau_short:
-            tensor_g(p.b_short + 9 * i, p.b_short + 9 * j, g, bg)
+            vij[0] = vi0 - v[3 * j]
+            vij[1] = vi1 - v[3 * j + 1]
+            vij[2] = vi2 - v[3 * j + 2]
+            tensor_g(b_short_i, p.b_short + 9 * j, g, bg)
             for a in range(3):
                 f[a] += bg[a]
             e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
         s = 0.0
         if heat:
             for a in range(3):
-                s += (p.j_heat[3 * i + a] + p.j_heat[3 * j + a]) * g[a]
+                s += (j_heat_i[a] + p.j_heat[3 * j + a]) * g[a]
         mj = m[j]
         accj = acc + 4 * j
         for a in range(3):
@@ -614,8 +644,13 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
 
     # Long scale: pressure and tensor part, kernel H.
     cdef double a_long_i
+    cdef double b_long_i[9]  # particle i's tensor factor, in locals (see above)
+    cdef bint tau_long = p.tau_long
     if p.long_range:
         a_long_i = p.a_long[i]
+        if tau_long:
+            for a in range(9):
+                b_long_i[a] = p.b_long[9 * i + a]
         kernel_columns(far, &p.kl, False, True, False)
         for k in range(far.count):
             j = far.j[k]
@@ -629,8 +664,8 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
             for a in range(3):
                 f[a] = A * g[a]
             e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
-            if p.tau_long:
-                tensor_g(p.b_long + 9 * i, p.b_long + 9 * j, g, bg)
+            if tau_long:
+                tensor_g(b_long_i, p.b_long + 9 * j, g, bg)
                 for a in range(3):
                     f[a] += bg[a]
                 e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])

@@ -30,9 +30,15 @@ def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np
     """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place."""
     for a in range(x.shape[1]):
         col, vel, length = x[:, a], v[:, a], box[a]
+        if col.min() >= 0.0 and col.max() < length:
+            continue  # nothing to do on this axis (the usual case; False for a NaN)
         if periodic[a]:
-            np.mod(col, length, out=col)
-            col[col >= length] = 0.0  # mod can round up to L itself
+            # np.mod is slow (fmod) and leaves the coordinates in [0, L) as they are:
+            # wrap only the few outside.
+            out = np.flatnonzero(~((col >= 0.0) & (col < length)))
+            wrapped = np.mod(col[out], length)
+            wrapped[wrapped >= length] = 0.0  # mod can round up to L itself
+            col[out] = wrapped
             continue
         low, high = col < 0.0, col > length
         col[low] = -col[low]
@@ -80,6 +86,8 @@ def hard_collisions(state: State, model: Model, distance: float,
 def check_inside(state: State) -> None:
     """StabilityError for a particle that left the box (a step far too large for it)."""
     x, box = state.x, state.box
+    if all(x[:, a].min() >= 0.0 and x[:, a].max() <= box[a] for a in range(x.shape[1])):
+        return  # (a NaN fails the comparisons)
     outside = ~np.isfinite(x) | (x < 0.0) | (x > box)
     if outside.any():
         k, a = (int(i) for i in np.argwhere(outside)[0])
@@ -92,14 +100,17 @@ def check_inside(state: State) -> None:
 
 
 def _check_finite(state: State, fields: Fields) -> None:
+    if np.isfinite(np.sum(fields.acc)) and np.isfinite(np.sum(fields.dudt)):
+        return  # a NaN or inf anywhere makes its sum non-finite
     bad = ~(np.isfinite(fields.acc).all(axis=1) & np.isfinite(fields.dudt))
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise StabilityError(
-            f"step {state.step}: particle {k} has a non-finite acceleration or energy rate; "
-            "reduce the time step or strengthen the repulsion (heavier particles)",
-            (k,),
-        )
+    if not bad.any():
+        return  # the sum overflowed; every entry is finite
+    k = int(np.argmax(bad))
+    raise StabilityError(
+        f"step {state.step}: particle {k} has a non-finite acceleration or energy rate; "
+        "reduce the time step or strengthen the repulsion (heavier particles)",
+        (k,),
+    )
 
 
 class Integrator:
@@ -119,10 +130,27 @@ class Integrator:
         self.rates: tuple[np.ndarray, np.ndarray] | None = None
         self.collisions = 0
         self.collision_log: list | None = None  # a list to record bounces in (hard_collisions)
+        # The step's last evaluation, when it was made at the step's final positions.
+        self._last: tuple[Fields, np.ndarray, np.ndarray] | None = None
 
     def invalidate(self) -> None:
         """The state was modified from outside: cached rates are stale."""
         self.rates = None
+        self._last = None
+
+    def evaluated_at(self, state: State) -> Fields | None:
+        """The last evaluation's fields if it was made at ``state``'s positions and box.
+
+        Densities in them are those of ``state``; temperature, pressures and
+        gradients are those of the v and u the evaluation saw
+        (:meth:`Model.refresh` brings them up to date).  ``None`` otherwise.
+        """
+        if self._last is None:
+            return None
+        fields, x, box = self._last
+        if np.array_equal(x, state.x) and np.array_equal(box, state.box):
+            return fields
+        return None
 
     def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
         """Rates of ``state`` (``hook`` may modify u after the densities)."""
@@ -162,6 +190,7 @@ class Heun(Integrator):
         self.collisions += hard_collisions(state, self.model, self.hard_collision,
                                            self.collision_log)
         self.rates = None
+        self._last = None
         state.step += 1
         state.time += dt
 
@@ -182,9 +211,9 @@ class KickDriftKick(Integrator):
         acc0, dudt0 = self._start(state, None)
         half = 0.5 * dt
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.
-        new = State(state.x + dt * (state.v + half * acc0), state.v + half * acc0,
-                    state.u + half * dudt0, state.m, state.box, state.periodic,
-                    state.step, state.time)
+        v_half = state.v + half * acc0
+        new = State(state.x + dt * v_half, v_half, state.u + half * dudt0, state.m, state.box,
+                    state.periodic, state.step, state.time)
         apply_boundaries(new.x, new.v, new.box, new.periodic)
         check_inside(new)
         collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
@@ -201,6 +230,7 @@ class KickDriftKick(Integrator):
         state.time += dt
         self.collisions += collisions
         self.rates = (f1.acc, f1.dudt)
+        self._last = (f1, new.x, state.box.copy())
 
 
 INTEGRATORS: dict[str, type[Integrator]] = {"heun": Heun, "verlet": KickDriftKick}

@@ -106,6 +106,36 @@ class Fields:
         return ps + pl
 
 
+@dataclass
+class _Local:
+    """What an evaluation computes between the density and the rate passes."""
+
+    rho: Array
+    rho_long: Array
+    grad_rho_long: Array | None
+    lap_rho_long: Array | None
+    eos: eos.EOSState
+    grad_v: Array | None
+    grad_T: Array | None
+    p_short: Array
+    tau_short: Array | None
+    p_long: Array | None
+    tau_long: Array | None
+    heat_flux: Array | None
+
+    def fields(self, acc: Array, dudt: Array) -> Fields:
+        # The EOS arrays are reused by the next evaluation: the fields keep copies.
+        e = self.eos
+        p_rep, p_coh = e.p_rep.copy(), e.p_coh.copy()
+        p_short = p_rep if self.p_short is e.p_rep else self.p_short
+        p_long = p_coh if self.p_long is e.p_coh else self.p_long
+        return Fields(
+            self.rho, self.rho_long, e.temperature.copy(), p_rep, p_coh,
+            e.sound_speed.copy(), acc, dudt, self.grad_rho_long, self.lap_rho_long,
+            self.grad_v, self.grad_T, p_short, p_long,
+        )
+
+
 class Model:
     """The SPH discretisation of the van der Waals square-gradient fluid.
 
@@ -159,7 +189,7 @@ class Model:
         ``hook(state, rho, rho_long)``, when given, runs after the density pass
         and may modify ``state.u`` in place (the thermostat does).
         """
-        f, t, be = self.fluid, self.terms, self.backend
+        t, be = self.terms, self.backend
         x, v, m, box, per = state.x, state.v, state.m, state.box, state.periodic
         nl = self.neighbours
         nl.update(x, box, per)
@@ -172,16 +202,46 @@ class Model:
             rho_l = rho
         if hook is not None:
             hook(state, rho, rho_l)
+        local = self._local(state, rho, rho_l, grad_rl, lap_rl)
+        acc, dudt = be.rates(
+            x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long,
+            local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
+            *geom, self.h, self.H, self.av_alpha, self.av_beta,
+        )
+        self.evaluations += 1
+        return local.fields(acc, dudt)
+
+    def refresh(self, state: State, fields: Fields) -> Fields:
+        """Fields of ``state`` from an evaluation made at the same positions.
+
+        The densities and their gradients depend on the positions alone and are
+        taken from ``fields``; temperature, pressures and the velocity and
+        temperature gradients are recomputed from ``state.v`` and ``state.u``,
+        so they are those of a fresh evaluation.  ``acc`` and ``dudt`` are the
+        given ones: after a kick-drift-kick step, the rates the scheme carries
+        into the next step (evaluated with the predicted v and u).  Costs the
+        EOS and the gradient pass, not the density and rate passes.
+        """
+        nl = self.neighbours
+        nl.update(state.x, state.box, state.periodic)
+        local = self._local(state, fields.rho, fields.rho_long, fields.grad_rho_long,
+                            fields.lap_rho_long)
+        return local.fields(fields.acc, fields.dudt)
+
+    def _local(self, state: State, rho: Array, rho_l: Array, grad_rl: Array | None,
+               lap_rl: Array | None) -> _Local:
+        """EOS, gradients and pressure tensors from the densities (steps 3-5 above)."""
+        f, t = self.fluid, self.terms
         self._eos = e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v, self._eos)
         if e.bad >= 0:
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
 
         grad_v, grad_T = None, None
         if t.velocity_gradient or t.conduction:
-            short = nl.sublist(self.h)  # the h pairs: a small part of the H list
-            grad_v, grad_T = be.gradients(
-                x, v, m, rho, e.temperature, box, per, *short, self.h, t.velocity_gradient,
-                t.conduction,
+            short = self.neighbours.sublist(self.h)  # the h pairs: a small part of the H list
+            grad_v, grad_T = self.backend.gradients(
+                state.x, state.v, state.m, rho, e.temperature, state.box, state.periodic,
+                *short, self.h, t.velocity_gradient, t.conduction,
             )
 
         p_short, tau_short = e.p_rep, None
@@ -203,16 +263,8 @@ class Model:
                 tau_long = f.M * grad_rl[:, :, None] * grad_rl[:, None, :]
 
         heat_flux = -f.conductivity * grad_T if grad_T is not None else None
-        acc, dudt = be.rates(
-            x, v, m, rho, rho_l, p_short, tau_short, p_long, tau_long, heat_flux,
-            e.sound_speed if t.artificial_viscosity else None,
-            *geom, self.h, self.H, self.av_alpha, self.av_beta,
-        )
-        self.evaluations += 1
-        return Fields(
-            rho, rho_l, e.temperature.copy(), e.p_rep.copy(), e.p_coh.copy(),
-            e.sound_speed.copy(), acc, dudt, grad_rl, lap_rl, grad_v, grad_T, p_short, p_long,
-        )
+        return _Local(rho, rho_l, grad_rl, lap_rl, e, grad_v, grad_T, p_short, tau_short,
+                      p_long, tau_long, heat_flux)
 
     def long_density(self, state: State) -> Array:
         """Summation density that enters T: rho_L with H (rho with h without cohesion)."""

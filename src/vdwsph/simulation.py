@@ -123,9 +123,19 @@ class Simulation:
 
     # -- state queries -----------------------------------------------------
     def fields(self) -> Fields:
-        """Fields (densities, temperature, pressures, rates) of the current state."""
+        """Fields (densities, temperature, pressures, rates) of the current state.
+
+        After a kick-drift-kick step they come from the step's own evaluation
+        at the new positions, brought up to date by :meth:`Model.refresh`
+        (no extra density or rate pass); ``acc`` and ``dudt`` are then the
+        rates the scheme carries into the next step.
+        """
         if self._fields is None or self._fields_step != self.state.step:
-            self._fields = self.integrator.evaluate(self.state)
+            last = self.integrator.evaluated_at(self.state)
+            if last is not None:
+                self._fields = self.model.refresh(self.state, last)
+            else:
+                self._fields = self.integrator.evaluate(self.state)
             self._fields_step = self.state.step
         return self._fields
 
