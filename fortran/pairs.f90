@@ -1,10 +1,11 @@
 ! The SPH pair passes of docs/engine.md over a CSR half list.
 !
 ! Every listed pair (i, j), j > i, is visited once and scattered to both
-! particles.  The rows are split into as many parts as there are threads, with
-! about equal numbers of listed pairs; part p scatters into its own slice of
-! the accumulators, and the slices are summed in part order afterwards, so a
-! given thread count gives the same bits on every run.
+! particles.  The rows are cut into pieces with about equal numbers of listed
+! pairs, dealt out in turn to as many accumulator slices as there are threads
+! (see npieces); slice p is filled by one thread, and the slices are summed in
+! slice order afterwards, so a given thread count gives the same bits on
+! every run.
 !
 ! Conventions: positions x(d, n) etc. are the transposes of the C-ordered
 ! (n, d) Python arrays; tensors are tau(b, a, i) = tau[i, a, b].  Inside the
@@ -88,7 +89,7 @@ contains
     !f2py intent(hide) :: d, n, npairs, nl, ng, nlap
 
     logical :: long, sg
-    integer :: np, p, i, ns
+    integer :: np, nk, p, q, i, ns
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
     real(dp), allocatable :: x3(:, :), acc(:, :, :)
@@ -106,13 +107,17 @@ contains
     geo = image_geometry(box, periodic, d)
     call three_slots(x, d, n, x3)
     np = nparts()
-    allocate (bnd(0:np), acc(ns, n, 0:np - 1))
-    call split_rows(offsets, n, np, bnd)
+    nk = npieces(n, np)
+    allocate (bnd(0:nk), acc(ns, n, 0:np - 1))
+    call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) private(q)
     do p = 0, np - 1
-      call density_rows(bnd(p), bnd(p + 1) - 1, x3, m, n, offsets, nbrs, geo, sh, sl, d, &
-                        long, sg, ns, acc(:, :, p))
+      acc(:, :, p) = 0.0_dp
+      do q = p, nk - 1, np
+        call density_rows(bnd(q), bnd(q + 1) - 1, x3, m, n, offsets, nbrs, geo, sh, sl, d, &
+                          long, sg, ns, acc(:, :, p))
+      end do
     end do
     !$omp end parallel do
 
@@ -142,7 +147,7 @@ contains
     type(geometry), intent(in) :: geo
     type(scale), intent(in) :: sh, sl
     logical, intent(in) :: long, sg
-    real(dp), intent(out) :: acc(ns, n)
+    real(dp), intent(inout) :: acc(ns, n)
 
     integer :: i, j, k, cn, cf, width
     real(dp) :: si(6), qq, omq, w, f, lw, mi, mj, dm1
@@ -154,7 +159,6 @@ contains
     allocate (jn(width), dn(3, width), r2n(width), rn(width))
     allocate (jf(width), df(3, width), r2f(width), rf(width))
     dm1 = real(d - 1, dp)
-    acc = 0.0_dp
     do i = i0, i1
       mi = m(i)
       si = 0.0_dp
@@ -231,7 +235,7 @@ contains
     !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt
 
     logical :: gv, gt
-    integer :: np, p, i, nv, ntt
+    integer :: np, nk, p, q, i, nv, ntt
     integer, allocatable :: bnd(:)
     ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
     real(dp), allocatable :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
@@ -248,13 +252,19 @@ contains
     allocate (mr(ntt))
     if (gt) mr = m / rho
     np = nparts()
-    allocate (bnd(0:np), sv(3, 3, nv, 0:np - 1), st(3, ntt, 0:np - 1))
-    call split_rows(offsets, n, np, bnd)
+    nk = npieces(n, np)
+    allocate (bnd(0:nk), sv(3, 3, nv, 0:np - 1), st(3, ntt, 0:np - 1))
+    call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) private(q)
     do p = 0, np - 1
-      call gradient_rows(bnd(p), bnd(p + 1) - 1, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, &
-                         nbrs, geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), st(:, :, p))
+      sv(:, :, :, p) = 0.0_dp
+      st(:, :, p) = 0.0_dp
+      do q = p, nk - 1, np
+        call gradient_rows(bnd(q), bnd(q + 1) - 1, x3, v3, nv, m, mr, t, nt, ntt, n, &
+                           offsets, nbrs, geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), &
+                           st(:, :, p))
+      end do
     end do
     !$omp end parallel do
 
@@ -287,7 +297,7 @@ contains
     type(geometry), intent(in) :: geo
     type(scale), intent(in) :: sh
     logical, intent(in) :: gv, gt
-    real(dp), intent(out) :: sv(3, 3, nv), st(3, ntt)
+    real(dp), intent(inout) :: sv(3, 3, nv), st(3, ntt)
 
     integer :: i, j, a, k, cn, cf, width
     real(dp) :: vi(3), g(3), dv(3), svi(3, 3), sti(3), omq, mi, mri, ti, dt
@@ -297,8 +307,6 @@ contains
 
     width = longest_row(offsets, n, i0, i1) + 1
     allocate (jn(width), dn(3, width), r2n(width), fn(width), jf(1), df(3, 1), r2f(1))
-    sv = 0.0_dp
-    st = 0.0_dp
     vi = 0.0_dp
     mri = 0.0_dp
     ti = 0.0_dp
@@ -364,7 +372,7 @@ contains
     !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss
 
     type(rate_terms) :: terms
-    integer :: np, p, i, nl, nt, ntl3, nh, nc
+    integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
     real(dp), allocatable :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), ts(:, :, :), &
@@ -404,13 +412,17 @@ contains
     call three_slots(x, d, n, x3)
     call three_slots(v, d, n, v3)
     np = nparts()
-    allocate (bnd(0:np), sacc(4, n, 0:np - 1))
-    call split_rows(offsets, n, np, bnd)
+    nk = npieces(n, np)
+    allocate (bnd(0:nk), sacc(4, n, 0:np - 1))
+    call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) private(q)
     do p = 0, np - 1
-      call rate_rows(bnd(p), bnd(p + 1) - 1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl3, &
-                     jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p))
+      sacc(:, :, p) = 0.0_dp
+      do q = p, nk - 1, np
+        call rate_rows(bnd(q), bnd(q + 1) - 1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, &
+                       ntl3, jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p))
+      end do
     end do
     !$omp end parallel do
 
@@ -434,7 +446,7 @@ contains
     real(dp), intent(in) :: x3(3, n), v3(3, n), m(n), rho(n), ps(n), pl(nl), ts(3, 3, nt), &
                             tl(3, 3, ntl), jr(3, nh), c(nc)
     type(rate_terms), intent(in) :: terms
-    real(dp), intent(out) :: sacc(4, n)
+    real(dp), intent(inout) :: sacc(4, n)
 
     integer :: i, j, k, cn, cf, width
     real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), omq, a, e, sq, &
@@ -448,7 +460,6 @@ contains
     eps2 = 0.01_dp * terms%short%h2
     ci = 0.0_dp
     pli = 0.0_dp
-    sacc = 0.0_dp
     do i = i0, i1
       vi = v3(:, i)
       mi = m(i)
@@ -661,6 +672,17 @@ contains
     nparts = 1
     !$ nparts = omp_get_max_threads()
   end function nparts
+
+  ! Pieces the rows are cut into for np accumulator slices: slice p takes
+  ! pieces p, p + np, ...  Interleaved pieces balance the threads where the
+  ! pair density varies along the particle order (a liquid in one part of the
+  ! box), which equal numbers of listed pairs alone do not.
+  pure integer function npieces(n, np)
+    integer(4), intent(in) :: n
+    integer, intent(in) :: np
+    npieces = np
+    if (np > 1) npieces = max(np, min(16 * np, n / 64))
+  end function npieces
 
   ! Part p holds rows bnd(p) .. bnd(p+1)-1, chosen so that every part starts
   ! at the first row whose list offset reaches p/np of all listed pairs.

@@ -108,6 +108,10 @@ def check_box(
     A periodic length below ``2 * cutoff`` is a ``ValueError`` naming the axis:
     the minimum image would then miss pairs that interact through two images.
     """
+    key = _box_key(box, periodic, cutoff, dim)
+    known = _checked_boxes.get(key) if key is not None else None
+    if known is not None:
+        return known  # checked before (every pass of every step checks the same boxes)
     box = as_f64("box", box, (dim,))
     if not np.all(np.isfinite(box) & (box > 0)):
         raise ValueError(f"box lengths must be positive and finite, got {box}")
@@ -125,7 +129,28 @@ def check_box(
                 f"the cutoff, 2 * {cutoff:g} = {2.0 * cutoff:g}; enlarge the box or shorten "
                 "the kernel support"
             )
+    if key is not None:
+        kept = box.copy(), per.copy()
+        for a in kept:
+            a.flags.writeable = False
+        if len(_checked_boxes) >= 64:
+            _checked_boxes.clear()
+        _checked_boxes[key] = kept
     return box, per
+
+
+# Boxes that passed check_box, keyed by the values that decide it (see _box_key),
+# with the checked (read-only) arrays.
+_checked_boxes: dict[tuple, tuple[NDArray[np.float64], NDArray[np.bool_]]] = {}
+
+
+def _box_key(box: object, periodic: object, cutoff: object, dim: int) -> tuple | None:
+    """Values that decide check_box's answer, when box and periodic are float64/bool arrays."""
+    if not (isinstance(box, np.ndarray) and isinstance(periodic, np.ndarray)
+            and box.dtype == np.float64 and periodic.dtype == np.bool_
+            and isinstance(cutoff, float)):
+        return None
+    return box.tobytes(), box.shape, periodic.tobytes(), periodic.shape, cutoff, dim
 
 
 def check_inside(x: NDArray[np.float64], box: NDArray[np.float64]) -> None:
