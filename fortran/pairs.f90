@@ -51,7 +51,7 @@ module pairs
 
   ! Which terms the rates pass includes, and its constants.
   type :: rate_terms
-    logical :: tau_s, long, tau_l, heat, visc, visc_a
+    logical :: tau_s, long, tau_l, heat, visc, visc_a, stored
     real(dp) :: alpha, beta
     type(scale) :: short, lng
     type(geometry) :: geo
@@ -79,16 +79,20 @@ contains
   ! H; if want_sg, grad rho_long = sum_j m_j F(r, H) dx and
   ! lap rho_long = sum_j m_j lapW(r, H) (with the self term).
   subroutine densities(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, hl, &
-                       want_long, want_sg, rho, rho_long, nl, grad_long, ng, lap_long, nlap)
-    integer(4), intent(in) :: d, n, want_long, want_sg, nl, ng, nlap
+                       want_long, want_sg, rho, rho_long, nl, grad_long, ng, lap_long, nlap, &
+                       want_store, store_count, nsc, store_j, nsj, store_geo)
+    integer(4), intent(in) :: d, n, want_long, want_sg, nl, ng, nlap, want_store, nsc, nsj
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), m(n), box(d), h, hl
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     real(8), intent(inout) :: rho(n), rho_long(nl), grad_long(d, ng), lap_long(nlap)
-    !f2py intent(hide) :: d, n, npairs, nl, ng, nlap
+    ! The pair store (see pair_rows): row i's kept pairs at offsets(i) + 1 ...
+    integer(4), intent(inout) :: store_count(nsc), store_j(nsj)
+    real(8), intent(inout) :: store_geo(nsj, 4)
+    !f2py intent(hide) :: d, n, npairs, nl, ng, nlap, nsc, nsj
 
-    logical :: long, sg
+    logical :: long, sg, keep
     integer :: np, nk, p, q, i, ns
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
@@ -99,6 +103,7 @@ contains
 
     long = want_long /= 0 .and. nl >= n
     sg = want_sg /= 0 .and. ng >= n .and. nlap >= n
+    keep = want_store /= 0 .and. nsc >= n .and. nsj >= npairs
     ns = s_rho
     if (long) ns = s_long
     if (sg) ns = s_grad + 2
@@ -116,7 +121,8 @@ contains
       acc(:, :, p) = 0.0_dp
       do q = p, nk - 1, np
         call density_rows(bnd(q), bnd(q + 1) - 1, x3, m, n, offsets, nbrs, geo, sh, sl, d, &
-                          long, sg, ns, acc(:, :, p))
+                          long, sg, ns, acc(:, :, p), keep, store_count, nsc, store_j, nsj, &
+                          store_geo)
       end do
     end do
     !$omp end parallel do
@@ -139,9 +145,13 @@ contains
     !$omp end parallel do
   end subroutine densities
 
-  subroutine density_rows(i0, i1, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, ns, acc)
+  subroutine density_rows(i0, i1, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, ns, acc, &
+                          keep, sc, nsc, sj, nsj, sgeo)
     integer, intent(in) :: i0, i1, n, ns
-    integer(4), intent(in) :: d, nbrs(*)
+    integer(4), intent(in) :: d, nbrs(*), nsc, nsj
+    logical, intent(in) :: keep
+    integer(4), intent(inout) :: sc(nsc), sj(nsj)
+    real(dp), intent(inout) :: sgeo(nsj, 4)
     integer(8), intent(in) :: offsets(n + 1)
     real(dp), intent(in) :: x3(3, n), m(n)
     type(geometry), intent(in) :: geo
@@ -165,6 +175,13 @@ contains
       call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
                       int(offsets(i + 1) - offsets(i)), geo, sh%h2, sl%h2, long .or. sg, &
                       jn, dn, r2n, cn, jf, df, r2f, cf)
+      if (keep) then
+        if (long .or. sg) then
+          call store_row(i, offsets(i), jf, df, r2f, cf, sc, nsc, sj, nsj, sgeo)
+        else
+          call store_row(i, offsets(i), jn, dn, r2n, cn, sc, nsc, sj, nsj, sgeo)
+        end if
+      end if
       do k = 1, cn
         rn(k) = sqrt(r2n(k))
       end do
@@ -358,9 +375,12 @@ contains
   subroutine rates(x, v, d, n, m, rho, rho_long, nrl, p_short, tau_short, nts, &
                    p_long, npl, tau_long, ntl, heat_flux, nhf, sound_speed, nss, &
                    box, periodic, offsets, nbrs, npairs, h, hl, av_alpha, av_beta, &
-                   want_tau, want_long, want_tau_long, want_heat, acc, dudt)
+                   want_tau, want_long, want_tau_long, want_heat, acc, dudt, &
+                   use_store, store_count, nsc, store_j, nsj, store_geo)
     integer(4), intent(in) :: d, n, nrl, nts, npl, ntl, nhf, nss, &
-                              want_tau, want_long, want_tau_long, want_heat
+                              want_tau, want_long, want_tau_long, want_heat, use_store, nsc, nsj
+    integer(4), intent(in) :: store_count(nsc), store_j(nsj)
+    real(8), intent(in) :: store_geo(nsj, 4)
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), rho_long(nrl), p_short(n), &
                            tau_short(d, d, nts), p_long(npl), tau_long(d, d, ntl), &
@@ -369,7 +389,7 @@ contains
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     real(8), intent(inout) :: acc(d, n), dudt(n)
-    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss
+    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj
 
     type(rate_terms) :: terms
     integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc
@@ -390,6 +410,7 @@ contains
     terms%short = kernel_scale(h, d)
     terms%lng = kernel_scale(hl, d)
     terms%geo = image_geometry(box, periodic, d)
+    terms%stored = use_store /= 0 .and. nsc >= n .and. nsj >= npairs
 
     ! Per-particle pressures over density squared (tensors and heat fluxes
     ! padded to three slots), so that the pair body has no division.
@@ -421,7 +442,8 @@ contains
       sacc(:, :, p) = 0.0_dp
       do q = p, nk - 1, np
         call rate_rows(bnd(q), bnd(q + 1) - 1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, &
-                       ntl3, jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p))
+                       ntl3, jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p), &
+                       store_count, nsc, store_j, nsj, store_geo)
       end do
     end do
     !$omp end parallel do
@@ -439,9 +461,10 @@ contains
   end subroutine rates
 
   subroutine rate_rows(i0, i1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl, jr, nh, c, nc, n, &
-                       offsets, nbrs, terms, sacc)
+                       offsets, nbrs, terms, sacc, sc, nsc, sj, nsj, sgeo)
     integer, intent(in) :: i0, i1, nl, nt, ntl, nh, nc, n
-    integer(4), intent(in) :: nbrs(*)
+    integer(4), intent(in) :: nbrs(*), nsc, nsj, sc(nsc), sj(nsj)
+    real(dp), intent(in) :: sgeo(nsj, 4)
     integer(8), intent(in) :: offsets(n + 1)
     real(dp), intent(in) :: x3(3, n), v3(3, n), m(n), rho(n), ps(n), pl(nl), ts(3, 3, nt), &
                             tl(3, 3, ntl), jr(3, nh), c(nc)
@@ -468,9 +491,16 @@ contains
       if (terms%visc_a) ci = c(i)
       if (terms%long) pli = pl(i)
       si = 0.0_dp
-      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
-                      int(offsets(i + 1) - offsets(i)), terms%geo, terms%short%h2, &
-                      terms%lng%h2, terms%long, jn, dn, r2n, cn, jf, df, r2f, cf)
+      if (.not. terms%stored) then
+        call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                        int(offsets(i + 1) - offsets(i)), terms%geo, terms%short%h2, &
+                        terms%lng%h2, terms%long, jn, dn, r2n, cn, jf, df, r2f, cf)
+      else if (terms%long) then  ! the density pass kept this row's pairs
+        call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jf, df, r2f, cf)
+        call select_near(jf, df, r2f, cf, terms%short%h2, jn, dn, r2n, cn)
+      else
+        call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jn, dn, r2n, cn)
+      end if
       ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
       do k = 1, cn
         omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
@@ -760,6 +790,65 @@ contains
       longest_row = max(longest_row, int(offsets(i + 1) - offsets(i)))
     end do
   end function longest_row
+
+  ! The pair store: the density pass keeps row i's compacted set (the pairs
+  ! inside the longest support in use) at the row's list offset lo, with
+  ! 0-based partner indices, dx, dy, dz and r^2; the rate pass at the same
+  ! positions reads it back instead of gathering the listed pairs.
+  pure subroutine store_row(i, lo, js, ds, r2s, c, sc, nsc, sj, nsj, sgeo)
+    integer, intent(in) :: i, c
+    integer(8), intent(in) :: lo
+    integer, intent(in) :: js(*)
+    real(dp), intent(in) :: ds(3, *), r2s(*)
+    integer(4), intent(in) :: nsc, nsj
+    integer(4), intent(inout) :: sc(nsc), sj(nsj)
+    real(dp), intent(inout) :: sgeo(nsj, 4)
+    integer :: k
+    sc(i) = c
+    do k = 1, c
+      sj(lo + k) = js(k) - 1
+      sgeo(lo + k, 1) = ds(1, k)
+      sgeo(lo + k, 2) = ds(2, k)
+      sgeo(lo + k, 3) = ds(3, k)
+      sgeo(lo + k, 4) = r2s(k)
+    end do
+  end subroutine store_row
+
+  pure subroutine stored_row(i, lo, sc, nsc, sj, nsj, sgeo, js, ds, r2s, c)
+    integer, intent(in) :: i
+    integer(8), intent(in) :: lo
+    integer(4), intent(in) :: nsc, nsj, sc(nsc), sj(nsj)
+    real(dp), intent(in) :: sgeo(nsj, 4)
+    integer, intent(inout) :: js(*)
+    real(dp), intent(inout) :: ds(3, *), r2s(*)
+    integer, intent(out) :: c
+    integer :: k
+    c = sc(i)
+    do k = 1, c
+      js(k) = sj(lo + k) + 1
+      ds(1, k) = sgeo(lo + k, 1)
+      ds(2, k) = sgeo(lo + k, 2)
+      ds(3, k) = sgeo(lo + k, 3)
+      r2s(k) = sgeo(lo + k, 4)
+    end do
+  end subroutine stored_row
+
+  ! The pairs of the far set with r^2 < c2n, in order, without a branch.
+  pure subroutine select_near(jf, df, r2f, cf, c2n, jn, dn, r2n, cn)
+    integer, intent(in) :: jf(*), cf
+    real(dp), intent(in) :: df(3, *), r2f(*), c2n
+    integer, intent(inout) :: jn(*)
+    real(dp), intent(inout) :: dn(3, *), r2n(*)
+    integer, intent(out) :: cn
+    integer :: k
+    cn = 0
+    do k = 1, cf
+      jn(cn + 1) = jf(k)
+      dn(:, cn + 1) = df(:, k)
+      r2n(cn + 1) = r2f(k)
+      cn = cn + merge(1, 0, r2f(k) < c2n)
+    end do
+  end subroutine select_near
 
   ! Separations dx = x_i - x_j (minimum image) of row i's listed partners nb,
   ! compacted into the pairs with r^2 < c2n (jn, dn, r2n; cn of them) and, if

@@ -25,6 +25,7 @@ HOT_PATH = textwrap.dedent(
     """
     import numpy as np
     from vdwsph.backends import fortran_backend as fb
+    from vdwsph.backends.pair_store import PairStore
 
     rng = np.random.default_rng(0)
     for dim in (2, 3):
@@ -46,6 +47,11 @@ HOT_PATH = textwrap.dedent(
                  np.full(n, 2.0), box, per, offsets, nbrs, 2.0, 4.0, 1.0, 2.0)
         fb.rates(x, v, m, rho, rho_l, rho * T, None, None, None, None, None,
                  box, per, offsets, nbrs, 2.0, 4.0, 0.0, 0.0)
+        store = PairStore.for_list(n, int(offsets[-1]))  # the pair store's arrays too
+        fb.densities(x, m, box, per, offsets, nbrs, 2.0, 4.0, True, True, store=store)
+        fb.rates(x, v, m, rho, rho_l, rho * T, None, -rho_l**2, None, None, None,
+                 box, per, offsets, nbrs, 2.0, 4.0, 0.0, 0.0, store=store)
+        assert store.holds(x, nbrs, 2.0, 4.0, True)
         fb.close_pairs(x, v, box, per, offsets, nbrs, 1.0)
         fb.kernel(np.linspace(0.0, 2.0, 11), 2.0, dim)
     print("hot path done")
@@ -68,7 +74,9 @@ STRIDED = textwrap.dedent(
     masses = np.full(2 * n, 0.4)[::2]
     rho = np.empty(n)
     _fortran.pairs.densities(x.T, masses, box, per.astype(np.int32), offsets, nbrs, 2.0, 4.0,
-                             0, 0, rho, np.zeros(1), np.zeros((3, 1), order="F"), np.zeros(1))
+                             0, 0, rho, np.zeros(1), np.zeros((3, 1), order="F"), np.zeros(1),
+                             0, np.zeros(1, np.int32), np.zeros(1, np.int32),
+                             np.zeros((1, 4), order="F"))
     print("strided done")
     """
 )

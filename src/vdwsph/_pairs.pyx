@@ -264,6 +264,57 @@ cdef Scratch make_scratch(double[:, :, ::1] cols, int[:, :, ::1] js) noexcept:
 
 
 # ---------------------------------------------------------------------------
+# The pair store: the density pass keeps each row's compacted pairs inside the
+# longest support in use (j, dx, dy, dz, r^2; at the row's list offset), and
+# the rate pass at the same positions reads them instead of gathering the
+# listed pairs again.  See vdwsph.backends.pair_store.
+
+cdef struct PairStore:
+    int* count        # (n,) pairs kept of each row; NULL: no store
+    int* j            # (L,)
+    double* dx        # the four columns of geometry (4, L)
+    double* dy
+    double* dz
+    double* r2
+
+
+cdef PairStore make_store(bint use, int[::1] count, int[::1] js,
+                          double[:, ::1] geometry) noexcept:
+    cdef PairStore st
+    st.count = NULL
+    if use and js.shape[0] > 0:
+        st.count = &count[0]
+        st.j = &js[0]
+        st.dx = &geometry[0, 0]
+        st.dy = &geometry[1, 0]
+        st.dz = &geometry[2, 0]
+        st.r2 = &geometry[3, 0]
+    return st
+
+
+cdef inline void bind_store(PairSet* s, const PairStore* st, Py_ssize_t lo) noexcept nogil:
+    """Point the j, dx, dy, dz and r^2 columns of ``s`` at a row of the store."""
+    s.j = st.j + lo
+    s.dx = st.dx + lo
+    s.dy = st.dy + lo
+    s.dz = st.dz + lo
+    s.r2 = st.r2 + lo
+
+
+cdef inline void select_near(const PairSet* far, PairSet* near, double near2) noexcept nogil:
+    """The pairs of ``far`` with r^2 < near2 into ``near``, in order (branch-free)."""
+    cdef Py_ssize_t k, cn = 0
+    for k in range(far.count):
+        near.j[cn] = far.j[k]
+        near.dx[cn] = far.dx[k]
+        near.dy[cn] = far.dy[k]
+        near.dz[cn] = far.dz[k]
+        near.r2[cn] = far.r2[k]
+        cn += far.r2[k] < near2
+    near.count = cn
+
+
+# ---------------------------------------------------------------------------
 # Densities
 
 cdef struct DensityPass:
@@ -278,6 +329,7 @@ cdef struct DensityPass:
     int square_gradient    # grad and lap of rho_long wanted
     Py_ssize_t ncomp       # accumulator components: rho [, rho_long] [, grad (3), lap]
     Py_ssize_t c_long, c_grad, c_lap
+    PairStore store        # filled when store.count != NULL
 
 
 cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
@@ -292,8 +344,12 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     cdef double* accj
     cdef bint long_range = p.long_range
     cdef bint any_long = p.long_range or p.square_gradient
+    if p.store.count != NULL:  # the outer set is gathered straight into the store
+        bind_store(far if any_long else near, &p.store, lo)
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
            far if any_long else NULL, p.kl.h2)
+    if p.store.count != NULL:
+        p.store.count[i] = <int>(far.count if any_long else near.count)
 
     kernel_columns(near, &p.ks, True, False, False)
     for k in range(near.count):
@@ -343,10 +399,14 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
               const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
               double h, double H, int dim, bint long_range, bint square_gradient,
               double[::1] rho, double[::1] rho_long, double[:, ::1] grad_rho_long,
-              double[::1] lap_rho_long, int nthreads):
+              double[::1] lap_rho_long, int nthreads, bint fill_store=False,
+              int[::1] store_count=None, int[::1] store_j=None,
+              double[:, ::1] store_geometry=None):
     """Fill rho (n,) and, if asked, rho_long (n,), grad_rho_long (n, 3), lap_rho_long (n,).
 
     Arrays not asked for may be dummies of any length; they are not touched.
+    With ``fill_store`` the pairs inside the longest support in use are kept
+    in the store arrays (counts (n,), j (L,), geometry (4, L), L listed pairs).
     Units: m mass, lengths in scaled length; densities mass/length^d.
     """
     cdef Py_ssize_t n = x.shape[0], i
@@ -360,6 +420,7 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
     p.kl = make_kernel(H, dim)
     p.long_range = long_range
     p.square_gradient = square_gradient
+    p.store = make_store(fill_store, store_count, store_j, store_geometry)
     p.ncomp = 1
     p.c_long = p.c_grad = p.c_lap = 0
     if long_range:
@@ -537,6 +598,7 @@ cdef struct RatesPass:
     int heat
     int viscosity
     int long_range
+    PairStore store          # read instead of gathering when store.count != NULL
 
 
 cdef inline void tensor_g(const double* bi, const double* bj, const double* g,
@@ -581,8 +643,17 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     if heat:
         for a in range(3):
             j_heat_i[a] = p.j_heat[3 * i + a]
-    gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
-           far if p.long_range else NULL, p.kl.h2)
+    if p.store.count != NULL:  # the density pass kept this row's pairs
+        if p.long_range:
+            bind_store(far, &p.store, lo)
+            far.count = p.store.count[i]
+            select_near(far, near, p.ks.h2)
+        else:
+            bind_store(near, &p.store, lo)
+            near.count = p.store.count[i]
+    else:
+        gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
+               far if p.long_range else NULL, p.kl.h2)
     for a in range(3):
         fi[a] = 0.0
 
@@ -692,13 +763,17 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           const long long[::1] offsets, const int[::1] nbrs,
           double h, double H, int dim, double av_alpha, double av_beta,
           bint long_range, bint use_tau_short, bint use_tau_long, bint use_heat,
-          double[:, ::1] acc_out, double[::1] dudt, int nthreads):
+          double[:, ::1] acc_out, double[::1] dudt, int nthreads, bint read_store=False,
+          int[::1] store_count=None, int[::1] store_j=None,
+          double[:, ::1] store_geometry=None):
     """Fill acc_out (n, 3) (acceleration) and dudt (n,) (specific energy rate).
 
     Optional inputs that are switched off (rho_long, p_long, tau_long without
     long_range; tau_short, tau_long, heat_flux without their flags;
     sound_speed with av_alpha = 0) may be dummies; they are not touched.
-    Viscosity is on when av_alpha or av_beta is positive.
+    Viscosity is on when av_alpha or av_beta is positive.  With ``read_store``
+    the pairs come from a store that ``densities`` filled at the same
+    positions, with the same list and the same kernels.
     """
     cdef Py_ssize_t n = x.shape[0], i, a
     cdef RatesPass p
@@ -719,6 +794,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.av_alpha = av_alpha
     p.av_beta = av_beta
     p.viscosity = av_alpha > 0.0 or av_beta > 0.0
+    p.store = make_store(read_store, store_count, store_j, store_geometry)
 
     # Per-particle factors of the pair terms, formed once.
     a_short_arr = np.empty(n)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vdwsph import backends, eos
+from vdwsph.backends.pair_store import BYTES_PER_PAIR, PairStore
 from vdwsph.fluid import Fluid
 from vdwsph.neighbours import NeighbourList
 from vdwsph.state import State
@@ -148,6 +149,9 @@ class Model:
         skin: neighbour-list skin (scaled length).
         av_alpha, av_beta: Monaghan artificial viscosity coefficients (0 = off).
         threads: OpenMP threads for the compiled backends.
+        pair_store_bytes: memory the density pass may use to keep its pairs for the
+            rate pass (:mod:`vdwsph.backends.pair_store`, 36 bytes per listed pair);
+            above it the rate pass gathers the listed pairs itself.  0 disables.
     """
 
     def __init__(
@@ -161,6 +165,7 @@ class Model:
         av_alpha: float = 0.0,
         av_beta: float = 0.0,
         threads: int = 1,
+        pair_store_bytes: int = 256 * 2**20,
     ):
         if h <= 0:
             raise ValueError(f"h must be positive, got {h}")
@@ -177,6 +182,8 @@ class Model:
         self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
         self._eos: eos.EOSState | None = None
         self.evaluations = 0
+        self.pair_store_bytes = int(pair_store_bytes)
+        self._store: PairStore | None = None
 
     @property
     def cutoff(self) -> float:
@@ -194,9 +201,10 @@ class Model:
         nl = self.neighbours
         nl.update(x, box, per)
         geom = (box, per, nl.offsets, nl.nbrs)
+        store = self._pair_store(state.n, nl.n_pairs)
 
         rho, rho_l, grad_rl, lap_rl = be.densities(
-            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient
+            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient, store=store
         )
         if rho_l is None:
             rho_l = rho
@@ -206,10 +214,19 @@ class Model:
         acc, dudt = be.rates(
             x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
-            *geom, self.h, self.H, self.av_alpha, self.av_beta,
+            *geom, self.h, self.H, self.av_alpha, self.av_beta, store=store,
         )
         self.evaluations += 1
         return local.fields(acc, dudt)
+
+    def _pair_store(self, n: int, listed: int) -> PairStore | None:
+        """The store for the density pass to fill, if it fits the memory budget."""
+        if listed * BYTES_PER_PAIR > self.pair_store_bytes:
+            self._store = None
+            return None
+        if self._store is None or not self._store.fits(n, listed):
+            self._store = PairStore.for_list(n, int(1.25 * listed) + 16)  # room to grow
+        return self._store
 
     def refresh(self, state: State, fields: Fields) -> Fields:
         """Fields of ``state`` from an evaluation made at the same positions.

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _neighbours, _pairs
 from vdwsph.backends import _checks as chk
+from vdwsph.backends.pair_store import PairStore
 
 __all__ = [
     "set_threads",
@@ -166,10 +167,18 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
+    store: PairStore | None = None,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
+    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
+
+    With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
+    are kept in it for the rate pass at the same positions.
+    """
     a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
     n, dim = a.n, a.dim
+    fill = store is not None and n > 0 and store.fits(n, a.offsets[-1])
+    if store is not None:
+        store.filled_for = None
 
     rho = np.empty(n)
     rho_long = np.empty(n) if a.long_range else None
@@ -182,8 +191,10 @@ def densities(
             a.long_range, a.square_gradient,
             rho, _NO_SCALAR if rho_long is None else rho_long,
             _NO_VECTOR if grad is None else grad, _NO_SCALAR if lap is None else lap,
-            _threads,
+            _threads, fill, *(_store_arrays(store) if fill else ()),
         )
+        if fill:
+            store.record(x, nbrs, h, H, long_range or square_gradient)
     if grad is not None:
         grad = np.ascontiguousarray(grad[:, :dim])
     return rho, rho_long, grad, lap
@@ -228,8 +239,14 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
+    store: PairStore | None = None,
 ) -> tuple[Array, Array]:
-    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
+    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
+
+    A ``store`` that :func:`densities` filled with these positions and this
+    list (and the same h and H) replaces the gathering of the listed pairs.
+    """
+    use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
     a = chk.rate_inputs(
         x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
@@ -250,9 +267,14 @@ def rates(
             _NO_SCALAR if a.sound_speed is None else a.sound_speed,
             box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
             a.long_range, a.tau_short is not None, a.tau_long is not None,
-            a.heat_flux is not None, acc, dudt, _threads,
+            a.heat_flux is not None, acc, dudt, _threads, use,
+            *(_store_arrays(store) if use else ()),
         )
     return np.ascontiguousarray(acc[:, :dim]), dudt
+
+
+def _store_arrays(store: PairStore) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
+    return store.counts, store.j, store.geometry
 
 
 class _PairBuffers:

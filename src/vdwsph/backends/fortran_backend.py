@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _fortran
 from vdwsph.backends import _checks as chk
+from vdwsph.backends.pair_store import PairStore
 
 __all__ = [
     "set_threads",
@@ -150,10 +151,18 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
+    store: PairStore | None = None,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
+    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
+
+    With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
+    are kept in it for the rate pass at the same positions.
+    """
     a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
     n, dim = a.n, a.dim
+    fill = store is not None and n > 0 and store.fits(n, a.offsets[-1])
+    if store is not None:
+        store.filled_for = None
 
     rho = np.empty(n)
     rho_long = np.empty(n) if a.long_range else None
@@ -167,8 +176,21 @@ def densities(
         _dummy(1) if rho_long is None else rho_long,
         _dummy(dim, 1) if grad is None else grad.T,
         _dummy(1) if lap is None else lap,
+        _flag(fill), *_store_arrays(store if fill else None),
     )
+    if fill:
+        store.record(x, nbrs, h, H, long_range or square_gradient)
     return rho, rho_long, grad, lap
+
+
+_NO_STORE = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros((1, 4), order="F"))
+
+
+def _store_arrays(store: PairStore | None) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
+    """The store's counts, partners and geometry as the Fortran passes take them."""
+    if store is None:
+        return _NO_STORE
+    return store.counts, store.j, store.geometry.T
 
 
 def gradients(
@@ -207,8 +229,14 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
+    store: PairStore | None = None,
 ) -> tuple[Array, Array]:
-    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
+    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
+
+    A ``store`` that :func:`densities` filled with these positions and this
+    list (and the same h and H) replaces the gathering of the listed pairs.
+    """
+    use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
     a = chk.rate_inputs(
         x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
@@ -232,6 +260,7 @@ def rates(
         a.av_alpha, a.av_beta,
         _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long is not None),
         _flag(a.heat_flux is not None), acc.T, dudt,
+        _flag(use), *_store_arrays(store if use else None),
     )
     return acc, dudt
 

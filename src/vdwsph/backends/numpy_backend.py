@@ -233,8 +233,12 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
+    store: object | None = None,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
     """Summation densities (mass/length^d) and, on request, the long density's derivatives.
+
+    ``store`` (a :class:`~vdwsph.backends.pair_store.PairStore`) is accepted and
+    ignored: the reference computes every pass from the list.
 
     Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
 
@@ -317,8 +321,11 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
+    store: object | None = None,
 ) -> tuple[Array, Array]:
     """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
+
+    ``store`` is accepted and ignored, as in :func:`densities`.
 
     Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
     plus an optional tensor part ``tau`` (``None`` = zero, no tensor work).
