@@ -314,3 +314,40 @@ def test_boundaries_match_wrapping_every_coordinate() -> None:
             expected_v[low | high, a] *= -1.0
     apply_boundaries(x, v, box, periodic)
     assert x.tobytes() == expected_x.tobytes() and v.tobytes() == expected_v.tobytes()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_bounces_match_the_reference(dim: int) -> None:
+    # Pairs sharing particles are bounced in order, so a later pair sees the
+    # velocities an earlier bounce left; across a periodic face the image counts.
+    from vdwsph import _collide
+    from vdwsph.integrate import bounce_numpy
+
+    rng = np.random.default_rng(dim)
+    n = 40
+    box = np.full(dim, 5.0)
+    periodic = np.arange(dim) < dim - 1
+    x = rng.uniform(0.0, 5.0, (n, dim))
+    x[1] = x[0] + 0.3
+    x[2] = x[0] - 0.2
+    x[3, 0], x[4, 0] = 0.05, 4.95  # close only through the periodic x face
+    x[3, 1:], x[4, 1:] = 2.0, 2.1
+    v = rng.normal(0.0, 3.0, (n, dim))
+    m = rng.uniform(0.3, 0.9, n)
+    i = rng.integers(0, n, 60).astype(np.int32)
+    j = rng.integers(0, n, 60).astype(np.int32)
+    i[:3], j[:3] = [0, 0, 3], [1, 2, 4]
+    keep = i != j
+    i, j = i[keep], j[keep]
+    v0, v_ref = v.copy(), v.copy()
+    applied_ref, d_ref, dp_ref = bounce_numpy(x, v_ref, m, box, periodic, i, j)
+    applied, d, dp = np.empty(len(i), np.int32), np.empty((len(i), dim)), np.empty((len(i), dim))
+    count = _collide.bounce(x, v, m, box, periodic.astype(np.int32), i, j, applied, d, dp)
+    assert count == len(applied_ref) > 5
+    np.testing.assert_array_equal(applied[:count], applied_ref)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-14, atol=1e-13)
+    np.testing.assert_allclose(d[:count], d_ref, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(dp[:count], dp_ref, rtol=1e-14, atol=1e-13)
+    # Momentum and kinetic energy are conserved by every bounce.
+    np.testing.assert_allclose(m @ v, m @ v0, rtol=0, atol=1e-12 * np.abs(m @ np.abs(v0)).max())
+    assert abs(m @ (v * v).sum(1) - m @ (v0 * v0).sum(1)) <= 1e-13 * (m @ (v0 * v0).sum(1))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vdwsph import _collide
 from vdwsph.model import Fields, Hook, Model, StabilityError
 from vdwsph.state import State
 
@@ -52,7 +53,9 @@ def hard_collisions(state: State, model: Model, distance: float,
 
     The normal component of the relative velocity is reversed with the impulse
     2 m_i m_j / (m_i + m_j) (v_ij . n), conserving momentum and kinetic energy.
-    With a ``log`` list, each bounce appends ``(i, j, x_i, r_ij, dp_i)``: the
+    Pairs are bounced in list order (compiled, :func:`bounce_numpy` is the
+    reference); one bounced earlier in a step may no longer approach.  With a
+    ``log`` list, each bounce appends ``(i, j, x_i, r_ij, dp_i)``: the
     particles, x_i, the minimum-image r_ij = x_i - x_j and the momentum given
     to i (j receives -dp_i); the collisions' momentum flux is computed from it.
     """
@@ -64,10 +67,32 @@ def hard_collisions(state: State, model: Model, distance: float,
     i, j = model.backend.close_pairs(
         state.x, state.v, state.box, state.periodic, offsets, nbrs, distance
     )
-    x, v, m, box, per = state.x, state.v, state.m, state.box, state.periodic
-    for a, b in zip(i.tolist(), j.tolist(), strict=True):
+    if len(i) == 0:
+        return 0
+    applied = np.empty(len(i), np.int32)
+    d = np.empty((len(i), state.dim))
+    dp = np.empty_like(d)
+    count = _collide.bounce(state.x, state.v, state.m, state.box,
+                            state.periodic.astype(np.int32), i, j, applied, d, dp)
+    if log is not None:
+        for b in range(count):
+            k = applied[b]
+            log.append((int(i[k]), int(j[k]), state.x[i[k]].copy(), d[b].copy(), dp[b].copy()))
+    return len(i)
+
+
+def bounce_numpy(x: np.ndarray, v: np.ndarray, m: np.ndarray, box: np.ndarray,
+                 periodic: np.ndarray, i: np.ndarray, j: np.ndarray,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reference of the compiled bounce loop: pairs (i[k], j[k]) in order, v in place.
+
+    Returns the indices k of the pairs that bounced, their minimum-image
+    r_ij = x_i - x_j and the momentum each gave to i.
+    """
+    applied, ds, dps = [], [], []
+    for k, (a, b) in enumerate(zip(i.tolist(), j.tolist(), strict=True)):
         d = x[a] - x[b]
-        d[per] -= box[per] * np.rint(d[per] / box[per])
+        d[periodic] -= box[periodic] * np.rint(d[periodic] / box[periodic])
         r = np.sqrt(d @ d)
         if r == 0.0:
             continue
@@ -78,9 +103,11 @@ def hard_collisions(state: State, model: Model, distance: float,
         impulse = 2.0 * m[a] * m[b] / (m[a] + m[b]) * vn
         v[a] -= impulse / m[a] * n
         v[b] += impulse / m[b] * n
-        if log is not None:
-            log.append((a, b, x[a].copy(), d, -impulse * n))
-    return len(i)
+        applied.append(k)
+        ds.append(d)
+        dps.append(-impulse * n)
+    dim = x.shape[1]
+    return (np.array(applied, np.int32), np.reshape(ds, (-1, dim)), np.reshape(dps, (-1, dim)))
 
 
 def check_inside(state: State) -> None:
