@@ -160,14 +160,14 @@ contains
     real(dp), intent(inout) :: acc(ns, n)
 
     integer :: i, j, k, cn, cf, width
-    real(dp) :: si(6), qq, omq, w, f, lw, mi, mj, dm1
+    real(dp) :: si(6), qq, omq, f, lw, mi, mj, dm1
     ! Compacted pairs of one row: near (r < h) and far (r < H) sets.
     integer, allocatable :: jn(:), jf(:)
-    real(dp), allocatable :: dn(:, :), r2n(:), rn(:), df(:, :), r2f(:), rf(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), wn(:), df(:, :), r2f(:), wf(:), ff(:), lf(:)
 
     width = longest_row(offsets, n, i0, i1) + 1
-    allocate (jn(width), dn(3, width), r2n(width), rn(width))
-    allocate (jf(width), df(3, width), r2f(width), rf(width))
+    allocate (jn(width), dn(3, width), r2n(width), wn(width))
+    allocate (jf(width), df(3, width), r2f(width), wf(width), ff(width), lf(width))
     dm1 = real(d - 1, dp)
     do i = i0, i1
       mi = m(i)
@@ -182,48 +182,46 @@ contains
           call store_row(i, offsets(i), jn, dn, r2n, cn, sc, nsc, sj, nsj, sgeo)
         end if
       end if
+      ! Kernel columns first, in loops that vectorise; then the sums.
       do k = 1, cn
-        rn(k) = sqrt(r2n(k))
+        qq = sqrt(r2n(k)) * sh%ih
+        omq = 1.0_dp - qq
+        wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
       end do
       do k = 1, cn
         j = jn(k)
-        qq = rn(k) * sh%ih
-        omq = 1.0_dp - qq
-        w = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-        si(s_rho) = si(s_rho) + m(j) * w
-        acc(s_rho, j) = acc(s_rho, j) + mi * w
+        si(s_rho) = si(s_rho) + m(j) * wn(k)
+        acc(s_rho, j) = acc(s_rho, j) + mi * wn(k)
       end do
       if (long .or. sg) then
         do k = 1, cf
-          rf(k) = sqrt(r2f(k))
+          qq = sqrt(r2f(k)) * sl%ih
+          omq = 1.0_dp - qq
+          wf(k) = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+          ff(k) = sl%f * omq * omq
+          lf(k) = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
         end do
       end if
       if (long .and. .not. sg) then
         do k = 1, cf
           j = jf(k)
-          qq = rf(k) * sl%ih
-          omq = 1.0_dp - qq
-          w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-          si(s_long) = si(s_long) + m(j) * w
-          acc(s_long, j) = acc(s_long, j) + mi * w
+          si(s_long) = si(s_long) + m(j) * wf(k)
+          acc(s_long, j) = acc(s_long, j) + mi * wf(k)
         end do
       else if (sg) then
         ! rho_long (if long), lap and grad in one loop: j's record is touched once.
         do k = 1, cf
           j = jf(k)
           mj = m(j)
-          qq = rf(k) * sl%ih
-          omq = 1.0_dp - qq
           if (long) then
-            w = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-            si(s_long) = si(s_long) + mj * w
-            acc(s_long, j) = acc(s_long, j) + mi * w
+            si(s_long) = si(s_long) + mj * wf(k)
+            acc(s_long, j) = acc(s_long, j) + mi * wf(k)
           end if
-          lw = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
+          lw = lf(k)
           si(s_lap) = si(s_lap) + mj * lw
           acc(s_lap, j) = acc(s_lap, j) + mi * lw
           ! grad_j W_ji = -grad_i W_ij
-          f = sl%f * omq * omq
+          f = ff(k)
           si(s_grad) = si(s_grad) + mj * f * df(1, k)
           si(s_grad + 1) = si(s_grad + 1) + mj * f * df(2, k)
           si(s_grad + 2) = si(s_grad + 2) + mj * f * df(3, k)

@@ -351,3 +351,23 @@ def test_compiled_bounces_match_the_reference(dim: int) -> None:
     # Momentum and kinetic energy are conserved by every bounce.
     np.testing.assert_allclose(m @ v, m @ v0, rtol=0, atol=1e-12 * np.abs(m @ np.abs(v0)).max())
     assert abs(m @ (v * v).sum(1) - m @ (v0 * v0).sum(1)) <= 1e-13 * (m @ (v0 * v0).sum(1))
+
+
+def test_compiled_kicks_match_their_numpy_expressions() -> None:
+    # The kick-drift-kick updates in one compiled pass each give the NumPy
+    # expressions' values (to the last bit without fused multiply-adds).
+    from vdwsph import _advance
+
+    rng = np.random.default_rng(5)
+    x, v, acc = (rng.normal(size=(50, 3)) * s for s in (10.0, 300.0, 1e7))
+    u, dudt = rng.uniform(1e4, 1e5, 50), rng.normal(0.0, 1e9, 50)
+    dt = 1e-4
+    out = np.empty_like(x), np.empty_like(v), np.empty_like(u)
+    _advance.kick_drift(x, v, u, acc, dudt, dt, *out)
+    v_half = v + 0.5 * dt * acc
+    for got, want in zip(out, (x + dt * v_half, v_half, u + 0.5 * dt * dudt), strict=True):
+        np.testing.assert_allclose(got, want, rtol=2e-16, atol=0)
+    kicked = np.empty_like(v), np.empty_like(u)
+    _advance.kick(v, u, acc, dudt, 0.5 * dt, *kicked)
+    np.testing.assert_allclose(kicked[0], v + 0.5 * dt * acc, rtol=2e-16, atol=0)
+    np.testing.assert_allclose(kicked[1], u + 0.5 * dt * dudt, rtol=2e-16, atol=0)

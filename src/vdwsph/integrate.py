@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vdwsph import _collide
+from vdwsph import _advance, _collide
 from vdwsph.model import Fields, Hook, Model, StabilityError
 from vdwsph.state import State
 
@@ -235,22 +235,24 @@ class KickDriftKick(Integrator):
     hook_at_start = False
 
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
-        acc0, dudt0 = self._start(state, None)
+        acc0, dudt0 = (np.ascontiguousarray(a, dtype=np.float64)
+                       for a in self._start(state, None))
         half = 0.5 * dt
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.
-        v_half = state.v + half * acc0
-        new = State(state.x + dt * v_half, v_half, state.u + half * dudt0, state.m, state.box,
-                    state.periodic, state.step, state.time)
+        # Compiled: v + dt/2 a and x + dt v in one pass (_advance), as in NumPy.
+        new = State(np.empty_like(state.x), np.empty_like(state.v), np.empty_like(state.u),
+                    state.m, state.box, state.periodic, state.step, state.time)
+        _advance.kick_drift(state.x, state.v, state.u, acc0, dudt0, dt, new.x, new.v, new.u)
         apply_boundaries(new.x, new.v, new.box, new.periodic)
         check_inside(new)
         collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
-        pred = State(new.x, new.v + half * acc0, new.u + half * dudt0, new.m,
+        pred = State(new.x, np.empty_like(new.v), np.empty_like(new.u), new.m,
                      new.box, new.periodic, new.step, new.time)
+        _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u)
         u_pred = pred.u.copy() if hook is not None else None
         f1 = self.evaluate(pred, hook)
         state.x[:] = new.x
-        state.v[:] = new.v + half * f1.acc
-        state.u[:] = new.u + half * f1.dudt
+        _advance.kick(new.v, new.u, f1.acc, f1.dudt, half, state.v, state.u)
         if u_pred is not None:
             state.u += pred.u - u_pred  # the thermostat's change of the predicted energy
         state.step += 1

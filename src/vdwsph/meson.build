@@ -6,7 +6,7 @@ if get_option('native')
   c_args += ['-march=native', '-ffp-contract=fast']
 endif
 
-foreach name : ['_collide', '_eos', '_neighbours', '_pairs']
+foreach name : ['_advance', '_collide', '_eos', '_neighbours', '_pairs']
   py.extension_module(
     name,
     name + '.pyx',
