@@ -11,15 +11,19 @@ k_b that of water (sound speed about 210, far inside the CFL limit).
 
 The figure of merit is the wall time per step times the number of threads
 (cores), divided by the number of unique pairs closer than h: ns per pair per
-core for density, force and energy, neighbour upkeep included.
+core for density, force and energy, neighbour upkeep included.  The blocks of
+steps at 1 and at 2 threads take turns, and each count's best block is kept,
+so that the speed-up compares the two in the same spells of the machine.
 """
 
 from __future__ import annotations
 
+import statistics
+import time
+
 from benchmarks.lammps_peer import lammps_executable, lammps_version, run_lammps
 from benchmarks.record import Context, Result, save_figure
 from benchmarks.systems import lattice_state, make_model, pairs_within, run_steps
-from benchmarks.timing import measure
 from vdwsph import Fluid, backends, water
 from vdwsph.integrate import make_integrator
 
@@ -48,25 +52,44 @@ def ideal_gas() -> Fluid:
     return Fluid(a=0.0, b=0.0, k_b=k_b, M=0.0, c_v=k_b / 0.4)
 
 
-def _ours(be_name: str, state0, h: float, threads: int, steps: int, repeats: int) -> dict:
+def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
+          repeats: int) -> dict[int, dict]:
+    """Time blocks of ``steps`` steps at each thread count, the counts taking turns.
+
+    Each thread count runs its own copy of the system; the blocks alternate
+    between them, so a slow spell of the (shared) machine falls on all of
+    them alike, and the ratio of their best blocks is the thread speed-up.
+    """
     fluid = ideal_gas()
-    model = make_model(fluid, be_name, h=h, H=h, skin=SKIN, threads=threads, av_alpha=ALPHA)
-    state = state0.copy()
-    state.u[:] = fluid.c_v * TEMPERATURE
-    integrator = make_integrator("verlet", model, hard_collision=0.0)
-    integrator.step(state, DT)
-    builds0 = model.neighbours.builds
-    t = measure(lambda: run_steps(integrator, state, DT, steps), repeats, min_sample=0.0,
-                warmup=False)
-    return {"best": t.best / steps, "median": t.median / steps,
-            "builds": model.neighbours.builds - builds0, "steps": t.repeats * steps,
-            "pairs_h": pairs_within(state, model.neighbours.offsets, model.neighbours.nbrs, h)}
+    runs = {}
+    for threads in thread_counts:
+        model = make_model(fluid, be_name, h=h, H=h, skin=SKIN, threads=threads,
+                           av_alpha=ALPHA)
+        state = state0.copy()
+        state.u[:] = fluid.c_v * TEMPERATURE
+        integrator = make_integrator("verlet", model, hard_collision=0.0)
+        integrator.step(state, DT)
+        runs[threads] = (model, state, integrator, model.neighbours.builds, [])
+    for _ in range(repeats):
+        for threads, (model, state, integrator, _, samples) in runs.items():
+            model.backend.set_threads(threads)
+            t0 = time.perf_counter()
+            run_steps(integrator, state, DT, steps)
+            samples.append((time.perf_counter() - t0) / steps)
+    out = {}
+    for threads, (model, state, _, builds0, samples) in runs.items():
+        out[threads] = {
+            "best": min(samples), "median": statistics.median(samples),
+            "builds": model.neighbours.builds - builds0, "steps": repeats * steps,
+            "pairs_h": pairs_within(state, model.neighbours.offsets, model.neighbours.nbrs, h),
+        }
+    return out
 
 
 def run(ctx: Context) -> Result:
     cfg = ctx.pick(SIZES)
     names = [b for b in ("fortran", "cython") if b in backends.available()]
-    repeats = min(ctx.repeats, 3)  # each repeat is a block of steps
+    repeats = min(ctx.repeats, 5)  # each repeat is a block of steps
     lmp = lammps_executable() if cfg["lammps"] else None
     res = Result(NAME, TITLE, parameters={
         "dt": DT, "skin": SKIN, "av_alpha": ALPHA, "av_beta": 0.0, "mass": 0.4,
@@ -86,16 +109,19 @@ def run(ctx: Context) -> Result:
     for side, h in cfg["cases"]:
         state = lattice_state(side, 0.4)
         for code in [*names, *(["LAMMPS"] if lmp else [])]:
-            for threads in cfg["threads"]:
-                ctx.log(f"{NAME}: N {state.n}, h {h}, {code}, {threads} thread(s)")
-                if code == "LAMMPS":
+            ctx.log(f"{NAME}: N {state.n}, h {h}, {code}, {cfg['threads']} thread(s)")
+            if code == "LAMMPS":
+                timed = {}
+                for threads in cfg["threads"]:
                     r = run_lammps(lmp, state, h, SKIN, DT, ideal_gas().c_v * TEMPERATURE,
                                    ALPHA, cfg["steps"], repeats, threads)
                     r["pairs_h"] = next(x["pairs_h"] for x in records
                                         if x["n"] == state.n and x["h"] == h)
                     r["builds"] = None
-                else:
-                    r = _ours(code, state, h, threads, cfg["steps"], repeats)
+                    timed[threads] = r
+            else:
+                timed = _ours(code, state, h, cfg["threads"], cfg["steps"], repeats)
+            for threads, r in timed.items():
                 r.update(n=state.n, h=h, code=code, threads=threads,
                          ns=1e9 * r["best"] * threads / r["pairs_h"])
                 records.append(r)

@@ -152,6 +152,8 @@ class Model:
         pair_store_bytes: memory the density pass may use to keep its pairs for the
             rate pass (:mod:`vdwsph.backends.pair_store`, 36 bytes per listed pair);
             above it the rate pass gathers the listed pairs itself.  0 disables.
+            The default, about a last-level cache, keeps the store where it pays:
+            streamed from main memory it costs two threads more than it saves.
     """
 
     def __init__(
@@ -165,7 +167,7 @@ class Model:
         av_alpha: float = 0.0,
         av_beta: float = 0.0,
         threads: int = 1,
-        pair_store_bytes: int = 256 * 2**20,
+        pair_store_bytes: int = 32 * 2**20,
     ):
         if h <= 0:
             raise ValueError(f"h must be positive, got {h}")
