@@ -1,7 +1,9 @@
 """Cost of each physics term: the same system with the terms switched on one at a time.
 
 A jittered lattice at mean density 0.4 and temperature 1.5 (mass 0.4,
-h = 2, H = 4, skin 0.3), one Heun step of 1e-4 per sample, for these fluids:
+h = 2, H = 4, skin 0.3), Heun steps of 1e-4, timed in blocks of three that
+the variants take in turn (fifteen blocks each at the full level), for
+these fluids:
 
 - ideal gas: a = M = 0 (only the repulsive b term, one smoothing length);
 - cohesive: water's a, b, k_b, no M, no transport (the bare vdW fluid);
@@ -16,9 +18,12 @@ seconds each pass took inside the timed steps show where the cost goes.
 
 from __future__ import annotations
 
+import statistics
+import time
+
 from benchmarks.record import Context, Result, save_figure
 from benchmarks.systems import lattice_state, make_model, paper_fluid, set_temperature
-from benchmarks.timing import PASSES, TimedBackend, measure
+from benchmarks.timing import PASSES, TimedBackend, Timing
 from vdwsph import backends
 from vdwsph.integrate import make_integrator
 
@@ -33,6 +38,7 @@ SIZES = {
 BACKEND = "fortran"
 THREADS = 2
 DT = 1e-4
+STEPS_PER_SAMPLE = 3
 _BARE = {"M": 0.0, "eta": 0.0, "eta_v": 0.0, "conductivity": 0.0}
 
 
@@ -59,7 +65,7 @@ def run(ctx: Context) -> Result:
     table = res.table(f"One Heun step, N = {state0.n} ({BACKEND}, {THREADS} threads)", [
         "variant", "step ms (min)", "step ms (median)", "/ cohesive", "/ ideal gas",
         *[f"{p} ms/step" for p in PASSES], "other ms/step"])
-    rows = []
+    runs = []
     for label, changes, alpha, beta in variants():
         fluid = paper_fluid(**changes)
         tb = TimedBackend(backends.get(BACKEND))
@@ -69,8 +75,19 @@ def run(ctx: Context) -> Result:
         integrator = make_integrator("heun", model, hard_collision=0.6)
         integrator.step(state, DT)
         tb.reset()
-        t = measure(lambda integrator=integrator, state=state: integrator.step(state, DT),
-                    ctx.repeats, min_sample=0.0, warmup=False)
+        runs.append((label, tb, integrator, state, []))
+    # The variants take turns, a block of steps each, so that a slow spell of
+    # the (shared) machine falls on all of them alike.
+    for _ in range(3 * ctx.repeats):
+        for _, _, integrator, state, samples in runs:
+            t0 = time.perf_counter()
+            for _ in range(STEPS_PER_SAMPLE):
+                integrator.step(state, DT)
+            samples.append((time.perf_counter() - t0) / STEPS_PER_SAMPLE)
+    rows = []
+    for label, tb, _, _, samples in runs:
+        t = Timing(min(samples), statistics.median(samples), len(samples), STEPS_PER_SAMPLE,
+                   sum(samples) * STEPS_PER_SAMPLE)
         steps = t.repeats * t.loops
         per_pass = {p: tb.seconds[p] / steps for p in PASSES}
         rows.append((label, t, per_pass, t.total / steps - sum(per_pass.values())))
