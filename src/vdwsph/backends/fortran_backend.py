@@ -160,9 +160,7 @@ def densities(
     """
     a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
     n, dim = a.n, a.dim
-    fill = store is not None and n > 0 and store.fits(n, a.offsets[-1])
-    if store is not None:
-        store.filled_for = None
+    fill = store is not None and store.begin_fill(n, a.offsets[-1])
 
     rho = np.empty(n)
     rho_long = np.empty(n) if a.long_range else None

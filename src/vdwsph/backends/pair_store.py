@@ -55,6 +55,11 @@ class PairStore:
         """Whether the store can hold a list of ``listed`` pairs of ``n`` particles."""
         return self.counts.shape[0] == n and self.j.shape[0] >= listed
 
+    def begin_fill(self, n: int, listed: int) -> bool:
+        """Forget what the store held; whether a density pass can fill it with this list."""
+        self.filled_for = None
+        return n > 0 and self.fits(n, listed)
+
     def record(self, x: object, nbrs: object, h: float, H: float, long: bool) -> None:
         """Note what the store was just filled with (see :meth:`holds`)."""
         self.filled_for = (x, nbrs, float(h), float(H), bool(long))
