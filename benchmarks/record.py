@@ -14,7 +14,8 @@ import datetime
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -195,19 +196,31 @@ def write_summary(results: list[Result], machine: dict[str, Any], out: Path) -> 
     return path
 
 
-def save_figure(out: Path, name: str, draw: Callable[[Any], None],
-                size: tuple[float, float] = (6.4, 4.4)) -> str:
-    """Draw with ``draw(ax)`` on a new figure and save ``<out>/<name>.png``; returns the name."""
+@contextmanager
+def saved_figure(path: Path, nrows: int = 1, ncols: int = 1,
+                 **subplots: Any) -> Iterator[tuple[Any, Any]]:
+    """A new figure and its axes (``plt.subplots``); laid out and saved to ``path`` on exit.
+
+    The figure is closed whether or not drawing succeeded; it is saved only if
+    it did.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=size)
+    fig, axes = plt.subplots(nrows, ncols, **subplots)
     try:
-        draw(ax)
+        yield fig, axes
         fig.tight_layout()
-        fig.savefig(out / f"{name}.png", dpi=110)
+        fig.savefig(path, dpi=110)
     finally:
         plt.close(fig)
+
+
+def save_figure(out: Path, name: str, draw: Callable[[Any], None],
+                size: tuple[float, float] = (6.4, 4.4)) -> str:
+    """Draw with ``draw(ax)`` on a new figure and save ``<out>/<name>.png``; returns the name."""
+    with saved_figure(out / f"{name}.png", figsize=size) as (_, ax):
+        draw(ax)
     return f"{name}.png"

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from validation.record import CaseResult, Context
+from validation.record import CaseResult, Context, saved_figure
 from validation.slab_runs import SlabSetup, block_average, make_simulation, run_slab, summarise
 from vdwsph import interface_theory, stress, thermo, water
 from vdwsph.initial import lattice_positions
@@ -348,37 +348,29 @@ def _measure(run: DropRun, width: float) -> tuple[DropSummary, object]:
 
 def _figure(out: Path, rows: list[tuple[DropRun, DropSummary]], sigma: float,
             sigma_slab: float | None) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(14, 4))
-    for _, s in rows:
-        left.plot(s.r, s.density, "-", label=f"R = {s.radius:.2f}")
-        middle.plot(s.radii, s.sphere_p, "o-", ms=3, label=f"R = {s.radius:.2f}")
-        middle.axvline(s.r_in, color=middle.lines[-1].get_color(), ls=":", lw=0.8)
-    left.set_xlabel("r (2.81 nm)")
-    left.set_ylabel("mass density")
-    left.legend(fontsize=8)
-    middle.set_xlabel("sphere radius")
-    middle.set_ylabel("sphere-averaged virial pressure")
-    middle.legend(fontsize=8)
-    inv = np.linspace(0.0, 1.1 / min(s.radius for _, s in rows), 50)
-    right.plot(inv, 2 * sigma * inv, "-", label="2 sigma / R (mean field)")
-    if sigma_slab is not None:
-        right.plot(inv, 2 * sigma_slab * inv, "--", label="2 sigma / R (3D slab)")
-    right.errorbar([1 / s.radius for _, s in rows], [s.dp for _, s in rows],
-                   [s.dp_err for _, s in rows], fmt="o", label="virial Delta p")
-    right.plot([1 / s.radius for _, s in rows], [s.dp_eos for _, s in rows], "s",
-               mfc="none", label="EOS Delta p")
-    right.set_xlabel("1 / R")
-    right.set_ylabel("Delta p")
-    right.legend(fontsize=8)
-    fig.tight_layout()
     name = "drops_laplace.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
+    with saved_figure(out / name, 1, 3, figsize=(14, 4)) as (_, (left, middle, right)):
+        for _, s in rows:
+            left.plot(s.r, s.density, "-", label=f"R = {s.radius:.2f}")
+            middle.plot(s.radii, s.sphere_p, "o-", ms=3, label=f"R = {s.radius:.2f}")
+            middle.axvline(s.r_in, color=middle.lines[-1].get_color(), ls=":", lw=0.8)
+        left.set_xlabel("r (2.81 nm)")
+        left.set_ylabel("mass density")
+        left.legend(fontsize=8)
+        middle.set_xlabel("sphere radius")
+        middle.set_ylabel("sphere-averaged virial pressure")
+        middle.legend(fontsize=8)
+        inv = np.linspace(0.0, 1.1 / min(s.radius for _, s in rows), 50)
+        right.plot(inv, 2 * sigma * inv, "-", label="2 sigma / R (mean field)")
+        if sigma_slab is not None:
+            right.plot(inv, 2 * sigma_slab * inv, "--", label="2 sigma / R (3D slab)")
+        right.errorbar([1 / s.radius for _, s in rows], [s.dp for _, s in rows],
+                       [s.dp_err for _, s in rows], fmt="o", label="virial Delta p")
+        right.plot([1 / s.radius for _, s in rows], [s.dp_eos for _, s in rows], "s",
+                   mfc="none", label="EOS Delta p")
+        right.set_xlabel("1 / R")
+        right.set_ylabel("Delta p")
+        right.legend(fontsize=8)
     return name
 
 

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from validation.record import CaseResult, Context
+from validation.record import CaseResult, Context, saved_figure
 from validation.slab_runs import SlabSetup, SlabSummary, run_slab, summarise
 from vdwsph import interface_theory, stress, thermo, water
 from vdwsph.analysis import fit_slab
@@ -295,41 +295,33 @@ def _add_rows(tables, run: SlabRun, s: SlabSummary, t: SlabTheory, n: int,
 
 
 def _profile_figure(out: Path, run: SlabRun, s: SlabSummary, t: SlabTheory) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 7), sharex=True)
-    mf = t.profile
-    length = float(run.setup.box[run.setup.axis])
-    top.plot(s.z, s.density, ".", ms=4, color="0.5", label="SPH: mass per volume (bins)")
-    top.plot(s.fine_z, s.density_short, "-", label="SPH: h-smoothed")
-    top.plot(mf.z, mf.rho, "--", label="mean field rho")
-    top.plot(mf.z, mf.rho_short, ":", label="mean field rho_h")
-    total = water().replace(M=interface_theory.effective_gradient_coefficient(
-        water(), run.setup.H, run.setup.dim))
-    half = 0.5 * length - 0.5 * s.liquid_length
-    z = mf.z
-    local = np.where(z < 0.5 * length,
-                     thermo.interface_profile(total, run.setup.temperature, z - half),
-                     thermo.interface_profile(total, run.setup.temperature, length - half - z))
-    top.plot(z, local, "-.", lw=0.8, label="square gradient M_total")
-    top.set_ylabel("density")
-    top.set_title(f"{run.label}: slab profile")
-    top.legend(fontsize=8)
-    bottom.plot(s.z, s.normal, "-", label="P_N (Irving-Kirkwood, with collisions)")
-    bottom.plot(s.z, s.tangential, "-", lw=0.5, color="0.6", label="P_T")
-    bottom.plot(s.z, _smooth_periodic(s.tangential, s.z, length, run.setup),
-                "-", label="P_T smoothed over h")
-    bottom.axhline(t.pressure, color="k", ls=":", label="mean-field p")
-    bottom.set_xlabel("z (2.81 nm)")
-    bottom.set_ylabel("pressure")
-    bottom.legend(fontsize=8)
-    fig.tight_layout()
     name = "interface_profile.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
+    with saved_figure(out / name, 2, 1, figsize=(7.5, 7), sharex=True) as (_, (top, bottom)):
+        mf = t.profile
+        length = float(run.setup.box[run.setup.axis])
+        top.plot(s.z, s.density, ".", ms=4, color="0.5", label="SPH: mass per volume (bins)")
+        top.plot(s.fine_z, s.density_short, "-", label="SPH: h-smoothed")
+        top.plot(mf.z, mf.rho, "--", label="mean field rho")
+        top.plot(mf.z, mf.rho_short, ":", label="mean field rho_h")
+        total = water().replace(M=interface_theory.effective_gradient_coefficient(
+            water(), run.setup.H, run.setup.dim))
+        half = 0.5 * length - 0.5 * s.liquid_length
+        z = mf.z
+        local = np.where(z < 0.5 * length,
+                         thermo.interface_profile(total, run.setup.temperature, z - half),
+                         thermo.interface_profile(total, run.setup.temperature, length - half - z))
+        top.plot(z, local, "-.", lw=0.8, label="square gradient M_total")
+        top.set_ylabel("density")
+        top.set_title(f"{run.label}: slab profile")
+        top.legend(fontsize=8)
+        bottom.plot(s.z, s.normal, "-", label="P_N (Irving-Kirkwood, with collisions)")
+        bottom.plot(s.z, s.tangential, "-", lw=0.5, color="0.6", label="P_T")
+        bottom.plot(s.z, _smooth_periodic(s.tangential, s.z, length, run.setup),
+                    "-", label="P_T smoothed over h")
+        bottom.axhline(t.pressure, color="k", ls=":", label="mean-field p")
+        bottom.set_xlabel("z (2.81 nm)")
+        bottom.set_ylabel("pressure")
+        bottom.legend(fontsize=8)
     return name
 
 
@@ -343,34 +335,26 @@ def _smooth_periodic(values: np.ndarray, z: np.ndarray, length: float,
 
 def _tension_figure(out: Path, points: list[tuple[SlabRun, SlabSummary]], curve_t: np.ndarray,
                     ) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fluid = water()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for dim in sorted({run.setup.dim for run, _ in points}):
-        h, H = points[0][0].setup.h, points[0][0].setup.H
-        total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, H, dim))
-        mean_field = [interface_theory.solve_planar(fluid, T, h, H, dim, 60.0).tension
-                      for T in curve_t]
-        ax.plot(curve_t, mean_field, "-", label=f"mean field ({dim}D)")
-        ax.plot(curve_t, thermo.surface_tension(total, curve_t), "--",
-                label=f"square gradient M_total ({dim}D)")
-        ax.plot(curve_t, [interface_theory.local_tension(fluid, T, H, dim, h) for T in curve_t],
-                ":", label=f"with K_h(rho) ({dim}D)")
-        mine = [(run.setup.temperature, s) for run, s in points if run.setup.dim == dim]
-        ax.errorbar([T for T, _ in mine], [s.tension for _, s in mine],
-                    [s.tension_err for _, s in mine], fmt="o", label=f"SPH slabs ({dim}D)")
-    ax.set_xlabel("T (562 K)")
-    ax.set_ylabel("sigma")
-    ax.set_yscale("log")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
     name = "interface_tension.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
+    with saved_figure(out / name, figsize=(7, 4.5)) as (_, ax):
+        for dim in sorted({run.setup.dim for run, _ in points}):
+            h, H = points[0][0].setup.h, points[0][0].setup.H
+            total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, H, dim))
+            mean_field = [interface_theory.solve_planar(fluid, T, h, H, dim, 60.0).tension
+                          for T in curve_t]
+            ax.plot(curve_t, mean_field, "-", label=f"mean field ({dim}D)")
+            ax.plot(curve_t, thermo.surface_tension(total, curve_t), "--",
+                    label=f"square gradient M_total ({dim}D)")
+            ax.plot(curve_t, [interface_theory.local_tension(fluid, T, H, dim, h) for T in curve_t],
+                    ":", label=f"with K_h(rho) ({dim}D)")
+            mine = [(run.setup.temperature, s) for run, s in points if run.setup.dim == dim]
+            ax.errorbar([T for T, _ in mine], [s.tension for _, s in mine],
+                        [s.tension_err for _, s in mine], fmt="o", label=f"SPH slabs ({dim}D)")
+        ax.set_xlabel("T (562 K)")
+        ax.set_ylabel("sigma")
+        ax.set_yscale("log")
+        ax.legend(fontsize=8)
     return name
 
 

@@ -13,7 +13,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from benchmarks.record import Context, Result, Table, _cell, _plain, markdown_table, save_figure
+from benchmarks.record import (
+    Context,
+    Result,
+    Table,
+    _cell,
+    _plain,
+    markdown_table,
+    save_figure,
+    saved_figure,
+)
 
 __all__ = [
     "LEVELS",
@@ -22,6 +31,7 @@ __all__ = [
     "CaseResult",
     "Table",
     "save_figure",
+    "saved_figure",
     "case_document",
     "write_case_json",
     "read_cases",

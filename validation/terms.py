@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from validation.record import CaseResult, Context, save_figure
+from validation.record import CaseResult, Context, save_figure, saved_figure
 from validation.riemann import SOD_LEFT, SOD_RIGHT, RiemannSolution, solve_riemann
 from validation.waves import (
     DecayFit,
@@ -987,15 +987,10 @@ def _sod_tables(result: CaseResult, runs: list[SodRun]) -> None:
 
 
 def _draw_sod_profiles(out, runs: list[SodRun]) -> str:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.5), sharex=True)
     grid = np.linspace(0.0, SOD_LENGTH, 4001)
     exact = sod_exact(grid, SOD_TIME)
-    try:
+    with saved_figure(out / "sod_profiles.png", 3, 1, figsize=(7.0, 8.5),
+                      sharex=True) as (_, axes):
         for r in runs[-2:]:
             for ax, q in zip(axes, (r.rho, r.v, r.p), strict=True):
                 ax.plot(r.x, q, ".", ms=1.5, label=f"SPH, h = {r.setup.h:.3g}")
@@ -1004,10 +999,6 @@ def _draw_sod_profiles(out, runs: list[SodRun]) -> str:
             ax.set_ylabel(name)
         axes[0].legend(fontsize=8)
         axes[-1].set_xlabel("x (Sod's interface at x = 1, its mirror at 0 = 2)")
-        fig.tight_layout()
-        fig.savefig(out / "sod_profiles.png", dpi=110)
-    finally:
-        plt.close(fig)
     return "sod_profiles.png"
 
 
