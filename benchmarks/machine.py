@@ -43,9 +43,9 @@ def load_average() -> float | None:
 
 
 def machine_info() -> dict[str, object]:
-    """CPU model, core counts, load, versions of Python, NumPy, vdwsph and compilers, date."""
+    """CPU model, cores, load, versions of Python, NumPy, vdwsph and compilers, build, date."""
     import vdwsph
-    from vdwsph import backends
+    from vdwsph import _build, backends
 
     cython_version = None
     try:
@@ -71,6 +71,9 @@ def machine_info() -> dict[str, object]:
         "gfortran": gfortran,
         "cython": cython_version,
         "cc": _compiler_version(["cc", "--version"]),
+        "native_build": _build.NATIVE,
+        "fortran_args": " ".join(_build.FORTRAN_ARGS),
+        "c_args": " ".join(_build.C_ARGS),
         "omp_num_threads_env": os.environ.get("OMP_NUM_THREADS"),
         "date_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }

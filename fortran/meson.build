@@ -12,7 +12,7 @@ fortran_wrapper = custom_target(
 )
 
 fortran_args = ['-O3', '-funroll-loops']
-if get_option('native')
+if get_option('native') and meson.get_compiler('fortran').has_argument('-march=native')
   fortran_args += ['-march=native']
 endif
 

@@ -355,8 +355,16 @@ def test_compiled_bounces_match_the_reference(dim: int) -> None:
 
 def test_compiled_kicks_match_their_numpy_expressions() -> None:
     # The kick-drift-kick updates in one compiled pass each give the NumPy
-    # expressions' values (to the last bit without fused multiply-adds).
+    # expressions' values: the same bits without fused multiply-adds, and
+    # within a rounding of the product and one of the sum when the native
+    # build contracts c + a b into one.
     from vdwsph import _advance
+
+    eps = np.finfo(np.float64).eps
+
+    def same(got, c, ab):
+        want = c + ab
+        assert np.all(np.abs(got - want) <= eps * (np.abs(want) + np.abs(ab)))
 
     rng = np.random.default_rng(5)
     x, v, acc = (rng.normal(size=(50, 3)) * s for s in (10.0, 300.0, 1e7))
@@ -364,10 +372,10 @@ def test_compiled_kicks_match_their_numpy_expressions() -> None:
     dt = 1e-4
     out = np.empty_like(x), np.empty_like(v), np.empty_like(u)
     _advance.kick_drift(x, v, u, acc, dudt, dt, *out)
-    v_half = v + 0.5 * dt * acc
-    for got, want in zip(out, (x + dt * v_half, v_half, u + 0.5 * dt * dudt), strict=True):
-        np.testing.assert_allclose(got, want, rtol=2e-16, atol=0)
+    same(out[1], v, 0.5 * dt * acc)
+    same(out[0], x, dt * out[1])
+    same(out[2], u, 0.5 * dt * dudt)
     kicked = np.empty_like(v), np.empty_like(u)
     _advance.kick(v, u, acc, dudt, 0.5 * dt, *kicked)
-    np.testing.assert_allclose(kicked[0], v + 0.5 * dt * acc, rtol=2e-16, atol=0)
-    np.testing.assert_allclose(kicked[1], u + 0.5 * dt * dudt, rtol=2e-16, atol=0)
+    same(kicked[0], v, 0.5 * dt * acc)
+    same(kicked[1], u, 0.5 * dt * dudt)
