@@ -368,10 +368,11 @@ contains
   ! Accelerations acc(d, n) and energy rates dudt(n) of engine.md, pass 3.
   ! Short scale (r < h): pressure p_short (+ tau_short if want_tau), heat
   ! flux (if want_heat), Monaghan viscosity (if av_alpha or av_beta > 0).
-  ! Long scale (r < H, if want_long): p_long (+ tau_long if want_tau_long)
+  ! Long scale (r < H, if want_long): p_long (+ the rank-one tensor part
+  ! tau_long = w w^T given by its root w = tau_root(:, i), if want_tau_long)
   ! with rho_long.
   subroutine rates(x, v, d, n, m, rho, rho_long, nrl, p_short, tau_short, nts, &
-                   p_long, npl, tau_long, ntl, heat_flux, nhf, sound_speed, nss, &
+                   p_long, npl, tau_root, ntl, heat_flux, nhf, sound_speed, nss, &
                    box, periodic, offsets, nbrs, npairs, h, hl, av_alpha, av_beta, &
                    want_tau, want_long, want_tau_long, want_heat, acc, dudt, &
                    use_store, store_count, nsc, store_j, nsj, store_geo)
@@ -381,7 +382,7 @@ contains
     real(8), intent(in) :: store_geo(nsj, 4)
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), rho_long(nrl), p_short(n), &
-                           tau_short(d, d, nts), p_long(npl), tau_long(d, d, ntl), &
+                           tau_short(d, d, nts), p_long(npl), tau_root(d, ntl), &
                            heat_flux(d, nhf), sound_speed(nss), box(d), h, hl, &
                            av_alpha, av_beta
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -394,7 +395,7 @@ contains
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
     real(dp), allocatable :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), ts(:, :, :), &
-                             tl(:, :, :), jr(:, :)
+                             tl(:, :), jr(:, :)
     real(dp) :: si(4)
 
     terms%tau_s = want_tau /= 0 .and. nts >= n
@@ -421,7 +422,7 @@ contains
     ps = p_short / rho**2
     if (terms%long) pl = p_long(1:n) / rho_long(1:n)**2
     call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
-    call scaled_tensors(tau_long, rho_long, d, ntl3, terms%tau_l, tl)
+    call scaled_roots(tau_root, rho_long, d, ntl3, terms%tau_l, tl)
     call three_slots(heat_flux, d, nh, jr)
     if (terms%heat) then
       do i = 1, n
@@ -465,13 +466,13 @@ contains
     real(dp), intent(in) :: sgeo(nsj, 4)
     integer(8), intent(in) :: offsets(n + 1)
     real(dp), intent(in) :: x3(3, n), v3(3, n), m(n), rho(n), ps(n), pl(nl), ts(3, 3, nt), &
-                            tl(3, 3, ntl), jr(3, nh), c(nc)
+                            tl(3, ntl), jr(3, nh), c(nc)
     type(rate_terms), intent(in) :: terms
     real(dp), intent(inout) :: sacc(4, n)
 
     integer :: i, j, k, cn, cf, width
     real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), omq, a, e, sq, &
-                mi, mj, vdx, hv, den, s, ci, eps2, psi, rhoi, pli
+                mi, mj, vdx, hv, den, s, ci, eps2, psi, rhoi, pli, bi(3), bj(3)
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
 
@@ -481,6 +482,7 @@ contains
     eps2 = 0.01_dp * terms%short%h2
     ci = 0.0_dp
     pli = 0.0_dp
+    bi = 0.0_dp
     do i = i0, i1
       vi = v3(:, i)
       mi = m(i)
@@ -488,6 +490,7 @@ contains
       rhoi = rho(i)
       if (terms%visc_a) ci = c(i)
       if (terms%long) pli = pl(i)
+      if (terms%tau_l) bi = tl(:, i)
       si = 0.0_dp
       if (.not. terms%stored) then
         call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
@@ -558,7 +561,11 @@ contains
           vij = vi - v3(:, j)
           g = ff(k) * df(:, k)
           fv = (pli + pl(j)) * g
-          if (terms%tau_l) call add_tensor_force(tl, i, j, g, fv)
+          if (terms%tau_l) then  ! (b_i b_i^T + b_j b_j^T).g
+            bj = tl(:, j)
+            fv = fv + (bi(1) * g(1) + bi(2) * g(2) + bi(3) * g(3)) * bi &
+                 + (bj(1) * g(1) + bj(2) * g(2) + bj(3) * g(3)) * bj
+          end if
           e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
@@ -586,6 +593,23 @@ contains
       tr(1:d, 1:d, i) = tau(:, :, i) / rho(i)**2
     end do
   end subroutine scaled_tensors
+
+  ! b(:, i) = w(:, i) / rho_i for i <= m (if on, else zero), padded with
+  ! zeros to 3 slots: tau_i / rho_i^2 = b_i b_i^T for tau_i = w_i w_i^T.
+  pure subroutine scaled_roots(w, rho, d, m, on, b)
+    integer(4), intent(in) :: d
+    integer, intent(in) :: m
+    real(dp), intent(in) :: w(d, *), rho(*)
+    logical, intent(in) :: on
+    real(dp), allocatable, intent(out) :: b(:, :)
+    integer :: i
+    allocate (b(3, m))
+    b = 0.0_dp
+    if (.not. on) return
+    do i = 1, m
+      b(1:d, i) = w(:, i) / rho(i)
+    end do
+  end subroutine scaled_roots
 
   ! f += (tr_i + tr_j).g with tr(b, a, i) = tau[i, a, b] / rho_i^2, so that
   ! (B.g)_a = sum_b B[a, b] g_b.

@@ -22,7 +22,7 @@ BACKENDS = backends.available()
 COMPILED = [name for name in BACKENDS if name != "numpy"]
 
 RATE_ARGS = (
-    "x", "v", "m", "rho", "rho_long", "p_short", "tau_short", "p_long", "tau_long",
+    "x", "v", "m", "rho", "rho_long", "p_short", "tau_short", "p_long", "tau_long_root",
     "heat_flux", "sound_speed", "box", "periodic", "offsets", "nbrs", "h", "H",
     "av_alpha", "av_beta",
 )
@@ -64,7 +64,7 @@ class Config:
     p_short: np.ndarray
     p_long: np.ndarray
     tau_short: np.ndarray
-    tau_long: np.ndarray
+    tau_long_root: np.ndarray
     heat_flux: np.ndarray
     sound_speed: np.ndarray
     h: float = 1.1
@@ -160,7 +160,7 @@ def random_config(dim: int, walls: int = 0, seed: int = 0, n: int = 300,
         p_short=rng.uniform(0.5, 5.0, n),
         p_long=-rng.uniform(1.0, 10.0, n),
         tau_short=_symmetric(rng, n, dim, 1.0),
-        tau_long=_symmetric(rng, n, dim, 3.0),
+        tau_long_root=rng.normal(0.0, 1.5, (n, dim)),
         heat_flux=rng.normal(0.0, 2.0, (n, dim)),
         sound_speed=rng.uniform(1.0, 3.0, n),
     )

@@ -122,7 +122,7 @@ def test_gradients_match_numpy(compiled, reference, make_config, assert_agree,
         assert_agree(a, b)
 
 
-LONG = {"no-long": dict(p_long=None, tau_long=None), "p-long": dict(tau_long=None),
+LONG = {"no-long": dict(p_long=None, tau_long_root=None), "p-long": dict(tau_long_root=None),
         "p+tau-long": {}}
 VISCOSITY = {"no-av": dict(av_alpha=0.0, av_beta=0.0, sound_speed=None),
              "beta-av": dict(av_alpha=0.0, sound_speed=None), "alpha+beta-av": {}}
@@ -201,8 +201,8 @@ def test_switching_a_term_off_leaves_the_others_unchanged(backend, make_config, 
     equivalent = [
         (dict(heat_flux=None), dict(heat_flux=zero_vector)),
         (dict(tau_short=None), dict(tau_short=zero_tensor)),
-        (dict(tau_long=None), dict(tau_long=zero_tensor)),
-        (dict(p_long=None, tau_long=None), dict(p_long=zero_scalar, tau_long=None)),
+        (dict(tau_long_root=None), dict(tau_long_root=zero_vector)),
+        (dict(p_long=None, tau_long_root=None), dict(p_long=zero_scalar, tau_long_root=None)),
         (dict(av_alpha=0.0, sound_speed=None), dict(av_alpha=0.0)),
     ]
     for off, zero in equivalent:
@@ -243,7 +243,7 @@ def test_box_smaller_than_twice_the_cutoff_is_rejected(backend, make_config):
     short_h = cfg.box.copy()
     short_h[1] = 2.0 * cfg.h - 0.1
     with pytest.raises(ValueError, match="axis 1"):
-        cfg.rates(backend, rho, rho_long, box=short_h, p_long=None, tau_long=None)
+        cfg.rates(backend, rho, rho_long, box=short_h, p_long=None, tau_long_root=None)
     with pytest.raises(ValueError, match="axis 1"):
         backend.gradients(cfg.x, cfg.v, cfg.m, rho, cfg.T, short_h, cfg.periodic,
                           cfg.offsets, cfg.nbrs, cfg.h, True, True)
@@ -297,7 +297,7 @@ def test_bad_input_is_rejected(backend, make_config):
         cfg.rates(backend, rho, rho_long, H=0.5 * cfg.h)
     with pytest.raises(ValueError, match="sound_speed"):
         cfg.rates(backend, rho, rho_long, sound_speed=None)
-    with pytest.raises(ValueError, match="tau_long"):
+    with pytest.raises(ValueError, match="tau_long_root"):
         cfg.rates(backend, rho, rho_long, p_long=None)
     with pytest.raises(ValueError, match="shape"):
         cfg.rates(backend, rho, rho_long, tau_short=cfg.tau_short[:, :1])

@@ -39,7 +39,7 @@ class System:
     p: np.ndarray
     p_long: np.ndarray
     tau: np.ndarray
-    tau_long: np.ndarray
+    tau_long_root: np.ndarray
     J: np.ndarray
     c: np.ndarray
 
@@ -65,11 +65,11 @@ def make_system(dim: int, walls: int, n: int = 90, seed: int = 0, density: float
         face = rng.choice(n, n // 5, replace=False)
         gap = rng.uniform(0.0, 0.3, face.size)
         x[face, a] = np.where(rng.random(face.size) < 0.5, gap, box[a] - gap - 1e-9)
-    tensors = rng.normal(0.0, 1.0, (2, n, dim, dim))
     return System(
         x=x, v=rng.normal(0.0, 1.0, (n, dim)), m=m, box=box, periodic=periodic,
         T=rng.uniform(0.4, 1.6, n), p=rng.uniform(0.5, 5.0, n), p_long=-rng.uniform(1.0, 9.0, n),
-        tau=tensors[0], tau_long=3.0 * tensors[1], J=rng.normal(0.0, 2.0, (n, dim)),
+        tau=rng.normal(0.0, 1.0, (n, dim, dim)), tau_long_root=rng.normal(0.0, 1.7, (n, dim)),
+        J=rng.normal(0.0, 2.0, (n, dim)),
         c=rng.uniform(1.0, 3.0, n),
     )
 
@@ -139,7 +139,7 @@ def reference_gradients(s: System, rho: np.ndarray, velocity: bool, temperature:
     return grad_v, grad_T
 
 
-def reference_rates(s: System, rho, rho_long, tau, p_long, tau_long, J, c, alpha, beta):
+def reference_rates(s: System, rho, rho_long, tau, p_long, tau_long_root, J, c, alpha, beta):
     """acc_i = -sum_j m_j f_ij and dudt_i = sum_j m_j (v_ij.f_ij / 2 - s_ij), every j != i."""
     dx, r = separations(s)
     vij = s.v[:, None, :] - s.v[None, :, :]
@@ -147,7 +147,9 @@ def reference_rates(s: System, rho, rho_long, tau, p_long, tau_long, J, c, alpha
     dudt = np.zeros(s.n)
     scales = [(H_SHORT, rho, s.p, tau)]
     if p_long is not None:
-        scales.append((H_LONG, rho_long, p_long, tau_long))
+        w = tau_long_root
+        scales.append((H_LONG, rho_long, p_long,
+                       None if w is None else w[:, :, None] * w[:, None, :]))
     for k, (h, dens, p, t) in enumerate(scales):
         g = grad_kernel(dx, r, h, s.dim)
         a = p / dens**2
@@ -194,8 +196,9 @@ def backend_densities(s: System, lst, long_range=True, square_gradient=True):
                         square_gradient)
 
 
-def backend_rates(s: System, lst, rho, rho_long, tau, p_long, tau_long, J, c, alpha, beta):
-    return cy.rates(s.x, s.v, s.m, rho, rho_long, s.p, tau, p_long, tau_long, J, c, s.box,
+def backend_rates(s: System, lst, rho, rho_long, tau, p_long, tau_long_root, J, c, alpha,
+                  beta):
+    return cy.rates(s.x, s.v, s.m, rho, rho_long, s.p, tau, p_long, tau_long_root, J, c, s.box,
                     s.periodic, *lst, H_SHORT, H_LONG, alpha, beta)
 
 
@@ -329,7 +332,7 @@ def rate_terms(s: System, tau: bool, long: str, heat: bool, viscosity: str) -> d
     return dict(
         tau=s.tau if tau else None,
         p_long=None if long == "none" else s.p_long,
-        tau_long=s.tau_long if long == "p+tau" else None,
+        tau_long_root=s.tau_long_root if long == "p+tau" else None,
         J=s.J if heat else None,
         c=s.c if alpha > 0 else None,
         alpha=alpha, beta=beta,

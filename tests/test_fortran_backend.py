@@ -105,7 +105,7 @@ def ref_gradients(x, v, m, rho, T, box, periodic, velocity, temperature):
     return grad_v, grad_T
 
 
-def ref_rates(x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux,
+def ref_rates(x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux,
               sound_speed, box, periodic, av_alpha, av_beta):
     n, dim = x.shape
     i, j, dx, r = all_pairs(x, box, periodic)
@@ -142,6 +142,8 @@ def ref_rates(x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat
         s = np.einsum("pa,pa->p", jr[i] + jr[j], g)
         dudt += scatter(n, i, j, -m[j] * s, m[i] * s)
     if p_long is not None:
+        w = tau_long_root
+        tau_long = None if w is None else w[:, :, None] * w[:, None, :]
         _, da, de = pressure_work(H_LONG, rho_long, p_long, tau_long)
         acc += da
         dudt += de
@@ -181,7 +183,7 @@ class System:
         self.p_long = rng.normal(size=n)
         # Not symmetric, so that the contraction (B.g)_a = B[a, b] g_b is tested.
         self.tau_short = rng.normal(size=(n, dim, dim))
-        self.tau_long = rng.normal(size=(n, dim, dim))
+        self.tau_long_root = rng.normal(size=(n, dim))
         self.heat_flux = rng.normal(size=(n, dim))
         self.sound_speed = rng.uniform(1.0, 3.0, n)
         offsets, nbrs = fb.neighbours(self.x, self.box, self.periodic, CUTOFF, "cells")
@@ -324,7 +326,7 @@ def _rate_args(s: System, tau: bool, long: bool, tau_long: bool, heat: bool, vis
     return (
         s.x, s.v, s.m, s.rho, s.rho_long if long else None, s.p_short,
         s.tau_short if tau else None, s.p_long if long else None,
-        s.tau_long if tau_long else None, s.heat_flux if heat else None,
+        s.tau_long_root if tau_long else None, s.heat_flux if heat else None,
         s.sound_speed if alpha > 0 else None, *s.geom, H_SHORT, H_LONG, alpha, beta,
     )
 

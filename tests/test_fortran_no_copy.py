@@ -42,8 +42,7 @@ HOT_PATH = textwrap.dedent(
         T = rng.uniform(0.5, 1.0, n)
         grad_v, grad_T = fb.gradients(x, v, m, rho, T, box, per, offsets, nbrs, 2.0, True, True)
         tau = grad_v + grad_v.transpose(0, 2, 1)
-        tau_l = grad_l[:, :, None] * grad_l[:, None, :]
-        fb.rates(x, v, m, rho, rho_l, rho * T, tau, -rho_l**2, tau_l, -grad_T,
+        fb.rates(x, v, m, rho, rho_l, rho * T, tau, -rho_l**2, grad_l, -grad_T,
                  np.full(n, 2.0), box, per, offsets, nbrs, 2.0, 4.0, 1.0, 2.0)
         fb.rates(x, v, m, rho, rho_l, rho * T, None, None, None, None, None,
                  box, per, offsets, nbrs, 2.0, 4.0, 0.0, 0.0)

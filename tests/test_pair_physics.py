@@ -93,13 +93,14 @@ def test_perfect_lattice_is_uniform_and_force_free(backend, dim, side):
         assert np.ptp(field) <= 1e-13 * np.abs(field).max()
 
     rng = np.random.default_rng(3)
-    tau_s, tau_l = (np.broadcast_to(0.5 * (a + a.T), (n, dim, dim)).copy()
-                    for a in rng.normal(size=(2, dim, dim)))
+    a = rng.normal(size=(dim, dim))
+    tau_s = np.broadcast_to(0.5 * (a + a.T), (n, dim, dim)).copy()
+    w_l = np.broadcast_to(rng.normal(size=dim), (n, dim)).copy()  # tau_long = w w^T
     heat = np.broadcast_to(rng.normal(size=dim), (n, dim)).copy()
     p_short, p_long = np.full(n, 1.3), np.full(n, -2.1)
     v = np.zeros((n, dim))
     acc, dudt = backend.rates(
-        x, v, m, rho, rho_long, p_short, tau_s, p_long, tau_l, heat, np.ones(n),
+        x, v, m, rho, rho_long, p_short, tau_s, p_long, w_l, heat, np.ones(n),
         box, periodic, offsets, nbrs, h, H, 0.5, 1.0,
     )
     # The sum of the magnitudes of the pair terms on one particle.
@@ -108,7 +109,7 @@ def test_perfect_lattice_is_uniform_and_force_free(backend, dim, side):
     r = np.sqrt(np.einsum("ia,ia->i", d, d))
     size = 2.0 * mass * np.array([
         (p_short[0] + np.linalg.norm(tau_s[0]) + np.linalg.norm(heat[0])) / rho[0] ** 2,
-        (abs(p_long[0]) + np.linalg.norm(tau_l[0])) / rho_long[0] ** 2,
+        (abs(p_long[0]) + w_l[0] @ w_l[0]) / rho_long[0] ** 2,
     ])
     scale = (size[0] * np.abs(kernels.lucy_dwdr(r, h, dim)).sum()
              + size[1] * np.abs(kernels.lucy_dwdr(r, H, dim)).sum())
@@ -182,10 +183,11 @@ def test_two_particles_follow_the_closed_form(backend):
 # ---------------------------------------------------------------- conservation
 
 TERMS = {
-    "pressures": dict(tau_short=None, tau_long=None, heat_flux=None, av_alpha=0.0, av_beta=0.0),
+    "pressures": dict(tau_short=None, tau_long_root=None, heat_flux=None, av_alpha=0.0,
+                      av_beta=0.0),
     "tensors": dict(heat_flux=None, av_alpha=0.0, av_beta=0.0),
-    "heat": dict(p_long=None, tau_long=None, av_alpha=0.0, av_beta=0.0),
-    "viscosity": dict(tau_short=None, p_long=None, tau_long=None, heat_flux=None),
+    "heat": dict(p_long=None, tau_long_root=None, av_alpha=0.0, av_beta=0.0),
+    "viscosity": dict(tau_short=None, p_long=None, tau_long_root=None, heat_flux=None),
     "all": {},
 }
 
@@ -210,7 +212,7 @@ def test_central_pair_forces_conserve_angular_momentum(backend, make_config, dim
     """Scalar pressures and Monaghan viscosity act along dx: no torque in a walled box."""
     cfg = make_config(dim, walls=dim, seed=5).listed(backend)
     rho, rho_long = cfg.densities(backend, True, False)[:2]
-    acc, _ = cfg.rates(backend, rho, rho_long, tau_short=None, tau_long=None)
+    acc, _ = cfg.rates(backend, rho, rho_long, tau_short=None, tau_long_root=None)
     force = cfg.m[:, None] * acc
     size = np.linalg.norm(cfg.x, axis=1) @ np.linalg.norm(force, axis=1)
     assert np.abs(torque(cfg.x, force)).max() <= 1e-13 * size

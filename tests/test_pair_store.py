@@ -17,11 +17,11 @@ def random_system(dim: int, walls: int, seed: int = 0, n: int = 120):
     box = np.full(dim, 2.0 * (H_LONG + SKIN) + 0.5)
     periodic = np.arange(dim) < dim - walls
     x = rng.uniform(0.0, 1.0, (n, dim)) * box
-    tau = rng.normal(size=(2, n, dim, dim))
     return dict(
         x=x, v=rng.normal(size=(n, dim)), m=rng.uniform(0.3, 0.9, n), box=box,
         periodic=periodic, p=rng.uniform(0.5, 5.0, n), p_long=-rng.uniform(1.0, 9.0, n),
-        tau=tau[0], tau_long=tau[1], J=rng.normal(size=(n, dim)), c=rng.uniform(1.0, 3.0, n),
+        tau=rng.normal(size=(n, dim, dim)), tau_long_root=rng.normal(size=(n, dim)),
+        J=rng.normal(size=(n, dim)), c=rng.uniform(1.0, 3.0, n),
     )
 
 
@@ -54,7 +54,7 @@ def _check_store(be, dim: int, walls: int, long: str) -> None:
     assert store.holds(x, nbrs, H_SHORT, H_LONG, long_range)
     rho, rho_long = plain[0], plain[1]
     args = (x, s["v"], s["m"], rho, rho_long, s["p"], s["tau"],
-            s["p_long"] if long_range else None, s["tau_long"] if sg else None, s["J"], s["c"],
+            s["p_long"] if long_range else None, s["tau_long_root"] if sg else None, s["J"], s["c"],
             box, per, offsets, nbrs, H_SHORT, H_LONG, 0.7, 0.3)
     acc, dudt = be.rates(*args)
     acc_s, dudt_s = be.rates(*args, store=store)

@@ -600,7 +600,7 @@ cdef struct RatesPass:
     const double* b_short    # tau/rho^2 (n, 9)
     const double* j_heat     # J_q/rho^2 (n, 3)
     const double* a_long     # p_long/rho_long^2 (n,)
-    const double* b_long     # tau_long/rho_long^2 (n, 9)
+    const double* b_long     # w/rho_long (n, 3): tau_long/rho_long^2 = b b^T
     Kernel ks
     Kernel kl
     double av_alpha
@@ -725,15 +725,16 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         du_i += mj * (e - s)
         accj[3] += mi * (e + s)
 
-    # Long scale: pressure and tensor part, kernel H.
-    cdef double a_long_i
-    cdef double b_long_i[9]  # particle i's tensor factor, in locals (see above)
+    # Long scale: pressure and the rank-one tensor part, kernel H.
+    cdef double a_long_i, bgi, bgj
+    cdef double b_long_i[3]  # particle i's tensor factor, in locals (see above)
+    cdef const double* bj
     cdef bint tau_long = p.tau_long
     if p.long_range:
         a_long_i = p.a_long[i]
         if tau_long:
-            for a in range(9):
-                b_long_i[a] = p.b_long[9 * i + a]
+            for a in range(3):
+                b_long_i[a] = p.b_long[3 * i + a]
         kernel_columns(far, &p.kl, False, True, False)
         for k in range(far.count):
             j = far.j[k]
@@ -747,9 +748,12 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
             for a in range(3):
                 f[a] = A * g[a]
             e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
-            if tau_long:
-                tensor_g(b_long_i, p.b_long + 9 * j, g, bg)
+            if tau_long:  # (b_i b_i^T + b_j b_j^T).g
+                bj = p.b_long + 3 * j
+                bgi = b_long_i[0] * g[0] + b_long_i[1] * g[1] + b_long_i[2] * g[2]
+                bgj = bj[0] * g[0] + bj[1] * g[1] + bj[2] * g[2]
                 for a in range(3):
+                    bg[a] = bgi * b_long_i[a] + bgj * bj[a]
                     f[a] += bg[a]
                 e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
             mj = m[j]
@@ -769,7 +773,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
 def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           const double[::1] rho, const double[::1] rho_long,
           const double[::1] p_short, const double[:, :, ::1] tau_short,
-          const double[::1] p_long, const double[:, :, ::1] tau_long,
+          const double[::1] p_long, const double[:, ::1] tau_long_root,
           const double[:, ::1] heat_flux, const double[::1] sound_speed,
           const double[::1] box, const int[::1] periodic,
           const long long[::1] offsets, const int[::1] nbrs,
@@ -780,8 +784,9 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           double[:, ::1] store_geometry=None):
     """Fill acc_out (n, 3) (acceleration) and dudt (n,) (specific energy rate).
 
-    Optional inputs that are switched off (rho_long, p_long, tau_long without
-    long_range; tau_short, tau_long, heat_flux without their flags;
+    ``tau_long_root`` (n, 3) holds w with tau_long = w w^T.  Optional inputs
+    that are switched off (rho_long, p_long, tau_long_root without
+    long_range; tau_short, tau_long_root, heat_flux without their flags;
     sound_speed with av_alpha = 0) may be dummies; they are not touched.
     Viscosity is on when av_alpha or av_beta is positive.  With ``read_store``
     the pairs come from a store that ``densities`` filled at the same
@@ -812,11 +817,11 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     a_short_arr = np.empty(n)
     a_long_arr = np.empty(n if long_range else 1)
     b_short_arr = np.empty((n if p.tau_short else 1, 9))
-    b_long_arr = np.empty((n if p.tau_long else 1, 9))
+    b_long_arr = np.empty((n if p.tau_long else 1, 3))
     j_heat_arr = np.empty((n if use_heat else 1, 3))
     cdef double[::1] a_short = a_short_arr, a_long = a_long_arr
     cdef double[:, ::1] b_short = b_short_arr, b_long = b_long_arr, j_heat = j_heat_arr
-    cdef double ir2, il2
+    cdef double ir2, il2, il
     with nogil:
         for i in range(n):
             ir2 = 1.0 / (rho[i] * rho[i])
@@ -831,8 +836,9 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 il2 = 1.0 / (rho_long[i] * rho_long[i])
                 a_long[i] = p_long[i] * il2
                 if p.tau_long:
-                    for a in range(9):
-                        b_long[i, a] = tau_long[i, a // 3, a % 3] * il2
+                    il = 1.0 / rho_long[i]
+                    for a in range(3):
+                        b_long[i, a] = tau_long_root[i, a] * il
     p.a_short = &a_short[0]
     p.a_long = &a_long[0]
     p.b_short = &b_short[0, 0]

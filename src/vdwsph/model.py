@@ -13,7 +13,8 @@ One rate evaluation, for a state (x, v, u) in scaled units:
 5. pressure tensors, each as a scalar part plus an optional tensor part:
        short: p_s = p_rep - eta_v div v,          tau_s = -2 eta (grad v)^os
        long:  p_L = -a rho_L^2 - M (rho_L lap rho_L + |grad rho_L|^2 / 2),
-              tau_L = M grad rho_L grad rho_L
+              tau_L = M grad rho_L grad rho_L = w w^T,  w = sqrt(M) grad rho_L
+              (the rate pass takes the root w: 3 numbers per particle, not 9)
    and the heat flux J_q = -lambda grad T;
 6. ``rates``: acceleration and du/dt from both scales, heat and artificial
    viscosity.
@@ -121,7 +122,7 @@ class _Local:
     p_short: Array
     tau_short: Array | None
     p_long: Array | None
-    tau_long: Array | None
+    tau_long_root: Array | None
     heat_flux: Array | None
 
     def fields(self, acc: Array, dudt: Array) -> Fields:
@@ -214,7 +215,7 @@ class Model:
             hook(state, rho, rho_l)
         local = self._local(state, rho, rho_l, grad_rl, lap_rl)
         acc, dudt = be.rates(
-            x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long,
+            x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
             *geom, self.h, self.H, self.av_alpha, self.av_beta, store=store,
         )
@@ -273,17 +274,17 @@ class Model:
                 sym[:, range(state.dim), range(state.dim)] -= div_v[:, None] / state.dim
                 tau_short = -2.0 * f.eta * sym
 
-        p_long, tau_long = None, None
+        p_long, tau_long_root = None, None
         if t.long_range:
             p_long = e.p_coh
             if t.square_gradient:
                 g2 = np.einsum("ij,ij->i", grad_rl, grad_rl)
                 p_long = e.p_coh - f.M * (rho_l * lap_rl + 0.5 * g2)
-                tau_long = f.M * grad_rl[:, :, None] * grad_rl[:, None, :]
+                tau_long_root = np.sqrt(f.M) * grad_rl
 
         heat_flux = -f.conductivity * grad_T if grad_T is not None else None
         return _Local(rho, rho_l, grad_rl, lap_rl, e, grad_v, grad_T, p_short, tau_short,
-                      p_long, tau_long, heat_flux)
+                      p_long, tau_long_root, heat_flux)
 
     def long_density(self, state: State) -> Array:
         """Summation density that enters T: rho_L with H (rho with h without cohesion)."""

@@ -388,7 +388,7 @@ class RateInputs(ListInputs):
     """Checked arguments of ``rates``.
 
     ``long_range`` tells whether ``p_long`` was given; only then are
-    ``rho_long`` and ``tau_long`` checked (otherwise ``tau_long`` is ``None``
+    ``rho_long`` and ``tau_long_root`` checked (otherwise ``tau_long_root`` is ``None``
     and ``rho_long`` is passed on as given, unread).  ``H`` equals ``h`` when
     the long scale is off.
     """
@@ -400,7 +400,7 @@ class RateInputs(ListInputs):
     p_short: Array
     tau_short: Array | None
     p_long: Array | None
-    tau_long: Array | None
+    tau_long_root: Array | None
     heat_flux: Array | None
     sound_speed: Array | None
     h: float
@@ -413,12 +413,12 @@ class RateInputs(ListInputs):
 def rate_inputs(
     x: ArrayLike, v: ArrayLike, m: ArrayLike, rho: ArrayLike, rho_long: ArrayLike | None,
     p_short: ArrayLike, tau_short: ArrayLike | None,
-    p_long: ArrayLike | None, tau_long: ArrayLike | None,
+    p_long: ArrayLike | None, tau_long_root: ArrayLike | None,
     heat_flux: ArrayLike | None, sound_speed: ArrayLike | None,
     box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
     h: float, H: float | None, av_alpha: float, av_beta: float,
 ) -> RateInputs:
-    """Positive densities of each scale in use; ``tau_long`` only together with ``p_long``."""
+    """Positive densities of each scale in use; ``tau_long_root`` only together with ``p_long``."""
     x, n, dim = positions(x)
     v = as_f64("v", v, (n, dim))
     m = as_f64("m", m, (n,))
@@ -432,17 +432,19 @@ def rate_inputs(
     long_range = p_long is not None
     if long_range:
         p_long = as_f64("p_long", p_long, (n,))
-        tau_long = as_optional_f64("tau_long", tau_long, (n, dim, dim))
+        tau_long_root = as_optional_f64("tau_long_root", tau_long_root, (n, dim))
         rho_long = as_f64("rho_long", rho_long, (n,))
         check_positive("rho_long", rho_long)
-    elif tau_long is not None:
-        raise ValueError("tau_long was given without p_long; the long-range pass needs both")
+    elif tau_long_root is not None:
+        raise ValueError(
+            "tau_long_root was given without p_long; the long-range pass needs both"
+        )
     h, H = check_lengths(h, H, long_range)
     box, periodic = check_box(box, periodic, max(h, H), dim)
     offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
     return RateInputs(
         x, n, dim, box, periodic, offsets, nbrs, v, m, rho, rho_long, p_short, tau_short,
-        p_long, tau_long, heat_flux, sound_speed, h, H, av_alpha, av_beta, long_range,
+        p_long, tau_long_root, heat_flux, sound_speed, h, H, av_alpha, av_beta, long_range,
     )
 
 

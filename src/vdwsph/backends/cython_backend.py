@@ -232,7 +232,7 @@ def gradients(
 
 def rates(
     x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long: Array | None,
+    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long_root: Array | None,
     heat_flux: Array | None, sound_speed: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
@@ -246,7 +246,7 @@ def rates(
     """
     use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
     a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
     )
     n, dim = a.n, a.dim
@@ -260,11 +260,11 @@ def rates(
             _NO_SCALAR if a.rho_long is None else a.rho_long,
             a.p_short, _NO_TENSOR if a.tau_short is None else _tensors3(a.tau_short),
             _NO_SCALAR if a.p_long is None else a.p_long,
-            _NO_TENSOR if a.tau_long is None else _tensors3(a.tau_long),
+            _NO_VECTOR if a.tau_long_root is None else _vectors3(a.tau_long_root),
             _NO_VECTOR if a.heat_flux is None else _vectors3(a.heat_flux),
             _NO_SCALAR if a.sound_speed is None else a.sound_speed,
             box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
-            a.long_range, a.tau_short is not None, a.tau_long is not None,
+            a.long_range, a.tau_short is not None, a.tau_long_root is not None,
             a.heat_flux is not None, acc, dudt, _threads, use,
             *(_store_arrays(store) if use else ()),
         )

@@ -222,7 +222,7 @@ def gradients(
 
 def rates(
     x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long: Array | None,
+    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long_root: Array | None,
     heat_flux: Array | None, sound_speed: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
@@ -236,7 +236,7 @@ def rates(
     """
     use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
     a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
     )
     n, dim = a.n, a.dim
@@ -251,12 +251,12 @@ def rates(
         a.p_short,
         _dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
         _dummy(1) if a.p_long is None else a.p_long,
-        _dummy(dim, dim, 1) if a.tau_long is None else a.tau_long.T,
+        _dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
         _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
         _dummy(1) if a.sound_speed is None else a.sound_speed,
         a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h, a.H,
         a.av_alpha, a.av_beta,
-        _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long is not None),
+        _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long_root is not None),
         _flag(a.heat_flux is not None), acc.T, dudt,
         _flag(use), *_store_arrays(store if use else None),
     )

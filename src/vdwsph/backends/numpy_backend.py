@@ -316,7 +316,8 @@ def gradients(
 
 def rates(
     x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long: Array | None,
+    p_short: Array, tau_short: Array | None, p_long: Array | None,
+    tau_long_root: Array | None,
     heat_flux: Array | None, sound_speed: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
@@ -333,8 +334,11 @@ def rates(
     heat flux ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's
     artificial viscosity (on when ``av_alpha`` or ``av_beta`` > 0;
     ``av_alpha`` needs ``sound_speed``); the long scale (kernel H, densities
-    ``rho_long``) runs when ``p_long`` is given (``tau_long`` without it is an
-    error).  Per pair, with g = F(r, h) dx and v_ij = v_i - v_j:
+    ``rho_long``) runs when ``p_long`` is given (``tau_long_root`` without it
+    is an error).  The long tensor part is rank one, as the square-gradient
+    term's M grad rho_long grad rho_long is: ``tau_long_root`` (N, d) holds w
+    with tau_long = w w^T (``None`` = zero).  Per pair, with g = F(r, h) dx
+    and v_ij = v_i - v_j:
 
         f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
         acc_i -= m_j f,   acc_j += m_i f
@@ -348,7 +352,7 @@ def rates(
     sum_i m_i (v_i^2/2 + u_i) are conserved by the sums.
     """
     a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long, heat_flux, sound_speed,
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
     )
     n, dim, v, m, rho, h = a.n, a.dim, a.v, a.m, a.rho, a.h
@@ -373,7 +377,9 @@ def rates(
     if a.long_range:
         long = listed.within(a.H)
         g = _grad_factor(long.r, a.H, dim)[:, None] * long.dx
-        f = _pressure_force(long, g, a.rho_long, a.p_long, a.tau_long)
+        w = a.tau_long_root
+        tau_long = None if w is None else w[:, :, None] * w[:, None, :]
+        f = _pressure_force(long, g, a.rho_long, a.p_long, tau_long)
         _add_pair_work(acc, dudt, long, m, f, v[long.i] - v[long.j])
     return acc, dudt
 
