@@ -66,3 +66,33 @@ def test_bad_particles_are_reported_not_returned_as_numbers(update) -> None:
     assert out.bad == 3
     assert np.isnan(out.p_rep[3]) and np.isnan(out.p_rep[7])
     assert np.isfinite(np.delete(out.p_rep, [3, 7])).all()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize(("eta", "eta_v", "M", "long_range"), [
+    (0.0, 0.0, 0.0, False), (100.0, 0.0, 0.0, True), (0.0, 10.0, 0.0, True),
+    (100.0, 10.0, 833.0, True), (0.0, 0.0, 833.0, True), (100.0, 10.0, 0.0, False),
+])
+def test_cython_pressure_parts_equal_numpy_reference(dim, eta, eta_v, M, long_range) -> None:
+    rng = np.random.default_rng(dim)
+    n = 200
+    p_rep, p_coh = rng.uniform(1e3, 1e5, n), -rng.uniform(1e3, 1e5, n)
+    rho_long = rng.uniform(0.1, 1.5, n)
+    grad_v = rng.normal(0.0, 50.0, (n, dim, dim))
+    grad_long, lap_long = rng.normal(0.0, 0.5, (n, dim)), rng.normal(0.0, 2.0, n)
+    args = (p_rep, p_coh, rho_long, grad_v, grad_long, lap_long, eta, eta_v, M, long_range)
+    got, want = eos.pressure_parts(*args), eos.pressure_parts_numpy(*args)
+    for name, a, b in zip(("p_short", "tau_short", "p_long", "tau_long_root"), got, want,
+                          strict=True):
+        if b is None:
+            assert a is None, name
+            continue
+        assert a.shape == b.shape, name
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14 * np.abs(b).max(), err_msg=name)
+    # Terms that are off hand the EOS pressures through: the same arrays.
+    assert (got[0] is p_rep) == (eta_v == 0)
+    assert (got[2] is p_coh) == (long_range and M == 0)
+    if eta != 0:
+        tau = got[1]
+        np.testing.assert_allclose(tau, tau.transpose(0, 2, 1), rtol=0, atol=0)
+        assert np.abs(np.trace(tau, axis1=1, axis2=2)).max() <= 1e-12 * np.abs(tau).max()

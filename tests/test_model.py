@@ -46,3 +46,27 @@ def test_switching_a_term_off_skips_its_work() -> None:
     fields = Model(ideal, 2.0, 4.0, backend="numpy").evaluate(state)
     assert fields.grad_v is None and fields.grad_T is None and fields.grad_rho_long is None
     np.testing.assert_array_equal(fields.rho_long, fields.rho)  # no long density computed
+
+
+@pytest.mark.parametrize("name", backends.available())
+def test_lists_the_model_built_are_read_only_and_copies_are_checked(name: str) -> None:
+    # The passes skip the index scan only for the list objects the model's
+    # builder made; they are read-only, and a copy with a bad index is caught.
+    state = random_state()
+    model = Model(water(), 2.0, 4.0, backend=name, skin=0.3)
+    model.evaluate(state)
+    nl, be = model.neighbours, model.backend
+    for offsets, nbrs in ((nl.offsets, nl.nbrs), nl.sublist(2.0)):
+        assert not offsets.flags.writeable and not nbrs.flags.writeable
+        with pytest.raises(ValueError):
+            nbrs[0] = 0
+    bad = nl.nbrs.copy()
+    bad[-1] = state.n
+    with pytest.raises(ValueError, match="outside"):
+        be.densities(state.x, state.m, state.box, state.periodic, nl.offsets, bad, 2.0, 4.0,
+                     True, False)
+    bad_offsets = nl.offsets.copy()
+    bad_offsets[1] = bad_offsets[2] + 1  # row 1 would end before it starts
+    with pytest.raises(ValueError, match="offsets must rise"):
+        be.densities(state.x, state.m, state.box, state.periodic, bad_offsets, nl.nbrs,
+                     2.0, 4.0, True, False)

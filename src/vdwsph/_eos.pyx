@@ -29,3 +29,49 @@ def update(const double[::1] rho, const double[::1] rho_long, const double[::1] 
                 if bad < 0:
                     bad = i
     return bad
+
+
+def pressure_parts(const double[:, :, ::1] grad_v, const double[::1] p_rep,
+                   const double[::1] p_coh, const double[::1] rho_long,
+                   const double[:, ::1] grad_long, const double[::1] lap_long,
+                   double eta, double eta_v, double M, bint shear, bint bulk, bint sg,
+                   double[::1] p_short, double[:, :, ::1] tau_short, double[::1] p_long,
+                   double[:, ::1] tau_long_root):
+    """The pressures of vdwsph.eos.pressure_parts_numpy, filled in place.
+
+    p_short = p_rep - eta_v div v (if bulk), tau_short = -2 eta (grad v)^os (if
+    shear), p_long = p_coh - M (rho_L lap rho_L + |grad rho_L|^2 / 2) and
+    tau_long_root = sqrt(M) grad rho_L (if sg).  Inputs and outputs of terms
+    that are off are not touched (they may be None).
+    """
+    cdef Py_ssize_t n = p_rep.shape[0], dim, i, a, b
+    cdef double div, g2, root_m = sqrt(M)
+    if shear or bulk:
+        dim = grad_v.shape[1]
+    elif sg:
+        dim = grad_long.shape[1]
+    else:
+        return
+    with nogil:
+        for i in range(n):
+            if shear or bulk:
+                div = 0.0
+                for a in range(dim):
+                    div = div + grad_v[i, a, a]
+                if bulk:
+                    p_short[i] = p_rep[i] - eta_v * div
+                if shear:
+                    for a in range(dim):
+                        for b in range(dim):
+                            tau_short[i, a, b] = 0.5 * (grad_v[i, a, b] + grad_v[i, b, a])
+                        tau_short[i, a, a] = tau_short[i, a, a] - div / dim
+                    for a in range(dim):
+                        for b in range(dim):
+                            tau_short[i, a, b] = -2.0 * eta * tau_short[i, a, b]
+            if sg:
+                g2 = 0.0
+                for a in range(dim):
+                    g2 = g2 + grad_long[i, a] * grad_long[i, a]
+                p_long[i] = p_coh[i] - M * (rho_long[i] * lap_long[i] + 0.5 * g2)
+                for a in range(dim):
+                    tau_long_root[i, a] = root_m * grad_long[i, a]

@@ -264,24 +264,10 @@ class Model:
                 *short, self.h, t.velocity_gradient, t.conduction,
             )
 
-        p_short, tau_short = e.p_rep, None
-        if grad_v is not None:
-            div_v = np.trace(grad_v, axis1=1, axis2=2)
-            if t.bulk_viscosity:
-                p_short = e.p_rep - f.eta_v * div_v
-            if t.shear_viscosity:
-                sym = 0.5 * (grad_v + grad_v.transpose(0, 2, 1))
-                sym[:, range(state.dim), range(state.dim)] -= div_v[:, None] / state.dim
-                tau_short = -2.0 * f.eta * sym
-
-        p_long, tau_long_root = None, None
-        if t.long_range:
-            p_long = e.p_coh
-            if t.square_gradient:
-                g2 = np.einsum("ij,ij->i", grad_rl, grad_rl)
-                p_long = e.p_coh - f.M * (rho_l * lap_rl + 0.5 * g2)
-                tau_long_root = np.sqrt(f.M) * grad_rl
-
+        p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
+            e.p_rep, e.p_coh, rho_l, grad_v if t.velocity_gradient else None,
+            grad_rl, lap_rl, f.eta, f.eta_v, f.M, t.long_range,
+        )
         heat_flux = -f.conductivity * grad_T if grad_T is not None else None
         return _Local(rho, rho_l, grad_rl, lap_rl, e, grad_v, grad_T, p_short, tau_short,
                       p_long, tau_long_root, heat_flux)

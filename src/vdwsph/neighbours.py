@@ -76,10 +76,9 @@ class NeighbourList:
         """Rebuild the list if needed; returns whether it was rebuilt."""
         if not self.needs_rebuild(x, box):
             return False
-        self.offsets, self.nbrs = self.backend.neighbours(
-            x, box, periodic, self.radius, self.method
+        self.offsets, self.nbrs = trust_neighbour_list(
+            *self.backend.neighbours(x, box, periodic, self.radius, self.method)
         )
-        trust_neighbour_list(self.nbrs)
         self._x_ref = x.copy()
         self._box_ref = box.copy()
         self._periodic_ref = periodic.copy()
@@ -101,10 +100,9 @@ class NeighbourList:
             return self.offsets, self.nbrs
         key = (radius, self.builds)
         if key not in self._sublists:
-            offsets, nbrs = self.backend.neighbours(
+            offsets, nbrs = trust_neighbour_list(*self.backend.neighbours(
                 self._x_ref, self._box_ref, self._periodic_ref, radius + self.skin, "cells"
-            )
-            trust_neighbour_list(nbrs)
+            ))
             self._sublists = {k: v for k, v in self._sublists.items() if k[1] == self.builds}
             self._sublists[key] = (offsets, nbrs)
         return self._sublists[key]

@@ -191,22 +191,39 @@ def check_positive(name: str, array: NDArray[np.float64]) -> None:
         raise ValueError(f"{name} must be positive, got {name}[{i}] = {array[i]!r}")
 
 
-# Neighbour arrays produced by the project's own builders: their indices are
-# known to be in range, so the O(pairs) scan below is skipped for them.  Keyed
-# by id with a weak value, so a hit is the very same (read-only) array object.
+# Neighbour lists produced by the project's own builders: known to be valid
+# CSR half lists, so the O(N) and O(pairs) scans below are skipped for them.
+# Both arrays are read-only; keyed by the id of nbrs with weak values, so a
+# hit is the very same pair of array objects.
 _TRUSTED_NBRS: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
+_TRUSTED_OFFSETS: weakref.WeakValueDictionary[int, np.ndarray] = weakref.WeakValueDictionary()
 
 
-def trust_neighbour_list(nbrs: NDArray[np.int32]) -> None:
-    """Mark a neighbour array built by a backend as valid (and make it read-only)."""
+def trust_neighbour_list(
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32]
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """Mark a list a backend built as valid; returns read-only views to pass on.
+
+    A backend may refill the buffers behind them once no view is held (see
+    the Fortran backend's buffers), which is why read-only views, not the
+    buffers themselves, are trusted.
+    """
+    offsets, nbrs = offsets.view(), nbrs.view()
+    offsets.flags.writeable = False
     nbrs.flags.writeable = False
     _TRUSTED_NBRS[id(nbrs)] = nbrs
+    _TRUSTED_OFFSETS[id(nbrs)] = offsets
+    return offsets, nbrs
 
 
 def check_neighbour_list(
     offsets: ArrayLike, nbrs: ArrayLike, n: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
     """A CSR half list for ``n`` particles: offsets int64 (n+1,), nbrs int32 in [0, n)."""
+    key = id(nbrs)
+    if (_TRUSTED_NBRS.get(key) is nbrs and _TRUSTED_OFFSETS.get(key) is offsets
+            and offsets.shape[0] == n + 1):
+        return offsets, nbrs
     offsets = np.asarray(offsets)
     nbrs = np.asarray(nbrs)
     if offsets.dtype != np.int64:
@@ -224,8 +241,7 @@ def check_neighbour_list(
             "offsets must rise from 0 to len(nbrs) "
             f"(got offsets[0] = {offsets[0]}, offsets[-1] = {offsets[-1]}, len(nbrs) = {nbrs.size})"
         )
-    trusted = _TRUSTED_NBRS.get(id(nbrs)) is nbrs
-    if nbrs.size and not trusted and (nbrs.min() < 0 or nbrs.max() >= n):
+    if nbrs.size and (nbrs.min() < 0 or nbrs.max() >= n):
         raise ValueError(f"nbrs holds indices outside [0, {n})")
     return np.ascontiguousarray(offsets), np.ascontiguousarray(nbrs)
 
