@@ -172,25 +172,32 @@ def _time_series(
     group["time"].attrs.update(unit_attributes("time", 3))
 
 
-def _append(group: h5py.Group, step: int, time: float, value: NDArray[np.float64]) -> None:
+Series = tuple[h5py.Dataset, h5py.Dataset, h5py.Dataset]
+"""The value, step and time datasets of one time-dependent element, in writing order."""
+
+
+def _series(group: h5py.Group) -> Series:
+    # Opened once per writer: an h5py lookup by name costs as much as a write.
+    return group["value"], group["step"], group["time"]
+
+
+def _append(series: Series, step: int, time: float, value: NDArray[np.float64]) -> None:
     # value first, then step and time: a reader counts an entry as complete when all three
     # datasets reach it, so a frame cut short by a kill is not mistaken for a whole one.
-    k = group["value"].shape[0]
-    for name, data in (("value", value), ("step", step), ("time", time)):
-        ds = group[name]
+    k = series[0].shape[0]
+    for ds, data in zip(series, (value, step, time), strict=True):
         ds.resize(k + 1, axis=0)
         ds[k] = data
 
 
 def _extend(
-    group: h5py.Group, steps: NDArray[np.int64], times: NDArray[np.float64],
+    series: Series, steps: NDArray[np.int64], times: NDArray[np.float64],
     values: NDArray[np.float64],
 ) -> None:
     """Append a block of entries: one resize and one slice write per dataset, as :func:`_append`."""
-    k = group["value"].shape[0]
+    k = series[0].shape[0]
     end = k + len(steps)
-    for name, data in (("value", values), ("step", steps), ("time", times)):
-        ds = group[name]
+    for ds, data in zip(series, (values, steps, times), strict=True):
         ds.resize(end, axis=0)
         ds[k:end] = data
 
@@ -292,8 +299,10 @@ class RunWriter:
         else:
             raise ValueError(f"mode must be 'w' or 'a', got {mode!r}")
         self._file.swmr_mode = True
-        self._particles = self._file["particles/fluid"]
-        self._obs = self._file["observables"]
+        particles, obs = self._file["particles/fluid"], self._file["observables"]
+        self._frame_series = {name: _series(particles[name]) for name in self.fields}
+        self._frame_series["box/edges"] = _series(particles["box/edges"])
+        self._log_series = {name: _series(obs[name]) for name in self.observables}
         self._held_values = {name: [] for name in self.observables}
 
     def _create(self, state: State, scene_text: str, author: str) -> h5py.File:
@@ -400,8 +409,8 @@ class RunWriter:
             values[name] = value
         self._write_log()
         for name, value in values.items():
-            _append(self._particles[name], state.step, state.time, value)
-        _append(self._particles["box/edges"], state.step, state.time, state.box)
+            _append(self._frame_series[name], state.step, state.time, value)
+        _append(self._frame_series["box/edges"], state.step, state.time, state.box)
         self._file.flush()
 
     def log(self, step: int, time: float, values: Mapping[str, object]) -> None:
@@ -453,7 +462,7 @@ class RunWriter:
         self._held_values = {name: [] for name in self.observables}
         for name, trailing in self.observables.items():
             values = np.stack(held[name]).reshape(len(steps), *trailing)
-            _extend(self._obs[name], steps, times, values)
+            _extend(self._log_series[name], steps, times, values)
         self._file.flush()
 
     def flush(self) -> None:
