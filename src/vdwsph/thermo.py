@@ -38,10 +38,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+import scipy  # its submodules load on first use: a run that needs no theory skips them
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import quad, solve_ivp
-from scipy.optimize import brentq
-from scipy.special import expit
 
 from vdwsph.fluid import Fluid
 
@@ -206,7 +204,7 @@ def _isotherm_root(fluid: Fluid, T: float, p: float, lo: float, hi: float) -> fl
     if f_lo * f_hi > 0:
         # p at a spinodal pressure: the root sits on the bracket end, up to round-off.
         return lo if abs(f_lo) < abs(f_hi) else hi
-    return brentq(cubic, lo, hi, **_BRENT)
+    return scipy.optimize.brentq(cubic, lo, hi, **_BRENT)
 
 
 def _coexistence(fluid: Fluid, T: float) -> tuple[float, float, float]:
@@ -232,7 +230,7 @@ def _coexistence(fluid: Fluid, T: float) -> tuple[float, float, float]:
             p_lo *= 1e-3
             if p_lo < 1e-280 * p_max:
                 raise ValueError(f"no coexistence pressure found at T = {T:.6g}")
-    p_co = brentq(equal_area, p_lo, p_max, **_BRENT)
+    p_co = scipy.optimize.brentq(equal_area, p_lo, p_max, **_BRENT)
     rho_v, rho_l = roots(p_co)
     return rho_v, rho_l, p_co
 
@@ -307,7 +305,7 @@ class _Planar:
         factor |eps| / (span phi (1 - phi)) is exactly 1/(1 - phi) on the vapour side
         and 1/phi on the liquid side, so nothing underflows however far the tail.
         """
-        phi, one_minus = expit(2 * y), expit(-2 * y)
+        phi, one_minus = scipy.special.expit(2 * y), scipy.special.expit(-2 * y)
         near_vapour = phi <= 0.5
         eps = np.where(near_vapour, self.span * phi, -self.span * one_minus)
         root = np.sqrt(2 * self._ratio(near_vapour, eps) / self.fluid.M)
@@ -315,9 +313,9 @@ class _Planar:
 
     def density(self, y: Array) -> Array:
         """rho at profile coordinate y, exact to round-off in both tails."""
-        phi = expit(2 * y)
+        phi = scipy.special.expit(2 * y)
         return np.where(phi <= 0.5, self.rho_v + self.span * phi,
-                        self.rho_l - self.span * expit(-2 * y))
+                        self.rho_l - self.span * scipy.special.expit(-2 * y))
 
 
 def grand_potential_excess(fluid: Fluid, rho: ArrayLike, T: float) -> ScalarOrArray:
@@ -333,7 +331,7 @@ def _tension(fluid: Fluid, T: float) -> tuple[float]:
     if fluid.M == 0:
         return (0.0,)
     planar = _Planar(fluid, T)
-    value, _ = quad(
+    value, _ = scipy.integrate.quad(
         lambda r: np.sqrt(2 * fluid.M * max(float(planar.excess(r)), 0.0)),
         planar.rho_v, planar.rho_l, epsabs=0.0, epsrel=1e-12, limit=200,
     )
@@ -377,8 +375,8 @@ def interface_profile(fluid: Fluid, T: float, z: ArrayLike) -> ScalarOrArray:
     y = np.zeros(zz.shape)
     for mask, end in ((zz > 0, zz.max(initial=0.0)), (zz < 0, zz.min(initial=0.0))):
         if mask.any():
-            sol = solve_ivp(dy_dz, (0.0, end), [0.0], method="DOP853", dense_output=True,
-                            rtol=1e-11, atol=1e-12)
+            sol = scipy.integrate.solve_ivp(dy_dz, (0.0, end), [0.0], method="DOP853",
+                                            dense_output=True, rtol=1e-11, atol=1e-12)
             y[mask] = sol.sol(zz[mask])[0]
     rho = planar.density(y)
     return _scalar(rho)
@@ -394,13 +392,13 @@ def _width(fluid: Fluid, T: float, kind: str) -> tuple[float]:
 
     if kind == "10-90":
         lo, hi = planar.rho_v + 0.1 * planar.span, planar.rho_v + 0.9 * planar.span
-        value, _ = quad(dz_drho, lo, hi, epsabs=0.0, epsrel=1e-12, limit=200)
+        value, _ = scipy.integrate.quad(dz_drho, lo, hi, epsabs=0.0, epsrel=1e-12, limit=200)
         return (value,)
     # Steepest point: dOmega is largest where its derivative mu - mu_coex vanishes.
     rho_sl, rho_sh = (float(x) for x in spinodal(fluid, T))
     mu_v = float(chemical_potential(fluid, planar.rho_v, T))
-    rho_m = brentq(lambda r: float(chemical_potential(fluid, r, T)) - mu_v, rho_sl, rho_sh,
-                   **_BRENT)
+    rho_m = scipy.optimize.brentq(lambda r: float(chemical_potential(fluid, r, T)) - mu_v,
+                                  rho_sl, rho_sh, **_BRENT)
     return (planar.span * dz_drho(rho_m),)
 
 
