@@ -9,7 +9,7 @@ from scenes_for_tests import TINY_SCENE
 from vdwsph import backends
 from vdwsph.controls import Ramp, RelaxationThermostat, RescaleThermostat, mean_temperature
 from vdwsph.fluid import water
-from vdwsph.integrate import apply_boundaries
+from vdwsph.integrate import apply_boundaries, apply_boundaries_numpy
 from vdwsph.io import RunFile
 from vdwsph.model import Model, StabilityError
 from vdwsph.output import attach_output
@@ -299,9 +299,12 @@ def test_boundaries_match_wrapping_every_coordinate() -> None:
     box = np.array([20.0, 7.0, 9.0])
     periodic = np.array([True, False, True])
     x = rng.uniform(-0.05, 1.05, (500, 3)) * box
-    x[:3] = [[-1e-300, 3.0, 9.0], [45.0, -2.0, -30.0], [20.0 - 1e-15, 7.5, -5e-17]]
+    x[:4] = [[-1e-300, 3.0, 9.0], [45.0, -2.0, -30.0], [20.0 - 1e-15, 7.5, -5e-17],
+             [-20.0, 7.0, -9.0]]
     v = rng.normal(size=x.shape)
     expected_x, expected_v = x.copy(), v.copy()
+    reference_x, reference_v = x.copy(), v.copy()
+    apply_boundaries_numpy(reference_x, reference_v, box, periodic)
     for a in range(3):
         col = expected_x[:, a]
         if periodic[a]:
@@ -312,8 +315,22 @@ def test_boundaries_match_wrapping_every_coordinate() -> None:
             col[low] = -col[low]
             col[high] = 2.0 * box[a] - col[high]
             expected_v[low | high, a] *= -1.0
-    apply_boundaries(x, v, box, periodic)
+    assert apply_boundaries(x, v, box, periodic) == -1
     assert x.tobytes() == expected_x.tobytes() and v.tobytes() == expected_v.tobytes()
+    assert x.tobytes() == reference_x.tobytes() and v.tobytes() == reference_v.tobytes()
+    assert np.signbit(x[3]).sum() == 0  # np.mod(-L, L) is +0
+
+
+def test_boundaries_report_the_first_coordinate_left_outside() -> None:
+    # A wall coordinate more than L outside stays outside after the mirror; NaN and
+    # inf stay non-finite.  The first of them in particle order is reported.
+    box, periodic = np.array([10.0, 10.0]), np.array([True, False])
+    x = np.array([[1.0, 2.0], [3.0, 25.0], [np.nan, 1.0], [np.inf, -30.0]])
+    v = np.zeros_like(x)
+    assert apply_boundaries(x, v, box, periodic) == 1 * 2 + 1
+    assert apply_boundaries(x[2:].copy(), v[2:].copy(), box, periodic) == 0
+    inside = np.array([[0.0, 10.0], [9.5, 0.0]])
+    assert apply_boundaries(inside, np.zeros_like(inside), box, periodic) == -1
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -27,8 +27,20 @@ __all__ = ["INTEGRATORS", "Integrator", "Heun", "KickDriftKick", "make_integrato
 
 
 
-def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray) -> None:
-    """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place."""
+def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray) -> int:
+    """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place.
+
+    One compiled pass (reference: :func:`apply_boundaries_numpy`, the same bits).
+    Returns the first flat index i * dim + a of a coordinate that is then not
+    finite or outside [0, L] (a particle that escaped: see :func:`check_inside`),
+    or -1.
+    """
+    return _advance.boundaries(x, v, box, np.ascontiguousarray(periodic).view(np.uint8))
+
+
+def apply_boundaries_numpy(x: np.ndarray, v: np.ndarray, box: np.ndarray,
+                           periodic: np.ndarray) -> None:
+    """Reference of :func:`apply_boundaries` (without the escape search)."""
     for a in range(x.shape[1]):
         col, vel, length = x[:, a], v[:, a], box[a]
         if col.min() >= 0.0 and col.max() < length:
@@ -110,20 +122,20 @@ def bounce_numpy(x: np.ndarray, v: np.ndarray, m: np.ndarray, box: np.ndarray,
     return (np.array(applied, np.int32), np.reshape(ds, (-1, dim)), np.reshape(dps, (-1, dim)))
 
 
-def check_inside(state: State) -> None:
-    """StabilityError for a particle that left the box (a step far too large for it)."""
-    x, box = state.x, state.box
-    if all(x[:, a].min() >= 0.0 and x[:, a].max() <= box[a] for a in range(x.shape[1])):
-        return  # (a NaN fails the comparisons)
-    outside = ~np.isfinite(x) | (x < 0.0) | (x > box)
-    if outside.any():
-        k, a = (int(i) for i in np.argwhere(outside)[0])
-        raise StabilityError(
-            f"step {state.step}: particle {k} escaped the box along axis {a} "
-            f"(x = {x[k, a]:.6g}, box length {box[a]:.6g}, speed "
-            f"{np.linalg.norm(state.v[k]):.4g}); reduce the time step",
-            (k,),
-        )
+def check_inside(state: State, first_outside: int) -> None:
+    """StabilityError for a particle that left the box (a step far too large for it).
+
+    ``first_outside`` is what :func:`apply_boundaries` returned for the state.
+    """
+    if first_outside < 0:
+        return
+    k, a = divmod(first_outside, state.dim)
+    raise StabilityError(
+        f"step {state.step}: particle {k} escaped the box along axis {a} "
+        f"(x = {state.x[k, a]:.6g}, box length {state.box[a]:.6g}, speed "
+        f"{np.linalg.norm(state.v[k]):.4g}); reduce the time step",
+        (k,),
+    )
 
 
 def _check_finite(state: State, fields: Fields) -> None:
@@ -204,15 +216,13 @@ class Heun(Integrator):
         acc0, dudt0 = self._start(state, hook)
         pred = State(state.x + dt * state.v, state.v + dt * acc0, state.u + dt * dudt0,
                      state.m, state.box, state.periodic, state.step, state.time)
-        apply_boundaries(pred.x, pred.v, pred.box, pred.periodic)
-        check_inside(pred)
+        check_inside(pred, apply_boundaries(pred.x, pred.v, pred.box, pred.periodic))
         f1 = self.evaluate(pred)
         # Corrector from the start state; positions move with the mean velocity.
         new = State(state.x + dt * state.v + (0.5 * dt * dt) * acc0,
                     state.v + 0.5 * dt * (acc0 + f1.acc), state.u + 0.5 * dt * (dudt0 + f1.dudt),
                     state.m, state.box, state.periodic, state.step, state.time)
-        apply_boundaries(new.x, new.v, new.box, new.periodic)
-        check_inside(new)
+        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic))
         state.x[:], state.v[:], state.u[:] = new.x, new.v, new.u
         self.collisions += hard_collisions(state, self.model, self.hard_collision,
                                            self.collision_log)
@@ -243,8 +253,7 @@ class KickDriftKick(Integrator):
         new = State(np.empty_like(state.x), np.empty_like(state.v), np.empty_like(state.u),
                     state.m, state.box, state.periodic, state.step, state.time)
         _advance.kick_drift(state.x, state.v, state.u, acc0, dudt0, dt, new.x, new.v, new.u)
-        apply_boundaries(new.x, new.v, new.box, new.periodic)
-        check_inside(new)
+        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic))
         collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
         pred = State(new.x, np.empty_like(new.v), np.empty_like(new.u), new.m,
                      new.box, new.periodic, new.step, new.time)
