@@ -7,14 +7,16 @@ output into a temporary folder); the wall time of that process includes
 start-up, imports, the initial state and the writers.  The time stepping
 alone is the "done ... in X s" the command prints.  At the full level each
 backend runs three times, in turn with the other, and its fastest run is
-kept.  The NumPy reference is timed over a few steps in this process and
-extrapolated.  Target: under 10 s
+kept.  Each backend runs as the environment sets the OpenMP threads and with
+them pinned to cores (OMP_PROC_BIND=true).  The NumPy reference is timed
+over a few steps in this process and extrapolated.  Target: under 10 s
 for the whole scene.  Shorter levels run fewer quench steps and also give
 the time extrapolated to 3050 steps.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -40,14 +42,20 @@ TARGET_S = 10.0
 _DONE = re.compile(r"done\s+(\d+) steps in ([0-9.]+) s;.*density ([0-9.]+) - ([0-9.]+)")
 
 
-def _sph_run(backend: str, overrides: list[str], out: Path) -> dict:
+# The environment of each variant: as inherited, and with the OpenMP threads
+# pinned to cores (OMP_PROC_BIND=true, read when the OpenMP runtime starts).
+PINNING = {"as set": {}, "OMP_PROC_BIND=true": {"OMP_PROC_BIND": "true"}}
+
+
+def _sph_run(backend: str, overrides: list[str], out: Path, env: dict[str, str]) -> dict:
     scene = EXAMPLES / "quench.toml"
     cmd = [sys.executable, "-m", "vdwsph.cli", str(scene), "--backend", backend,
            "--threads", str(THREADS), "-q", "-o", str(out / f"quench_{backend}.h5")]
     for o in overrides:
         cmd += ["--set", o]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True,
+                          env={**os.environ, **env})
     wall = time.perf_counter() - t0
     match = _DONE.search(proc.stdout)
     if proc.returncode != 0 or match is None:
@@ -62,26 +70,30 @@ def run(ctx: Context) -> Result:
     res = Result(NAME, TITLE, parameters={"threads": THREADS, "scene": "examples/quench.toml",
                                           "overrides": overrides, "target_s": TARGET_S, **cfg})
     table = res.table("Wall time of the scene, 2 threads", [
-        "backend", "steps", "process wall s", "time stepping s", "ms per step",
+        "backend", "threads", "steps", "process wall s", "time stepping s", "ms per step",
         f"extrapolated to {FULL_STEPS} steps, s", "max density at the end"])
     compiled = [b for b in ("fortran", "cython") if b in backends.available()]
+    inherited = os.environ.get("OMP_PROC_BIND")
+    variants = [(b, pin) for pin in PINNING for b in compiled]
     with tempfile.TemporaryDirectory() as tmp:
-        # The backends take turns, cfg["runs"] times each; the fastest run of each
+        # The variants take turns, cfg["runs"] times each; the fastest run of each
         # is kept (a shared machine has slow spells).
-        runs: dict[str, list[dict]] = {b: [] for b in compiled}
+        runs: dict[tuple[str, str], list[dict]] = {v: [] for v in variants}
         for _ in range(cfg["runs"]):
-            for backend in compiled:
-                ctx.log(f"{NAME}: sph-run with {backend}")
-                runs[backend].append(_sph_run(backend, overrides, Path(tmp)))
-        for backend in compiled:
-            r = min(runs[backend], key=lambda run: run["wall"])
+            for backend, pin in variants:
+                ctx.log(f"{NAME}: sph-run with {backend}, threads {pin}")
+                runs[backend, pin].append(_sph_run(backend, overrides, Path(tmp), PINNING[pin]))
+        for backend, pin in variants:
+            r = min(runs[backend, pin], key=lambda run: run["wall"])
             per_step = r["stepping"] / r["steps"]
             overhead = r["wall"] - r["stepping"]
             extrapolated = overhead + per_step * FULL_STEPS
-            table.add(backend, r["steps"], r["wall"], r["stepping"], 1e3 * per_step,
+            label = pin if pin != "as set" else f"OMP_PROC_BIND {inherited or 'unset'}"
+            table.add(backend, label, r["steps"], r["wall"], r["stepping"], 1e3 * per_step,
                       extrapolated, r["max_density"])
             key = "wall s" if r["steps"] == FULL_STEPS else "extrapolated wall s"
-            res.headline[f"{backend}: {key} for {FULL_STEPS} steps"] = (
+            name = backend if pin == "as set" else f"{backend} ({pin})"
+            res.headline[f"{name}: {key} for {FULL_STEPS} steps"] = (
                 r["wall"] if r["steps"] == FULL_STEPS else extrapolated)
     if cfg["numpy_steps"]:
         sim = simulation_from_scene(paper_scene(overrides), backend="numpy", threads=1)
@@ -89,7 +101,7 @@ def run(ctx: Context) -> Result:
         t0 = time.perf_counter()
         sim.run(cfg["numpy_steps"])
         per_step = (time.perf_counter() - t0) / cfg["numpy_steps"]
-        table.add("numpy (in process)", cfg["numpy_steps"], None, None, 1e3 * per_step,
+        table.add("numpy (in process)", 1, cfg["numpy_steps"], None, None, 1e3 * per_step,
                   per_step * FULL_STEPS, None)
         res.headline[f"numpy: extrapolated s for {FULL_STEPS} steps"] = per_step * FULL_STEPS
     res.headline["target s"] = TARGET_S
