@@ -45,7 +45,8 @@ def pressure_parts(const double[:, :, ::1] grad_v, const double[::1] p_rep,
     that are off are not touched (they may be None).
     """
     cdef Py_ssize_t n = p_rep.shape[0], dim, i, a, b
-    cdef double div, g2, root_m = sqrt(M)
+    cdef double div, mean, s, g2, root_m = sqrt(M), minus_2eta = -2.0 * eta
+    cdef double g[9]
     if shear or bulk:
         dim = grad_v.shape[1]
     elif sg:
@@ -55,19 +56,23 @@ def pressure_parts(const double[:, :, ::1] grad_v, const double[::1] p_rep,
     with nogil:
         for i in range(n):
             if shear or bulk:
+                # grad v of particle i in locals first: the stores to tau_short
+                # could alias it, and reloading it costs more than the arithmetic.
                 div = 0.0
                 for a in range(dim):
-                    div = div + grad_v[i, a, a]
+                    for b in range(dim):
+                        g[3 * a + b] = grad_v[i, a, b]
+                    div = div + g[4 * a]
                 if bulk:
                     p_short[i] = p_rep[i] - eta_v * div
                 if shear:
+                    mean = div / dim
                     for a in range(dim):
                         for b in range(dim):
-                            tau_short[i, a, b] = 0.5 * (grad_v[i, a, b] + grad_v[i, b, a])
-                        tau_short[i, a, a] = tau_short[i, a, a] - div / dim
-                    for a in range(dim):
-                        for b in range(dim):
-                            tau_short[i, a, b] = -2.0 * eta * tau_short[i, a, b]
+                            s = 0.5 * (g[3 * a + b] + g[3 * b + a])
+                            if a == b:
+                                s = s - mean
+                            tau_short[i, a, b] = minus_2eta * s
             if sg:
                 g2 = 0.0
                 for a in range(dim):
