@@ -6,7 +6,7 @@ runs it as a user would, in a fresh process (``python -m vdwsph.cli``,
 output into a temporary folder); the wall time of that process includes
 start-up, imports, the initial state and the writers.  The time stepping
 alone is the "done ... in X s" the command prints.  At the full level each
-backend runs three times, in turn with the other, and its fastest run is
+backend runs four times, in turn with the other, and its fastest run is
 kept.  Each backend runs as the environment sets the OpenMP threads and with
 them pinned to cores (OMP_PROC_BIND=true).  The NumPy reference is timed
 over a few steps in this process and extrapolated.  Target: under 10 s
@@ -34,7 +34,7 @@ TITLE = "The paper's scene end to end (examples/quench.toml)"
 SIZES = {
     "smoke": {"hot": 2, "quench": 5, "numpy_steps": 0, "runs": 1},
     "quick": {"hot": 50, "quench": 300, "numpy_steps": 2, "runs": 1},
-    "full": {"hot": 50, "quench": 3000, "numpy_steps": 5, "runs": 3},
+    "full": {"hot": 50, "quench": 3000, "numpy_steps": 5, "runs": 4},
 }
 THREADS = 2
 FULL_STEPS = 3050

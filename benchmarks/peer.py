@@ -89,7 +89,9 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
 def run(ctx: Context) -> Result:
     cfg = ctx.pick(SIZES)
     names = [b for b in ("fortran", "cython") if b in backends.available()]
-    repeats = min(ctx.repeats, 5)  # each repeat is a block of steps
+    # Each repeat is a block of steps; twice the suite's repeats, as the 2-thread
+    # blocks need a quiet spell of the second core (at most 10 blocks).
+    repeats = min(2 * ctx.repeats, 10)
     lmp = lammps_executable() if cfg["lammps"] else None
     res = Result(NAME, TITLE, parameters={
         "dt": DT, "skin": SKIN, "av_alpha": ALPHA, "av_beta": 0.0, "mass": 0.4,
