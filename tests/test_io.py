@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -143,58 +142,81 @@ def test_append_mode_drops_frames_after_the_resumed_step(tmp_path):
         RunWriter(path, make_state(n=7), SCENE, mode="a")
 
 
-KILLED_WRITER = textwrap.dedent(
+# The writer scripts run in a subprocess that the tests kill; each prints the
+# step of a frame once that frame and its log entry are written.
+_WRITER_PRELUDE = textwrap.dedent(
     """
     import sys
     import numpy as np
     from vdwsph.io import RunWriter
     from vdwsph.state import State
 
-    n = 200
+    n = int(sys.argv[2])
     x = np.zeros((n, 3)); box = np.full(3, 10.0)
     state = State(x, np.zeros((n, 3)), np.zeros(n), np.full(n, 0.4), box, np.ones(3, bool))
     names = ("kinetic_energy", "momentum")
+
+    def log(w, k):
+        w.log(k, 1e-4 * k, {"kinetic_energy": 2.0 * k, "momentum": np.full(3, k)})
+
+    def frame(w, k):
+        state.step, state.time = k, 1e-4 * k
+        state.x[:] = k
+        w.frame(state, {"density": np.full(n, k), "temperature": np.full(n, -k)})
+    """
+)
+
+KILLED_WRITER = _WRITER_PRELUDE + textwrap.dedent(
+    """
     with RunWriter(sys.argv[1], state, "scene", observables=names) as w:
         for k in range(100000):
-            state.step, state.time = k, 1e-4 * k
-            state.x[:] = k
-            w.frame(state, {"density": np.full(n, k), "temperature": np.full(n, -k)})
-            w.log(k, 1e-4 * k, {"kinetic_energy": 2.0 * k, "momentum": np.full(3, k)})
+            frame(w, k)
+            log(w, k)
             print(k, flush=True)
     """
 )
 
 
-def test_killed_writer_leaves_a_readable_file(tmp_path):
-    path = tmp_path / "killed.h5"
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)],
-                            stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
+class _WriterProcess:
+    """A writer script running in a subprocess, followed through the steps it prints."""
 
-    def wait_for(frames: int) -> int:
+    def __init__(self, script: str, path, n: int) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", script, str(path), str(n)],
+                                     stdout=subprocess.PIPE, text=True)
+        self.deadline = time.monotonic() + 120
+
+    def wait_for(self, step: int) -> int:
+        """The first reported frame step >= ``step`` (the writer must still be running)."""
         reported = -1
-        while reported < frames:
-            line = proc.stdout.readline()
+        while reported < step:
+            line = self.proc.stdout.readline()
             assert line, "writer exited early"
             reported = int(line)
-            assert time.monotonic() < deadline
+            assert time.monotonic() < self.deadline
         return reported
 
+    def kill(self) -> None:
+        """SIGKILL the writer and reap it."""
+        self.proc.kill()
+        self.proc.wait()
+        self.proc.stdout.close()
+
+
+def test_killed_writer_leaves_a_readable_file(tmp_path):
+    path = tmp_path / "killed.h5"
+    writer = _WriterProcess(KILLED_WRITER, path, 200)
     try:
-        seen = wait_for(5)
+        seen = writer.wait_for(5)
         with RunFile(path) as live:  # a reader following the running writer
             before = live.n_frames
             assert before >= seen + 1
-            seen = wait_for(seen + 10)
+            seen = writer.wait_for(seen + 10)
             live.refresh()
             assert live.n_frames >= seen + 1 > before
-        reported = wait_for(seen + 10)
-        os.kill(proc.pid, signal.SIGKILL)
+        reported = writer.wait_for(seen + 10)
     finally:
-        proc.kill()
-        proc.wait()
-        proc.stdout.close()
-    assert proc.returncode == -signal.SIGKILL
+        writer.kill()
+    assert writer.proc.returncode == -signal.SIGKILL
     with RunFile(path) as run:
         n = run.n_frames
         assert n >= reported + 1  # every frame reported as written is there
@@ -307,24 +329,13 @@ def test_log_time_limit_writes_old_entries(tmp_path):
             assert log_on_disk(live) == [0, 1]
 
 
-KILLED_BUFFERED_WRITER = textwrap.dedent(
+KILLED_BUFFERED_WRITER = _WRITER_PRELUDE + textwrap.dedent(
     """
-    import sys
-    import numpy as np
-    from vdwsph.io import RunWriter
-    from vdwsph.state import State
-
-    n = 100
-    x = np.zeros((n, 3)); box = np.full(3, 10.0)
-    state = State(x, np.zeros((n, 3)), np.zeros(n), np.full(n, 0.4), box, np.ones(3, bool))
-    names = ("kinetic_energy", "momentum")
     with RunWriter(sys.argv[1], state, "scene", observables=names, log_buffer=10**6) as w:
         for k in range(10**6):
-            w.log(k, 1e-4 * k, {"kinetic_energy": 2.0 * k, "momentum": np.full(3, k)})
+            log(w, k)
             if k % 7 == 0:
-                state.step, state.time = k, 1e-4 * k
-                state.x[:] = k
-                w.frame(state, {"density": np.full(n, k), "temperature": np.full(n, -k)})
+                frame(w, k)
                 print(k, flush=True)
     """
 )
@@ -332,22 +343,12 @@ KILLED_BUFFERED_WRITER = textwrap.dedent(
 
 def test_killed_buffered_writer_keeps_the_log_up_to_the_last_frame(tmp_path):
     path = tmp_path / "killed.h5"
-    proc = subprocess.Popen([sys.executable, "-c", KILLED_BUFFERED_WRITER, str(path)],
-                            stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
+    writer = _WriterProcess(KILLED_BUFFERED_WRITER, path, 100)
     try:
-        reported = -1
-        while reported < 7 * 40:
-            line = proc.stdout.readline()
-            assert line, "writer exited early"
-            reported = int(line)
-            assert time.monotonic() < deadline
-        os.kill(proc.pid, signal.SIGKILL)
+        reported = writer.wait_for(7 * 40)
     finally:
-        proc.kill()
-        proc.wait()
-        proc.stdout.close()
-    assert proc.returncode == -signal.SIGKILL
+        writer.kill()
+    assert writer.proc.returncode == -signal.SIGKILL
     with RunFile(path) as run:
         last = int(run.steps[-1])
         assert last >= reported
