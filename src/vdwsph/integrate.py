@@ -43,15 +43,9 @@ def apply_boundaries_numpy(x: np.ndarray, v: np.ndarray, box: np.ndarray,
     """Reference of :func:`apply_boundaries` (without the escape search)."""
     for a in range(x.shape[1]):
         col, vel, length = x[:, a], v[:, a], box[a]
-        if col.min() >= 0.0 and col.max() < length:
-            continue  # nothing to do on this axis (the usual case; False for a NaN)
         if periodic[a]:
-            # np.mod is slow (fmod) and leaves the coordinates in [0, L) as they are:
-            # wrap only the few outside.
-            out = np.flatnonzero(~((col >= 0.0) & (col < length)))
-            wrapped = np.mod(col[out], length)
-            wrapped[wrapped >= length] = 0.0  # mod can round up to L itself
-            col[out] = wrapped
+            np.mod(col, length, out=col)
+            col[col >= length] = 0.0  # mod can round up to L itself
             continue
         low, high = col < 0.0, col > length
         col[low] = -col[low]

@@ -265,8 +265,8 @@ class Model:
             )
 
         p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
-            e.p_rep, e.p_coh, rho_l, grad_v if t.velocity_gradient else None,
-            grad_rl, lap_rl, f.eta, f.eta_v, f.M, t.long_range,
+            e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
+            t.long_range,
         )
         heat_flux = -f.conductivity * grad_T if grad_T is not None else None
         return _Local(rho, rho_l, grad_rl, lap_rl, e, grad_v, grad_T, p_short, tau_short,
