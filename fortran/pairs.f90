@@ -37,6 +37,9 @@ module pairs
   public :: set_threads, get_threads, densities, gradients, rates, close_pairs
 
   integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
+  ! Particles below which the per-particle loops around the pair passes stay
+  ! on one thread: waking a second costs more than the loop.
+  integer, parameter :: parallel_min = 2048
 
   ! One kernel scale: support h, h^2, 1/h, normalisation C and -12 C / h^2.
   type :: scale
@@ -418,17 +421,20 @@ contains
     ntl3 = merge(n, 1, terms%tau_l)
     nh = merge(n, 1, terms%heat)
     nc = merge(n, 1, terms%visc_a)
-    allocate (ps(n), pl(nl))
-    ps = p_short / rho**2
-    if (terms%long) pl = p_long(1:n) / rho_long(1:n)**2
+    allocate (ps(n), pl(nl), jr(3, nh))
+    !$omp parallel do schedule(static) if (n >= parallel_min)
+    do i = 1, n
+      ps(i) = p_short(i) / rho(i)**2
+      if (terms%long) pl(i) = p_long(i) / rho_long(i)**2
+      if (terms%heat) then
+        jr(3, i) = 0.0_dp
+        jr(1:d, i) = heat_flux(:, i) / rho(i)**2
+      end if
+    end do
+    !$omp end parallel do
+    if (.not. terms%heat) jr = 0.0_dp
     call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
     call scaled_roots(tau_root, rho_long, d, ntl3, terms%tau_l, tl)
-    call three_slots(heat_flux, d, nh, jr)
-    if (terms%heat) then
-      do i = 1, n
-        jr(:, i) = jr(:, i) / rho(i)**2
-      end do
-    end if
     call three_slots(x, d, n, x3)
     call three_slots(v, d, n, v3)
     np = nparts()
@@ -579,7 +585,7 @@ contains
 
   ! tr(:, :, i) = tau(:, :, i) / rho_i^2 for i <= m (if on, else zero),
   ! padded with zeros to 3 x 3.
-  pure subroutine scaled_tensors(tau, rho, d, m, on, tr)
+  subroutine scaled_tensors(tau, rho, d, m, on, tr)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: tau(d, d, *), rho(*)
@@ -587,16 +593,17 @@ contains
     real(dp), allocatable, intent(out) :: tr(:, :, :)
     integer :: i
     allocate (tr(3, 3, m))
-    tr = 0.0_dp
-    if (.not. on) return
+    !$omp parallel do schedule(static) if (m >= parallel_min)
     do i = 1, m
-      tr(1:d, 1:d, i) = tau(:, :, i) / rho(i)**2
+      tr(:, :, i) = 0.0_dp
+      if (on) tr(1:d, 1:d, i) = tau(:, :, i) / rho(i)**2
     end do
+    !$omp end parallel do
   end subroutine scaled_tensors
 
   ! b(:, i) = w(:, i) / rho_i for i <= m (if on, else zero), padded with
   ! zeros to 3 slots: tau_i / rho_i^2 = b_i b_i^T for tau_i = w_i w_i^T.
-  pure subroutine scaled_roots(w, rho, d, m, on, b)
+  subroutine scaled_roots(w, rho, d, m, on, b)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: w(d, *), rho(*)
@@ -604,11 +611,12 @@ contains
     real(dp), allocatable, intent(out) :: b(:, :)
     integer :: i
     allocate (b(3, m))
-    b = 0.0_dp
-    if (.not. on) return
+    !$omp parallel do schedule(static) if (m >= parallel_min)
     do i = 1, m
-      b(1:d, i) = w(:, i) / rho(i)
+      b(:, i) = 0.0_dp
+      if (on) b(1:d, i) = w(:, i) / rho(i)
     end do
+    !$omp end parallel do
   end subroutine scaled_roots
 
   ! f += (tr_i + tr_j).g with tr(b, a, i) = tau[i, a, b] / rho_i^2, so that
@@ -792,14 +800,19 @@ contains
 
   ! The first m columns of a (d, *) array as a (3, m) work array, the third
   ! row zero in 2D.
-  pure subroutine three_slots(a, d, m, a3)
+  subroutine three_slots(a, d, m, a3)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: a(d, *)
     real(dp), allocatable, intent(out) :: a3(:, :)
+    integer :: i
     allocate (a3(3, m))
-    if (d < 3) a3(d + 1:, :) = 0.0_dp
-    a3(1:d, :) = a(:, 1:m)
+    !$omp parallel do schedule(static) if (m >= parallel_min)
+    do i = 1, m
+      a3(3, i) = 0.0_dp
+      a3(1:d, i) = a(:, i)
+    end do
+    !$omp end parallel do
   end subroutine three_slots
 
   ! Longest row among rows i0..i1 (0 if none).

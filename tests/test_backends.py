@@ -161,7 +161,8 @@ def test_close_pairs_match_numpy(compiled, reference, make_config, dim, walls):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_thread_counts_agree(compiled, make_config, assert_agree, dim):
-    cfg = make_config(dim, walls=1, n=600, density=0.9).listed(compiled)
+    # Above the size where the per-particle loops around the passes go parallel too.
+    cfg = make_config(dim, walls=1, n=2500, density=0.9).listed(compiled)
     before = compiled.get_threads()
     results = []
     try:

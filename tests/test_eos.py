@@ -68,6 +68,24 @@ def test_bad_particles_are_reported_not_returned_as_numbers(update) -> None:
     assert np.isfinite(np.delete(out.p_rep, [3, 7])).all()
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+def test_threaded_update_gives_the_same_bits_and_the_first_bad_particle(threads) -> None:
+    # 5000 particles split into blocks: bad ones in the last block only, then
+    # also in the first, must give the lowest index whatever the split.
+    fluid, rho, rho_long, u, _ = random_inputs(5000, 5)
+    args = (fluid.a, fluid.b, fluid.k_b, fluid.c_v)
+    one = eos.update(rho, rho_long, u, *args)
+    many = eos.update(rho, rho_long, u, *args, threads=threads)
+    assert one.bad == many.bad == -1
+    for name in ("temperature", "p_rep", "p_coh", "sound_speed"):
+        np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
+    u[4990] = u[4000] = -fluid.a * rho_long[4000] - 1.0
+    assert eos.update(rho, rho_long, u, *args, threads=threads).bad == 4000
+    rho[10] = 1.0 / fluid.b
+    assert eos.update(rho, rho_long, u, *args, threads=threads).bad == 10
+    assert eos.update_numpy(rho, rho_long, u, *args).bad == 10
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize(("eta", "eta_v", "M", "long_range"), [
     (0.0, 0.0, 0.0, False), (100.0, 0.0, 0.0, True), (0.0, 10.0, 0.0, True),

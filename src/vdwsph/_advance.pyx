@@ -3,43 +3,153 @@
 
 References: the NumPy expressions in vdwsph.integrate.KickDriftKick, which
 the kicks follow operation for operation (v + (dt/2) a, then x + dt v), and
-vdwsph.integrate.apply_boundaries_numpy.
+vdwsph.integrate.apply_boundaries_numpy.  Every pass runs on ``nthreads``
+OpenMP threads for large systems (see _blocks.pxd); the results are the same
+bits for any thread count.
 """
 
-from libc.math cimport fmod, isfinite
+from cython.parallel cimport prange
+from libc.float cimport DBL_MAX
+from libc.math cimport fabs, fmod, isfinite
+
+import numpy as np
+
+from ._blocks cimport block_start, threads_for
 
 
 def kick_drift(const double[:, ::1] x, const double[:, ::1] v, const double[::1] u,
                const double[:, ::1] acc, const double[::1] dudt, double dt,
-               double[:, ::1] x_out, double[:, ::1] v_out, double[::1] u_out):
+               double[:, ::1] x_out, double[:, ::1] v_out, double[::1] u_out,
+               int nthreads=1):
     """v_out = v + dt/2 acc, x_out = x + dt v_out, u_out = u + dt/2 dudt.
 
     x, v, acc: (N, d); u, dudt: (N,).  Scaled units (length, time).
     """
-    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, c
+    cdef Py_ssize_t n = x.shape[0], size = n * x.shape[1], k, i
+    cdef int nt = threads_for(n, nthreads)
     cdef double half = 0.5 * dt, vh
-    with nogil:
-        for i in range(n):
-            for c in range(dim):
-                vh = v[i, c] + half * acc[i, c]
-                v_out[i, c] = vh
-                x_out[i, c] = x[i, c] + dt * vh
-            u_out[i] = u[i] + half * dudt[i]
+    if n == 0:
+        return
+    # Flat loops over the (N, d) components: they vectorise.
+    cdef const double* xf = &x[0, 0]
+    cdef const double* vf = &v[0, 0]
+    cdef const double* af = &acc[0, 0]
+    cdef double* xo = &x_out[0, 0]
+    cdef double* vo = &v_out[0, 0]
+    for k in prange(size, nogil=True, schedule="static", num_threads=nt):
+        vh = vf[k] + half * af[k]
+        vo[k] = vh
+        xo[k] = xf[k] + dt * vh
+    for i in prange(n, nogil=True, schedule="static", num_threads=nt):
+        u_out[i] = u[i] + half * dudt[i]
 
 
 def kick(const double[:, ::1] v, const double[::1] u, const double[:, ::1] acc,
-         const double[::1] dudt, double half, double[:, ::1] v_out, double[::1] u_out):
+         const double[::1] dudt, double half, double[:, ::1] v_out, double[::1] u_out,
+         int nthreads=1):
     """v_out = v + half acc, u_out = u + half dudt (half: half the time step)."""
-    cdef Py_ssize_t n = v.shape[0], dim = v.shape[1], i, c
-    with nogil:
-        for i in range(n):
-            for c in range(dim):
-                v_out[i, c] = v[i, c] + half * acc[i, c]
-            u_out[i] = u[i] + half * dudt[i]
+    cdef Py_ssize_t n = v.shape[0], size = n * v.shape[1], k, i
+    cdef int nt = threads_for(n, nthreads)
+    if n == 0:
+        return
+    cdef const double* vf = &v[0, 0]
+    cdef const double* af = &acc[0, 0]
+    cdef double* vo = &v_out[0, 0]
+    for k in prange(size, nogil=True, schedule="static", num_threads=nt):
+        vo[k] = vf[k] + half * af[k]
+    for i in prange(n, nogil=True, schedule="static", num_threads=nt):
+        u_out[i] = u[i] + half * dudt[i]
+
+
+cdef Py_ssize_t first_nonfinite_in(const double* acc, const double* dudt, Py_ssize_t dim,
+                                   Py_ssize_t lo, Py_ssize_t hi) noexcept nogil:
+    """First particle in [lo, hi) with a non-finite acc or dudt entry, or -1."""
+    cdef Py_ssize_t i, a
+    cdef int finite = 1
+    # One comparison per entry (a NaN fails it, as does an inf) and an integer
+    # AND that vectorises: the search below runs only for a block that fails.
+    for i in range(lo * dim, hi * dim):
+        finite = finite & (fabs(acc[i]) <= DBL_MAX)
+    for i in range(lo, hi):
+        finite = finite & (fabs(dudt[i]) <= DBL_MAX)
+    if finite:
+        return -1
+    for i in range(lo, hi):
+        if not isfinite(dudt[i]):
+            return i
+        for a in range(dim):
+            if not isfinite(acc[i * dim + a]):
+                return i
+    return -1
+
+
+def first_nonfinite(const double[:, ::1] acc, const double[::1] dudt, int nthreads=1):
+    """Index of the first particle whose acc (N, d) or dudt (N,) is not finite, or -1."""
+    cdef Py_ssize_t n = acc.shape[0], dim = acc.shape[1], b
+    cdef int nt = threads_for(n, nthreads)
+    if n == 0:
+        return -1
+    found_arr = np.empty(nt, dtype=np.intp)
+    cdef Py_ssize_t[::1] found = found_arr
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        found[b] = first_nonfinite_in(&acc[0, 0], &dudt[0], dim, block_start(n, nt, b),
+                                      block_start(n, nt, b + 1))
+    for b in range(nt):
+        if found[b] >= 0:
+            return found[b]
+    return -1
+
+
+cdef Py_ssize_t boundaries_in(double* x, double* v, const double* lengths,
+                              const unsigned char* periodic, Py_ssize_t dim,
+                              Py_ssize_t lo, Py_ssize_t hi) noexcept nogil:
+    """The boundary pass of :func:`boundaries` over particles [lo, hi); its first escape or -1."""
+    cdef Py_ssize_t i, a, bad = -1
+    cdef double c, length, r
+    cdef double lx[3]
+    cdef double* xi
+    cdef int inside
+    for a in range(dim):
+        lx[a] = lengths[a]  # a local copy: the stores to x could alias lengths
+    for i in range(lo, hi):
+        xi = x + i * dim
+        # Every coordinate inside [0, L) is the usual case: tested without a
+        # branch per coordinate (a NaN fails it).
+        inside = 1
+        for a in range(dim):
+            c = xi[a]
+            inside = inside & (c >= 0.0) & (c < lx[a])
+        if inside:
+            continue
+        for a in range(dim):
+            c = xi[a]
+            length = lx[a]
+            if c >= 0.0 and c < length:
+                continue
+            if periodic[a]:
+                r = fmod(c, length)
+                if r != 0.0:  # (a NaN too)
+                    if r < 0.0:
+                        r = r + length
+                else:
+                    r = 0.0
+                if r >= length:
+                    r = 0.0
+                c = r
+            elif c < 0.0:
+                c = -c
+                v[i * dim + a] = -v[i * dim + a]
+            elif c > length:
+                c = 2.0 * length - c
+                v[i * dim + a] = -v[i * dim + a]
+            xi[a] = c
+            if bad < 0 and not (isfinite(c) and c >= 0.0 and c <= length):
+                bad = i * dim + a
+    return bad
 
 
 def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
-               const unsigned char[::1] periodic):
+               const unsigned char[::1] periodic, int nthreads=1):
     """Wrap periodic axes into [0, L), reflect at walls, in place; find escapes.
 
     A periodic coordinate outside [0, L) becomes np.mod(x, L) (the same bits:
@@ -48,44 +158,19 @@ def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
     component reversed.  Returns the first flat index i * dim + a of a
     coordinate that is then not finite or outside [0, L], or -1.
     """
-    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, a, bad = -1
-    cdef double c, length, r
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], a, b
+    cdef int nt = threads_for(n, nthreads)
     cdef double lengths[3]
-    cdef int inside
+    if n == 0:
+        return -1
     for a in range(dim):
         lengths[a] = box[a]
-    with nogil:
-        for i in range(n):
-            # Every coordinate inside [0, L) is the usual case: tested without a
-            # branch per coordinate (a NaN fails it).
-            inside = 1
-            for a in range(dim):
-                c = x[i, a]
-                inside = inside & (c >= 0.0) & (c < lengths[a])
-            if inside:
-                continue
-            for a in range(dim):
-                c = x[i, a]
-                length = lengths[a]
-                if c >= 0.0 and c < length:
-                    continue
-                if periodic[a]:
-                    r = fmod(c, length)
-                    if r != 0.0:  # (a NaN too)
-                        if r < 0.0:
-                            r = r + length
-                    else:
-                        r = 0.0
-                    if r >= length:
-                        r = 0.0
-                    c = r
-                elif c < 0.0:
-                    c = -c
-                    v[i, a] = -v[i, a]
-                elif c > length:
-                    c = 2.0 * length - c
-                    v[i, a] = -v[i, a]
-                x[i, a] = c
-                if bad < 0 and not (isfinite(c) and c >= 0.0 and c <= length):
-                    bad = i * dim + a
-    return bad
+    found_arr = np.empty(nt, dtype=np.intp)
+    cdef Py_ssize_t[::1] found = found_arr
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        found[b] = boundaries_in(&x[0, 0], &v[0, 0], lengths, &periodic[0], dim,
+                                 block_start(n, nt, b), block_start(n, nt, b + 1))
+    for b in range(nt):
+        if found[b] >= 0:
+            return found[b]
+    return -1

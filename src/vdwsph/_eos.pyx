@@ -1,34 +1,61 @@
 # cython: language_level=3
 """Per-particle equation-of-state update (Cython); reference: vdwsph.eos.update_numpy."""
 
+from cython.parallel cimport prange
 from libc.math cimport NAN, isfinite, sqrt
+
+import numpy as np
+
+from ._blocks cimport block_start, threads_for
+
+
+cdef Py_ssize_t update_block(const double* rho, const double* rho_long, const double* u,
+                             double a, double b, double k_b, double c_v, double* T,
+                             double* p_rep, double* p_coh, double* c, Py_ssize_t lo,
+                             Py_ssize_t hi) noexcept nogil:
+    """:func:`update` over particles [lo, hi); the first bad one or -1."""
+    cdef Py_ssize_t i, bad = -1
+    cdef double gamma = 1.0 + k_b / c_v, free, t
+    for i in range(lo, hi):
+        free = 1.0 - rho[i] * b
+        t = (u[i] + a * rho_long[i]) / c_v
+        T[i] = t
+        p_coh[i] = -a * rho_long[i] * rho_long[i]
+        if free > 0.0 and t > 0.0 and isfinite(t) and isfinite(rho[i]):
+            p_rep[i] = rho[i] * k_b * t / free
+            c[i] = sqrt(gamma * k_b * t) / free
+        else:
+            p_rep[i] = NAN
+            c[i] = NAN
+            if bad < 0:
+                bad = i
+    return bad
 
 
 def update(const double[::1] rho, const double[::1] rho_long, const double[::1] u,
            double a, double b, double k_b, double c_v,
-           double[::1] T, double[::1] p_rep, double[::1] p_coh, double[::1] c):
+           double[::1] T, double[::1] p_rep, double[::1] p_coh, double[::1] c,
+           int nthreads=1):
     """Fill T, p_rep, p_coh and c in place; return the first bad particle or -1.
 
     A particle is bad when rho b >= 1 (repulsion diverges), its temperature is
     not positive, or any input is not finite.  Bad particles get NaN outputs.
+    Runs on ``nthreads`` threads for large systems (see _blocks.pxd).
     """
-    cdef Py_ssize_t n = rho.shape[0], i, bad = -1
-    cdef double gamma = 1.0 + k_b / c_v, free, t
-    with nogil:
-        for i in range(n):
-            free = 1.0 - rho[i] * b
-            t = (u[i] + a * rho_long[i]) / c_v
-            T[i] = t
-            p_coh[i] = -a * rho_long[i] * rho_long[i]
-            if free > 0.0 and t > 0.0 and isfinite(t) and isfinite(rho[i]):
-                p_rep[i] = rho[i] * k_b * t / free
-                c[i] = sqrt(gamma * k_b * t) / free
-            else:
-                p_rep[i] = NAN
-                c[i] = NAN
-                if bad < 0:
-                    bad = i
-    return bad
+    cdef Py_ssize_t n = rho.shape[0], k
+    cdef int nt = threads_for(n, nthreads)
+    if n == 0:
+        return -1
+    found_arr = np.empty(nt, dtype=np.intp)
+    cdef Py_ssize_t[::1] found = found_arr
+    for k in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        found[k] = update_block(&rho[0], &rho_long[0], &u[0], a, b, k_b, c_v, &T[0],
+                                &p_rep[0], &p_coh[0], &c[0], block_start(n, nt, k),
+                                block_start(n, nt, k + 1))
+    for k in range(nt):
+        if found[k] >= 0:
+            return found[k]
+    return -1
 
 
 def pressure_parts(const double[:, :, ::1] grad_v, const double[::1] p_rep,

@@ -13,11 +13,12 @@ _geometry.pxd).
 """
 
 from cython.parallel cimport prange, threadid
-from libc.math cimport floor
+from libc.math cimport NAN, floor
 from libc.string cimport memcpy
 
 import numpy as np
 
+from ._blocks cimport block_start, threads_for
 from ._geometry cimport Box, make_box, nearest_integer, wrap
 
 # Rows handed to a thread at a time.  Row lengths of a half list fall with i
@@ -389,26 +390,58 @@ def build(const double[:, ::1] x, const double[::1] box, const int[::1] periodic
     return offsets_arr, nbrs_arr[:total]
 
 
+cdef double worst_move2(const double* x, const double* x_ref, const double* length,
+                        const double* inv_length, Py_ssize_t dim, Py_ssize_t lo,
+                        Py_ssize_t hi) noexcept nogil:
+    """Largest squared displacement over particles [lo, hi) (NaN if one is NaN)."""
+    cdef Py_ssize_t i, a
+    cdef double worst = 0.0, s, d
+    cdef double lx[3]
+    cdef double il[3]
+    cdef int nan = 0
+    for a in range(dim):
+        lx[a] = length[a]
+        il[a] = inv_length[a]
+    for i in range(lo, hi):
+        s = 0.0
+        for a in range(dim):
+            d = x[i * dim + a] - x_ref[i * dim + a]
+            d = d - lx[a] * nearest_integer(d * il[a])
+            s = s + d * d
+        # Branch-free: a maximum and a NaN flag.
+        worst = s if s > worst else worst
+        nan = nan | (s != s)
+    return NAN if nan else worst
+
+
 def max_displacement2(const double[:, ::1] x, const double[:, ::1] x_ref,
-                      const double[::1] box):
+                      const double[::1] box, int nthreads=1):
     """Largest squared displacement |x_i - x_ref_i|^2 over the particles (length^2).
 
     x, x_ref: (n, d) positions; box: (d,) lengths.  Each component is taken
     modulo the box length to the nearest image, so a periodic wrap (a jump of
-    L) counts as no move; 0 for n = 0.  One pass without temporaries: the
+    L) counts as no move; 0 for n = 0, NaN if a position is NaN.  One pass
+    without temporaries, on ``nthreads`` threads for large systems: the
     neighbour list's rebuild test at every evaluation.
     """
-    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], i, a
-    cdef double worst = 0.0, s, d
-    with nogil:
-        for i in range(n):
-            s = 0.0
-            for a in range(dim):
-                d = x[i, a] - x_ref[i, a]
-                d = d - box[a] * nearest_integer(d / box[a])
-                s = s + d * d
-            if s > worst or s != s:
-                worst = s
-                if s != s:
-                    break
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], a, k
+    cdef int nt = threads_for(n, nthreads)
+    cdef double length[3]
+    cdef double inv_length[3]
+    cdef double worst = 0.0
+    if n == 0:
+        return 0.0
+    for a in range(dim):
+        length[a] = box[a]
+        inv_length[a] = 1.0 / box[a]
+    worst_arr = np.empty(nt)
+    cdef double[::1] block_worst = worst_arr
+    for k in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        block_worst[k] = worst_move2(&x[0, 0], &x_ref[0, 0], length, inv_length, dim,
+                                     block_start(n, nt, k), block_start(n, nt, k + 1))
+    for k in range(nt):
+        if block_worst[k] > worst or block_worst[k] != block_worst[k]:
+            worst = block_worst[k]
+            if worst != worst:
+                break
     return worst

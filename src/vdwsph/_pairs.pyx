@@ -30,6 +30,7 @@ from libc.string cimport memcpy, memset
 
 import numpy as np
 
+from ._blocks cimport threads_for
 from ._geometry cimport Box, make_box, separation, wrap
 
 cdef extern from *:
@@ -823,7 +824,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     cdef double[:, ::1] b_short = b_short_arr, b_long = b_long_arr, j_heat = j_heat_arr
     cdef double ir2, il2, il
     with nogil:
-        for i in range(n):
+        for i in prange(n, schedule="static", num_threads=threads_for(n, nthreads)):
             ir2 = 1.0 / (rho[i] * rho[i])
             a_short[i] = p_short[i] * ir2
             if p.tau_short:

@@ -71,12 +71,14 @@ def update(
     k_b: float,
     c_v: float,
     out: EOSState | None = None,
+    threads: int = 1,
 ) -> EOSState:
-    """Per-particle EOS update in Cython, reusing ``out``'s arrays when given."""
+    """Per-particle EOS update in Cython on ``threads`` threads, reusing ``out``'s arrays."""
     if out is None or out.temperature.shape[0] != rho.shape[0]:
         out = _empty(rho.shape[0])
     out.bad = _eos.update(
-        rho, rho_long, u, a, b, k_b, c_v, out.temperature, out.p_rep, out.p_coh, out.sound_speed
+        rho, rho_long, u, a, b, k_b, c_v, out.temperature, out.p_rep, out.p_coh, out.sound_speed,
+        threads,
     )
     return out
 

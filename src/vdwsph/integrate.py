@@ -27,15 +27,17 @@ __all__ = ["INTEGRATORS", "Integrator", "Heun", "KickDriftKick", "make_integrato
 
 
 
-def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray) -> int:
+def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray,
+                     threads: int = 1) -> int:
     """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place.
 
-    One compiled pass (reference: :func:`apply_boundaries_numpy`, the same bits).
-    Returns the first flat index i * dim + a of a coordinate that is then not
-    finite or outside [0, L] (a particle that escaped: see :func:`check_inside`),
-    or -1.
+    One compiled pass on ``threads`` threads (reference:
+    :func:`apply_boundaries_numpy`, the same bits).  Returns the first flat
+    index i * dim + a of a coordinate that is then not finite or outside
+    [0, L] (a particle that escaped: see :func:`check_inside`), or -1.
     """
-    return _advance.boundaries(x, v, box, np.ascontiguousarray(periodic).view(np.uint8))
+    return _advance.boundaries(x, v, box, np.ascontiguousarray(periodic).view(np.uint8),
+                               threads)
 
 
 def apply_boundaries_numpy(x: np.ndarray, v: np.ndarray, box: np.ndarray,
@@ -132,13 +134,11 @@ def check_inside(state: State, first_outside: int) -> None:
     )
 
 
-def _check_finite(state: State, fields: Fields) -> None:
-    if np.isfinite(np.sum(fields.acc)) and np.isfinite(np.sum(fields.dudt)):
-        return  # a NaN or inf anywhere makes its sum non-finite
-    bad = ~(np.isfinite(fields.acc).all(axis=1) & np.isfinite(fields.dudt))
-    if not bad.any():
-        return  # the sum overflowed; every entry is finite
-    k = int(np.argmax(bad))
+def _check_finite(state: State, fields: Fields, threads: int = 1) -> None:
+    k = _advance.first_nonfinite(np.ascontiguousarray(fields.acc, dtype=np.float64),
+                                 np.ascontiguousarray(fields.dudt, dtype=np.float64), threads)
+    if k < 0:
+        return
     raise StabilityError(
         f"step {state.step}: particle {k} has a non-finite acceleration or energy rate; "
         "reduce the time step or strengthen the repulsion (heavier particles)",
@@ -166,6 +166,11 @@ class Integrator:
         # The step's last evaluation, when it was made at the step's final positions.
         self._last: tuple[Fields, np.ndarray, np.ndarray] | None = None
 
+    @property
+    def threads(self) -> int:
+        """Threads of the per-particle passes: those of the model's backend."""
+        return self.model.backend.get_threads()
+
     def invalidate(self) -> None:
         """The state was modified from outside: cached rates are stale."""
         self.rates = None
@@ -188,7 +193,7 @@ class Integrator:
     def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
         """Rates of ``state`` (``hook`` may modify u after the densities)."""
         fields = self.model.evaluate(state, hook)
-        _check_finite(state, fields)
+        _check_finite(state, fields, self.threads)
         return fields
 
     def _start(self, state: State, hook: Hook | None) -> tuple[np.ndarray, np.ndarray]:
@@ -208,15 +213,16 @@ class Heun(Integrator):
 
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
         acc0, dudt0 = self._start(state, hook)
+        threads = self.threads
         pred = State(state.x + dt * state.v, state.v + dt * acc0, state.u + dt * dudt0,
                      state.m, state.box, state.periodic, state.step, state.time)
-        check_inside(pred, apply_boundaries(pred.x, pred.v, pred.box, pred.periodic))
+        check_inside(pred, apply_boundaries(pred.x, pred.v, pred.box, pred.periodic, threads))
         f1 = self.evaluate(pred)
         # Corrector from the start state; positions move with the mean velocity.
         new = State(state.x + dt * state.v + (0.5 * dt * dt) * acc0,
                     state.v + 0.5 * dt * (acc0 + f1.acc), state.u + 0.5 * dt * (dudt0 + f1.dudt),
                     state.m, state.box, state.periodic, state.step, state.time)
-        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic))
+        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic, threads))
         state.x[:], state.v[:], state.u[:] = new.x, new.v, new.u
         self.collisions += hard_collisions(state, self.model, self.hard_collision,
                                            self.collision_log)
@@ -242,20 +248,22 @@ class KickDriftKick(Integrator):
         acc0, dudt0 = (np.ascontiguousarray(a, dtype=np.float64)
                        for a in self._start(state, None))
         half = 0.5 * dt
+        threads = self.threads
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.
         # Compiled: v + dt/2 a and x + dt v in one pass (_advance), as in NumPy.
         new = State(np.empty_like(state.x), np.empty_like(state.v), np.empty_like(state.u),
                     state.m, state.box, state.periodic, state.step, state.time)
-        _advance.kick_drift(state.x, state.v, state.u, acc0, dudt0, dt, new.x, new.v, new.u)
-        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic))
+        _advance.kick_drift(state.x, state.v, state.u, acc0, dudt0, dt, new.x, new.v, new.u,
+                            threads)
+        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic, threads))
         collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
         pred = State(new.x, np.empty_like(new.v), np.empty_like(new.u), new.m,
                      new.box, new.periodic, new.step, new.time)
-        _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u)
+        _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u, threads)
         u_pred = pred.u.copy() if hook is not None else None
         f1 = self.evaluate(pred, hook)
         state.x[:] = new.x
-        _advance.kick(new.v, new.u, f1.acc, f1.dudt, half, state.v, state.u)
+        _advance.kick(new.v, new.u, f1.acc, f1.dudt, half, state.v, state.u, threads)
         if u_pred is not None:
             state.u += pred.u - u_pred  # the thermostat's change of the predicted energy
         state.step += 1

@@ -252,7 +252,8 @@ class Model:
                lap_rl: Array | None) -> _Local:
         """EOS, gradients and pressure tensors from the densities (steps 3-5 above)."""
         f, t = self.fluid, self.terms
-        self._eos = e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v, self._eos)
+        self._eos = e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v, self._eos,
+                                   self.backend.get_threads())
         if e.bad >= 0:
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
 

@@ -66,7 +66,7 @@ class NeighbourList:
         # Displacements are measured unwrapped: a periodic wrap shows as a jump of L.
         moved2 = _neighbours.max_displacement2(
             np.ascontiguousarray(x, dtype=np.float64), self._x_ref,
-            np.ascontiguousarray(box, dtype=np.float64),
+            np.ascontiguousarray(box, dtype=np.float64), self.backend.get_threads(),
         )
         return bool(moved2 > (0.5 * self.skin) ** 2)
 
