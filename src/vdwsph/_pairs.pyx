@@ -302,18 +302,6 @@ cdef inline void bind_store(PairSet* s, const PairStore* st, Py_ssize_t lo) noex
     s.r2 = st.r2 + lo
 
 
-cdef inline void keep_row(const PairSet* s, const PairStore* st, Py_ssize_t i,
-                          Py_ssize_t lo) noexcept nogil:
-    """Copy the pairs of ``s`` (row i) into the store at offset lo."""
-    cdef Py_ssize_t count = s.count
-    st.count[i] = <int>count
-    memcpy(st.j + lo, s.j, count * sizeof(int))
-    memcpy(st.dx + lo, s.dx, count * sizeof(double))
-    memcpy(st.dy + lo, s.dy, count * sizeof(double))
-    memcpy(st.dz + lo, s.dz, count * sizeof(double))
-    memcpy(st.r2 + lo, s.r2, count * sizeof(double))
-
-
 cdef inline void select_near(const PairSet* far, PairSet* near, double near2) noexcept nogil:
     """The pairs of ``far`` with r^2 < near2 into ``near``, in order (branch-free)."""
     cdef Py_ssize_t k, cn = 0
@@ -357,12 +345,14 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     cdef double* accj
     cdef bint long_range = p.long_range
     cdef bint any_long = p.long_range or p.square_gradient
+    if p.store.count != NULL:
+        # Gathered straight into the store: the row's listed pairs fit in its
+        # slots there (from its list offset on), and the kept ones come first.
+        bind_store(far if any_long else near, &p.store, lo)
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2,
            far if any_long else NULL, p.kl.h2)
     if p.store.count != NULL:
-        # Copied once gathered: gathering straight into the store would write
-        # every listed pair there, and threads' neighbouring rows share lines.
-        keep_row(far if any_long else near, &p.store, i, lo)
+        p.store.count[i] = <int>(far.count if any_long else near.count)
 
     kernel_columns(near, &p.ks, True, False, False)
     for k in range(near.count):
