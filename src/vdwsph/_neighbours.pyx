@@ -237,8 +237,9 @@ cdef Py_ssize_t cells_row(const Search* s, Py_ssize_t i, int* out, int* tmp) noe
                 # Members are ascending: skip the j <= i at once.
                 lo = first_after(s.members, s.start[cell], hi, i)
                 count += scan(s, i, lo, hi, s.members, out + count if out != NULL else NULL)
-                nruns += 1
-                bounds[nruns] = count
+                if count > bounds[nruns]:  # an empty run costs the merge a pass for nothing
+                    nruns += 1
+                    bounds[nruns] = count
     if out != NULL and nruns > 1:
         merge_runs(out, tmp, bounds, nruns)
     return count
