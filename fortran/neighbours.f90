@@ -21,8 +21,6 @@ module neighbours
   ! Rows handed to a thread at a time; rows differ in cost, the list does not
   ! depend on the schedule.
   integer, parameter :: row_chunk = 32
-  ! Candidates tested at once by scan (its flag buffer).
-  integer, parameter :: block = 128
   ! At most this many cells per particle (plus a floor), so that a dilute
   ! system in a large box does not allocate a huge, mostly empty grid.
   integer(i8), parameter :: cells_per_particle = 4, min_cells = 4096
@@ -112,8 +110,16 @@ contains
     type(candidates) :: cand
     integer :: nc(3), ncell, k, m
     integer, allocatable :: pcell(:), cstart(:), cpart(:), bufa(:), bufb(:)
+    real(dp) :: side(3), inv_side(3), prune2
 
     call grid_shape(box, d, n, cutoff, nc)
+    side = 0.0_dp
+    inv_side = 0.0_dp
+    side(1:d) = box / nc(1:d)
+    inv_side(1:d) = nc(1:d) / box
+    ! A cell this far (squared) from a particle holds no partner; the margin
+    ! is far above the round-off of the cell coordinates.
+    prune2 = cutoff * cutoff * (1.0_dp + 1.0e-9_dp)
     ! With fewer than three cells on every axis each cell neighbours every
     ! other: the all-pairs scan finds the same list without the cell walk.
     if (all(nc < 3)) then
@@ -160,8 +166,16 @@ contains
       integer, intent(in) :: k
       integer, intent(out) :: m
       integer, intent(inout), optional :: a(:), b(:)
-      integer :: cells(27), ncl, l, nrun, rb(0:27)
-      call neighbour_cells(pcell(cpart(k)), nc, periodic, d, cells, ncl)
+      integer :: cells(27), ncl, l, nrun, rb(0:27), ax
+      real(dp) :: t(3)
+      ! Where the particle sits in cell units (as bin_particles sees it),
+      ! so that cells farther away than the cutoff are skipped.
+      t = 0.0_dp
+      do ax = 1, d
+        t(ax) = x(ax, cpart(k)) * inv_side(ax)
+        if (periodic(ax) /= 0) t(ax) = t(ax) - nc(ax) * floor(t(ax) / nc(ax))
+      end do
+      call neighbour_cells(pcell(cpart(k)), nc, periodic, d, t, side, prune2, cells, ncl)
       m = 0
       nrun = 0
       rb(0) = 0
@@ -178,41 +192,44 @@ contains
 
   end subroutine cell_list
 
-  ! Candidate entries lo..hi within the cutoff of entry k and with a larger
-  ! particle index: m is advanced by their number and, if buf is present,
-  ! their particle indices are appended to buf (which must hold m + the
-  ! number found + 1 entries: every candidate is written, but only the ones
-  ! that qualify are kept).
+  ! Candidate entries lo..hi within the cutoff of entry k (every caller
+  ! passes only entries of larger particle index): m is advanced by their
+  ! number and, if buf is present, their particle indices are appended to
+  ! buf (which must hold m + the number found + 1 entries: every candidate
+  ! is written, but only the ones that qualify are kept).  No branch on the
+  ! distance test, which would mispredict often.
   subroutine scan(cand, k, lo, hi, m, buf)
     type(candidates), intent(in) :: cand
     integer, intent(in) :: k, lo, hi
     integer, intent(inout) :: m
     integer, intent(inout), optional :: buf(:)
-    integer :: flag(block), q0, q1, q, i
-    real(dp) :: xi, yi, zi, dx, dy, dz, r2
+    integer :: q, hits
+    real(dp) :: xi, yi, zi, dx, dy, dz, c2, lp(3), il(3)
 
     xi = cand%x(k)
     yi = cand%y(k)
     zi = cand%z(k)
-    i = cand%id(k)
-    do q0 = lo, hi, block
-      q1 = min(q0 + block - 1, hi)
-      do q = q0, q1
-        dx = image(xi - cand%x(q), cand%lp(1), cand%il(1))
-        dy = image(yi - cand%y(q), cand%lp(2), cand%il(2))
-        dz = image(zi - cand%z(q), cand%lp(3), cand%il(3))
-        r2 = dx * dx + dy * dy + dz * dz
-        flag(q - q0 + 1) = merge(1, 0, r2 < cand%c2) * merge(1, 0, cand%id(q) > i)
+    lp = cand%lp
+    il = cand%il
+    c2 = cand%c2
+    if (present(buf)) then
+      do q = lo, hi
+        dx = image(xi - cand%x(q), lp(1), il(1))
+        dy = image(yi - cand%y(q), lp(2), il(2))
+        dz = image(zi - cand%z(q), lp(3), il(3))
+        buf(m + 1) = cand%id(q)
+        m = m + merge(1, 0, dx * dx + dy * dy + dz * dz < c2)
       end do
-      if (present(buf)) then
-        do q = q0, q1
-          buf(m + 1) = cand%id(q)
-          m = m + flag(q - q0 + 1)
-        end do
-      else
-        m = m + sum(flag(1:q1 - q0 + 1))
-      end if
-    end do
+    else
+      hits = 0
+      do q = lo, hi
+        dx = image(xi - cand%x(q), lp(1), il(1))
+        dy = image(yi - cand%y(q), lp(2), il(2))
+        dz = image(zi - cand%z(q), lp(3), il(3))
+        hits = hits + merge(1, 0, dx * dx + dy * dy + dz * dz < c2)
+      end do
+      m = m + hits
+    end if
   end subroutine scan
 
   ! The first entry q in lo..hi with id(q) > i (hi + 1 if none), for id
@@ -232,14 +249,16 @@ contains
     end do
   end function first_above
 
-  ! Minimum image of a separation: dx - L nint(dx / L), rounding half away
-  ! from zero through an integer conversion, which inlines and vectorises
-  ! (|dx| <= L for coordinates in the box; exact halves are at r >= L/2,
-  ! beyond the cutoff).  lp = il = 0 leaves dx unchanged.
+  ! Minimum image of a separation: dx - L rint(dx / L), rounded to the
+  ! nearest integer (ties to even) by adding and subtracting 1.5 * 2^52,
+  ! which inlines and vectorises (|dx| <= L for coordinates in the box;
+  ! exact halves are at r >= L/2, beyond the cutoff).  lp = il = 0 leaves
+  ! dx unchanged.
   elemental function image(dx, lp, il) result(s)
     real(dp), intent(in) :: dx, lp, il
     real(dp) :: s
-    s = dx - lp * real(int(dx * il + sign(0.5_dp, dx)), dp)
+    real(dp), parameter :: magic = 6755399441055744.0_dp
+    s = dx - lp * ((dx * il + magic) - magic)
   end function image
 
   ! Candidates in the given order: entry k is particle order(k).
@@ -363,14 +382,18 @@ contains
     cstart(0) = 0
   end subroutine bin_particles
 
-  ! The distinct cells adjacent to (and including) cell c.  An axis with
-  ! fewer than three cells lists each of its cells once.
-  pure subroutine neighbour_cells(c, nc, periodic, d, cells, ncl)
+  ! The distinct cells adjacent to (and including) cell c that come closer
+  ! than sqrt(prune2) to a particle at t (cell units: its cell is floor(t)
+  ! but for round-off and clamping) in cells of the given sides.  An axis
+  ! with fewer than three cells lists each of its cells once, at gap 0.
+  pure subroutine neighbour_cells(c, nc, periodic, d, t, side, prune2, cells, ncl)
     integer, intent(in) :: c, nc(3)
     integer(4), intent(in) :: d
     integer(4), intent(in) :: periodic(d)
+    real(dp), intent(in) :: t(3), side(3), prune2
     integer, intent(out) :: cells(27), ncl
     integer :: ax(3, 3), na(3), cc(3), k, a1, a2, a3, rest
+    real(dp) :: gap(3, 3), g1, g2
 
     rest = c
     do k = 1, 3
@@ -379,13 +402,18 @@ contains
     end do
     na = 1
     ax(1, :) = cc
+    gap = 0.0_dp
     do k = 1, d
-      call axis_cells(cc(k), nc(k), periodic(k) /= 0, ax(:, k), na(k))
+      call axis_cells(cc(k), nc(k), periodic(k) /= 0, t(k) - cc(k), side(k), ax(:, k), &
+                      gap(:, k), na(k))
     end do
     ncl = 0
     do a3 = 1, na(3)
       do a2 = 1, na(2)
+        g2 = gap(a3, 3)**2 + gap(a2, 2)**2
         do a1 = 1, na(1)
+          g1 = g2 + gap(a1, 1)**2
+          if (g1 >= prune2) cycle
           ncl = ncl + 1
           cells(ncl) = ax(a1, 1) + nc(1) * (ax(a2, 2) + nc(2) * ax(a3, 3))
         end do
@@ -393,28 +421,36 @@ contains
     end do
   end subroutine neighbour_cells
 
-  pure subroutine axis_cells(ck, nck, periodic, list, m)
+  ! The cells ck-1, ck, ck+1 of one axis (wrapped or clipped) and the gaps
+  ! to them of a particle at fraction f of its cell (side s).
+  pure subroutine axis_cells(ck, nck, periodic, f, s, list, gap, m)
     integer, intent(in) :: ck, nck
     logical, intent(in) :: periodic
+    real(dp), intent(in) :: f, s
     integer, intent(out) :: list(3), m
+    real(dp), intent(out) :: gap(3)
     integer :: k
     m = 0
     if (nck < 3) then
       do k = 0, nck - 1
         m = m + 1
         list(m) = k
+        gap(m) = 0.0_dp
       end do
-    else if (periodic) then
-      do k = ck - 1, ck + 1
-        m = m + 1
-        list(m) = modulo(k, nck)
-      end do
-    else
-      do k = max(ck - 1, 0), min(ck + 1, nck - 1)
-        m = m + 1
-        list(m) = k
-      end do
+      return
     end if
+    do k = ck - 1, ck + 1
+      if (.not. periodic .and. (k < 0 .or. k >= nck)) cycle
+      m = m + 1
+      list(m) = modulo(k, nck)
+      if (k < ck) then
+        gap(m) = max(0.0_dp, f) * s
+      else if (k > ck) then
+        gap(m) = max(0.0_dp, 1.0_dp - f) * s
+      else
+        gap(m) = 0.0_dp
+      end if
+    end do
   end subroutine axis_cells
 
   ! Merge the nr ascending runs a(rb(r-1)+1 : rb(r)), r = 1..nr, into one
@@ -442,7 +478,7 @@ contains
   pure subroutine merge_pass(src, dst, rb, nr)
     integer, intent(in) :: src(:)
     integer, intent(inout) :: dst(:), rb(0:), nr
-    integer :: r, k, lo, mid, hi, p, q, o
+    integer :: r, k, lo, mid, hi, p, q, o, u, w, tq
     k = 0
     do r = 1, nr, 2
       lo = rb(r - 1)
@@ -454,21 +490,20 @@ contains
         hi = rb(r + 1)
         p = lo + 1
         q = mid + 1
-        do o = lo + 1, hi
-          if (q > hi) then
-            dst(o) = src(p)
-            p = p + 1
-          else if (p > mid) then
-            dst(o) = src(q)
-            q = q + 1
-          else if (src(p) < src(q)) then
-            dst(o) = src(p)
-            p = p + 1
-          else
-            dst(o) = src(q)
-            q = q + 1
-          end if
+        o = lo
+        ! Branch-free steps: which side is taken is unpredictable.
+        do while (p <= mid .and. q <= hi)
+          u = src(p)
+          w = src(q)
+          tq = merge(1, 0, w < u)
+          o = o + 1
+          dst(o) = merge(w, u, w < u)
+          q = q + tq
+          p = p + 1 - tq
         end do
+        dst(o + 1:o + 1 + mid - p) = src(p:mid)
+        o = o + 1 + mid - p
+        dst(o + 1:o + 1 + hi - q) = src(q:hi)
       end if
       k = k + 1
       rb(k) = hi
