@@ -14,6 +14,10 @@ The figure of merit is the wall time per step times the number of threads
 core for density, force and energy, neighbour upkeep included.  The blocks of
 steps at 1 and at 2 threads take turns, and each count's best block is kept,
 so that the speed-up compares the two in the same spells of the machine.
+Every block of 100 steps includes list rebuilds (every 30-40 steps at h = 2).
+A case gets at least 10 blocks per thread count and more (at most 40) while
+it has run less than 30 s, so a short case has as many chances at a quiet
+spell as a long one; LAMMPS runs as many blocks as vdwsph had on that case.
 """
 
 from __future__ import annotations
@@ -31,11 +35,14 @@ NAME = "peer"
 TITLE = "Peer problem: LAMMPS sph/idealgas as a vdwsph system"
 
 SIZES = {
-    "smoke": {"cases": [(10, 2.0)], "steps": 5, "threads": [1], "lammps": False},
-    "quick": {"cases": [(20, 2.0), (20, 4.0)], "steps": 50, "threads": [1, 2], "lammps": True},
+    "smoke": {"cases": [(10, 2.0)], "steps": 5, "threads": [1], "lammps": False,
+              "budget_s": 0.0},
+    "quick": {"cases": [(20, 2.0), (20, 4.0)], "steps": 50, "threads": [1, 2], "lammps": True,
+              "budget_s": 5.0},
     "full": {"cases": [(20, 2.0), (40, 2.0), (20, 4.0)], "steps": 100, "threads": [1, 2],
-             "lammps": True},
+             "lammps": True, "budget_s": 30.0},
 }
+MAX_BLOCKS = 40
 DT = 1e-4
 SKIN = 0.3
 ALPHA = 0.1
@@ -53,12 +60,15 @@ def ideal_gas() -> Fluid:
 
 
 def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
-          repeats: int) -> dict[int, dict]:
+          repeats: int, budget_s: float = 0.0) -> dict[int, dict]:
     """Time blocks of ``steps`` steps at each thread count, the counts taking turns.
 
     Each thread count runs its own copy of the system; the blocks alternate
     between them, so a slow spell of the (shared) machine falls on all of
     them alike, and the ratio of their best blocks is the thread speed-up.
+    At least ``repeats`` blocks each, and more (up to MAX_BLOCKS) while the
+    blocks so far took less than ``budget_s``: a short case gets as many
+    chances at a quiet spell of the second core as a long one.
     """
     fluid = ideal_gas()
     runs = {}
@@ -70,7 +80,10 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
         integrator = make_integrator("verlet", model, hard_collision=0.0)
         integrator.step(state, DT)
         runs[threads] = (model, state, integrator, model.neighbours.builds, [])
-    for _ in range(repeats):
+    start = time.perf_counter()
+    blocks = 0
+    while blocks < repeats or (time.perf_counter() - start < budget_s and blocks < MAX_BLOCKS):
+        blocks += 1
         for threads, (model, state, integrator, _, samples) in runs.items():
             model.backend.set_threads(threads)
             t0 = time.perf_counter()
@@ -80,7 +93,8 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
     for threads, (model, state, _, builds0, samples) in runs.items():
         out[threads] = {
             "best": min(samples), "median": statistics.median(samples),
-            "builds": model.neighbours.builds - builds0, "steps": repeats * steps,
+            "builds": model.neighbours.builds - builds0, "steps": blocks * steps,
+            "blocks": blocks,
             "pairs_h": pairs_within(state, model.neighbours.offsets, model.neighbours.nbrs, h),
         }
     return out
@@ -89,8 +103,9 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
 def run(ctx: Context) -> Result:
     cfg = ctx.pick(SIZES)
     names = [b for b in ("fortran", "cython") if b in backends.available()]
-    # Each repeat is a block of steps; twice the suite's repeats, as the 2-thread
-    # blocks need a quiet spell of the second core (at most 10 blocks).
+    # Each repeat is a block of steps; at least twice the suite's repeats (at
+    # most 10), and more within the level's time budget, as the 2-thread
+    # blocks need a quiet spell of the second core.
     repeats = min(2 * ctx.repeats, 10)
     lmp = lammps_executable() if cfg["lammps"] else None
     res = Result(NAME, TITLE, parameters={
@@ -106,7 +121,7 @@ def run(ctx: Context) -> Result:
                       "neighbour upkeep included)", [
                           "N", "h", "code", "threads", "ms/step (min)", "ms/step (median)",
                           "pairs < h", "ns/pair/core", "2-thread speed-up", "/ LAMMPS",
-                          "list builds"])
+                          "list builds", "blocks"])
     records = []
     for side, h in cfg["cases"]:
         state = lattice_state(side, 0.4)
@@ -114,15 +129,19 @@ def run(ctx: Context) -> Result:
             ctx.log(f"{NAME}: N {state.n}, h {h}, {code}, {cfg['threads']} thread(s)")
             if code == "LAMMPS":
                 timed = {}
+                # As many blocks as our codes had on this case.
+                blocks = max(x["blocks"] for x in records if x["n"] == state.n and x["h"] == h)
                 for threads in cfg["threads"]:
                     r = run_lammps(lmp, state, h, SKIN, DT, ideal_gas().c_v * TEMPERATURE,
-                                   ALPHA, cfg["steps"], repeats, threads)
+                                   ALPHA, cfg["steps"], blocks, threads)
+                    r["blocks"] = r["repeats"]
                     r["pairs_h"] = next(x["pairs_h"] for x in records
                                         if x["n"] == state.n and x["h"] == h)
                     r["builds"] = None
                     timed[threads] = r
             else:
-                timed = _ours(code, state, h, cfg["threads"], cfg["steps"], repeats)
+                timed = _ours(code, state, h, cfg["threads"], cfg["steps"], repeats,
+                              cfg["budget_s"])
             for threads, r in timed.items():
                 r.update(n=state.n, h=h, code=code, threads=threads,
                          ns=1e9 * r["best"] * threads / r["pairs_h"])
@@ -137,7 +156,7 @@ def run(ctx: Context) -> Result:
         table.add(r["n"], r["h"], r["code"], r["threads"], 1e3 * r["best"], 1e3 * r["median"],
                   r["pairs_h"], r["ns"], speedup,
                   r["best"] / lam["best"] if lam and r["code"] != "LAMMPS" else None,
-                  r["builds"])
+                  r["builds"], r["blocks"])
     ref = res.table("Reference figures (from the issue; same kind of machine)",
                     ["code", "ns/pair/core"])
     for label, ns in REFERENCE_NS.items():
