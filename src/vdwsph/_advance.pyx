@@ -17,6 +17,32 @@ import numpy as np
 from ._blocks cimport block_start, threads_for
 
 
+cdef void kick_drift_block(const double* x, const double* v, const double* u,
+                           const double* acc, const double* dudt, double dt, double* x_out,
+                           double* v_out, double* u_out, Py_ssize_t dim, Py_ssize_t lo,
+                           Py_ssize_t hi) noexcept nogil:
+    """:func:`kick_drift` of particles [lo, hi), over flat components (they vectorise)."""
+    cdef Py_ssize_t k
+    cdef double half = 0.5 * dt, vh
+    for k in range(lo * dim, hi * dim):
+        vh = v[k] + half * acc[k]
+        v_out[k] = vh
+        x_out[k] = x[k] + dt * vh
+    for k in range(lo, hi):
+        u_out[k] = u[k] + half * dudt[k]
+
+
+cdef void kick_block(const double* v, const double* u, const double* acc, const double* dudt,
+                     double half, double* v_out, double* u_out, Py_ssize_t dim, Py_ssize_t lo,
+                     Py_ssize_t hi) noexcept nogil:
+    """:func:`kick` of particles [lo, hi)."""
+    cdef Py_ssize_t k
+    for k in range(lo * dim, hi * dim):
+        v_out[k] = v[k] + half * acc[k]
+    for k in range(lo, hi):
+        u_out[k] = u[k] + half * dudt[k]
+
+
 def kick_drift(const double[:, ::1] x, const double[:, ::1] v, const double[::1] u,
                const double[:, ::1] acc, const double[::1] dudt, double dt,
                double[:, ::1] x_out, double[:, ::1] v_out, double[::1] u_out,
@@ -25,40 +51,35 @@ def kick_drift(const double[:, ::1] x, const double[:, ::1] v, const double[::1]
 
     x, v, acc: (N, d); u, dudt: (N,).  Scaled units (length, time).
     """
-    cdef Py_ssize_t n = x.shape[0], size = n * x.shape[1], k, i
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], b
     cdef int nt = threads_for(n, nthreads)
-    cdef double half = 0.5 * dt, vh
     if n == 0:
         return
-    # Flat loops over the (N, d) components: they vectorise.
-    cdef const double* xf = &x[0, 0]
-    cdef const double* vf = &v[0, 0]
-    cdef const double* af = &acc[0, 0]
-    cdef double* xo = &x_out[0, 0]
-    cdef double* vo = &v_out[0, 0]
-    for k in prange(size, nogil=True, schedule="static", num_threads=nt):
-        vh = vf[k] + half * af[k]
-        vo[k] = vh
-        xo[k] = xf[k] + dt * vh
-    for i in prange(n, nogil=True, schedule="static", num_threads=nt):
-        u_out[i] = u[i] + half * dudt[i]
+    if nt == 1:  # no parallel region at all for a small system
+        kick_drift_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], dt, &x_out[0, 0],
+                         &v_out[0, 0], &u_out[0], dim, 0, n)
+        return
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        kick_drift_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], dt, &x_out[0, 0],
+                         &v_out[0, 0], &u_out[0], dim, block_start(n, nt, b),
+                         block_start(n, nt, b + 1))
 
 
 def kick(const double[:, ::1] v, const double[::1] u, const double[:, ::1] acc,
          const double[::1] dudt, double half, double[:, ::1] v_out, double[::1] u_out,
          int nthreads=1):
     """v_out = v + half acc, u_out = u + half dudt (half: half the time step)."""
-    cdef Py_ssize_t n = v.shape[0], size = n * v.shape[1], k, i
+    cdef Py_ssize_t n = v.shape[0], dim = v.shape[1], b
     cdef int nt = threads_for(n, nthreads)
     if n == 0:
         return
-    cdef const double* vf = &v[0, 0]
-    cdef const double* af = &acc[0, 0]
-    cdef double* vo = &v_out[0, 0]
-    for k in prange(size, nogil=True, schedule="static", num_threads=nt):
-        vo[k] = vf[k] + half * af[k]
-    for i in prange(n, nogil=True, schedule="static", num_threads=nt):
-        u_out[i] = u[i] + half * dudt[i]
+    if nt == 1:
+        kick_block(&v[0, 0], &u[0], &acc[0, 0], &dudt[0], half, &v_out[0, 0], &u_out[0], dim,
+                   0, n)
+        return
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        kick_block(&v[0, 0], &u[0], &acc[0, 0], &dudt[0], half, &v_out[0, 0], &u_out[0], dim,
+                   block_start(n, nt, b), block_start(n, nt, b + 1))
 
 
 cdef Py_ssize_t first_nonfinite_in(const double* acc, const double* dudt, Py_ssize_t dim,
@@ -89,6 +110,8 @@ def first_nonfinite(const double[:, ::1] acc, const double[::1] dudt, int nthrea
     cdef int nt = threads_for(n, nthreads)
     if n == 0:
         return -1
+    if nt == 1:
+        return first_nonfinite_in(&acc[0, 0], &dudt[0], dim, 0, n)
     found_arr = np.empty(nt, dtype=np.intp)
     cdef Py_ssize_t[::1] found = found_arr
     for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
@@ -165,6 +188,8 @@ def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
         return -1
     for a in range(dim):
         lengths[a] = box[a]
+    if nt == 1:
+        return boundaries_in(&x[0, 0], &v[0, 0], lengths, &periodic[0], dim, 0, n)
     found_arr = np.empty(nt, dtype=np.intp)
     cdef Py_ssize_t[::1] found = found_arr
     for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):

@@ -46,6 +46,9 @@ def update(const double[::1] rho, const double[::1] rho_long, const double[::1] 
     cdef int nt = threads_for(n, nthreads)
     if n == 0:
         return -1
+    if nt == 1:
+        return update_block(&rho[0], &rho_long[0], &u[0], a, b, k_b, c_v, &T[0], &p_rep[0],
+                            &p_coh[0], &c[0], 0, n)
     found_arr = np.empty(nt, dtype=np.intp)
     cdef Py_ssize_t[::1] found = found_arr
     for k in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):

@@ -435,6 +435,8 @@ def max_displacement2(const double[:, ::1] x, const double[:, ::1] x_ref,
     for a in range(dim):
         length[a] = box[a]
         inv_length[a] = 1.0 / box[a]
+    if nt == 1:
+        return worst_move2(&x[0, 0], &x_ref[0, 0], length, inv_length, dim, 0, n)
     worst_arr = np.empty(nt)
     cdef double[::1] block_worst = worst_arr
     for k in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
