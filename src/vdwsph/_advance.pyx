@@ -14,7 +14,7 @@ from libc.math cimport fabs, fmod, isfinite
 
 import numpy as np
 
-from ._blocks cimport block_start, threads_for
+from ._blocks cimport block_start, first_found, threads_for
 
 
 cdef void kick_drift_block(const double* x, const double* v, const double* u,
@@ -117,10 +117,7 @@ def first_nonfinite(const double[:, ::1] acc, const double[::1] dudt, int nthrea
     for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
         found[b] = first_nonfinite_in(&acc[0, 0], &dudt[0], dim, block_start(n, nt, b),
                                       block_start(n, nt, b + 1))
-    for b in range(nt):
-        if found[b] >= 0:
-            return found[b]
-    return -1
+    return first_found(found)
 
 
 cdef Py_ssize_t boundaries_in(double* x, double* v, const double* lengths,
@@ -195,7 +192,4 @@ def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
     for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
         found[b] = boundaries_in(&x[0, 0], &v[0, 0], lengths, &periodic[0], dim,
                                  block_start(n, nt, b), block_start(n, nt, b + 1))
-    for b in range(nt):
-        if found[b] >= 0:
-            return found[b]
-    return -1
+    return first_found(found)

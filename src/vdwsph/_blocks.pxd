@@ -22,3 +22,12 @@ cdef inline int threads_for(Py_ssize_t n, int nthreads) noexcept nogil:
 cdef inline Py_ssize_t block_start(Py_ssize_t n, int nblocks, Py_ssize_t b) noexcept nogil:
     """First particle of block b of nblocks nearly equal blocks of 0..n-1 (n for b = nblocks)."""
     return (n * b) // nblocks
+
+
+cdef inline Py_ssize_t first_found(const Py_ssize_t[::1] found) noexcept nogil:
+    """The first non-negative entry of the per-block results (blocks in index order), or -1."""
+    cdef Py_ssize_t b
+    for b in range(found.shape[0]):
+        if found[b] >= 0:
+            return found[b]
+    return -1

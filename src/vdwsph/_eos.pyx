@@ -6,7 +6,7 @@ from libc.math cimport NAN, isfinite, sqrt
 
 import numpy as np
 
-from ._blocks cimport block_start, threads_for
+from ._blocks cimport block_start, first_found, threads_for
 
 
 cdef Py_ssize_t update_block(const double* rho, const double* rho_long, const double* u,
@@ -55,10 +55,7 @@ def update(const double[::1] rho, const double[::1] rho_long, const double[::1] 
         found[k] = update_block(&rho[0], &rho_long[0], &u[0], a, b, k_b, c_v, &T[0],
                                 &p_rep[0], &p_coh[0], &c[0], block_start(n, nt, k),
                                 block_start(n, nt, k + 1))
-    for k in range(nt):
-        if found[k] >= 0:
-            return found[k]
-    return -1
+    return first_found(found)
 
 
 def pressure_parts(const double[:, :, ::1] grad_v, const double[::1] p_rep,
