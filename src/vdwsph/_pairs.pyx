@@ -50,10 +50,21 @@ def default_threads():
     return vdwsph_max_threads()
 
 
-# Rows handed to a thread at a time: row lengths of a half list fall with i,
-# interleaved chunks balance the threads.
+# Rows are handed to the threads in interleaved chunks, which balance them
+# where the pair density varies along the particle order.  A chunk is at
+# least MIN_CHUNK rows and about a sixteenth of a thread's share: the density
+# pass writes each row's pairs and count to the store, and where two threads
+# write next to each other at every chunk boundary they contend for the same
+# cache lines (short chunks of 32 rows cost the 2-thread density pass a
+# quarter of its time at 8000 particles).
 cdef enum:
-    CHUNK = 32
+    MIN_CHUNK = 32
+    CHUNKS_PER_THREAD = 16
+
+
+cdef inline int chunk_rows(Py_ssize_t n, int nthreads) noexcept nogil:
+    cdef Py_ssize_t rows = n // (CHUNKS_PER_THREAD * nthreads)
+    return <int>(rows if rows > MIN_CHUNK else MIN_CHUNK)
 
 
 cdef inline double lucy_norm(double h, int dim) noexcept nogil:
@@ -438,9 +449,10 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
     cdef double lap0 = p.kl.f0 * dim  # lapW(0, H)
+    cdef int chunk = chunk_rows(n, nthreads)
     with nogil:
         zero_slices(acc, nthreads)
-        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+        for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             densities_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
@@ -557,12 +569,13 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     cols, js = scratch_arrays(nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
+    cdef int chunk = chunk_rows(n, nthreads)
     with nogil:
         if temperature:
             for i in range(n):
                 m_over_rho[i] = m[i] / rho[i]
         zero_slices(acc, nthreads)
-        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+        for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             gradients_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
@@ -840,9 +853,10 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     cols, js = scratch_arrays(nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
+    cdef int chunk = chunk_rows(n, nthreads)
     with nogil:
         zero_slices(acc, nthreads)
-        for i in prange(n, schedule="static", chunksize=CHUNK, num_threads=nthreads):
+        for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             rates_row(&p, i, &acc[t, 0, 0], &scratch, t)
         for i in prange(n, schedule="static", num_threads=nthreads):
