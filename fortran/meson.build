@@ -1,6 +1,7 @@
 # Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
-# Lucy's kernel, the neighbour search and the pair passes (docs/engine.md).
-fortran_sources = files('kernels.f90', 'neighbours.f90', 'pairs.f90')
+# Lucy's kernel, the neighbour search and the pair passes (docs/engine.md),
+# with the work arrays the passes keep between calls (workspace.f90).
+fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90')
 
 # lucy_norm is shared between Fortran modules only, so f2py does not wrap it.
 fortran_wrapper = custom_target(

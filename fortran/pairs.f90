@@ -12,7 +12,8 @@
 ! pair loops every vector has three slots, the third zero in 2D, so that the
 ! loops have constant trip counts and strides: positions and velocities are
 ! first laid out as (3, n) work arrays (O(n), negligible beside the pairs),
-! as are the per-particle factors p/rho^2 and the like.  Each public routine
+! as are the per-particle factors p/rho^2 and the like.  Work arrays live in
+! the slots of module workspace, kept between calls.  Each public routine
 ! prepares these, runs the row loop (a *_rows routine) on every part and sums
 ! the parts.  Lucy's kernel is inlined: with q = r/h < 1 and C its
 ! normalisation,
@@ -32,9 +33,11 @@
 module pairs
   !$ use omp_lib
   use kernels, only: lucy_norm
+  use workspace, only: reserve, free_slots, w_x3, w_v3, w_acc, w_acc2, w_ps, w_pl, w_jr, w_ts, w_tl
   implicit none
   private
-  public :: set_threads, get_threads, densities, gradients, rates, close_pairs
+  public :: set_threads, get_threads, release_workspace, densities, gradients, rates, &
+            close_pairs
 
   integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
   ! Particles below which the per-particle loops around the pair passes stay
@@ -76,6 +79,11 @@ contains
     !$ nthreads = omp_get_max_threads()
   end function get_threads
 
+  ! Free the work arrays the passes keep between calls (module workspace).
+  subroutine release_workspace()
+    call free_slots()
+  end subroutine release_workspace
+
   ! ---------------------------------------------------------------- densities
 
   ! rho = sum_j m_j W(r, h) (with the self term); if want_long, rho_long with
@@ -99,7 +107,7 @@ contains
     integer :: np, nk, p, q, i, ns
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
-    real(dp), allocatable :: x3(:, :), acc(:, :, :)
+    real(dp), pointer, contiguous :: x3(:, :), acc(:, :, :)
     real(dp) :: si(6)
     type(scale) :: sh, sl
     type(geometry) :: geo
@@ -113,10 +121,12 @@ contains
     sh = kernel_scale(h, d)
     sl = kernel_scale(hl, d)
     geo = image_geometry(box, periodic, d)
+    x3 => work2(w_x3, 3, n)
     call three_slots(x, d, n, x3)
     np = nparts()
     nk = npieces(n, np)
-    allocate (bnd(0:nk), acc(ns, n, 0:np - 1))
+    acc => parts3(w_acc, ns, n, np)
+    allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
     !$omp parallel do schedule(static, 1) private(q)
@@ -256,7 +266,7 @@ contains
     integer :: np, nk, p, q, i, nv, ntt
     integer, allocatable :: bnd(:)
     ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
-    real(dp), allocatable :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
+    real(dp), pointer, contiguous :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
     real(dp) :: svi(3, 3), sti(3)
     type(geometry) :: geo
 
@@ -265,13 +275,17 @@ contains
     nv = merge(n, 1, gv)
     ntt = merge(n, 1, gt)
     geo = image_geometry(box, periodic, d)
+    x3 => work2(w_x3, 3, n)
     call three_slots(x, d, n, x3)
+    v3 => work2(w_v3, 3, nv)
     call three_slots(v, d, nv, v3)
-    allocate (mr(ntt))
+    mr => work1(w_ps, ntt)
     if (gt) mr = m / rho
     np = nparts()
     nk = npieces(n, np)
-    allocate (bnd(0:nk), sv(3, 3, nv, 0:np - 1), st(3, ntt, 0:np - 1))
+    sv => parts4(w_acc, 3, 3, nv, np)
+    st => parts3(w_acc2, 3, ntt, np)
+    allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
     !$omp parallel do schedule(static, 1) private(q)
@@ -397,8 +411,8 @@ contains
     integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
-    real(dp), allocatable :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), ts(:, :, :), &
-                             tl(:, :), jr(:, :)
+    real(dp), pointer, contiguous :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), &
+                                     ts(:, :, :), tl(:, :), jr(:, :)
     real(dp) :: si(4)
 
     terms%tau_s = want_tau /= 0 .and. nts >= n
@@ -421,7 +435,9 @@ contains
     ntl3 = merge(n, 1, terms%tau_l)
     nh = merge(n, 1, terms%heat)
     nc = merge(n, 1, terms%visc_a)
-    allocate (ps(n), pl(nl), jr(3, nh))
+    ps => work1(w_ps, n)
+    pl => work1(w_pl, nl)
+    jr => work2(w_jr, 3, nh)
     !$omp parallel do schedule(static) if (n >= parallel_min)
     do i = 1, n
       ps(i) = p_short(i) / rho(i)**2
@@ -433,13 +449,18 @@ contains
     end do
     !$omp end parallel do
     if (.not. terms%heat) jr = 0.0_dp
+    ts => work3(w_ts, 3, 3, nt)
     call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
+    tl => work2(w_tl, 3, ntl3)
     call scaled_roots(tau_root, rho_long, d, ntl3, terms%tau_l, tl)
+    x3 => work2(w_x3, 3, n)
     call three_slots(x, d, n, x3)
+    v3 => work2(w_v3, 3, n)
     call three_slots(v, d, n, v3)
     np = nparts()
     nk = npieces(n, np)
-    allocate (bnd(0:nk), sacc(4, n, 0:np - 1))
+    sacc => parts3(w_acc, 4, n, np)
+    allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
     !$omp parallel do schedule(static, 1) private(q)
@@ -590,9 +611,8 @@ contains
     integer, intent(in) :: m
     real(dp), intent(in) :: tau(d, d, *), rho(*)
     logical, intent(in) :: on
-    real(dp), allocatable, intent(out) :: tr(:, :, :)
+    real(dp), intent(out) :: tr(3, 3, m)
     integer :: i
-    allocate (tr(3, 3, m))
     !$omp parallel do schedule(static) if (m >= parallel_min)
     do i = 1, m
       tr(:, :, i) = 0.0_dp
@@ -608,9 +628,8 @@ contains
     integer, intent(in) :: m
     real(dp), intent(in) :: w(d, *), rho(*)
     logical, intent(in) :: on
-    real(dp), allocatable, intent(out) :: b(:, :)
+    real(dp), intent(out) :: b(3, m)
     integer :: i
-    allocate (b(3, m))
     !$omp parallel do schedule(static) if (m >= parallel_min)
     do i = 1, m
       b(:, i) = 0.0_dp
@@ -651,11 +670,13 @@ contains
     integer, allocatable :: bnd(:), first(:), last(:)
     integer(8), allocatable :: cnt(:)
     integer(8) :: c
-    real(dp), allocatable :: x3(:, :), v3(:, :)
+    real(dp), pointer, contiguous :: x3(:, :), v3(:, :)
     type(geometry) :: geo
 
     geo = image_geometry(box, periodic, d)
+    x3 => work2(w_x3, 3, n)
     call three_slots(x, d, n, x3)
+    v3 => work2(w_v3, 3, n)
     call three_slots(v, d, n, v3)
     np = nparts()
     allocate (bnd(0:np), first(0:np - 1), last(0:np - 1), cnt(0:np))
@@ -798,15 +819,51 @@ contains
     end do
   end function image_geometry
 
+  ! Work arrays of the given shapes in a workspace slot.
+  function work1(slot, n1) result(w)
+    integer, intent(in) :: slot, n1
+    real(dp), pointer, contiguous :: w(:)
+    w => reserve(slot, int(n1, i8))
+  end function work1
+
+  function work2(slot, n1, n2) result(w)
+    integer, intent(in) :: slot, n1, n2
+    real(dp), pointer, contiguous :: w(:, :), buf(:)
+    buf => reserve(slot, int(n1, i8) * n2)
+    w(1:n1, 1:n2) => buf
+  end function work2
+
+  function work3(slot, n1, n2, n3) result(w)
+    integer, intent(in) :: slot, n1, n2, n3
+    real(dp), pointer, contiguous :: w(:, :, :), buf(:)
+    buf => reserve(slot, int(n1, i8) * n2 * n3)
+    w(1:n1, 1:n2, 1:n3) => buf
+  end function work3
+
+  ! Accumulator slices: as work3 and a 4-index array, the last index (the
+  ! part) running from 0 to np - 1.
+  function parts3(slot, n1, n2, np) result(w)
+    integer, intent(in) :: slot, n1, n2, np
+    real(dp), pointer, contiguous :: w(:, :, :), buf(:)
+    buf => reserve(slot, int(n1, i8) * n2 * np)
+    w(1:n1, 1:n2, 0:np - 1) => buf
+  end function parts3
+
+  function parts4(slot, n1, n2, n3, np) result(w)
+    integer, intent(in) :: slot, n1, n2, n3, np
+    real(dp), pointer, contiguous :: w(:, :, :, :), buf(:)
+    buf => reserve(slot, int(n1, i8) * n2 * n3 * np)
+    w(1:n1, 1:n2, 1:n3, 0:np - 1) => buf
+  end function parts4
+
   ! The first m columns of a (d, *) array as a (3, m) work array, the third
   ! row zero in 2D.
   subroutine three_slots(a, d, m, a3)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: a(d, *)
-    real(dp), allocatable, intent(out) :: a3(:, :)
+    real(dp), intent(out) :: a3(3, m)
     integer :: i
-    allocate (a3(3, m))
     !$omp parallel do schedule(static) if (m >= parallel_min)
     do i = 1, m
       a3(3, i) = 0.0_dp

@@ -28,6 +28,8 @@ from cython.parallel cimport prange, threadid
 from libc.math cimport M_PI, fabs, sqrt
 from libc.string cimport memcpy, memset
 
+import threading
+
 import numpy as np
 
 from ._blocks cimport threads_for
@@ -65,6 +67,31 @@ cdef enum:
 cdef inline int chunk_rows(Py_ssize_t n, int nthreads) noexcept nogil:
     cdef Py_ssize_t rows = n // (CHUNKS_PER_THREAD * nthreads)
     return <int>(rows if rows > MIN_CHUNK else MIN_CHUNK)
+
+
+# The O(n) work arrays of the passes (accumulator slices, per-particle
+# factors) are kept from one call to the next, as in the Fortran passes
+# (fortran/workspace.f90): allocated afresh, their memory goes back to the
+# system between calls and faults again page by page.  The passes run without
+# the GIL, so each Python thread has its own set.
+_work = threading.local()
+
+
+cdef object work_array(str slot, tuple shape):
+    """This thread's float64 work array ``slot``, of ``shape``, reused while large enough."""
+    cdef Py_ssize_t size = 1, k
+    for k in shape:
+        size *= k
+    slots = _work.__dict__.setdefault("slots", {})
+    buf = slots.get(slot)
+    if buf is None or buf.shape[0] < size:
+        buf = slots[slot] = np.empty(max(size, 1))
+    return buf[:size].reshape(shape)
+
+
+def release_workspace():
+    """Free this Python thread's work arrays."""
+    _work.__dict__.pop("slots", None)
 
 
 cdef inline double lucy_norm(double h, int dim) noexcept nogil:
@@ -444,7 +471,7 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
         p.c_grad = p.ncomp
         p.c_lap = p.ncomp + 3
         p.ncomp += 4
-    cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, p.ncomp))
     cols, js = scratch_arrays(nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
@@ -562,10 +589,10 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     p.c_T = p.ncomp
     if temperature:
         p.ncomp += 3
-    m_over_rho_arr = np.empty(n if temperature else 1)
+    m_over_rho_arr = work_array("m_over_rho", (n if temperature else 1,))
     cdef double[::1] m_over_rho = m_over_rho_arr
     p.m_over_rho = &m_over_rho[0]
-    cdef double[:, :, ::1] acc = np.empty((nthreads, n, p.ncomp))
+    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, p.ncomp))
     cols, js = scratch_arrays(nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
@@ -818,11 +845,11 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.store = make_store(read_store, store_count, store_j, store_geometry)
 
     # Per-particle factors of the pair terms, formed once.
-    a_short_arr = np.empty(n)
-    a_long_arr = np.empty(n if long_range else 1)
-    b_short_arr = np.empty((n if p.tau_short else 1, 9))
-    b_long_arr = np.empty((n if p.tau_long else 1, 3))
-    j_heat_arr = np.empty((n if use_heat else 1, 3))
+    a_short_arr = work_array("a_short", (n,))
+    a_long_arr = work_array("a_long", (n if long_range else 1,))
+    b_short_arr = work_array("b_short", (n if p.tau_short else 1, 9))
+    b_long_arr = work_array("b_long", (n if p.tau_long else 1, 3))
+    j_heat_arr = work_array("j_heat", (n if use_heat else 1, 3))
     cdef double[::1] a_short = a_short_arr, a_long = a_long_arr
     cdef double[:, ::1] b_short = b_short_arr, b_long = b_long_arr, j_heat = j_heat_arr
     cdef double ir2, il2, il
@@ -849,7 +876,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.b_long = &b_long[0, 0]
     p.j_heat = &j_heat[0, 0]
 
-    cdef double[:, :, ::1] acc = np.empty((nthreads, n, 4))
+    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, 4))
     cols, js = scratch_arrays(nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t

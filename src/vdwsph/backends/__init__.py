@@ -1,9 +1,10 @@
 """Interchangeable compute backends for the neighbour search and pair passes.
 
 Every backend module exposes the same functions (see ``docs/engine.md``):
-``set_threads``, ``get_threads``, ``kernel``, ``neighbours``, ``densities``,
-``gradients``, ``rates`` and ``close_pairs``.  ``numpy`` is the readable
-reference; ``fortran`` (f2py) and ``cython`` are the fast ones.
+``set_threads``, ``get_threads``, ``release_workspace``, ``kernel``,
+``neighbours``, ``densities``, ``gradients``, ``rates`` and ``close_pairs``.
+``numpy`` is the readable reference; ``fortran`` (f2py) and ``cython`` are
+the fast ones.
 """
 
 from __future__ import annotations

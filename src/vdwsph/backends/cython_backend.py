@@ -64,6 +64,11 @@ def get_threads() -> int:
     return _threads
 
 
+def release_workspace() -> None:
+    """Free the work arrays the passes keep between calls (this Python thread's)."""
+    _pairs.release_workspace()
+
+
 def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
     """Lucy kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
     r = chk.kernel_inputs(r, h, dim)

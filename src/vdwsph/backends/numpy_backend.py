@@ -50,6 +50,10 @@ def get_threads() -> int:
     return 1
 
 
+def release_workspace() -> None:
+    """Accepted for interface compatibility; the NumPy passes keep no work arrays."""
+
+
 def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
     """Lucy kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``."""
     r = chk.as_f64("r", r, (None,))
