@@ -70,11 +70,11 @@ def as_f64(name: str, array: ArrayLike, shape: Shape) -> NDArray[np.float64]:
     a = np.asarray(array)
     if a.dtype != np.float64:
         raise TypeError(f"{name} must be float64, got dtype {a.dtype}")
-    if a.ndim != len(shape) or any(
+    if a.shape != shape and (a.ndim != len(shape) or any(
         s is not None and s != t for s, t in zip(shape, a.shape, strict=True)
-    ):
+    )):
         raise ValueError(f"{name} has shape {a.shape}, expected {_shape_text(shape)}")
-    return np.ascontiguousarray(a)
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
 
 def as_optional_f64(name: str, array: ArrayLike | None, shape: Shape) -> NDArray[np.float64] | None:
@@ -91,8 +91,14 @@ def positions(x: ArrayLike) -> tuple[NDArray[np.float64], int, int]:
     return x, n, dim
 
 
+def _is_real(value: object) -> bool:
+    """A real number and not a bool (floats first: the ABC check is slow)."""
+    return type(value) is float or (
+        not isinstance(value, bool) and isinstance(value, numbers.Real))
+
+
 def _length(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not _is_real(value):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     if not (math.isfinite(value) and value > 0):
@@ -186,7 +192,7 @@ def check_lengths(h: float, H: float | None, long_range: bool) -> tuple[float, f
 
 def check_positive(name: str, array: NDArray[np.float64]) -> None:
     """All entries > 0 (densities that the pair sums divide by)."""
-    if array.size and not np.all(array > 0):
+    if array.size and not array.min() > 0:  # also false for a NaN
         i = int(np.argmin(array > 0))
         raise ValueError(f"{name} must be positive, got {name}[{i}] = {array[i]!r}")
 
@@ -268,7 +274,7 @@ def check_viscosity(
     """Monaghan coefficients >= 0; the linear (alpha) term needs the signal speeds."""
     values = []
     for name, value in (("av_alpha", av_alpha), ("av_beta", av_beta)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        if not _is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {value}")
