@@ -126,15 +126,11 @@ class _Local:
     heat_flux: Array | None
 
     def fields(self, acc: Array, dudt: Array) -> Fields:
-        # The EOS arrays are reused by the next evaluation: the fields keep copies.
-        e = self.eos
-        p_rep, p_coh = e.p_rep.copy(), e.p_coh.copy()
-        p_short = p_rep if self.p_short is e.p_rep else self.p_short
-        p_long = p_coh if self.p_long is e.p_coh else self.p_long
+        e = self.eos  # its arrays are this evaluation's own (not reused by the next)
         return Fields(
-            self.rho, self.rho_long, e.temperature.copy(), p_rep, p_coh,
-            e.sound_speed.copy(), acc, dudt, self.grad_rho_long, self.lap_rho_long,
-            self.grad_v, self.grad_T, p_short, p_long,
+            self.rho, self.rho_long, e.temperature, e.p_rep, e.p_coh, e.sound_speed, acc, dudt,
+            self.grad_rho_long, self.lap_rho_long, self.grad_v, self.grad_T, self.p_short,
+            self.p_long,
         )
 
 
@@ -183,7 +179,6 @@ class Model:
         self.backend = backends.get(backend) if isinstance(backend, str) else backend
         self.backend.set_threads(threads)
         self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
-        self._eos: eos.EOSState | None = None
         self.evaluations = 0
         self.pair_store_bytes = int(pair_store_bytes)
         self._store: PairStore | None = None
@@ -252,8 +247,8 @@ class Model:
                lap_rl: Array | None) -> _Local:
         """EOS, gradients and pressure tensors from the densities (steps 3-5 above)."""
         f, t = self.fluid, self.terms
-        self._eos = e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v, self._eos,
-                                   self.backend.get_threads())
+        e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v,
+                       threads=self.backend.get_threads())
         if e.bad >= 0:
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
 
