@@ -26,6 +26,7 @@ from vdwsph.backends.pair_store import PairStore
 __all__ = [
     "set_threads",
     "get_threads",
+    "release_workspace",
     "kernel",
     "neighbours",
     "densities",

@@ -25,6 +25,7 @@ from vdwsph.backends import _checks as chk
 __all__ = [
     "set_threads",
     "get_threads",
+    "release_workspace",
     "kernel",
     "neighbours",
     "densities",
