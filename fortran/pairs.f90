@@ -121,8 +121,7 @@ contains
     sh = kernel_scale(h, d)
     sl = kernel_scale(hl, d)
     geo = image_geometry(box, periodic, d)
-    x3 => work2(w_x3, 3, n)
-    call three_slots(x, d, n, x3)
+    x3 => three_slots(w_x3, x, d, n)
     np = nparts()
     nk = npieces(n, np)
     acc => parts3(w_acc, ns, n, np)
@@ -275,10 +274,8 @@ contains
     nv = merge(n, 1, gv)
     ntt = merge(n, 1, gt)
     geo = image_geometry(box, periodic, d)
-    x3 => work2(w_x3, 3, n)
-    call three_slots(x, d, n, x3)
-    v3 => work2(w_v3, 3, nv)
-    call three_slots(v, d, nv, v3)
+    x3 => three_slots(w_x3, x, d, n)
+    v3 => three_slots(w_v3, v, d, nv)
     mr => work1(w_ps, ntt)
     if (gt) mr = m / rho
     np = nparts()
@@ -453,10 +450,8 @@ contains
     call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
     tl => work2(w_tl, 3, ntl3)
     call scaled_roots(tau_root, rho_long, d, ntl3, terms%tau_l, tl)
-    x3 => work2(w_x3, 3, n)
-    call three_slots(x, d, n, x3)
-    v3 => work2(w_v3, 3, n)
-    call three_slots(v, d, n, v3)
+    x3 => three_slots(w_x3, x, d, n)
+    v3 => three_slots(w_v3, v, d, n)
     np = nparts()
     nk = npieces(n, np)
     sacc => parts3(w_acc, 4, n, np)
@@ -674,10 +669,8 @@ contains
     type(geometry) :: geo
 
     geo = image_geometry(box, periodic, d)
-    x3 => work2(w_x3, 3, n)
-    call three_slots(x, d, n, x3)
-    v3 => work2(w_v3, 3, n)
-    call three_slots(v, d, n, v3)
+    x3 => three_slots(w_x3, x, d, n)
+    v3 => three_slots(w_v3, v, d, n)
     np = nparts()
     allocate (bnd(0:np), first(0:np - 1), last(0:np - 1), cnt(0:np))
     call split_rows(offsets, n, np, bnd)
@@ -856,9 +849,18 @@ contains
     w(1:n1, 1:n2, 1:n3, 0:np - 1) => buf
   end function parts4
 
-  ! The first m columns of a (d, *) array as a (3, m) work array, the third
-  ! row zero in 2D.
-  subroutine three_slots(a, d, m, a3)
+  ! The first m columns of a (d, *) array as a (3, m) work array in a
+  ! workspace slot, the third row zero in 2D.
+  function three_slots(slot, a, d, m) result(a3)
+    integer, intent(in) :: slot, m
+    integer(4), intent(in) :: d
+    real(dp), intent(in) :: a(d, *)
+    real(dp), pointer, contiguous :: a3(:, :)
+    a3 => work2(slot, 3, m)
+    call fill_three_slots(a, d, m, a3)
+  end function three_slots
+
+  subroutine fill_three_slots(a, d, m, a3)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: a(d, *)
@@ -870,7 +872,7 @@ contains
       a3(1:d, i) = a(:, i)
     end do
     !$omp end parallel do
-  end subroutine three_slots
+  end subroutine fill_three_slots
 
   ! Longest row among rows i0..i1 (0 if none).
   pure integer function longest_row(offsets, n, i0, i1)

@@ -44,10 +44,6 @@ class EOSState:
     bad: int
 
 
-def _empty(n: int) -> EOSState:
-    return EOSState(np.empty(n), np.empty(n), np.empty(n), np.empty(n), -1)
-
-
 def update_numpy(
     rho: Array, rho_long: Array, u: Array, a: float, b: float, k_b: float, c_v: float
 ) -> EOSState:
@@ -70,12 +66,11 @@ def update(
     b: float,
     k_b: float,
     c_v: float,
-    out: EOSState | None = None,
     threads: int = 1,
 ) -> EOSState:
-    """Per-particle EOS update in Cython on ``threads`` threads, reusing ``out``'s arrays."""
-    if out is None or out.temperature.shape[0] != rho.shape[0]:
-        out = _empty(rho.shape[0])
+    """Per-particle EOS update in Cython on ``threads`` threads, into new arrays."""
+    n = rho.shape[0]
+    out = EOSState(np.empty(n), np.empty(n), np.empty(n), np.empty(n), -1)
     out.bad = _eos.update(
         rho, rho_long, u, a, b, k_b, c_v, out.temperature, out.p_rep, out.p_coh, out.sound_speed,
         threads,
