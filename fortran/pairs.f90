@@ -104,11 +104,10 @@ contains
     !f2py intent(hide) :: d, n, npairs, nl, ng, nlap, nsc, nsj
 
     logical :: long, sg, keep
-    integer :: np, nk, p, q, i, ns
+    integer :: np, nk, p, q, i, ns, a
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
     real(dp), pointer, contiguous :: x3(:, :), acc(:, :, :)
-    real(dp) :: si(6)
     type(scale) :: sh, sl
     type(geometry) :: geo
 
@@ -141,20 +140,31 @@ contains
 
     ! Sums over parts in part order, plus the self terms W(0, h) = C and
     ! lapW(0, H) = -12 C_H d / H^2.
-    !$omp parallel do schedule(static) private(p, si)
+    !$omp parallel if (n >= parallel_min) private(a)
+    call add_parts(acc, ns * n, np)
+    !$omp do schedule(static)
     do i = 1, n
-      si(1:ns) = acc(:, i, 0)
-      do p = 1, np - 1
-        si(1:ns) = si(1:ns) + acc(:, i, p)
-      end do
-      rho(i) = m(i) * sh%c + si(s_rho)
-      if (long) rho_long(i) = m(i) * sl%c + si(s_long)
-      if (sg) then
-        lap_long(i) = m(i) * sl%f * d + si(s_lap)
-        grad_long(:, i) = si(s_grad:s_grad + d - 1)
-      end if
+      rho(i) = m(i) * sh%c + acc(s_rho, i, 0)
     end do
-    !$omp end parallel do
+    !$omp end do nowait
+    if (long) then
+      !$omp do schedule(static)
+      do i = 1, n
+        rho_long(i) = m(i) * sl%c + acc(s_long, i, 0)
+      end do
+      !$omp end do nowait
+    end if
+    if (sg) then
+      !$omp do schedule(static)
+      do i = 1, n
+        lap_long(i) = m(i) * sl%f * d + acc(s_lap, i, 0)
+        do a = 1, d
+          grad_long(a, i) = acc(s_grad + a - 1, i, 0)
+        end do
+      end do
+      !$omp end do nowait
+    end if
+    !$omp end parallel
   end subroutine densities
 
   subroutine density_rows(i0, i1, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, ns, acc, &
@@ -242,7 +252,9 @@ contains
           acc(s_grad + 2, j) = acc(s_grad + 2, j) - mi * f * df(3, k)
         end do
       end if
-      acc(:, i) = acc(:, i) + si(1:ns)
+      do k = 1, ns
+        acc(k, i) = acc(k, i) + si(k)
+      end do
     end do
   end subroutine density_rows
 
@@ -262,11 +274,10 @@ contains
     !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt
 
     logical :: gv, gt
-    integer :: np, nk, p, q, i, nv, ntt
+    integer :: np, nk, p, q, i, nv, ntt, a, b
     integer, allocatable :: bnd(:)
     ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
-    real(dp) :: svi(3, 3), sti(3)
     type(geometry) :: geo
 
     gv = want_v /= 0 .and. ngv >= n
@@ -297,24 +308,30 @@ contains
     end do
     !$omp end parallel do
 
-    !$omp parallel do schedule(static) private(p, svi, sti)
-    do i = 1, n
-      if (gv) then
-        svi = sv(:, :, i, 0)
-        do p = 1, np - 1
-          svi = svi + sv(:, :, i, p)
+    !$omp parallel if (n >= parallel_min) private(a, b)
+    if (gv) then
+      call add_parts(sv, 9 * nv, np)
+      !$omp do schedule(static)
+      do i = 1, n
+        do a = 1, d
+          do b = 1, d
+            grad_v(b, a, i) = sv(b, a, i, 0) / rho(i)
+          end do
         end do
-        grad_v(:, :, i) = svi(1:d, 1:d) / rho(i)
-      end if
-      if (gt) then
-        sti = st(:, i, 0)
-        do p = 1, np - 1
-          sti = sti + st(:, i, p)
+      end do
+      !$omp end do nowait
+    end if
+    if (gt) then
+      call add_parts(st, 3 * ntt, np)
+      !$omp do schedule(static)
+      do i = 1, n
+        do a = 1, d
+          grad_t(a, i) = st(a, i, 0)
         end do
-        grad_t(:, i) = sti(1:d)
-      end if
-    end do
-    !$omp end parallel do
+      end do
+      !$omp end do nowait
+    end if
+    !$omp end parallel
   end subroutine gradients
 
   subroutine gradient_rows(i0, i1, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, geo, sh, &
@@ -405,12 +422,11 @@ contains
     !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj
 
     type(rate_terms) :: terms
-    integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc
+    integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc, a
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), &
                                      ts(:, :, :), tl(:, :), jr(:, :)
-    real(dp) :: si(4)
 
     terms%tau_s = want_tau /= 0 .and. nts >= n
     terms%long = want_long /= 0 .and. npl >= n .and. nrl >= n
@@ -435,23 +451,19 @@ contains
     ps => work1(w_ps, n)
     pl => work1(w_pl, nl)
     jr => work2(w_jr, 3, nh)
-    !$omp parallel do schedule(static) if (n >= parallel_min)
-    do i = 1, n
-      ps(i) = p_short(i) / rho(i)**2
-      if (terms%long) pl(i) = p_long(i) / rho_long(i)**2
-      if (terms%heat) then
-        jr(3, i) = 0.0_dp
-        jr(1:d, i) = heat_flux(:, i) / rho(i)**2
-      end if
-    end do
-    !$omp end parallel do
-    if (.not. terms%heat) jr = 0.0_dp
     ts => work3(w_ts, 3, 3, nt)
-    call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
     tl => work2(w_tl, 3, ntl3)
-    call scaled_roots(tau_root, rho_long, d, ntl3, terms%tau_l, tl)
-    x3 => three_slots(w_x3, x, d, n)
-    v3 => three_slots(w_v3, v, d, n)
+    x3 => work2(w_x3, 3, n)
+    v3 => work2(w_v3, 3, n)
+    !$omp parallel if (n >= parallel_min)
+    call fill_three_slots(x, d, n, x3)
+    call fill_three_slots(v, d, n, v3)
+    call over_rho_squared(p_short, rho, n, .true., ps)
+    call over_rho_squared(p_long, rho_long, nl, terms%long, pl)
+    call scaled_vectors(heat_flux, rho, d, nh, terms%heat, 2, jr)
+    call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
+    call scaled_vectors(tau_root, rho_long, d, ntl3, terms%tau_l, 1, tl)
+    !$omp end parallel
     np = nparts()
     nk = npieces(n, np)
     sacc => parts3(w_acc, 4, n, np)
@@ -469,16 +481,17 @@ contains
     end do
     !$omp end parallel do
 
-    !$omp parallel do schedule(static) private(p, si)
+    !$omp parallel if (n >= parallel_min) private(a)
+    call add_parts(sacc, 4 * n, np)
+    !$omp do schedule(static)
     do i = 1, n
-      si = sacc(:, i, 0)
-      do p = 1, np - 1
-        si = si + sacc(:, i, p)
+      do a = 1, d
+        acc(a, i) = sacc(a, i, 0)
       end do
-      acc(:, i) = si(1:d)
-      dudt(i) = si(4)
+      dudt(i) = sacc(4, i, 0)
     end do
-    !$omp end parallel do
+    !$omp end do nowait
+    !$omp end parallel
   end subroutine rates
 
   subroutine rate_rows(i0, i1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl, jr, nh, c, nc, n, &
@@ -599,6 +612,25 @@ contains
     end do
   end subroutine rate_rows
 
+  ! The per-particle factors of the rate pass.  Each is a worksharing loop
+  ! of the enclosing parallel region (one thread without one) that ends
+  ! without a barrier: they write different arrays.
+
+  ! out(i) = a(i) / rho_i^2 for i <= m (if on).
+  subroutine over_rho_squared(a, rho, m, on, out)
+    integer, intent(in) :: m
+    real(dp), intent(in) :: a(*), rho(*)
+    logical, intent(in) :: on
+    real(dp), intent(out) :: out(m)
+    integer :: i
+    if (.not. on) return
+    !$omp do schedule(static)
+    do i = 1, m
+      out(i) = a(i) / rho(i)**2
+    end do
+    !$omp end do nowait
+  end subroutine over_rho_squared
+
   ! tr(:, :, i) = tau(:, :, i) / rho_i^2 for i <= m (if on, else zero),
   ! padded with zeros to 3 x 3.
   subroutine scaled_tensors(tau, rho, d, m, on, tr)
@@ -608,30 +640,58 @@ contains
     logical, intent(in) :: on
     real(dp), intent(out) :: tr(3, 3, m)
     integer :: i
-    !$omp parallel do schedule(static) if (m >= parallel_min)
+    !$omp do schedule(static)
     do i = 1, m
       tr(:, :, i) = 0.0_dp
       if (on) tr(1:d, 1:d, i) = tau(:, :, i) / rho(i)**2
     end do
-    !$omp end parallel do
+    !$omp end do nowait
   end subroutine scaled_tensors
 
-  ! b(:, i) = w(:, i) / rho_i for i <= m (if on, else zero), padded with
-  ! zeros to 3 slots: tau_i / rho_i^2 = b_i b_i^T for tau_i = w_i w_i^T.
-  subroutine scaled_roots(w, rho, d, m, on, b)
+  ! b(:, i) = w(:, i) / rho_i^power (power 1 or 2) for i <= m (if on, else
+  ! zero), padded with zeros to 3 slots.  The tensor root: tau_i / rho_i^2 =
+  ! b_i b_i^T for tau_i = w_i w_i^T (power 1); the heat flux (power 2).
+  subroutine scaled_vectors(w, rho, d, m, on, power, b)
     integer(4), intent(in) :: d
-    integer, intent(in) :: m
+    integer, intent(in) :: m, power
     real(dp), intent(in) :: w(d, *), rho(*)
     logical, intent(in) :: on
     real(dp), intent(out) :: b(3, m)
-    integer :: i
-    !$omp parallel do schedule(static) if (m >= parallel_min)
+    integer :: i, a
+    real(dp) :: s
+    !$omp do schedule(static)
     do i = 1, m
-      b(:, i) = 0.0_dp
-      if (on) b(1:d, i) = w(:, i) / rho(i)
+      b(3, i) = 0.0_dp
+      if (on) then
+        s = rho(i)
+        if (power == 2) s = rho(i)**2
+        do a = 1, d
+          b(a, i) = w(a, i) / s
+        end do
+      else
+        b(1:2, i) = 0.0_dp
+      end if
     end do
-    !$omp end parallel do
-  end subroutine scaled_roots
+    !$omp end do nowait
+  end subroutine scaled_vectors
+
+  ! parts(:, 0) = parts(:, 0) + parts(:, 1) + ... + parts(:, np - 1), in part
+  ! order, so that the bits depend on the part count only.  Worksharing
+  ! loops of the enclosing parallel region (the same static split of the
+  ! same k elements, so no barrier between them), then a barrier.
+  subroutine add_parts(parts, k, np)
+    integer, intent(in) :: k, np
+    real(dp), intent(inout) :: parts(k, 0:np - 1)
+    integer :: p, q
+    do p = 1, np - 1
+      !$omp do schedule(static)
+      do q = 1, k
+        parts(q, 0) = parts(q, 0) + parts(q, p)
+      end do
+      !$omp end do nowait
+    end do
+    !$omp barrier
+  end subroutine add_parts
 
   ! f += (tr_i + tr_j).g with tr(b, a, i) = tau[i, a, b] / rho_i^2, so that
   ! (B.g)_a = sum_b B[a, b] g_b.
@@ -857,21 +917,36 @@ contains
     real(dp), intent(in) :: a(d, *)
     real(dp), pointer, contiguous :: a3(:, :)
     a3 => work2(slot, 3, m)
+    !$omp parallel if (m >= parallel_min)
     call fill_three_slots(a, d, m, a3)
+    !$omp end parallel
   end function three_slots
 
+  ! a3 = the first m columns of a, padded to three rows: a worksharing loop
+  ! of the enclosing parallel region, without a barrier at its end.
   subroutine fill_three_slots(a, d, m, a3)
     integer(4), intent(in) :: d
     integer, intent(in) :: m
     real(dp), intent(in) :: a(d, *)
     real(dp), intent(out) :: a3(3, m)
     integer :: i
-    !$omp parallel do schedule(static) if (m >= parallel_min)
-    do i = 1, m
-      a3(3, i) = 0.0_dp
-      a3(1:d, i) = a(:, i)
-    end do
-    !$omp end parallel do
+    if (d == 3) then  ! the same layout: a plain copy
+      !$omp do schedule(static)
+      do i = 1, m
+        a3(1, i) = a(1, i)
+        a3(2, i) = a(2, i)
+        a3(3, i) = a(3, i)
+      end do
+      !$omp end do nowait
+    else
+      !$omp do schedule(static)
+      do i = 1, m
+        a3(1, i) = a(1, i)
+        a3(2, i) = a(2, i)
+        a3(3, i) = 0.0_dp
+      end do
+      !$omp end do nowait
+    end if
   end subroutine fill_three_slots
 
   ! Longest row among rows i0..i1 (0 if none).
