@@ -64,6 +64,43 @@ def test_boundaries_match_the_reference_and_find_the_first_escape(system, thread
     assert apply_boundaries(x.copy(), v.copy(), box, periodic) == 7 * 3 + 1
 
 
+
+@pytest.mark.parametrize("threads", [1, *THREADS])
+def test_fused_step_passes_give_the_bits_of_the_passes_in_turn(system, threads) -> None:
+    box, x, v, acc, u, dudt = system
+    periodic = np.array([True, False, True])
+    dt = 2e-3  # moves some particles across every face
+    want = [np.empty_like(a) for a in (x, v, u)]
+    _advance.kick_drift(x, v, u, acc, dudt, dt, *want)
+    assert apply_boundaries(want[0], want[1], box, periodic) == -1
+    want_pred = np.empty_like(v), np.empty_like(u)
+    _advance.kick(want[1], want[2], acc, dudt, 0.5 * dt, *want_pred)
+    assert np.any(want[1] != v + 0.5 * dt * acc)  # some velocities were reflected
+
+    got = [np.empty_like(a) for a in (x, v, u)]
+    got_pred = np.empty_like(v), np.empty_like(u)
+    flags = periodic.view(np.uint8)
+    assert _advance.drift_step(x, v, u, acc, dudt, dt, box, flags, *got, *got_pred,
+                               threads) == -1
+    for a, b in zip([*want, *want_pred], [*got, *got_pred], strict=True):
+        np.testing.assert_array_equal(b, a)
+
+    # The first escape in index order, whichever block it falls in.
+    far = x.copy()
+    far[N - 5, 1] = 4.0 * box[1]
+    far[9, 1] = -3.0 * box[1]
+    assert _advance.drift_step(far, v, u, acc, dudt, dt, box, flags, *got, *got_pred,
+                               threads) == 9 * 3 + 1
+
+    # The last kick with the new positions copied.
+    end = [np.empty_like(a) for a in (x, v, u)]
+    _advance.end_step(got[0], got[1], got[2], acc, dudt, 0.5 * dt, *end, threads)
+    np.testing.assert_array_equal(end[0], got[0])
+    kicked = np.empty_like(v), np.empty_like(u)
+    _advance.kick(got[1], got[2], acc, dudt, 0.5 * dt, *kicked)
+    np.testing.assert_array_equal(end[1], kicked[0])
+    np.testing.assert_array_equal(end[2], kicked[1])
+
 @pytest.mark.parametrize("threads", [1, *THREADS])
 def test_finite_check_finds_the_first_non_finite_particle(system, threads) -> None:
     _, _, _, acc, _, dudt = system

@@ -1,11 +1,14 @@
 # cython: language_level=3
-"""The kicks and drift of the kick-drift-kick step and the boundaries, one pass each (Cython).
+"""The kicks and drift of the kick-drift-kick step and the boundaries (Cython).
 
 References: the NumPy expressions in vdwsph.integrate.KickDriftKick, which
 the kicks follow operation for operation (v + (dt/2) a, then x + dt v), and
-vdwsph.integrate.apply_boundaries_numpy.  Every pass runs on ``nthreads``
-OpenMP threads for large systems (see _blocks.pxd); the results are the same
-bits for any thread count.
+vdwsph.integrate.apply_boundaries_numpy.  Each is a pass of its own; the
+step itself runs them fused, :func:`drift_step` (kick, drift, boundaries and
+the predictor kick) and :func:`end_step` (the last kick and the new
+positions), one pass over the particles each, with the same bits.  Every
+pass runs on ``nthreads`` OpenMP threads for large systems (see
+_blocks.pxd); the results are the same bits for any thread count.
 """
 
 from cython.parallel cimport prange
@@ -193,3 +196,90 @@ def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
         found[b] = boundaries_in(&x[0, 0], &v[0, 0], lengths, &periodic[0], dim,
                                  block_start(n, nt, b), block_start(n, nt, b + 1))
     return first_found(found)
+
+cdef enum:
+    SUB_BLOCK = 512  # particles a fused pass takes through all its stages at a time (in L1/L2)
+
+
+cdef Py_ssize_t drift_step_block(const double* x, const double* v, const double* u,
+                                 const double* acc, const double* dudt, double dt,
+                                 const double* lengths, const unsigned char* periodic,
+                                 double* x_out, double* v_out, double* u_out, double* v_pred,
+                                 double* u_pred, Py_ssize_t dim, Py_ssize_t lo,
+                                 Py_ssize_t hi) noexcept nogil:
+    """:func:`drift_step` of particles [lo, hi), SUB_BLOCK at a time; the first escape or -1."""
+    cdef Py_ssize_t a, e, bad = -1, found
+    cdef double half = 0.5 * dt
+    a = lo
+    while a < hi:
+        e = min(a + <Py_ssize_t>SUB_BLOCK, hi)
+        kick_drift_block(x, v, u, acc, dudt, dt, x_out, v_out, u_out, dim, a, e)
+        found = boundaries_in(x_out, v_out, lengths, periodic, dim, a, e)
+        if bad < 0:
+            bad = found
+        kick_block(v_out, u_out, acc, dudt, half, v_pred, u_pred, dim, a, e)
+        a = e
+    return bad
+
+
+def drift_step(const double[:, ::1] x, const double[:, ::1] v, const double[::1] u,
+               const double[:, ::1] acc, const double[::1] dudt, double dt,
+               const double[::1] box, const unsigned char[::1] periodic,
+               double[:, ::1] x_out, double[:, ::1] v_out, double[::1] u_out,
+               double[:, ::1] v_pred, double[::1] u_pred, int nthreads=1):
+    """The first half of a kick-drift-kick step in one pass over the particles.
+
+    :func:`kick_drift` into (x_out, v_out, u_out), then :func:`boundaries`
+    on (x_out, v_out), then the predictor :func:`kick` with dt/2:
+    v_pred = v_out + dt/2 acc, u_pred = u_out + dt/2 dudt.  The same bits as
+    the three passes in turn.  Returns the first escape as :func:`boundaries`
+    does, or -1.
+    """
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], a, b
+    cdef int nt = threads_for(n, nthreads)
+    cdef double lengths[3]
+    if n == 0:
+        return -1
+    for a in range(dim):
+        lengths[a] = box[a]
+    if nt == 1:
+        return drift_step_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], dt, lengths,
+                                &periodic[0], &x_out[0, 0], &v_out[0, 0], &u_out[0],
+                                &v_pred[0, 0], &u_pred[0], dim, 0, n)
+    found_arr = np.empty(nt, dtype=np.intp)
+    cdef Py_ssize_t[::1] found = found_arr
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        found[b] = drift_step_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], dt,
+                                    lengths, &periodic[0], &x_out[0, 0], &v_out[0, 0],
+                                    &u_out[0], &v_pred[0, 0], &u_pred[0], dim,
+                                    block_start(n, nt, b), block_start(n, nt, b + 1))
+    return first_found(found)
+
+
+cdef void end_step_block(const double* x, const double* v, const double* u, const double* acc,
+                         const double* dudt, double half, double* x_out, double* v_out,
+                         double* u_out, Py_ssize_t dim, Py_ssize_t lo,
+                         Py_ssize_t hi) noexcept nogil:
+    """:func:`end_step` of particles [lo, hi)."""
+    cdef Py_ssize_t k
+    for k in range(lo * dim, hi * dim):
+        x_out[k] = x[k]
+    kick_block(v, u, acc, dudt, half, v_out, u_out, dim, lo, hi)
+
+
+def end_step(const double[:, ::1] x, const double[:, ::1] v, const double[::1] u,
+             const double[:, ::1] acc, const double[::1] dudt, double half,
+             double[:, ::1] x_out, double[:, ::1] v_out, double[::1] u_out, int nthreads=1):
+    """x_out = x, and :func:`kick`: v_out = v + half acc, u_out = u + half dudt, in one pass."""
+    cdef Py_ssize_t n = x.shape[0], dim = x.shape[1], b
+    cdef int nt = threads_for(n, nthreads)
+    if n == 0:
+        return
+    if nt == 1:
+        end_step_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], half, &x_out[0, 0],
+                       &v_out[0, 0], &u_out[0], dim, 0, n)
+        return
+    for b in prange(nt, nogil=True, schedule="static", chunksize=1, num_threads=nt):
+        end_step_block(&x[0, 0], &v[0, 0], &u[0], &acc[0, 0], &dudt[0], half, &x_out[0, 0],
+                       &v_out[0, 0], &u_out[0], dim, block_start(n, nt, b),
+                       block_start(n, nt, b + 1))

@@ -253,17 +253,23 @@ class KickDriftKick(Integrator):
         # Compiled: v + dt/2 a and x + dt v in one pass (_advance), as in NumPy.
         new = State(np.empty_like(state.x), np.empty_like(state.v), np.empty_like(state.u),
                     state.m, state.box, state.periodic, state.step, state.time)
-        _advance.kick_drift(state.x, state.v, state.u, acc0, dudt0, dt, new.x, new.v, new.u,
-                            threads)
-        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic, threads))
-        collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
         pred = State(new.x, np.empty_like(new.v), np.empty_like(new.u), new.m,
                      new.box, new.periodic, new.step, new.time)
-        _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u, threads)
+        # Kick, drift, boundaries and the predictor kick in one compiled pass
+        # (_advance.drift_step: the bits of the four in turn).
+        escaped = _advance.drift_step(
+            state.x, state.v, state.u, acc0, dudt0, dt, new.box,
+            np.ascontiguousarray(new.periodic).view(np.uint8), new.x, new.v, new.u,
+            pred.v, pred.u, threads)
+        check_inside(new, escaped)
+        collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
+        if collisions:  # bounces changed new.v: predict from the bounced velocities
+            _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u, threads)
         u_pred = pred.u.copy() if hook is not None else None
         f1 = self.evaluate(pred, hook)
-        state.x[:] = new.x
-        _advance.kick(new.v, new.u, f1.acc, f1.dudt, half, state.v, state.u, threads)
+        # state.x = new.x and the last kick, in one pass.
+        _advance.end_step(new.x, new.v, new.u, f1.acc, f1.dudt, half, state.x, state.v,
+                          state.u, threads)
         if u_pred is not None:
             state.u += pred.u - u_pred  # the thermostat's change of the predicted energy
         state.step += 1
