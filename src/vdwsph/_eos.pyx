@@ -2,7 +2,8 @@
 """Per-particle equation-of-state update (Cython); reference: vdwsph.eos.update_numpy."""
 
 from cython.parallel cimport prange
-from libc.math cimport NAN, isfinite, sqrt
+from libc.float cimport DBL_MAX
+from libc.math cimport NAN, fabs, isfinite, sqrt
 
 import numpy as np
 
@@ -16,15 +17,26 @@ cdef Py_ssize_t update_block(const double* rho, const double* rho_long, const do
     """:func:`update` over particles [lo, hi); the first bad one or -1."""
     cdef Py_ssize_t i, bad = -1
     cdef double gamma = 1.0 + k_b / c_v, free, t
+    cdef int ok = 1
+    # Every particle as if good, in loops without branches that vectorise
+    # (few arrays each, so that the compiler's overlap checks stay few; a NaN
+    # or inf fails the comparisons); the bad ones, if any, are found and
+    # given NaN outputs afterwards.
+    for i in range(lo, hi):
+        T[i] = (u[i] + a * rho_long[i]) / c_v
+        p_coh[i] = -a * rho_long[i] * rho_long[i]
     for i in range(lo, hi):
         free = 1.0 - rho[i] * b
-        t = (u[i] + a * rho_long[i]) / c_v
-        T[i] = t
-        p_coh[i] = -a * rho_long[i] * rho_long[i]
-        if free > 0.0 and t > 0.0 and isfinite(t) and isfinite(rho[i]):
-            p_rep[i] = rho[i] * k_b * t / free
-            c[i] = sqrt(gamma * k_b * t) / free
-        else:
+        p_rep[i] = rho[i] * k_b * T[i] / free
+        c[i] = sqrt(gamma * k_b * T[i]) / free
+    for i in range(lo, hi):
+        t = T[i]
+        ok = ok & (1.0 - rho[i] * b > 0.0) & (t > 0.0) & (t <= DBL_MAX) & (fabs(rho[i]) <= DBL_MAX)
+    if ok:
+        return -1
+    for i in range(lo, hi):
+        t = T[i]
+        if not (1.0 - rho[i] * b > 0.0 and t > 0.0 and isfinite(t) and isfinite(rho[i])):
             p_rep[i] = NAN
             c[i] = NAN
             if bad < 0:
