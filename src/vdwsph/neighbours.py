@@ -46,6 +46,7 @@ class NeighbourList:
         self.builds = 0
         self._x_ref: NDArray[np.float64] | None = None
         self._box_ref: NDArray[np.float64] | None = None
+        self._box_key: bytes | None = None  # box and periodic flags of the last build
         self._sublists: dict[tuple[float, int], tuple[NDArray[np.int64], NDArray[np.int32]]] = {}
 
     @property
@@ -57,11 +58,15 @@ class NeighbourList:
         """Force a rebuild at the next :meth:`update`."""
         self._x_ref = None
 
-    def needs_rebuild(self, x: NDArray[np.float64], box: NDArray[np.float64]) -> bool:
-        """Whether some particle moved more than half the skin, or the box changed."""
+    def needs_rebuild(self, x: NDArray[np.float64], box: NDArray[np.float64],
+                      periodic: NDArray[np.bool_] | None = None) -> bool:
+        """Whether some particle moved more than half the skin, or the box changed.
+
+        With ``periodic``, a change of the periodic axes also asks for a rebuild.
+        """
         if self._x_ref is None or self._x_ref.shape != x.shape:
             return True
-        if not np.array_equal(box, self._box_ref):
+        if _box_key(box, self._periodic_ref if periodic is None else periodic) != self._box_key:
             return True
         # Displacements are measured unwrapped: a periodic wrap shows as a jump of L.
         moved2 = _neighbours.max_displacement2(
@@ -74,7 +79,7 @@ class NeighbourList:
         self, x: NDArray[np.float64], box: NDArray[np.float64], periodic: NDArray[np.bool_]
     ) -> bool:
         """Rebuild the list if needed; returns whether it was rebuilt."""
-        if not self.needs_rebuild(x, box):
+        if not self.needs_rebuild(x, box, periodic):
             return False
         self.offsets, self.nbrs = trust_neighbour_list(
             *self.backend.neighbours(x, box, periodic, self.radius, self.method)
@@ -82,6 +87,7 @@ class NeighbourList:
         self._x_ref = x.copy()
         self._box_ref = box.copy()
         self._periodic_ref = periodic.copy()
+        self._box_key = _box_key(self._box_ref, self._periodic_ref)
         self.builds += 1
         return True
 
@@ -111,3 +117,8 @@ class NeighbourList:
     def n_pairs(self) -> int:
         """Number of listed pairs (0 before the first build)."""
         return 0 if self.nbrs is None else int(self.offsets[-1])
+
+
+def _box_key(box: NDArray[np.float64], periodic: NDArray[np.bool_]) -> bytes:
+    """The box lengths and periodic flags as bytes: a cheap test of "the same box"."""
+    return np.asarray(box, dtype=np.float64).tobytes() + np.asarray(periodic, dtype=bool).tobytes()

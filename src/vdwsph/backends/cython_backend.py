@@ -100,12 +100,26 @@ def _tensors3(t: Array) -> Array:
 def _box3(
     box: Array, periodic: NDArray[np.bool_], z_length: float
 ) -> tuple[Array, NDArray[np.int32]]:
-    """Lengths (3,) and 0/1 periodic flags (3,); a 2D box gains a z wall of ``z_length``."""
-    box3 = np.full(3, z_length)
-    per3 = np.zeros(3, dtype=np.int32)
-    box3[: box.size] = box
-    per3[: box.size] = periodic
-    return box3, per3
+    """Lengths (3,) and 0/1 periodic flags (3,); a 2D box gains a z wall of ``z_length``.
+
+    Read-only arrays, kept for the last few boxes (a run passes the same box
+    on every call).
+    """
+    key = (box.tobytes(), periodic.tobytes(), z_length)
+    found = _boxes3.get(key)
+    if found is None:
+        box3 = np.full(3, z_length)
+        per3 = np.zeros(3, dtype=np.int32)
+        box3[: box.size] = box
+        per3[: box.size] = periodic
+        box3.flags.writeable = per3.flags.writeable = False
+        if len(_boxes3) >= 16:
+            _boxes3.clear()
+        found = _boxes3[key] = (box3, per3)
+    return found
+
+
+_boxes3: dict[tuple[bytes, bytes, float], tuple[Array, NDArray[np.int32]]] = {}
 
 
 # ---------------------------------------------------------------- neighbours

@@ -123,7 +123,7 @@ def neighbours(
     them is left, and that grow (with headroom) when the list outgrows them.
     """
     a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
-    per = a.periodic.astype(np.int32)
+    per = _flags(a.periodic)
     bufs = _buffers.take(a.n)
     while True:
         offsets, nbrs = bufs
@@ -143,9 +143,32 @@ def _flag(on: bool) -> int:
     return 1 if on else 0
 
 
+_DUMMIES: dict[tuple[int, ...], Array] = {}
+
+
+def _flags(periodic: NDArray[np.bool_]) -> NDArray[np.int32]:
+    """Periodic axes as the 0/1 int32 flags the passes take (read-only, kept per pattern)."""
+    key = periodic.tobytes()
+    flags = _FLAGS.get(key)
+    if flags is None:
+        flags = _FLAGS[key] = periodic.astype(np.int32)
+        flags.flags.writeable = False
+    return flags
+
+
+_FLAGS: dict[bytes, NDArray[np.int32]] = {}
+
+
 def _dummy(*shape: int) -> Array:
-    """Stand-in for an optional array that is not used (size 1 along the particle axis)."""
-    return np.zeros(shape, order="F")
+    """Stand-in for an optional array that is not used (size 1 along the particle axis).
+
+    The passes never write one (their flags keep them off it), so each shape
+    has one, made on first use.
+    """
+    d = _DUMMIES.get(shape)
+    if d is None:
+        d = _DUMMIES[shape] = np.zeros(shape, order="F")
+    return d
 
 
 def _nonempty(nbrs: NDArray[np.int32]) -> NDArray[np.int32]:
@@ -175,7 +198,7 @@ def densities(
     if n == 0:
         return rho, rho_long, grad, lap
     _fortran.pairs.densities(
-        a.x.T, a.m, a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+        a.x.T, a.m, a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
         _flag(a.long_range), _flag(a.square_gradient), rho,
         _dummy(1) if rho_long is None else rho_long,
         _dummy(dim, 1) if grad is None else grad.T,
@@ -218,7 +241,7 @@ def gradients(
     _fortran.pairs.gradients(
         # Without velocities the (unused) velocity slot takes the positions.
         a.x.T, a.x.T if a.v is None else a.v.T, a.m, a.rho, _dummy(1) if a.T is None else a.T,
-        a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h,
+        a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
         _flag(a.velocity), _flag(a.temperature),
         _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
         _dummy(dim, 1) if grad_T is None else grad_T.T,
@@ -260,7 +283,7 @@ def rates(
         _dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
         _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
         _dummy(1) if a.sound_speed is None else a.sound_speed,
-        a.box, a.periodic.astype(np.int32), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+        a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
         a.av_alpha, a.av_beta,
         _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long_root is not None),
         _flag(a.heat_flux is not None), acc.T, dudt,
@@ -283,7 +306,7 @@ def close_pairs(
     a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
     if a.n == 0:
         return np.empty(0, np.int32), np.empty(0, np.int32)
-    per = a.periodic.astype(np.int32)
+    per = _flags(a.periodic)
     while True:
         cap = _PairBuffer.capacity
         pi = np.empty(cap, np.int32)
