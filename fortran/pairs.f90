@@ -104,7 +104,7 @@ contains
     !f2py intent(hide) :: d, n, npairs, nl, ng, nlap, nsc, nsj
 
     logical :: long, sg, keep
-    integer :: np, nk, p, q, i, ns, a
+    integer :: np, nk, p, i, ns, a
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
     real(dp), pointer, contiguous :: x3(:, :), acc(:, :, :)
@@ -127,14 +127,11 @@ contains
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1) private(q)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
       acc(:, :, p) = 0.0_dp
-      do q = p, nk - 1, np
-        call density_rows(bnd(q), bnd(q + 1) - 1, x3, m, n, offsets, nbrs, geo, sh, sl, d, &
-                          long, sg, ns, acc(:, :, p), keep, store_count, nsc, store_j, nsj, &
-                          store_geo)
-      end do
+      call density_rows(bnd, nk, p, np, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, &
+                        ns, acc(:, :, p), keep, store_count, nsc, store_j, nsj, store_geo)
     end do
     !$omp end parallel do
 
@@ -167,9 +164,9 @@ contains
     !$omp end parallel
   end subroutine densities
 
-  subroutine density_rows(i0, i1, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, ns, acc, &
-                          keep, sc, nsc, sj, nsj, sgeo)
-    integer, intent(in) :: i0, i1, n, ns
+  subroutine density_rows(bnd, nk, p, np, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, &
+                          ns, acc, keep, sc, nsc, sj, nsj, sgeo)
+    integer, intent(in) :: nk, p, np, bnd(0:nk), n, ns
     integer(4), intent(in) :: d, nbrs(*), nsc, nsj
     logical, intent(in) :: keep
     integer(4), intent(inout) :: sc(nsc), sj(nsj)
@@ -181,79 +178,81 @@ contains
     logical, intent(in) :: long, sg
     real(dp), intent(inout) :: acc(ns, n)
 
-    integer :: i, j, k, cn, cf, width
+    integer :: q, i, j, k, cn, cf, width
     real(dp) :: si(6), qq, omq, f, lw, mi, mj, dm1
     ! Compacted pairs of one row: near (r < h) and far (r < H) sets.
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), wn(:), df(:, :), r2f(:), wf(:), ff(:), lf(:)
 
-    width = longest_row(offsets, n, i0, i1) + 1
+    width = longest_in_pieces(offsets, n, bnd, nk, p, np) + 1
     allocate (jn(width), dn(3, width), r2n(width), wn(width))
     allocate (jf(width), df(3, width), r2f(width), wf(width), ff(width), lf(width))
     dm1 = real(d - 1, dp)
-    do i = i0, i1
-      mi = m(i)
-      si = 0.0_dp
-      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
-                      int(offsets(i + 1) - offsets(i)), geo, sh%h2, sl%h2, long .or. sg, &
-                      jn, dn, r2n, cn, jf, df, r2f, cf)
-      if (keep) then
-        if (long .or. sg) then
-          call store_row(i, offsets(i), jf, df, r2f, cf, sc, nsc, sj, nsj, sgeo)
-        else
-          call store_row(i, offsets(i), jn, dn, r2n, cn, sc, nsc, sj, nsj, sgeo)
-        end if
-      end if
-      ! Kernel columns first, in loops that vectorise; then the sums.
-      do k = 1, cn
-        qq = sqrt(r2n(k)) * sh%ih
-        omq = 1.0_dp - qq
-        wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-      end do
-      do k = 1, cn
-        j = jn(k)
-        si(s_rho) = si(s_rho) + m(j) * wn(k)
-        acc(s_rho, j) = acc(s_rho, j) + mi * wn(k)
-      end do
-      if (long .or. sg) then
-        do k = 1, cf
-          qq = sqrt(r2f(k)) * sl%ih
-          omq = 1.0_dp - qq
-          wf(k) = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-          ff(k) = sl%f * omq * omq
-          lf(k) = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
-        end do
-      end if
-      if (long .and. .not. sg) then
-        do k = 1, cf
-          j = jf(k)
-          si(s_long) = si(s_long) + m(j) * wf(k)
-          acc(s_long, j) = acc(s_long, j) + mi * wf(k)
-        end do
-      else if (sg) then
-        ! rho_long (if long), lap and grad in one loop: j's record is touched once.
-        do k = 1, cf
-          j = jf(k)
-          mj = m(j)
-          if (long) then
-            si(s_long) = si(s_long) + mj * wf(k)
-            acc(s_long, j) = acc(s_long, j) + mi * wf(k)
+    do q = p, nk - 1, np  ! this part's pieces
+      do i = bnd(q), bnd(q + 1) - 1
+        mi = m(i)
+        si = 0.0_dp
+        call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                        int(offsets(i + 1) - offsets(i)), geo, sh%h2, sl%h2, long .or. sg, &
+                        jn, dn, r2n, cn, jf, df, r2f, cf)
+        if (keep) then
+          if (long .or. sg) then
+            call store_row(i, offsets(i), jf, df, r2f, cf, sc, nsc, sj, nsj, sgeo)
+          else
+            call store_row(i, offsets(i), jn, dn, r2n, cn, sc, nsc, sj, nsj, sgeo)
           end if
-          lw = lf(k)
-          si(s_lap) = si(s_lap) + mj * lw
-          acc(s_lap, j) = acc(s_lap, j) + mi * lw
-          ! grad_j W_ji = -grad_i W_ij
-          f = ff(k)
-          si(s_grad) = si(s_grad) + mj * f * df(1, k)
-          si(s_grad + 1) = si(s_grad + 1) + mj * f * df(2, k)
-          si(s_grad + 2) = si(s_grad + 2) + mj * f * df(3, k)
-          acc(s_grad, j) = acc(s_grad, j) - mi * f * df(1, k)
-          acc(s_grad + 1, j) = acc(s_grad + 1, j) - mi * f * df(2, k)
-          acc(s_grad + 2, j) = acc(s_grad + 2, j) - mi * f * df(3, k)
+        end if
+        ! Kernel columns first, in loops that vectorise; then the sums.
+        do k = 1, cn
+          qq = sqrt(r2n(k)) * sh%ih
+          omq = 1.0_dp - qq
+          wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
         end do
-      end if
-      do k = 1, ns
-        acc(k, i) = acc(k, i) + si(k)
+        do k = 1, cn
+          j = jn(k)
+          si(s_rho) = si(s_rho) + m(j) * wn(k)
+          acc(s_rho, j) = acc(s_rho, j) + mi * wn(k)
+        end do
+        if (long .or. sg) then
+          do k = 1, cf
+            qq = sqrt(r2f(k)) * sl%ih
+            omq = 1.0_dp - qq
+            wf(k) = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+            ff(k) = sl%f * omq * omq
+            lf(k) = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
+          end do
+        end if
+        if (long .and. .not. sg) then
+          do k = 1, cf
+            j = jf(k)
+            si(s_long) = si(s_long) + m(j) * wf(k)
+            acc(s_long, j) = acc(s_long, j) + mi * wf(k)
+          end do
+        else if (sg) then
+          ! rho_long (if long), lap and grad in one loop: j's record is touched once.
+          do k = 1, cf
+            j = jf(k)
+            mj = m(j)
+            if (long) then
+              si(s_long) = si(s_long) + mj * wf(k)
+              acc(s_long, j) = acc(s_long, j) + mi * wf(k)
+            end if
+            lw = lf(k)
+            si(s_lap) = si(s_lap) + mj * lw
+            acc(s_lap, j) = acc(s_lap, j) + mi * lw
+            ! grad_j W_ji = -grad_i W_ij
+            f = ff(k)
+            si(s_grad) = si(s_grad) + mj * f * df(1, k)
+            si(s_grad + 1) = si(s_grad + 1) + mj * f * df(2, k)
+            si(s_grad + 2) = si(s_grad + 2) + mj * f * df(3, k)
+            acc(s_grad, j) = acc(s_grad, j) - mi * f * df(1, k)
+            acc(s_grad + 1, j) = acc(s_grad + 1, j) - mi * f * df(2, k)
+            acc(s_grad + 2, j) = acc(s_grad + 2, j) - mi * f * df(3, k)
+          end do
+        end if
+        do k = 1, ns
+          acc(k, i) = acc(k, i) + si(k)
+        end do
       end do
     end do
   end subroutine density_rows
@@ -274,7 +273,7 @@ contains
     !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt
 
     logical :: gv, gt
-    integer :: np, nk, p, q, i, nv, ntt, a, b
+    integer :: np, nk, p, i, nv, ntt, a, b
     integer, allocatable :: bnd(:)
     ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
@@ -296,15 +295,12 @@ contains
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1) private(q)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
       sv(:, :, :, p) = 0.0_dp
       st(:, :, p) = 0.0_dp
-      do q = p, nk - 1, np
-        call gradient_rows(bnd(q), bnd(q + 1) - 1, x3, v3, nv, m, mr, t, nt, ntt, n, &
-                           offsets, nbrs, geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), &
-                           st(:, :, p))
-      end do
+      call gradient_rows(bnd, nk, p, np, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, &
+                         geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), st(:, :, p))
     end do
     !$omp end parallel do
 
@@ -334,9 +330,9 @@ contains
     !$omp end parallel
   end subroutine gradients
 
-  subroutine gradient_rows(i0, i1, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, geo, sh, &
-                           gv, gt, sv, st)
-    integer, intent(in) :: i0, i1, nv, ntt, n
+  subroutine gradient_rows(bnd, nk, p, np, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, &
+                           geo, sh, gv, gt, sv, st)
+    integer, intent(in) :: nk, p, np, bnd(0:nk), nv, ntt, n
     integer(4), intent(in) :: nt, nbrs(*)
     integer(8), intent(in) :: offsets(n + 1)
     real(dp), intent(in) :: x3(3, n), v3(3, nv), m(n), mr(ntt), t(nt)
@@ -345,52 +341,54 @@ contains
     logical, intent(in) :: gv, gt
     real(dp), intent(inout) :: sv(3, 3, nv), st(3, ntt)
 
-    integer :: i, j, a, k, cn, cf, width
+    integer :: q, i, j, a, k, cn, cf, width
     real(dp) :: vi(3), g(3), dv(3), svi(3, 3), sti(3), omq, mi, mri, ti, dt
     ! The near set (r < h) of one row; the far set is not used (size-1 dummies).
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), df(:, :), r2f(:)
 
-    width = longest_row(offsets, n, i0, i1) + 1
+    width = longest_in_pieces(offsets, n, bnd, nk, p, np) + 1
     allocate (jn(width), dn(3, width), r2n(width), fn(width), jf(1), df(3, 1), r2f(1))
     vi = 0.0_dp
     mri = 0.0_dp
     ti = 0.0_dp
-    do i = i0, i1
-      mi = m(i)
-      if (gv) vi = v3(:, i)
-      if (gt) then
-        mri = mr(i)
-        ti = t(i)
-      end if
-      svi = 0.0_dp
-      sti = 0.0_dp
-      call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
-                      int(offsets(i + 1) - offsets(i)), geo, sh%h2, sh%h2, .false., &
-                      jn, dn, r2n, cn, jf, df, r2f, cf)
-      do k = 1, cn
-        omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
-        fn(k) = sh%f * omq * omq
-      end do
-      do k = 1, cn
-        j = jn(k)
-        g = fn(k) * dn(:, k)
-        if (gv) then
-          dv = v3(:, j) - vi
-          ! sv(b, a) += m g_a dv_b
-          do a = 1, 3
-            svi(:, a) = svi(:, a) + (m(j) * g(a)) * dv
-            sv(:, a, j) = sv(:, a, j) + (mi * g(a)) * dv
-          end do
-        end if
+    do q = p, nk - 1, np  ! this part's pieces
+      do i = bnd(q), bnd(q + 1) - 1
+        mi = m(i)
+        if (gv) vi = v3(:, i)
         if (gt) then
-          dt = t(j) - ti
-          sti = sti + (mr(j) * dt) * g
-          st(:, j) = st(:, j) + (mri * dt) * g
+          mri = mr(i)
+          ti = t(i)
         end if
+        svi = 0.0_dp
+        sti = 0.0_dp
+        call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                        int(offsets(i + 1) - offsets(i)), geo, sh%h2, sh%h2, .false., &
+                        jn, dn, r2n, cn, jf, df, r2f, cf)
+        do k = 1, cn
+          omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
+          fn(k) = sh%f * omq * omq
+        end do
+        do k = 1, cn
+          j = jn(k)
+          g = fn(k) * dn(:, k)
+          if (gv) then
+            dv = v3(:, j) - vi
+            ! sv(b, a) += m g_a dv_b
+            do a = 1, 3
+              svi(:, a) = svi(:, a) + (m(j) * g(a)) * dv
+              sv(:, a, j) = sv(:, a, j) + (mi * g(a)) * dv
+            end do
+          end if
+          if (gt) then
+            dt = t(j) - ti
+            sti = sti + (mr(j) * dt) * g
+            st(:, j) = st(:, j) + (mri * dt) * g
+          end if
+        end do
+        if (gv) sv(:, :, i) = sv(:, :, i) + svi
+        if (gt) st(:, i) = st(:, i) + sti
       end do
-      if (gv) sv(:, :, i) = sv(:, :, i) + svi
-      if (gt) st(:, i) = st(:, i) + sti
     end do
   end subroutine gradient_rows
 
@@ -422,7 +420,7 @@ contains
     !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj
 
     type(rate_terms) :: terms
-    integer :: np, nk, p, q, i, nl, nt, ntl3, nh, nc, a
+    integer :: np, nk, p, i, nl, nt, ntl3, nh, nc, a
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), &
@@ -470,14 +468,12 @@ contains
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1) private(q)
+    !$omp parallel do schedule(static, 1)
     do p = 0, np - 1
       sacc(:, :, p) = 0.0_dp
-      do q = p, nk - 1, np
-        call rate_rows(bnd(q), bnd(q + 1) - 1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, &
-                       ntl3, jr, nh, sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p), &
-                       store_count, nsc, store_j, nsj, store_geo)
-      end do
+      call rate_rows(bnd, nk, p, np, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl3, jr, nh, &
+                     sound_speed, nc, n, offsets, nbrs, terms, sacc(:, :, p), store_count, nsc, &
+                     store_j, nsj, store_geo)
     end do
     !$omp end parallel do
 
@@ -494,9 +490,9 @@ contains
     !$omp end parallel
   end subroutine rates
 
-  subroutine rate_rows(i0, i1, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl, jr, nh, c, nc, n, &
-                       offsets, nbrs, terms, sacc, sc, nsc, sj, nsj, sgeo)
-    integer, intent(in) :: i0, i1, nl, nt, ntl, nh, nc, n
+  subroutine rate_rows(bnd, nk, p, np, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl, jr, nh, c, &
+                       nc, n, offsets, nbrs, terms, sacc, sc, nsc, sj, nsj, sgeo)
+    integer, intent(in) :: nk, p, np, bnd(0:nk), nl, nt, ntl, nh, nc, n
     integer(4), intent(in) :: nbrs(*), nsc, nsj, sc(nsc), sj(nsj)
     real(dp), intent(in) :: sgeo(nsj, 4)
     integer(8), intent(in) :: offsets(n + 1)
@@ -505,110 +501,112 @@ contains
     type(rate_terms), intent(in) :: terms
     real(dp), intent(inout) :: sacc(4, n)
 
-    integer :: i, j, k, cn, cf, width
+    integer :: q, i, j, k, cn, cf, width
     real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), omq, a, e, sq, &
                 mi, mj, vdx, hv, den, s, ci, eps2, psi, rhoi, pli, bi(3), bj(3)
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
 
-    width = longest_row(offsets, n, i0, i1) + 1
+    width = longest_in_pieces(offsets, n, bnd, nk, p, np) + 1
     allocate (jn(width), dn(3, width), r2n(width), fn(width), an(width), vn(width))
     allocate (jf(width), df(3, width), r2f(width), ff(width))
     eps2 = 0.01_dp * terms%short%h2
     ci = 0.0_dp
     pli = 0.0_dp
     bi = 0.0_dp
-    do i = i0, i1
-      vi = v3(:, i)
-      mi = m(i)
-      psi = ps(i)
-      rhoi = rho(i)
-      if (terms%visc_a) ci = c(i)
-      if (terms%long) pli = pl(i)
-      if (terms%tau_l) bi = tl(:, i)
-      si = 0.0_dp
-      if (.not. terms%stored) then
-        call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
-                        int(offsets(i + 1) - offsets(i)), terms%geo, terms%short%h2, &
-                        terms%lng%h2, terms%long, jn, dn, r2n, cn, jf, df, r2f, cf)
-      else if (terms%long) then  ! the density pass kept this row's pairs
-        call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jf, df, r2f, cf)
-        call select_near(jf, df, r2f, cf, terms%short%h2, jn, dn, r2n, cn)
-      else
-        call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jn, dn, r2n, cn)
-      end if
-      ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
-      do k = 1, cn
-        omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
-        fn(k) = terms%short%f * omq * omq
-      end do
-      ! The scalar factor of each pair (p/rho^2 of both and Monaghan's Pi),
-      ! and v_ij.dx, in a loop without stores to the accumulators whose pairs
-      ! the CPU overlaps; then the forces.  Pi = (beta mu - alpha cbar) mu /
-      ! rhobar with mu = h vdx / den, den = r^2 + eps^2, is formed as one
-      ! fraction, 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)),
-      ! with vdx = 0 for receding pairs (no viscosity), without a branch.
-      do k = 1, cn
-        j = jn(k)
-        vdx = (vi(1) - v3(1, j)) * dn(1, k) + (vi(2) - v3(2, j)) * dn(2, k) &
-              + (vi(3) - v3(3, j)) * dn(3, k)
-        vn(k) = vdx
-        a = psi + ps(j)
-        if (terms%visc) then
-          hv = terms%short%h * min(vdx, 0.0_dp)
-          den = r2n(k) + eps2
-          s = terms%beta * hv
-          if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * den
-          a = a + 2.0_dp * hv * s / (den * den * (rhoi + rho(j)))
+    do q = p, nk - 1, np  ! this part's pieces
+      do i = bnd(q), bnd(q + 1) - 1
+        vi = v3(:, i)
+        mi = m(i)
+        psi = ps(i)
+        rhoi = rho(i)
+        if (terms%visc_a) ci = c(i)
+        if (terms%long) pli = pl(i)
+        if (terms%tau_l) bi = tl(:, i)
+        si = 0.0_dp
+        if (.not. terms%stored) then
+          call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                          int(offsets(i + 1) - offsets(i)), terms%geo, terms%short%h2, &
+                          terms%lng%h2, terms%long, jn, dn, r2n, cn, jf, df, r2f, cf)
+        else if (terms%long) then  ! the density pass kept this row's pairs
+          call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jf, df, r2f, cf)
+          call select_near(jf, df, r2f, cf, terms%short%h2, jn, dn, r2n, cn)
+        else
+          call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jn, dn, r2n, cn)
         end if
-        an(k) = a
-      end do
-      do k = 1, cn
-        j = jn(k)
-        mj = m(j)
-        g = fn(k) * dn(:, k)
-        a = an(k)
-        fv = a * g
-        e = 0.5_dp * a * fn(k) * vn(k)
-        if (terms%tau_s) then
-          vij = vi - v3(:, j)
-          tg = 0.0_dp
-          call add_tensor_force(ts, i, j, g, tg)
-          fv = fv + tg
-          e = e + 0.5_dp * (vij(1) * tg(1) + vij(2) * tg(2) + vij(3) * tg(3))
-        end if
-        sq = 0.0_dp
-        if (terms%heat) sq = (jr(1, i) + jr(1, j)) * g(1) + (jr(2, i) + jr(2, j)) * g(2) &
-                             + (jr(3, i) + jr(3, j)) * g(3)
-        si(1:3) = si(1:3) - mj * fv
-        sacc(1:3, j) = sacc(1:3, j) + mi * fv
-        si(4) = si(4) + mj * (e - sq)
-        sacc(4, j) = sacc(4, j) + mi * (e + sq)
-      end do
-      if (terms%long) then
-        do k = 1, cf
-          omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
-          ff(k) = terms%lng%f * omq * omq
+        ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
+        do k = 1, cn
+          omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
+          fn(k) = terms%short%f * omq * omq
         end do
-        do k = 1, cf
-          j = jf(k)
-          mj = m(j)
-          vij = vi - v3(:, j)
-          g = ff(k) * df(:, k)
-          fv = (pli + pl(j)) * g
-          if (terms%tau_l) then  ! (b_i b_i^T + b_j b_j^T).g
-            bj = tl(:, j)
-            fv = fv + (bi(1) * g(1) + bi(2) * g(2) + bi(3) * g(3)) * bi &
-                 + (bj(1) * g(1) + bj(2) * g(2) + bj(3) * g(3)) * bj
+        ! The scalar factor of each pair (p/rho^2 of both and Monaghan's Pi),
+        ! and v_ij.dx, in a loop without stores to the accumulators whose pairs
+        ! the CPU overlaps; then the forces.  Pi = (beta mu - alpha cbar) mu /
+        ! rhobar with mu = h vdx / den, den = r^2 + eps^2, is formed as one
+        ! fraction, 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)),
+        ! with vdx = 0 for receding pairs (no viscosity), without a branch.
+        do k = 1, cn
+          j = jn(k)
+          vdx = (vi(1) - v3(1, j)) * dn(1, k) + (vi(2) - v3(2, j)) * dn(2, k) &
+                + (vi(3) - v3(3, j)) * dn(3, k)
+          vn(k) = vdx
+          a = psi + ps(j)
+          if (terms%visc) then
+            hv = terms%short%h * min(vdx, 0.0_dp)
+            den = r2n(k) + eps2
+            s = terms%beta * hv
+            if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * den
+            a = a + 2.0_dp * hv * s / (den * den * (rhoi + rho(j)))
           end if
-          e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
+          an(k) = a
+        end do
+        do k = 1, cn
+          j = jn(k)
+          mj = m(j)
+          g = fn(k) * dn(:, k)
+          a = an(k)
+          fv = a * g
+          e = 0.5_dp * a * fn(k) * vn(k)
+          if (terms%tau_s) then
+            vij = vi - v3(:, j)
+            tg = 0.0_dp
+            call add_tensor_force(ts, i, j, g, tg)
+            fv = fv + tg
+            e = e + 0.5_dp * (vij(1) * tg(1) + vij(2) * tg(2) + vij(3) * tg(3))
+          end if
+          sq = 0.0_dp
+          if (terms%heat) sq = (jr(1, i) + jr(1, j)) * g(1) + (jr(2, i) + jr(2, j)) * g(2) &
+                               + (jr(3, i) + jr(3, j)) * g(3)
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
-          si(4) = si(4) + mj * e
-          sacc(4, j) = sacc(4, j) + mi * e
+          si(4) = si(4) + mj * (e - sq)
+          sacc(4, j) = sacc(4, j) + mi * (e + sq)
         end do
-      end if
-      sacc(:, i) = sacc(:, i) + si
+        if (terms%long) then
+          do k = 1, cf
+            omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
+            ff(k) = terms%lng%f * omq * omq
+          end do
+          do k = 1, cf
+            j = jf(k)
+            mj = m(j)
+            vij = vi - v3(:, j)
+            g = ff(k) * df(:, k)
+            fv = (pli + pl(j)) * g
+            if (terms%tau_l) then  ! (b_i b_i^T + b_j b_j^T).g
+              bj = tl(:, j)
+              fv = fv + (bi(1) * g(1) + bi(2) * g(2) + bi(3) * g(3)) * bi &
+                   + (bj(1) * g(1) + bj(2) * g(2) + bj(3) * g(3)) * bj
+            end if
+            e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
+            si(1:3) = si(1:3) - mj * fv
+            sacc(1:3, j) = sacc(1:3, j) + mi * fv
+            si(4) = si(4) + mj * e
+            sacc(4, j) = sacc(4, j) + mi * e
+          end do
+        end if
+        sacc(:, i) = sacc(:, i) + si
+      end do
     end do
   end subroutine rate_rows
 
@@ -948,6 +946,17 @@ contains
       !$omp end do nowait
     end if
   end subroutine fill_three_slots
+
+  ! Longest row in pieces p, p + np, ... of the nk pieces bnd (0 if none).
+  pure integer function longest_in_pieces(offsets, n, bnd, nk, p, np)
+    integer, intent(in) :: n, nk, p, np, bnd(0:nk)
+    integer(8), intent(in) :: offsets(n + 1)
+    integer :: q
+    longest_in_pieces = 0
+    do q = p, nk - 1, np
+      longest_in_pieces = max(longest_in_pieces, longest_row(offsets, n, bnd(q), bnd(q + 1) - 1))
+    end do
+  end function longest_in_pieces
 
   ! Longest row among rows i0..i1 (0 if none).
   pure integer function longest_row(offsets, n, i0, i1)
