@@ -152,14 +152,19 @@ cdef void zero_slices(double[:, :, ::1] acc, int nthreads) noexcept nogil:
         memset(&acc[t, 0, 0], 0, size)
 
 
-cdef inline double thread_sum(const double[:, :, ::1] acc, Py_ssize_t i,
-                              Py_ssize_t c) noexcept nogil:
-    """Sum of component c of particle i over the thread slices, in thread order."""
-    cdef Py_ssize_t t
-    cdef double s = 0.0
-    for t in range(acc.shape[0]):
-        s += acc[t, i, c]
-    return s
+cdef void add_slices(double[:, :, ::1] acc, int nthreads) noexcept nogil:
+    """acc[0] = acc[0] + acc[1] + ... in slice order, element by element, on nthreads threads.
+
+    Afterwards acc[0, i, c] is component c of particle i summed over the
+    slices, the same bits however the elements are shared among the threads.
+    """
+    cdef Py_ssize_t size = acc.shape[1] * acc.shape[2], k, t
+    cdef double* first = &acc[0, 0, 0]
+    cdef const double* other
+    for t in range(1, acc.shape[0]):
+        other = &acc[t, 0, 0]
+        for k in prange(size, schedule="static", num_threads=nthreads):
+            first[k] = first[k] + other[k]
 
 
 # A row (particle i and its listed partners) is treated in three stages:
@@ -482,15 +487,16 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
         for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             densities_row(&p, i, &acc[t, 0, 0], &scratch, t)
+        add_slices(acc, nthreads)
         for i in prange(n, schedule="static", num_threads=nthreads):
-            rho[i] = m[i] * p.ks.w0 + thread_sum(acc, i, 0)
+            rho[i] = m[i] * p.ks.w0 + acc[0, i, 0]
             if long_range:
-                rho_long[i] = m[i] * p.kl.w0 + thread_sum(acc, i, p.c_long)
+                rho_long[i] = m[i] * p.kl.w0 + acc[0, i, p.c_long]
             if square_gradient:
-                grad_rho_long[i, 0] = thread_sum(acc, i, p.c_grad)
-                grad_rho_long[i, 1] = thread_sum(acc, i, p.c_grad + 1)
-                grad_rho_long[i, 2] = thread_sum(acc, i, p.c_grad + 2)
-                lap_rho_long[i] = m[i] * lap0 + thread_sum(acc, i, p.c_lap)
+                grad_rho_long[i, 0] = acc[0, i, p.c_grad]
+                grad_rho_long[i, 1] = acc[0, i, p.c_grad + 1]
+                grad_rho_long[i, 2] = acc[0, i, p.c_grad + 2]
+                lap_rho_long[i] = m[i] * lap0 + acc[0, i, p.c_lap]
 
 
 # ---------------------------------------------------------------------------
@@ -605,14 +611,15 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
         for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             gradients_row(&p, i, &acc[t, 0, 0], &scratch, t)
+        add_slices(acc, nthreads)
         for i in prange(n, schedule="static", num_threads=nthreads):
             if velocity:
                 for a in range(3):
                     for b in range(3):
-                        grad_v[i, a, b] = thread_sum(acc, i, 3 * a + b) / rho[i]
+                        grad_v[i, a, b] = acc[0, i, 3 * a + b] / rho[i]
             if temperature:
                 for a in range(3):
-                    grad_T[i, a] = thread_sum(acc, i, p.c_T + a)
+                    grad_T[i, a] = acc[0, i, p.c_T + a]
 
 
 # ---------------------------------------------------------------------------
@@ -886,10 +893,11 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
         for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
             t = threadid()
             rates_row(&p, i, &acc[t, 0, 0], &scratch, t)
+        add_slices(acc, nthreads)
         for i in prange(n, schedule="static", num_threads=nthreads):
             for a in range(3):
-                acc_out[i, a] = thread_sum(acc, i, a)
-            dudt[i] = thread_sum(acc, i, 3)
+                acc_out[i, a] = acc[0, i, a]
+            dudt[i] = acc[0, i, 3]
 
 
 # ---------------------------------------------------------------------------
