@@ -197,6 +197,7 @@ def boundaries(double[:, ::1] x, double[:, ::1] v, const double[::1] box,
                                  block_start(n, nt, b), block_start(n, nt, b + 1))
     return first_found(found)
 
+
 cdef enum:
     SUB_BLOCK = 512  # particles a fused pass takes through all its stages at a time (in L1/L2)
 
