@@ -78,15 +78,27 @@ _work = threading.local()
 
 
 cdef object work_array(str slot, tuple shape):
-    """This thread's float64 work array ``slot``, of ``shape``, reused while large enough."""
+    """This thread's float64 work array ``slot``, of ``shape``, reused while large enough.
+
+    The views of the last few shapes are kept too: a run asks for the same
+    ones on every step.
+    """
     cdef Py_ssize_t size = 1, k
+    slots = _work.__dict__.setdefault("slots", {})
+    entry = slots.get(slot)
+    if entry is not None:
+        view = entry[1].get(shape)
+        if view is not None:
+            return view
     for k in shape:
         size *= k
-    slots = _work.__dict__.setdefault("slots", {})
-    buf = slots.get(slot)
-    if buf is None or buf.shape[0] < size:
-        buf = slots[slot] = np.empty(max(size, 1))
-    return buf[:size].reshape(shape)
+    if entry is None or entry[0].shape[0] < size:
+        entry = slots[slot] = (np.empty(max(size, 1)), {})
+    views = entry[1]
+    if len(views) >= 8:
+        views.clear()
+    view = views[shape] = entry[0][:size].reshape(shape)
+    return view
 
 
 def release_workspace():
