@@ -15,11 +15,12 @@ core for density, force and energy, neighbour upkeep included.  The blocks of
 steps at 1 and at 2 threads take turns, and each count's best block is kept,
 so that the speed-up compares the two in the same spells of the machine.
 Every block of 100 steps includes list rebuilds (every 30-40 steps at h = 2).
-A case gets at least 10 blocks per thread count and more (at most 60) while
-it has run less than 60 s, so a short case has as many chances at a quiet
+A case gets at least 10 blocks per thread count and more (at most 90) while
+it has run less than 90 s, so a short case has as many chances at a quiet
 spell as a long one (at N = 64,000 ten blocks left the best and median
-1-thread block 19% apart); LAMMPS runs as many blocks as vdwsph had on that
-case.
+1-thread block 19% apart, and with the 14 of a minute one slow spell still
+put the best 1-thread Cython block 25% above its value in a quieter run);
+LAMMPS runs as many blocks as vdwsph had on that case.
 """
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ SIZES = {
     "quick": {"cases": [(20, 2.0), (20, 4.0)], "steps": 50, "threads": [1, 2], "lammps": True,
               "budget_s": 5.0},
     "full": {"cases": [(20, 2.0), (40, 2.0), (20, 4.0)], "steps": 100, "threads": [1, 2],
-             "lammps": True, "budget_s": 60.0},
+             "lammps": True, "budget_s": 90.0},
 }
-MAX_BLOCKS = 60
+MAX_BLOCKS = 90
 DT = 1e-4
 SKIN = 0.3
 ALPHA = 0.1
