@@ -77,8 +77,8 @@ cdef inline int chunk_rows(Py_ssize_t n, int nthreads) noexcept nogil:
 _work = threading.local()
 
 
-cdef object work_array(str slot, tuple shape):
-    """This thread's float64 work array ``slot``, of ``shape``, reused while large enough.
+cdef object work_array(str slot, tuple shape, object dtype=np.float64):
+    """This thread's work array ``slot`` (float64 unless ``dtype``), of ``shape``, reused while large enough.
 
     The views of the last few shapes are kept too: a run asks for the same
     ones on every step.
@@ -93,7 +93,7 @@ cdef object work_array(str slot, tuple shape):
     for k in shape:
         size *= k
     if entry is None or entry[0].shape[0] < size:
-        entry = slots[slot] = (np.empty(max(size, 1)), {})
+        entry = slots[slot] = (np.empty(max(size, 1), dtype=dtype), {})
     views = entry[1]
     if len(views) >= 8:
         views.clear()
@@ -306,9 +306,13 @@ cdef inline void thread_sets(const Scratch* s, int t, PairSet* near, PairSet* fa
 
 
 def scratch_arrays(int nthreads, const long long[::1] offsets):
-    """Storage for Scratch: per thread two sets as long as the longest row plus one."""
+    """Storage for Scratch: per thread two sets as long as the longest row plus one.
+
+    Work arrays (see :func:`work_array`) of this Python thread.
+    """
     cdef Py_ssize_t width = longest_row(offsets) + 1
-    return np.empty((nthreads, 2, NCOLS * width)), np.empty((nthreads, 2, width), dtype=np.int32)
+    return (work_array("scratch_cols", (nthreads, 2, NCOLS * width)),
+            work_array("scratch_js", (nthreads, 2, width), np.int32))
 
 
 cdef Scratch make_scratch(double[:, :, ::1] cols, int[:, :, ::1] js) noexcept:
