@@ -14,7 +14,8 @@ The figure of merit is the wall time per step times the number of threads
 core for density, force and energy, neighbour upkeep included.  The blocks of
 steps at 1 and at 2 threads take turns, and each count's best block is kept,
 so that the speed-up compares the two in the same spells of the machine.
-Every block of 100 steps includes list rebuilds (every 30-40 steps at h = 2).
+Blocks of 100 steps include the list rebuilds (at N = 8000, h = 2 one in
+60-80 steps; the table counts them).
 A case gets at least 10 blocks per thread count and more (at most 90) while
 it has run less than 90 s, so a short case has as many chances at a quiet
 spell as a long one (at N = 64,000 ten blocks left the best and median
