@@ -143,9 +143,6 @@ def _flag(on: bool) -> int:
     return 1 if on else 0
 
 
-_DUMMIES: dict[tuple[int, ...], Array] = {}
-
-
 def _flags(periodic: NDArray[np.bool_]) -> NDArray[np.int32]:
     """Periodic axes as the 0/1 int32 flags the passes take (read-only, kept per pattern)."""
     key = periodic.tobytes()
@@ -157,6 +154,7 @@ def _flags(periodic: NDArray[np.bool_]) -> NDArray[np.int32]:
 
 
 _FLAGS: dict[bytes, NDArray[np.int32]] = {}
+_DUMMIES: dict[tuple[int, ...], Array] = {}
 
 
 def _dummy(*shape: int) -> Array:
