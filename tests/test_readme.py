@@ -13,7 +13,9 @@ The fenced code blocks of README.md are read and checked as follows.
   - if that help offers ``--dry-run``, the line runs with ``--dry-run`` added
     (the scene is checked and one evaluation timed, nothing is written);
   - otherwise the line runs as written, so such README examples must take
-    seconds on the short run (``sph-plot``, ``sph-figures`` do).
+    seconds on the short run (``sph-plot``, ``sph-figures`` do);
+  - it must exit 0, or with N when its comment says ``exits with N`` (for
+    examples of refused input).
 
   A new ``sph-*`` entry point (``[project.scripts]``) and its README section
   are covered by these rules without a change here.  ``python examples/X.py
@@ -204,9 +206,11 @@ def test_sph_command(item: tuple[str, list[str]], run_folder: Path) -> None:
                 f"{line!r}: {program} --help does not list {option}"
     if "--dry-run" in help_text and "--dry-run" not in args:
         args = [*args, "--dry-run"]
+    expected = re.search(r"#.*\bexits with (\d+)\b", line)
     with working_directory(run_folder):
         status, out = call(program, args)
-    assert status == 0, f"{line!r} exited with {status}:\n{out}"
+    assert status == (int(expected.group(1)) if expected else 0), \
+        f"{line!r} exited with {status}:\n{out}"
 
 
 @pytest.mark.parametrize("scene", bundled_scenes())
