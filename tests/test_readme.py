@@ -19,7 +19,7 @@ The fenced code blocks of README.md are read and checked as follows.
 
   A new ``sph-*`` entry point (``[project.scripts]``) and its README section
   are covered by these rules without a change here.  ``python examples/X.py
-  ARGS`` runs the example with ``SHORT_STEPS`` as its only argument (an
+  ARGS`` runs the example (in-process) with ``SHORT_STEPS`` as its only argument (an
   example script takes the number of steps to run as its first argument).
   The test command must be ``.venv/bin/python -m pytest -q``, the one that
   ``.ci/run`` runs.  Other commands (``apt-get``, ``pip``) are not run.
@@ -39,9 +39,9 @@ import importlib.metadata
 import io
 import os
 import re
+import runpy
 import shlex
 import shutil
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -257,9 +257,15 @@ def example_lines() -> list[list[str]]:
 def test_example_script_runs_shortened(words: list[str], run_folder: Path) -> None:
     script = ROOT / words[1]
     assert script.is_file(), f"README.md runs {words[1]}, which does not exist"
-    done = subprocess.run([sys.executable, str(script), str(SHORT_STEPS)], cwd=run_folder,
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    old_argv = sys.argv
+    sys.argv = [str(script), str(SHORT_STEPS)]
+    try:
+        with working_directory(run_folder), contextlib.redirect_stdout(io.StringIO()):
+            runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        assert exc.code in (0, None), f"{words[1]} exited with {exc.code}"
+    finally:
+        sys.argv = old_argv
 
 
 def github_anchor(heading: str) -> str:
