@@ -170,7 +170,8 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--set", f"output.frame_every={SHORT_STEPS}",
             "--set", f"output.checkpoint_every={SHORT_STEPS}"])
     assert status == 0, out
-    assert (folder / "quench.h5").is_file() and (folder / "quench.checkpoint.h5").is_file()
+    for name in ("quench.h5", "quench.checkpoint.h5", "quench.xdmf"):  # as the README says
+        assert (folder / name).is_file(), f"the run wrote no {name}"
     return folder
 
 
@@ -183,9 +184,16 @@ def test_readme_has_the_commands_this_test_checks() -> None:
     assert blocks_of("python") and blocks_of("toml")
 
 
-def test_quick_start_test_command_is_the_ci_one() -> None:
-    line_commands = [" ".join(words) for _, words in readme_commands()]
-    assert TEST_COMMAND in line_commands, f"README.md has no command {TEST_COMMAND!r}"
+def test_quick_start_is_two_commands_and_the_ci_test_command() -> None:
+    """The quick start: one line that installs and runs the quench, one that runs the tests."""
+    section = re.search(r"^## Quick start\n(.*?)(?=^## )", readme(), re.M | re.S)
+    assert section, "README.md has no '## Quick start' section"
+    lines = [line for lang, body in code_blocks(section.group(1)) if lang in SHELL
+             for line in shell_lines(body)]
+    assert len(lines) == 2, f"the quick start has {len(lines)} command lines, not 2"
+    run, test = (commands(line) for line in lines)
+    assert [Path(run[-1][0]).name, *run[-1][1:]] == ["sph-run", "quench"]
+    assert " ".join(test[-1]) == TEST_COMMAND
     ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert ci[-1] == TEST_COMMAND, ".ci/run no longer ends with the README's test command"
 
