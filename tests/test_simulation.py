@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scenes_for_tests import TINY_SCENE
@@ -15,7 +17,7 @@ from vdwsph.model import Model, StabilityError
 from vdwsph.output import attach_output
 from vdwsph.runner import resume, simulation_from_scene
 from vdwsph.scene import parse_scene
-from vdwsph.simulation import Simulation
+from vdwsph.simulation import Simulation, TimeStepWarning
 from vdwsph.state import State
 
 FAST = "fortran" if "fortran" in backends.available() else "numpy"
@@ -173,8 +175,9 @@ def test_stability_guard_names_particle_and_keeps_last_good_state(tmp_path) -> N
     state.v[0] = [0.0, 0.0, 2000.0]
     model = Model(fluid, 1.0, 2.0, backend=FAST)
     sim = Simulation(state, model, dt=5e-5, hard_collision=0.0)
+    sim.guard_ratio = sim.guard_steps = math.inf  # the EOS guard alone (the dt guard is earlier)
     out = attach_output(sim, tmp_path / "bad.h5", "", 1, 1, 0, tmp_path / "bad.checkpoint.h5")
-    with pytest.raises(StabilityError) as err:
+    with pytest.raises(StabilityError) as err, pytest.warns(TimeStepWarning):
         sim.run(40)
     out.close()
     message = str(err.value)

@@ -65,25 +65,30 @@ class Progress:
 
     def __init__(self, sim, total: int, every: int, stream=sys.stderr):
         self.sim, self.total, self.every, self.stream = sim, total, max(every, 1), stream
-        self.t0, self.step0 = time.perf_counter(), sim.state.step
+        self.t0, self.step0, self.position0 = time.perf_counter(), sim.state.step, sim.position
         self.tty = stream.isatty()
         self._last_print = 0.0
 
     def __call__(self, sim) -> None:
         now = time.perf_counter()
-        done = sim.state.step
+        done = round(sim.position) if sim.adaptive else sim.state.step
         if self.tty and now - self._last_print < 0.25 and done < self.total:
             return
-        if not self.tty and done % max(self.total // 20, 1) and done < self.total:
-            return
+        if (not self.tty and (sim.adaptive or done % max(self.total // 20, 1))
+                and done < self.total):
+            if not sim.adaptive or now - self._last_print < 5.0:
+                return
         self._last_print = now
         obs = sim.observables()
-        rate = (done - self.step0) / max(now - self.t0, 1e-9)
-        left = (self.total - done) / rate if rate > 0 else float("inf")
+        elapsed = max(now - self.t0, 1e-9)
+        rate = (sim.state.step - self.step0) / elapsed
+        pace = (sim.position - self.position0) / elapsed
+        left = (self.total - sim.position) / pace if pace > 0 else float("inf")
         stage = sim.stage_at(done - 1)
-        frac = done / max(self.total, 1)
+        frac = min(done / max(self.total, 1), 1.0)
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        line = (f"[{bar}] {done}/{self.total} {stage.name if stage else ''} "
+        adaptive = f" (step {sim.state.step}, dt = {sim.dt:.3g})" if sim.adaptive else ""
+        line = (f"[{bar}] {done}/{self.total}{adaptive} {stage.name if stage else ''} "
                 f"{rate:6.1f} steps/s, {left:6.0f} s left, "
                 f"T = {obs['mean_temperature']:.4f}, max rho = {obs['max_density']:.4f}")
         end = "\r" if self.tty and done < self.total else "\n"
@@ -105,7 +110,7 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"fluid      {scene.fluid}",
         f"terms      {', '.join(on)}",
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
-        f"{' (adaptive)' if sim.adaptive else ''}, {sim.integrator.name} integrator, "
+        f"{_adaptive(sim)}, {sim.integrator.name} integrator, "
         f"{m.neighbours.method} neighbour list, backend {backend}",
         "protocol   " + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
@@ -113,6 +118,35 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"output     {out_path}",
     ]
     return "\n".join(lines)
+
+
+def _adaptive(sim) -> str:
+    if not sim.adaptive:
+        return ""
+    bound = "" if sim.dt_max == float("inf") else f", at most {sim.dt_max:g}"
+    return f" (first step; adaptive at {sim.dt_safety:g} of the limit{bound})"
+
+
+def _limits(sim) -> tuple[str, str]:
+    """The initial stability limits against dt, and a flag when a fixed dt is above one."""
+    limits = sim.model.stable_time_step(sim.state, sim.fields())
+    cause, limit = min(limits.items(), key=lambda kv: kv[1])
+    values = ", ".join(f"{k} {v:.3g}" for k, v in limits.items())
+    ratio = sim.dt / limit
+    if sim.adaptive:
+        first = sim.next_dt()
+        return (f"limits     {values} at the start; first step {first:.3g}, then "
+                f"{sim.dt_safety:g} x the smallest limit of each step", "")
+    line = (f"limits     {values} at the start; dt = {sim.dt:g} is {ratio:.2f} x the "
+            f"{cause} limit")
+    if ratio > 1:
+        return line, (f"sph-run: dt = {sim.dt:g} is above the {cause} stability limit "
+                      f"{limit:.3g}: the run would stop at once; use a smaller numerics.dt "
+                      "or numerics.adaptive_dt = true")
+    if ratio > 0.5:
+        line += " (the limit falls as the fluid separates: the run warns and stops if dt " \
+                "crosses it; adaptive_dt follows it)"
+    return line, ""
 
 
 def _estimate(sim) -> str:
@@ -124,6 +158,13 @@ def _estimate(sim) -> str:
     per_step = per_eval * (2 if sim.integrator.name == "heun" else 1)
     steps = max(sim.total_steps - sim.state.step, 0)
     pairs = sim.model.neighbours.n_pairs
+    if sim.adaptive:
+        limits = sim.model.stable_time_step(sim.state, sim.fields())
+        dt = min(sim.dt_safety * min(limits.values()), sim.dt_max)
+        steps = int(max(sim.total_steps - sim.position, 0) * sim.dt_reference / dt) + 1
+        return (f"estimate   {pairs} listed pairs; one evaluation {per_eval * 1e3:.1f} ms, "
+                f"about {per_step * steps:.0f} s for about {steps} steps at the initial "
+                "limit (more as the limit falls)")
     return (f"estimate   {pairs} listed pairs; one evaluation {per_eval * 1e3:.1f} ms, "
             f"about {per_step * steps:.0f} s for {steps} steps")
 
@@ -160,9 +201,14 @@ def run_main(argv: list[str] | None = None) -> int:
     print(_describe(sim, scene, out_path))
     if args.dry_run:
         try:
+            line, flag = _limits(sim)
+            print(line)
             print(_estimate(sim))
         except StabilityError as err:
             print(f"sph-run: the initial state is unstable: {err}", file=sys.stderr)
+            return 3
+        if flag:
+            print(flag, file=sys.stderr)
             return 3
         return 0
 
@@ -172,6 +218,10 @@ def run_main(argv: list[str] | None = None) -> int:
         ckpt = out_path.with_suffix(".checkpoint.h5")
     output = attach_output(sim, out_path, scene.to_toml(), o.frame_every, o.log_every,
                            o.checkpoint_every, ckpt, append=bool(args.resume))
+    def warn(sim, message: str) -> None:
+        print(f"\nsph-run: warning: {message}", file=sys.stderr)
+
+    sim.on_warning.append(warn)
     if not args.quiet:
         sim.writers.append(Progress(sim, sim.total_steps, 1))
     status = 0

@@ -7,6 +7,7 @@ the box schedule take variants, so a quench is declared rather than coded.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,6 +128,9 @@ class Thermostat:
         self.fluid = fluid
         self.temperature = as_variant(temperature)
         self.dt = 0.0
+        self.clock: Callable[[State], float] | None = None
+        """Where the protocol is for a state (default ``state.step``; an adaptive run
+        sets simulated time in reference steps)."""
 
     def factor(self, mean_t: float, target: float) -> float:
         raise NotImplementedError
@@ -134,7 +138,7 @@ class Thermostat:
     def __call__(self, state: State, rho: Array, rho_long: Array) -> None:
         f = self.fluid
         t = (state.u + f.a * rho_long) / f.c_v
-        target = self.temperature(state.step)
+        target = self.temperature(state.step if self.clock is None else self.clock(state))
         s = self.factor(mean_temperature(state.m, t), target)
         state.u[:] = f.c_v * (s * t) - f.a * rho_long
 
@@ -174,10 +178,13 @@ class BoxRescale:
     def __init__(self, reference: Array, scale: float | Variant):
         self.reference = np.asarray(reference, dtype=np.float64).copy()
         self.scale = as_variant(scale)
+        self.clock: Callable[[State], float] | None = None
+        """As :attr:`Thermostat.clock`."""
 
     def __call__(self, state: State) -> bool:
-        """Apply the scale for ``state.step``; returns whether the box changed."""
-        new_box = self.reference * self.scale(state.step)
+        """Apply the scale for ``state.step`` (or the clock's); returns whether the box changed."""
+        new_box = self.reference * self.scale(state.step if self.clock is None
+                                              else self.clock(state))
         if np.array_equal(new_box, state.box):
             return False
         factor = new_box / state.box

@@ -180,6 +180,10 @@ class Model:
         self.backend.set_threads(threads)
         self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
         self.evaluations = 0
+        self.limits: dict[str, float] | None = None
+        """Stability limits of the last :meth:`evaluate` (see :meth:`time_step_limits`)."""
+        self.limit_particles: dict[str, int] = {}
+        """For each of :attr:`limits`, the particle that sets it."""
         self.pair_store_bytes = int(pair_store_bytes)
         self._store: PairStore | None = None
 
@@ -215,6 +219,7 @@ class Model:
             *geom, self.h, self.H, self.av_alpha, self.av_beta, store=store,
         )
         self.evaluations += 1
+        self.limits, self.limit_particles = self._limits(local.eos.sound_speed, v, rho)
         return local.fields(acc, dudt)
 
     def _pair_store(self, n: int, listed: int) -> PairStore | None:
@@ -293,15 +298,36 @@ class Model:
         ``viscous``: 0.125 h^2 min(rho) / (eta + eta_v);
         ``conductive``: 0.125 h^2 min(rho) c_v / lambda.
         """
+        return self.time_step_limits(fields.sound_speed, state.v, fields.rho)
+
+    def time_step_limits(self, sound_speed: Array, v: Array, rho: Array) -> dict[str, float]:
+        """The limits of :meth:`stable_time_step` from an evaluation's own arrays.
+
+        Every :meth:`evaluate` stores them in :attr:`limits` (with the velocities
+        it saw); a max and a min over the particles, a few microseconds per
+        thousand particles (benchmarks/results/timestep.md).
+        """
+        return self._limits(sound_speed, v, rho)[0]
+
+    def _limits(self, sound_speed: Array, v: Array, rho: Array
+                ) -> tuple[dict[str, float], dict[str, int]]:
         h, f = self.h, self.fluid
-        speed = fields.sound_speed + np.sqrt(np.einsum("ij,ij->i", state.v, state.v))
-        limits = {"cfl": 0.25 * h / float(speed.max())}
-        rho_min = float(fields.rho.min())
-        if self.terms.velocity_gradient:
-            limits["viscous"] = 0.125 * h * h * rho_min / (f.eta + f.eta_v)
-        if self.terms.conduction:
-            limits["conductive"] = 0.125 * h * h * rho_min * f.c_v / f.conductivity
-        return limits
+        speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+        speed += sound_speed
+        fast = int(speed.argmax())
+        limits = {"cfl": 0.25 * h / float(speed[fast])}
+        where = {"cfl": fast}
+        t = self.terms
+        if t.velocity_gradient or t.conduction:
+            thin = int(rho.argmin())
+            rho_min = float(rho[thin])
+            if t.velocity_gradient:
+                limits["viscous"] = 0.125 * h * h * rho_min / (f.eta + f.eta_v)
+                where["viscous"] = thin
+            if t.conduction:
+                limits["conductive"] = 0.125 * h * h * rho_min * f.c_v / f.conductivity
+                where["conductive"] = thin
+        return limits, where
 
 
 def _eos_failure(state: State, rho: Array, e: eos.EOSState, f: Fluid) -> str:

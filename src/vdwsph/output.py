@@ -36,6 +36,8 @@ LOG_FLUSH_SECONDS = 5.0
 def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
     """Controller values a resumed run needs to continue with the same numbers."""
     extra: dict[str, Any] = {"dt": sim.dt, "collisions": sim.integrator.collisions}
+    if sim.adaptive:
+        extra["dt_chosen"] = int(sim.dt_chosen)
     if sim.integrator.rates is not None:
         extra["rates_acc"], extra["rates_dudt"] = sim.integrator.rates
     return extra

@@ -80,7 +80,8 @@ def simulation_from_scene(
         state = initial_state(scene, density=model.long_density)
     n = scene.numerics
     sim = Simulation(state, model, dt=n.dt, integrator=n.integrator,
-                     hard_collision=n.hard_collision, adaptive=n.adaptive_dt, dt_safety=n.cfl)
+                     hard_collision=n.hard_collision, adaptive=n.adaptive_dt, dt_safety=n.cfl,
+                     dt_max=n.dt_max)
     _protocol(sim, scene, initial_box)
     return sim
 
@@ -93,6 +94,7 @@ def resume(
     scene = parse_scene(text, source=str(checkpoint))
     sim = simulation_from_scene(scene, backend, threads, state=state)
     sim.dt = float(extra.get("dt", sim.dt))
+    sim.dt_chosen = bool(extra.get("dt_chosen", state.step > 0))
     sim.integrator.collisions = int(extra.get("collisions", 0))
     if "rates_acc" in extra:
         sim.integrator.rates = (np.asarray(extra["rates_acc"]), np.asarray(extra["rates_dudt"]))

@@ -95,10 +95,15 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
     h               short smoothing length (kernel support), > 0.        default 2
     H               long smoothing length (cohesion), > h.               default 4
     dt              time step, > 0 (the first step when adaptive).     default 1e-4
-    adaptive_dt     choose each step from the stability limits.     default false
+    adaptive_dt     choose each step from the stability limits of the last
+                    evaluation; the stages then last steps x dt in time (dt is
+                    the reference step) and frames, log and checkpoints come
+                    every that many reference steps of time (docs/time_step.md).
+                                                                   default false
     cfl             fraction (0, 1] of the smallest stability limit used as
                     the adaptive step (the limits already contain the usual
                     Courant factors).                                    default 1
+    dt_max          largest adaptive step, >= dt; inf = no bound.    default inf
     integrator      "heun" (improved Euler, predictor-corrector) or "verlet"
                     (kick-drift-kick).                              default "heun"
     neighbours      "verlet" (all-pairs Verlet list) or "cells" (cell list).
@@ -226,6 +231,7 @@ class Numerics:
     dt: float
     adaptive_dt: bool
     cfl: float
+    dt_max: float
     integrator: str
     neighbours: str
     skin: float
@@ -313,8 +319,8 @@ _TABLES: dict[str, tuple[str, ...]] = {
         "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis",
     ),
     "numerics": (
-        "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
-        "threads", "hard_collision", "av_alpha", "av_beta",
+        "h", "H", "dt", "adaptive_dt", "cfl", "dt_max", "integrator", "neighbours", "skin",
+        "backend", "threads", "hard_collision", "av_alpha", "av_beta",
     ),
     "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
     "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
@@ -540,6 +546,13 @@ def _numerics(t: _Table) -> Numerics:
     assert dt is not None and cfl is not None
     if cfl > 1:
         raise t.error("cfl", f"must be in (0, 1] (a fraction of the stability limit), got {cfl}")
+    if t.has("dt_max") and t.raw["dt_max"] == math.inf:
+        dt_max = math.inf
+    else:
+        dt_max = t.positive("dt_max", math.inf)
+    assert dt_max is not None
+    if dt_max < dt:
+        raise t.error("dt_max", f"must be at least dt = {dt} (the first step), got {dt_max}")
     skin = t.non_negative("skin", 0.3)
     threads = t.count("threads", 1, 2)
     hard = t.non_negative("hard_collision", 0.6)
@@ -550,6 +563,7 @@ def _numerics(t: _Table) -> Numerics:
         h=h, H=H, dt=dt,
         adaptive_dt=t.boolean("adaptive_dt", False),
         cfl=cfl,
+        dt_max=dt_max,
         integrator=t.choice("integrator", _INTEGRATORS, "heun"),
         neighbours=t.choice("neighbours", _NEIGHBOURS, "verlet"),
         skin=skin,

@@ -18,7 +18,9 @@ Writers are callables fired every ``every`` steps (after the step).
 
 from __future__ import annotations
 
+import math
 import time as _time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -30,7 +32,18 @@ from vdwsph.integrate import Integrator, make_integrator
 from vdwsph.model import Fields, Model, StabilityError
 from vdwsph.state import State
 
-__all__ = ["Simulation", "Writer", "Stage", "observables"]
+__all__ = ["Simulation", "Writer", "Stage", "observables", "TimeStepWarning",
+           "GUARD_RATIO", "GUARD_STEPS"]
+
+GUARD_RATIO = 1.5
+"""A fixed dt above this multiple of a stability limit stops the run at once."""
+GUARD_STEPS = 100
+"""A fixed dt above a limit for more than this many steps in a row stops the run."""
+_EPS = 1e-9  # reference steps: positions closer than this to a boundary are on it
+
+
+class TimeStepWarning(UserWarning):
+    """A fixed time step crossed a stability limit during the run."""
 
 
 class Writer(Protocol):
@@ -90,8 +103,17 @@ class Simulation:
         dt: fixed time step (scaled time), or the first step when ``adaptive``.
         integrator: ``"heun"`` (improved Euler) or ``"verlet"`` (kick-drift-kick).
         hard_collision: elastic collision distance (scaled length; 0 disables).
-        adaptive: choose each step from the stability limits (lagged one step).
+        adaptive: choose each step from the stability limits of the last
+            evaluation (lagged one step); the protocol (stages, writers) is
+            then counted in reference steps of ``dt`` of simulated time.
         dt_safety: fraction of the smallest stability limit used when adaptive.
+        dt_max: largest adaptive step.
+
+    With a fixed ``dt`` the limits of every step's evaluation are checked: the
+    first crossing warns (:class:`TimeStepWarning`, or the ``on_warning``
+    callbacks), and a dt above :data:`GUARD_RATIO` times a limit, or above a
+    limit for more than :data:`GUARD_STEPS` steps in a row, stops the run
+    with a StabilityError (docs/time_step.md).
     """
 
     def __init__(
@@ -103,14 +125,30 @@ class Simulation:
         hard_collision: float = 0.6,
         adaptive: bool = False,
         dt_safety: float = 1.0,
+        dt_max: float = math.inf,
     ):
         if dt <= 0:
             raise ValueError(f"time step must be positive, got {dt}")
+        if not dt_max >= dt:
+            raise ValueError(f"dt_max must be at least dt = {dt}, got {dt_max}")
         self.state = state
         self.model = model
         self.dt = float(dt)
+        """The next step: fixed, or when adaptive the one chosen after the last step."""
+        self.dt_reference = float(dt)
+        """The scene's dt: the unit in which an adaptive run counts its protocol."""
         self.adaptive = adaptive
         self.dt_safety = float(dt_safety)
+        self.dt_max = float(dt_max)
+        self.dt_chosen = False
+        """Adaptive: whether :attr:`dt` was already chosen from limits (a resumed run)."""
+        self.limits: dict[str, float] | None = None
+        """Stability limits of the last step's last evaluation."""
+        self.on_warning: list[Callable[[Simulation, str], None]] = []
+        self.warnings: list[str] = []
+        self.guard_ratio = GUARD_RATIO
+        self.guard_steps = GUARD_STEPS
+        self._above = 0  # steps in a row with a fixed dt above a limit
         self.integrator: Integrator = make_integrator(integrator, model, hard_collision)
         self.thermostat: Thermostat | None = None
         self.box: BoxRescale | None = None
@@ -162,6 +200,20 @@ class Simulation:
             return stage.thermostat if stage is not None else None
         return self.thermostat
 
+    @property
+    def position(self) -> float:
+        """Where the run is in its protocol, in steps.
+
+        ``state.step`` with a fixed dt; adaptive, the simulated time in
+        reference steps, ``state.time / dt_reference``.
+        """
+        if not self.adaptive:
+            return self.state.step
+        return self.state.time / self.dt_reference
+
+    def _clock(self, state: State) -> float:
+        return state.time / self.dt_reference
+
     def check_time_step(self, dt: float) -> None:
         """Raise StabilityError when ``dt`` exceeds a stability limit of the current state."""
         limits = self.model.stable_time_step(self.state, self.fields())
@@ -175,11 +227,59 @@ class Simulation:
             )
 
     def next_dt(self) -> float:
-        """Time step for the next step: fixed, or the safety fraction of the smallest limit."""
-        if not self.adaptive:
+        """Time step for the next step: fixed, or the adaptive choice (see :attr:`dt`).
+
+        Adaptive, before the first step: the scene's dt, lowered to the safety
+        fraction of the current state's limits and to ``dt_max`` if above them.
+        """
+        if not self.adaptive or self.dt_chosen:
             return self.dt
         limits = self.model.stable_time_step(self.state, self.fields())
-        return self.dt_safety * min(limits.values())
+        return min(self.dt, self.dt_safety * min(limits.values()), self.dt_max)
+
+    def _after_step(self) -> None:
+        """Read the step's limits: choose the next adaptive dt, or guard a fixed one."""
+        limits = self.model.limits
+        if limits is None:
+            return
+        self.limits = limits
+        cause, limit = min(limits.items(), key=lambda kv: kv[1])
+        if self.adaptive:
+            self.dt = min(self.dt_safety * limit, self.dt_max)
+            self.dt_chosen = True
+            return
+        if self.dt <= limit:
+            self._above = 0
+            return
+        self._above += 1
+        ratio = self.dt / limit
+        values = ", ".join(f"{k} {v:.3g}" for k, v in limits.items())
+        step = self.state.step
+        particle = self.model.limit_particles.get(cause, -1)
+        who = f" set by particle {particle}" if particle >= 0 else ""
+        if ratio > self.guard_ratio or self._above > self.guard_steps:
+            why = (f"is {ratio:.3g} x the {cause} stability limit {limit:.3g}{who}, above "
+                   f"the guard's {self.guard_ratio:g} x" if ratio > self.guard_ratio else
+                   f"has been above the stability limits for {self._above} steps in a row "
+                   f"(now {ratio:.3g} x the {cause} limit {limit:.3g}{who})")
+            raise StabilityError(
+                f"step {step}: time step {self.dt:.3g} {why} (limits: {values}); use a "
+                "smaller numerics.dt or numerics.adaptive_dt = true",
+                (particle,) if particle >= 0 else ())
+        if self._above == 1 and not self.warnings:
+            self._warn(
+                f"step {step}: time step {self.dt:.3g} is above the {cause} stability limit "
+                f"{limit:.3g}{who} ({ratio:.3g} x; limits: {values}); the run stops if it "
+                f"stays above for {self.guard_steps} steps or reaches {self.guard_ratio:g} x;"
+                " use a smaller numerics.dt or numerics.adaptive_dt = true")
+
+    def _warn(self, message: str) -> None:
+        self.warnings.append(message)
+        if self.on_warning:
+            for callback in self.on_warning:
+                callback(self, message)
+        else:
+            warnings.warn(message, TimeStepWarning, stacklevel=4)
 
     def run(self, n_steps: int) -> None:
         """Advance ``n_steps`` steps, firing writers; StabilityError stops the run.
@@ -190,15 +290,34 @@ class Simulation:
         """
         if n_steps < 0:
             raise ValueError(f"number of steps must be >= 0, got {n_steps}")
+        self._run(n_steps, None)
+
+    def _run(self, n_steps: int | None, until: float | None) -> None:
+        """``n_steps`` steps, or (adaptive) steps until the protocol position ``until``."""
         state = self.state
         t_start = _time.perf_counter()
         try:
-            if n_steps and not self.adaptive:
-                self.check_time_step(self.dt)
-            for _ in range(n_steps):
+            if not self.adaptive:
+                if n_steps:
+                    self.check_time_step(self.dt)
+                for _ in range(n_steps or 0):
+                    self._one_step()
+                    for writer in self.writers:
+                        if writer.every > 0 and state.step % writer.every == 0:
+                            writer(self)
+                return
+            done = 0
+            while True:
+                before = self.position + _EPS
+                if n_steps is not None and done >= n_steps:
+                    break
+                if until is not None and before >= until:
+                    break
                 self._one_step()
+                done += 1
+                after = self.position + _EPS
                 for writer in self.writers:
-                    if writer.every > 0 and state.step % writer.every == 0:
+                    if writer.every > 0 and (after // writer.every) > (before // writer.every):
                         writer(self)
         except StabilityError as err:
             for callback in self.on_failure:
@@ -209,21 +328,49 @@ class Simulation:
 
     def run_protocol(self) -> None:
         """Run the rest of the protocol of stages."""
-        self.run(max(self.total_steps - self.state.step, 0))
+        if self.adaptive:
+            self._run(None, float(self.total_steps))
+        else:
+            self.run(max(self.total_steps - self.state.step, 0))
+
+    def _boundary_after(self, position: float) -> float | None:
+        """The first stage boundary after ``position`` (reference steps), if any."""
+        for stage in self.stages:
+            if stage.end > position + _EPS:
+                return float(stage.end)
+        return None
 
     def _one_step(self) -> None:
         state = self.state
-        if self.box is not None and self.box(state):
-            self.model.neighbours.invalidate()
-            self.integrator.invalidate()
+        clock = self._clock if self.adaptive else None
+        if self.box is not None:
+            self.box.clock = clock
+            if self.box(state):
+                self.model.neighbours.invalidate()
+                self.integrator.invalidate()
         dt = self.next_dt()
-        thermostat = self._thermostat_for(state.step)
+        boundary = None
+        if self.adaptive:
+            position = self.position
+            boundary = self._boundary_after(position)
+            if boundary is not None and (boundary - position) * self.dt_reference <= dt:
+                dt = (boundary - position) * self.dt_reference  # land on the stage's end
+            else:
+                boundary = None
+            position += _EPS
+        else:
+            position = state.step
+        thermostat = self._thermostat_for(position)
         if thermostat is not None:
             thermostat.dt = dt
+            thermostat.clock = clock
         fresh = self._fields is not None and self._fields_step == state.step
         if fresh and self.integrator.rates is None and (
             thermostat is None or not self.integrator.hook_at_start
         ):
             self.integrator.rates = (self._fields.acc, self._fields.dudt)
         self.integrator.step(state, dt, thermostat)
+        if boundary is not None:
+            state.time = boundary * self.dt_reference
         self._fields = None
+        self._after_step()
