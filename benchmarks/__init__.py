@@ -25,6 +25,8 @@ BENCHMARKS: dict[str, str] = {
     "terms": "benchmarks.physics_terms",
     "overhead": "benchmarks.overhead",
     "timestep": "benchmarks.time_step",
+    "adaptive": "benchmarks.adaptive_dt",
+    "threads": "benchmarks.threads",
     "accuracy": "benchmarks.accuracy",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""

@@ -10,13 +10,19 @@ The main entry points:
 - :mod:`vdwsph.backends`: the compute backends (``available()`` lists them).
 """
 
-from vdwsph import backends, thermo, units
-from vdwsph.fluid import WATER_SI, Fluid, water, water_paper
-from vdwsph.model import Model, StabilityError
-from vdwsph.runner import resume, simulation_from_scene
-from vdwsph.scene import Scene, SceneError, load_scene
-from vdwsph.simulation import Simulation
-from vdwsph.state import State
+# The OpenMP wait policy must be in the environment before libgomp starts,
+# that is before the first compiled module is imported (vdwsph.threads).
+from vdwsph import threads as _threads  # isort: skip
+
+_threads._configure_at_import()
+
+from vdwsph import backends, thermo, units  # noqa: E402
+from vdwsph.fluid import WATER_SI, Fluid, water, water_paper  # noqa: E402
+from vdwsph.model import Model, StabilityError  # noqa: E402
+from vdwsph.runner import resume, simulation_from_scene  # noqa: E402
+from vdwsph.scene import Scene, SceneError, load_scene  # noqa: E402
+from vdwsph.simulation import Simulation  # noqa: E402
+from vdwsph.state import State  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = [

@@ -10,11 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from pathlib import Path
 
 from vdwsph import backends
 from vdwsph.model import StabilityError
 from vdwsph.scene import SceneError, bundled_scenes, load_scene
+from vdwsph.threads import wait_policy
 
 __all__ = ["run_main"]
 
@@ -44,7 +46,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("scene", nargs="?", help="scene file (TOML) or the name of a bundled scene")
     p.add_argument("-o", "--output", help="run file to write (default: the scene's output.file)")
     p.add_argument("--backend", choices=backends.NAMES, help="compute backend (default: scene's)")
-    p.add_argument("--threads", type=int, help="OpenMP threads (default: the scene's)")
+    p.add_argument("--threads", type=int,
+                   help="OpenMP threads; wins over OMP_NUM_THREADS, which wins over the "
+                   "scene's numerics.threads (a default, lowered to the usable cores)")
     p.add_argument("--resume", metavar="CHECKPOINT",
                    help="continue the run stored in this checkpoint file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -58,6 +62,10 @@ def _parser() -> argparse.ArgumentParser:
                    "phase analysis against the binodal) next to the run file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     return p
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"sph-run: warning: {message}", file=sys.stderr)
 
 
 class Progress:
@@ -115,9 +123,16 @@ def _describe(sim, scene, out_path: Path) -> str:
         "protocol   " + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
+        f"threads    {m.backend.get_threads()} ({_thread_source(sim)}), "
+        f"wait policy {wait_policy()}",
         f"output     {out_path}",
     ]
     return "\n".join(lines)
+
+
+def _thread_source(sim) -> str:
+    source = getattr(sim.model, "threads_source", "explicit")
+    return {"explicit": "--threads", "scene": "the scene's numerics.threads"}.get(source, source)
 
 
 def _adaptive(sim) -> str:
@@ -172,6 +187,7 @@ def _estimate(sim) -> str:
 def run_main(argv: list[str] | None = None) -> int:
     """Entry point of ``sph-run``; returns the exit status."""
     args = _parser().parse_args(argv)
+    warnings.showwarning = _show_warning
     from vdwsph.output import attach_output
     from vdwsph.runner import resume, simulation_from_scene
 

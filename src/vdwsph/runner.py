@@ -27,18 +27,26 @@ from vdwsph.model import Model
 from vdwsph.scene import Scene, parse_scene
 from vdwsph.simulation import Simulation, Stage
 from vdwsph.state import State
+from vdwsph.threads import resolve_threads
 
 __all__ = ["model_from_scene", "simulation_from_scene", "resume"]
 
 
 def model_from_scene(scene: Scene, backend: str | None = None, threads: int | None = None) -> Model:
-    """The model a scene asks for; ``backend`` and ``threads`` override the scene's."""
+    """The model a scene asks for; ``backend`` and ``threads`` override the scene's.
+
+    The thread count: ``threads`` if given, else ``OMP_NUM_THREADS``, else the
+    scene's (lowered to the usable cores); :func:`vdwsph.threads.resolve_threads`.
+    """
     n = scene.numerics
-    return Model(
+    threads, source = resolve_threads(threads, n.threads)
+    model = Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-        threads=threads if threads is not None else n.threads,
+        threads=threads,
     )
+    model.threads_source = source
+    return model
 
 
 def _thermostat(scene: Scene, stage, start: int, end: int) -> Thermostat | None:
