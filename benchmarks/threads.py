@@ -29,10 +29,10 @@ from benchmarks.record import Context, Result
 NAME = "threads"
 TITLE = "OpenMP wait policy: 2 threads against 1 beside a busy process"
 
-SIZES = {
-    "smoke": {"quench": 10, "repeats": 1},
-    "quick": {"quench": 300, "repeats": 2},
-    "full": {"quench": 600, "repeats": 3},
+SIZES = {  # smoke: the loaded block alone, vdwsph's own policy against 1 thread
+    "smoke": {"quench": 2, "repeats": 1, "policies": ["vdwsph's choice"], "idle": False},
+    "quick": {"quench": 300, "repeats": 2, "policies": None, "idle": True},
+    "full": {"quench": 600, "repeats": 3, "policies": None, "idle": True},
 }
 POLICIES = {
     "libgomp default": {"VDWSPH_KEEP_OMP_ENV": "1"},
@@ -61,6 +61,8 @@ def _block(cfg: dict, out: Path, ctx: Context, label: str) -> dict[str, float]:
     for _ in range(cfg["repeats"]):
         times.setdefault("1 thread", []).append(_run(1, cfg["quench"], {}, out))
         for policy, env in POLICIES.items():
+            if cfg["policies"] is not None and policy not in cfg["policies"]:
+                continue
             times.setdefault(f"2 threads, {policy}", []).append(
                 _run(2, cfg["quench"], env, out))
     best = {k: min(v) for k, v in times.items()}
@@ -76,8 +78,9 @@ def run(ctx: Context) -> Result:
     loads: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        loads["idle before"] = os.getloadavg()[0]
-        blocks["idle before"] = _block(cfg, out, ctx, "idle before")
+        if cfg["idle"]:
+            loads["idle before"] = os.getloadavg()[0]
+            blocks["idle before"] = _block(cfg, out, ctx, "idle before")
         busy = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
         try:
             time.sleep(1.0)
@@ -86,8 +89,9 @@ def run(ctx: Context) -> Result:
         finally:
             busy.kill()
             busy.wait()
-        loads["idle after"] = os.getloadavg()[0]
-        blocks["idle after"] = _block(cfg, out, ctx, "idle after")
+        if cfg["idle"]:
+            loads["idle after"] = os.getloadavg()[0]
+            blocks["idle after"] = _block(cfg, out, ctx, "idle after")
     table = res.table("Time stepping (s, minimum of the repeats) and ratio to 1 thread", [
         "block", "1-min load at start", "variant", "stepping s", "/ 1 thread"])
     for block, best in blocks.items():
@@ -97,9 +101,12 @@ def run(ctx: Context) -> Result:
     loaded = blocks["one busy process"]
     res.headline["loaded: 2 threads (vdwsph's choice) / 1 thread"] = (
         loaded["2 threads, vdwsph's choice"] / loaded["1 thread"])
-    res.headline["loaded: 2 threads (libgomp default) / 1 thread"] = (
-        loaded["2 threads, libgomp default"] / loaded["1 thread"])
+    if "2 threads, libgomp default" in loaded:
+        res.headline["loaded: 2 threads (libgomp default) / 1 thread"] = (
+            loaded["2 threads, libgomp default"] / loaded["1 thread"])
     for block in ("idle before", "idle after"):
+        if block not in blocks:
+            continue
         b = blocks[block]
         res.headline[f"{block}: vdwsph's choice / libgomp default, 2 threads"] = (
             b["2 threads, vdwsph's choice"] / b["2 threads, libgomp default"])

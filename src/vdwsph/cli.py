@@ -233,7 +233,7 @@ def run_main(argv: list[str] | None = None) -> int:
     if args.output is not None:
         ckpt = out_path.with_suffix(".checkpoint.h5")
     output = attach_output(sim, out_path, scene.to_toml(), o.frame_every, o.log_every,
-                           o.checkpoint_every, ckpt, append=bool(args.resume))
+                           o.checkpoint_every, ckpt, append=bool(args.resume), frames=o)
     def warn(sim, message: str) -> None:
         print(f"\nsph-run: warning: {message}", file=sys.stderr)
 

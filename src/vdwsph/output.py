@@ -15,13 +15,17 @@ the log of its checkpoint without a gap or a repeated entry.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vdwsph.io import RunWriter, save_checkpoint, write_xdmf
 from vdwsph.model import StabilityError
 from vdwsph.simulation import OBSERVABLE_NAMES, Simulation
+
+if TYPE_CHECKING:
+    from vdwsph.scene import Output
 
 __all__ = ["FrameWriter", "LogWriter", "CheckpointWriter", "RunOutput", "attach_output",
            "checkpoint_extra"]
@@ -31,6 +35,21 @@ LOG_BUFFER = 64
 """Log entries the run file holds in memory before writing them as one block."""
 LOG_FLUSH_SECONDS = 5.0
 """Held log entries are also written once the oldest is this many wall seconds old."""
+
+
+def frame_options(spec: Output | None, frame_every: int) -> dict[str, Any]:
+    """:class:`~vdwsph.io.RunWriter` arguments for a scene's [output] frame keys."""
+    if spec is None:
+        return {"fields": FRAME_FIELDS}
+    return {
+        "fields": tuple(spec.fields),
+        "dtypes": {name: "float32" for name in spec.float32},
+        "intervals": {name: every // frame_every for name, every in spec.field_every.items()
+                      if frame_every > 0},
+        "compression": None if spec.compression == "none" else spec.compression,
+        "compression_level": spec.compression_level,
+        "chunk_particles": spec.chunk_particles,
+    }
 
 
 def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
@@ -45,15 +64,24 @@ def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
 
 @dataclass
 class FrameWriter:
-    """Appends a frame (positions, velocities, densities, energies, temperatures)."""
+    """Appends a frame (positions, velocities, densities, energies, temperatures).
+
+    The frame's number is the protocol position over ``every`` (so a resumed
+    run numbers its frames as the uninterrupted one); fields written every few
+    frames only (the run file's ``intervals``) are written when it is a multiple.
+    ``full`` frames (the last good state of a failed run) hold every field.
+    """
 
     run: RunWriter
     every: int
     last_step: int = -1
 
-    def __call__(self, sim: Simulation) -> None:
+    def __call__(self, sim: Simulation, full: bool = False) -> None:
         f = sim.fields()
-        self.run.frame(sim.state, {"density": f.rho, "temperature": f.temperature})
+        number = math.floor(sim.position / self.every + 1e-9) if self.every > 0 else 0
+        given = {"density": f.rho, "temperature": f.temperature}
+        self.run.frame(sim.state, {k: v for k, v in given.items() if k in self.run.fields},
+                       number=number, full=full)
         self.last_step = sim.state.step
 
 
@@ -112,21 +140,24 @@ def attach_output(
     checkpoint_every: int = 0,
     checkpoint_path: str | Path | None = None,
     append: bool = False,
+    frames: Output | None = None,
 ) -> RunOutput:
     """Open the run file and register frame, log and checkpoint writers on ``sim``.
 
     With ``append`` the file of an interrupted run is continued from the
     current step (later entries are dropped, as they are about to be redone);
     otherwise it is created and the current state is written as frame 0.
+    ``frames``: a scene's [output] for what a frame holds (fields, float32,
+    field_every, compression, chunk_particles); default all fields in float64.
     """
     path = Path(path)
-    run = RunWriter(path, sim.state, scene_text, fields=FRAME_FIELDS,
-                    observables=OBSERVABLE_NAMES, mode="a" if append else "w", author="vdwsph",
-                    log_buffer=LOG_BUFFER, log_flush_seconds=LOG_FLUSH_SECONDS)
+    run = RunWriter(path, sim.state, scene_text, observables=OBSERVABLE_NAMES,
+                    mode="a" if append else "w", author="vdwsph", log_buffer=LOG_BUFFER,
+                    log_flush_seconds=LOG_FLUSH_SECONDS, **frame_options(frames, frame_every))
     out = RunOutput(run, path)
     # The log before the frames: a frame writes the held log entries, its own step's included.
-    frames, log = FrameWriter(run, frame_every), LogWriter(run, log_every)
-    out.writers += [log, frames]
+    frame, log = FrameWriter(run, frame_every), LogWriter(run, log_every)
+    out.writers += [log, frame]
     ckpt: CheckpointWriter | None = None
     if checkpoint_every > 0 or checkpoint_path is not None:
         ckpt_path = Path(checkpoint_path) if checkpoint_path else path.with_suffix(".checkpoint.h5")
@@ -135,7 +166,7 @@ def attach_output(
     sim.writers.extend(out.writers)
     if not append:
         log(sim)
-        frames(sim)
+        frame(sim)
 
     def save_last_good(sim: Simulation, err: StabilityError) -> None:
         # The state is the last good one: keep it as a frame and a checkpoint, and
@@ -143,11 +174,11 @@ def attach_output(
         try:
             if ckpt is not None:
                 ckpt(sim)
-            if frames.last_step != sim.state.step:
+            if frame.last_step != sim.state.step:
                 try:
                     if log.last_step != sim.state.step:  # not twice at one step
                         log(sim)
-                    frames(sim)
+                    frame(sim, full=True)
                 except StabilityError:
                     pass  # the state itself cannot be evaluated; the checkpoint holds it
         finally:

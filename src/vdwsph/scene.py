@@ -139,6 +139,20 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
     log_every       steps between observable log entries, >= 0.         default 10
     checkpoint_every  steps between checkpoints, >= 0; 0 = none.      default 1000
     checkpoint_file   checkpoint file.        default: <file stem>.checkpoint.h5
+    fields          per-particle fields of a frame: "position", "density" and
+                    "temperature" (always), "velocity", "internal_energy".
+                                                          default: all five
+    float32         fields stored in single precision (list), or true for all.
+                    The checkpoint stays exact float64.           default []
+    field_every     inline table: steps between frames holding "velocity" or
+                    "internal_energy", a multiple of frame_every; e.g.
+                    { velocity = 1000 }.          default: in every frame
+    compression     "none", "gzip" (with compression_level) or "lzf", with
+                    the shuffle filter.                      default "none"
+    compression_level  gzip level 0-9.                              default 4
+    chunk_particles particles per HDF5 chunk of a frame field, >= 0; 0 = the
+                    whole frame.             default 65536 with compression, else 0
+                    (docs/output.md: sizes and write times of each choice)
 
 Overrides (``load_scene(path, overrides=["numerics.dt=2e-4", "stage.2.steps=100"])``)
 set one key each before validation; the value is read as a TOML value, and a
@@ -155,6 +169,7 @@ import os
 import tomllib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
+from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
 
@@ -270,6 +285,12 @@ class Stage:
         return t[1] if isinstance(t, tuple) else t
 
 
+FRAME_FIELDS = ("position", "velocity", "density", "internal_energy", "temperature")
+"""The per-particle fields a frame may hold (all by default), in file order."""
+_REQUIRED_FIELDS = ("position", "density", "temperature")
+_SPARSE_FIELDS = ("velocity", "internal_energy")
+
+
 @dataclass(frozen=True)
 class Output:
     """Output files and the intervals (in steps) of frames, log entries and checkpoints."""
@@ -279,6 +300,12 @@ class Output:
     log_every: int
     checkpoint_every: int
     checkpoint_file: str
+    fields: tuple[str, ...] = FRAME_FIELDS
+    float32: tuple[str, ...] = ()
+    field_every: dict[str, int] = dataclass_field(default_factory=dict)
+    compression: str = "none"
+    compression_level: int = 4
+    chunk_particles: int = 0
 
 
 @dataclass(frozen=True)
@@ -323,7 +350,9 @@ _TABLES: dict[str, tuple[str, ...]] = {
         "backend", "threads", "hard_collision", "av_alpha", "av_beta",
     ),
     "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
-    "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
+    "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file",
+               "fields", "float32", "field_every", "compression", "compression_level",
+               "chunk_particles"),
 }
 _TOP = ("domain", "fluid", "particles", "numerics", "stage", "output")
 
@@ -652,8 +681,55 @@ def _output(t: _Table) -> Output:
         raise t.error("checkpoint_file", "must be a file other than output.file")
     every = {k: t.count(k, 0, d) for k, d in
              (("frame_every", 100), ("log_every", 10), ("checkpoint_every", 1000))}
+    fields = _names(t, "fields", FRAME_FIELDS, FRAME_FIELDS)
+    missing = [f for f in _REQUIRED_FIELDS if f not in fields]
+    if missing:
+        raise t.error("fields", f"must include {', '.join(map(repr, missing))} (the analysis, "
+                      "plots and report read them)")
+    raw32 = t.raw.get("float32", [])
+    float32 = fields if raw32 is True else _names(t, "float32", (), fields)
+    field_every: dict[str, int] = {}
+    raw_every = t.raw.get("field_every", {})
+    if not isinstance(raw_every, dict):
+        raise t.error("field_every", f"expected an inline table such as {{ velocity = 1000 }}, "
+                      f"got {_describe(raw_every)}")
+    sub = _Table(raw_every, f"{t.path}.field_every", t.source, FRAME_FIELDS)
+    for name in raw_every:
+        if name not in _SPARSE_FIELDS:
+            raise sub.error(name, "only " + " and ".join(map(repr, _SPARSE_FIELDS)) + " may be "
+                            "written less often than every frame")
+        value = sub.count(name, 1)
+        assert value is not None
+        frame_every = every["frame_every"] or 0
+        if frame_every == 0 or value % frame_every:
+            raise sub.error(name, f"must be a multiple of frame_every = {frame_every}, got {value}")
+        if name not in fields:
+            raise sub.error(name, f"{name!r} is not among output.fields")
+        if value != frame_every:
+            field_every[name] = value
+    compression = t.choice("compression", ("none", "gzip", "lzf"), "none")
+    level = t.count("compression_level", 0, 4)
+    assert level is not None
+    if level > 9:
+        raise t.error("compression_level", f"must be 0-9, got {level}")
+    chunk = t.count("chunk_particles", 0, 65536 if compression != "none" else 0)
+    assert chunk is not None
     return Output(file, every["frame_every"], every["log_every"], every["checkpoint_every"],
-                  checkpoint)
+                  checkpoint, fields, float32, field_every, compression, level, chunk)
+
+
+
+def _names(t: _Table, key: str, default: tuple[str, ...], allowed: Sequence[str]
+           ) -> tuple[str, ...]:
+    """A list of field names from ``allowed``, without repeats, in the order of ``allowed``."""
+    raw = t.raw.get(key, list(default))
+    if not isinstance(raw, list) or not all(isinstance(v, str) for v in raw):
+        raise t.error(key, f"expected a list of field names, got {_describe(raw)}")
+    unknown = [v for v in raw if v not in allowed]
+    if unknown:
+        raise t.error(key, f"unknown field(s) {', '.join(map(repr, unknown))}; choose from "
+                      + ", ".join(map(repr, allowed)))
+    return tuple(name for name in allowed if name in raw)
 
 
 def _binodal(fluid: Fluid, temperature: float) -> tuple[float, float]:
@@ -990,6 +1066,8 @@ def _toml(value: Any) -> str:
         return json.dumps(value, ensure_ascii=False)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"cannot write {value!r} as TOML")
 
 

@@ -16,6 +16,13 @@ Layout of a run file (``N`` particles in ``d`` dimensions, scaled units)::
     /parameters/scene            the scene text (TOML) the run was started from
     /parameters/resumed/<k>      scene text of the k-th resumption, attrs step
 
+Frame fields are float64 unless the writer was given ``dtypes`` (float32 per
+field); with ``compression`` ("gzip" or "lzf", with the shuffle filter) their
+``value`` datasets are chunked along particles (``chunk_particles`` per chunk).
+A field may be written every k-th frame only (``intervals``; its group then
+has ``interval = k`` and its own, shorter step/time); :meth:`RunFile.frame`
+gives the fields a frame holds, always as float64.
+
 Every ``value`` dataset carries ``unit`` (in the scaled units, e.g. ``"mass length^-3"``),
 ``si_unit`` and ``si_factor`` (multiply by it to get SI) when the quantity is known;
 ``/units`` holds the four base units as attributes.  The file attributes give
@@ -159,14 +166,20 @@ def _shapes(
 
 
 def _time_series(
-    group: h5py.Group, trailing: tuple[int, ...], chunk: int, attrs: Mapping[str, object]
+    group: h5py.Group, trailing: tuple[int, ...], chunk: int, attrs: Mapping[str, object],
+    dtype: type | np.dtype = np.float64, layout: Mapping[str, object] | None = None,
 ) -> None:
-    """The step / time / value triple of an H5MD time-dependent element, empty and extendable."""
+    """The step / time / value triple of an H5MD time-dependent element, empty and extendable.
+
+    ``layout`` (frame fields only): ``chunks`` of the value dataset and its
+    ``compression`` / ``compression_opts`` / ``shuffle`` filters.
+    """
     group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64)
     group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64)
+    options: dict[str, object] = {"chunks": (chunk, *trailing)}
+    options.update(layout or {})
     value = group.create_dataset(
-        "value", shape=(0, *trailing), maxshape=(None, *trailing), chunks=(chunk, *trailing),
-        dtype=np.float64,
+        "value", shape=(0, *trailing), maxshape=(None, *trailing), dtype=dtype, **options,
     )
     value.attrs.update(attrs)
     group["time"].attrs.update(unit_attributes("time", 3))
@@ -215,6 +228,26 @@ def _truncate(group: h5py.Group, keep_up_to_step: int) -> None:
         group[name].resize(keep, axis=0)
 
 
+def _frame_layout(n: int, compression: str | None, level: int, chunk_particles: int
+                  ) -> dict[str, object]:
+    """Chunking and filters of the frame fields (the particle count of a chunk in ``chunks``)."""
+    if compression not in (None, "gzip", "lzf"):
+        raise ValueError(f"compression must be None, 'gzip' or 'lzf', got {compression!r}")
+    if chunk_particles < 0:
+        raise ValueError(f"chunk_particles must be >= 0, got {chunk_particles}")
+    layout: dict[str, object] = {}
+    if chunk_particles:
+        layout["chunks"] = min(int(chunk_particles), max(n, 1))
+    if compression is not None:
+        layout["compression"] = compression
+        layout["shuffle"] = True
+        if compression == "gzip":
+            if not 0 <= level <= 9:
+                raise ValueError(f"gzip compression level must be 0-9, got {level}")
+            layout["compression_opts"] = int(level)
+    return layout
+
+
 def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
     try:
         return h5py.File(path, "r", libver="latest", swmr=True)
@@ -261,6 +294,13 @@ class RunWriter:
             frame, by :meth:`flush` and on :meth:`close`.
         log_flush_seconds: also write the held entries when the oldest is older than this
             many wall seconds (checked when an entry is logged); None: no time limit.
+        dtypes: storage type per frame field (``"float32"`` or ``"float64"``, the default).
+        intervals: per frame field, write it every that many frames only (default 1);
+            :meth:`frame` then writes it when called with ``full`` or when the frame's
+            number is a multiple (frames are numbered by the writer from step 0 on).
+        compression: ``None``, ``"gzip"`` or ``"lzf"`` for the frame fields (shuffled).
+        compression_level: the gzip level, 0-9.
+        chunk_particles: particles per chunk of a frame field; 0 = the whole frame.
     """
 
     def __init__(
@@ -274,7 +314,15 @@ class RunWriter:
         author: str = "unknown",
         log_buffer: int = 1,
         log_flush_seconds: float | None = None,
+        dtypes: Mapping[str, str] | None = None,
+        intervals: Mapping[str, int] | None = None,
+        compression: str | None = None,
+        compression_level: int = 4,
+        chunk_particles: int = 0,
     ) -> None:
+        self.dtypes = {k: np.dtype(v) for k, v in (dtypes or {}).items()}
+        self.intervals = {k: int(v) for k, v in (intervals or {}).items()}
+        self._layout = _frame_layout(state.n, compression, compression_level, chunk_particles)
         if int(log_buffer) != log_buffer or log_buffer < 1:
             raise ValueError(f"log_buffer must be a positive integer, got {log_buffer!r}")
         if log_flush_seconds is not None and not log_flush_seconds >= 0:
@@ -323,7 +371,14 @@ class RunWriter:
             fluid = f.create_group("particles/fluid")
             for name, trailing in self.fields.items():
                 shape = (self.n, *trailing)
-                _time_series(fluid.create_group(name), shape, 1, unit_attributes(name, self.dim))
+                layout = dict(self._layout)
+                if "chunks" in layout:
+                    layout["chunks"] = (1, layout["chunks"], *trailing)
+                group = fluid.create_group(name)
+                _time_series(group, shape, 1, unit_attributes(name, self.dim),
+                             self.dtypes.get(name, np.float64), layout)
+                if self.intervals.get(name, 1) != 1:
+                    group.attrs["interval"] = self.intervals[name]
             mass = fluid.create_dataset("mass", data=state.m)
             mass.attrs.update(unit_attributes("mass", self.dim))
             box = fluid.create_group("box")
@@ -382,11 +437,14 @@ class RunWriter:
             raise
         return f
 
-    def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None) -> None:
+    def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None,
+              number: int = 0, full: bool = False) -> None:
         """Append one frame: the state's own fields, the others from ``fields``; flush.
 
-        Held log entries are written (and flushed) first, so the log on disk is
-        complete up to every frame on disk.
+        A field with an interval k (see ``intervals``) is written only when
+        ``number`` (the frame's number, counted from step 0) is a multiple of k,
+        or with ``full``.  Held log entries are written (and flushed) first, so
+        the log on disk is complete up to every frame on disk.
         """
         given = dict(fields or {})
         extra = sorted(set(given) - set(self.fields))
@@ -396,6 +454,8 @@ class RunWriter:
             raise ValueError(f"state has {state.n} particles, the file holds {self.n}")
         values = {}
         for name, trailing in self.fields.items():
+            if not full and number % self.intervals.get(name, 1):
+                continue
             if name in _STATE_FIELDS:
                 value = getattr(state, _STATE_FIELDS[name])
             elif name in given:
@@ -520,11 +580,25 @@ class RunFile:
         groups += [self._file[f"observables/{k}"] for k in self.observables]
         return [g[name] for g in groups for name in ("step", "time", "value")]
 
+    def _every_frame(self) -> list[str]:
+        return [k for k in self.fields if int(self._fluid[k].attrs.get("interval", 1)) == 1]
+
     @property
     def n_frames(self) -> int:
-        """Number of complete frames."""
-        groups = [self._fluid[k] for k in self.fields] + [self._fluid["box/edges"]]
+        """Number of complete frames (the box, written last, and every field of every frame)."""
+        groups = [self._fluid[k] for k in self._every_frame()] + [self._fluid["box/edges"]]
         return min(_length(g) for g in groups)
+
+    def frames_with(self, *names: str) -> NDArray[np.int64]:
+        """Indices of the frames that hold every field in ``names``."""
+        have = np.ones(self.n_frames, dtype=bool)
+        steps = self.steps
+        for name in names:
+            if name not in self.fields:
+                return np.zeros(0, np.int64)
+            own = self._fluid[name]["step"][: _length(self._fluid[name])]
+            have &= np.isin(steps, own)
+        return np.flatnonzero(have)
 
     @property
     def steps(self) -> NDArray[np.int64]:
@@ -565,13 +639,21 @@ class RunFile:
     def frame(self, k: int) -> dict[str, object]:
         """Frame ``k`` (negative from the end): ``step``, ``time``, ``box`` and each field."""
         k = self._index(k)
+        step = int(self._fluid["box/edges/step"][k])
         out: dict[str, object] = {
-            "step": int(self._fluid["box/edges/step"][k]),
+            "step": step,
             "time": float(self._fluid["box/edges/time"][k]),
             "box": self._fluid["box/edges/value"][k],
         }
         for name in self.fields:
-            out[name] = self._fluid[name]["value"][k]
+            group = self._fluid[name]
+            j = k
+            if int(group.attrs.get("interval", 1)) != 1:  # written in some frames only
+                own = group["step"][: _length(group)]
+                j = int(np.searchsorted(own, step))
+                if j >= len(own) or own[j] != step:
+                    continue
+            out[name] = np.asarray(group["value"][j], dtype=np.float64)
         return out
 
     def state(self, k: int) -> State:
@@ -580,6 +662,12 @@ class RunFile:
         if missing:
             raise ValueError(f"{self.path}: frames lack {missing}, so they hold no full state")
         fr = self.frame(k)
+        missing = [f for f in _STATE_FIELDS if f not in fr]
+        if missing:
+            full = self.frames_with(*_STATE_FIELDS)
+            raise ValueError(
+                f"{self.path}: frame {k} lacks {missing} (written every few frames only), so "
+                f"it holds no full state; frames that do: {full.tolist()[-5:]} (last ones)")
         return State(
             x=fr["position"], v=fr["velocity"], u=fr["internal_energy"], m=self.mass,
             box=fr["box"], periodic=self.periodic, step=fr["step"], time=fr["time"],

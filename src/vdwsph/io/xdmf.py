@@ -16,6 +16,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import h5py
+import numpy as np
 
 from vdwsph.io.h5md import RunFile
 
@@ -46,7 +47,7 @@ def _slab(
     )
     data = ET.SubElement(
         slab, "DataItem", Dimensions=" ".join(str(s) for s in full), Format="HDF",
-        NumberType="Float", Precision="8",
+        NumberType="Float", Precision=str(dataset.dtype.itemsize),
     )
     data.text = f"{file_ref}:{dataset.name}"
 
@@ -72,6 +73,15 @@ def write_xdmf(
         )
         position = fluid["position/value"]
         n = position.shape[1]
+        # The entry of each field in each frame (fields written every few frames only
+        # have their own, shorter series; a frame without them has no such attribute).
+        steps = run.steps
+        entry = {}
+        for name in run.fields:
+            own = fluid[name]["step"][: fluid[name]["value"].shape[0]]
+            where = np.searchsorted(own, steps)
+            hit = (where < len(own)) & (own[np.minimum(where, len(own) - 1)] == steps)
+            entry[name] = np.where(hit, where, -1)
         for k in range(n_frames):
             grid = ET.SubElement(series, "Grid", Name=f"frame_{k}", GridType="Uniform")
             ET.SubElement(grid, "Time", Value=repr(float(times[k])))
@@ -80,28 +90,31 @@ def write_xdmf(
                 NodesPerElement="1",
             )
             geometry = ET.SubElement(grid, "Geometry", GeometryType="XYZ" if dim == 3 else "XY")
-            _slab(geometry, file_ref, position, k, None)
+            _slab(geometry, file_ref, position, int(entry["position"][k]), None)
             for name in run.fields:
                 if name == "position":
+                    continue
+                j = int(entry[name][k])
+                if j < 0:
                     continue
                 value = fluid[name]["value"]
                 if value.ndim == 2:
                     attr = ET.SubElement(
                         grid, "Attribute", Name=name, AttributeType="Scalar", Center="Node"
                     )
-                    _slab(attr, file_ref, value, k, None)
+                    _slab(attr, file_ref, value, j, None)
                 elif value.ndim == 3 and value.shape[2] == 3:
                     attr = ET.SubElement(
                         grid, "Attribute", Name=name, AttributeType="Vector", Center="Node"
                     )
-                    _slab(attr, file_ref, value, k, None)
+                    _slab(attr, file_ref, value, j, None)
                 elif value.ndim == 3:
                     for c in range(value.shape[2]):
                         attr = ET.SubElement(
                             grid, "Attribute", Name=f"{name}_{_AXES[c]}", AttributeType="Scalar",
                             Center="Node",
                         )
-                        _slab(attr, file_ref, value, k, c)
+                        _slab(attr, file_ref, value, j, c)
     tree = ET.ElementTree(root)
     ET.indent(tree)
     out.parent.mkdir(parents=True, exist_ok=True)
