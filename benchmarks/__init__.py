@@ -27,6 +27,7 @@ BENCHMARKS: dict[str, str] = {
     "timestep": "benchmarks.time_step",
     "adaptive": "benchmarks.adaptive_dt",
     "threads": "benchmarks.threads",
+    "output": "benchmarks.output_scaling",
     "accuracy": "benchmarks.accuracy",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""

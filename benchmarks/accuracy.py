@@ -154,8 +154,9 @@ def _liquid_peak(rho: np.ndarray, rho_c: float, top: float) -> float | None:
 def _quench_run(integrator: str, dt: float, extra: dict, hot: int, steps: int) -> dict:
     s = {**BASE, "integrator": integrator, "dt": dt, **extra}
     scale = 1e-4 / dt
-    overrides = [f"numerics.dt={dt}", f'numerics.integrator="{integrator}"',
-                 f"stage.1.steps={round(hot * scale)}", f"stage.2.steps={round(steps * scale)}",
+    overrides = [f"numerics.dt={dt}", "numerics.adaptive_dt=false",  # dt itself is measured
+                 f'numerics.integrator="{integrator}"', f"stage.1.steps={round(hot * scale)}",
+                 f"stage.2.steps={round(steps * scale)}",
                  f"numerics.h={s['h']}", f"numerics.H={s['H']}", f"numerics.skin={s['skin']}"]
     if s["side"] != BASE["side"]:
         overrides += [f"domain.box={float(s['side'])}", f"particles.count={s['side'] ** 3}",

@@ -2,11 +2,13 @@
 
 For each seed (``particles.seed``, the lattice jitter) the bundled quench
 scene runs twice as a user would (``python -m vdwsph.cli quench``, a fresh
-process, output into a temporary folder): as it is (dt = 1e-4 fixed) and
-with ``numerics.adaptive_dt = true`` (first step 1e-4, then the cfl
-fraction of each step's smallest stability limit; the protocol keeps its
-0.305 of simulated time).  The two runs of a seed follow each other, so a
-change of load on the shared machine hits both alike.  The answer is read
+process, output into a temporary folder): at dt = 1e-4 fixed
+(``numerics.adaptive_dt = false``, the paper's 3050 steps) and with
+``numerics.adaptive_dt = true`` (first step 1e-4, then the cfl fraction of
+each step's smallest stability limit; the protocol keeps its 0.305 of
+simulated time; the bundled scene's setting since this measurement).  The
+two runs of a seed follow each other, so a change of load on the shared
+machine hits both alike.  The answer is read
 from the last frame with :func:`vdwsph.analysis.analyse_run`: the liquid
 peak density, the maximum density and the liquid's shape.  Target: the
 adaptive answers inside the scatter between seeds of the fixed ones, in at
@@ -49,8 +51,7 @@ def _run(seed: int, quench: int, adaptive: bool, out: Path) -> dict:
     cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(THREADS), "-q",
            "-o", str(path), "--set", f"particles.seed={seed}", "--set",
            f"stage.2.steps={quench}", "--set", "output.checkpoint_every=0"]
-    if adaptive:
-        cmd += ["--set", "numerics.adaptive_dt=true"]
+    cmd += ["--set", f"numerics.adaptive_dt={'true' if adaptive else 'false'}"]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True,
                           env={**os.environ, "OMP_NUM_THREADS": str(THREADS)})

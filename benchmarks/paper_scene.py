@@ -51,7 +51,8 @@ def _sph_run(backend: str, overrides: list[str], out: Path, env: dict[str, str])
     scene = EXAMPLES / "quench.toml"
     cmd = [sys.executable, "-m", "vdwsph.cli", str(scene), "--backend", backend,
            "--threads", str(THREADS), "-q", "-o", str(out / f"quench_{backend}.h5")]
-    for o in overrides:
+    # The scene's 3050 steps of dt = 1e-4 (its adaptive stepping: the adaptive benchmark).
+    for o in ["numerics.adaptive_dt=false", *overrides]:
         cmd += ["--set", o]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True,

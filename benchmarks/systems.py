@@ -116,6 +116,11 @@ def pairs_within(
 
 
 def paper_scene(overrides: list[str] | tuple[str, ...] = ()) -> Scene:
-    """examples/quench.toml (the paper's 3D quench) with scene-key overrides."""
+    """examples/quench.toml (the paper's 3D quench) with scene-key overrides.
+
+    At the scene's dt = 1e-4 fixed (``numerics.adaptive_dt = false`` unless the
+    overrides say otherwise): the benchmarks count and time steps of that dt.
+    """
     path = EXAMPLES / "quench.toml"
-    return load_scene(path if path.exists() else "quench", overrides=list(overrides))
+    return load_scene(path if path.exists() else "quench",
+                      overrides=["numerics.adaptive_dt=false", *overrides])

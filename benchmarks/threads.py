@@ -47,7 +47,8 @@ _CLEAN = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_NUM_THREADS", "VDWSPH_KEEP_O
 def _run(threads: int, quench: int, env: dict[str, str], out: Path) -> float:
     cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(threads), "-q",
            "-o", str(out / "threads.h5"), "--set", f"stage.2.steps={quench}",
-           "--set", "output.checkpoint_every=0", "--set", "output.frame_every=0"]
+           "--set", "output.checkpoint_every=0", "--set", "output.frame_every=0",
+           "--set", "numerics.adaptive_dt=false"]  # the issue's 50 + 600 steps of 1e-4
     base = {k: v for k, v in os.environ.items() if k not in _CLEAN}
     proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, env={**base, **env})
     match = _DONE.search(proc.stdout)
@@ -116,6 +117,6 @@ def run(ctx: Context) -> Result:
                      "ran, so the 'idle' blocks are only idle of this benchmark's own busy "
                      "process; the 1-minute load average at the start of each block is shown.")
     res.notes.append("vdwsph's choice: OMP_WAIT_POLICY=passive when the 1-minute load leaves "
-                     "no core free for a second thread, else GOMP_SPINCOUNT=10000 "
-                     "(vdwsph.threads).")
+                     "fewer than two cores free (load > cores - 1.5), else "
+                     "GOMP_SPINCOUNT=10000 (vdwsph.threads).")
     return res

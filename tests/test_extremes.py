@@ -180,7 +180,8 @@ def test_guard_stopping_sph_run_midway_exits_3_and_keeps_the_last_good_frame(
     tmp_path: Path,
 ) -> None:
     # dt = 3.6e-4 is within the start's limit (3.7e-4, conductive), but the deep quench to
-    # T = 0.3 drives a particle's temperature below 0 at step 69.
+    # T = 0.3 drives a particle's temperature below 0 at step 69 if nothing stops it first;
+    # the time-step guard does, once the CFL limit falls to dt / 1.5 (after one warning).
     text = scene_text(6.0, 216, 0.4, (("hot", 20, 1.5), ("quench", 400, 0.3)), h=1.0, H=2.0,
                       dt=3.6e-4)
     text = text.replace("frame_every = 0", 'file = "deep.h5"\nframe_every = 10')
@@ -190,8 +191,10 @@ def test_guard_stopping_sph_run_midway_exits_3_and_keeps_the_last_good_frame(
                             cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert result.returncode == 3, result.stderr
     assert "Traceback" not in result.stderr
-    match = re.search(r"stopped by the stability guard: step (\d+): particle \d+ at x = \[",
+    match = re.search(r"stopped by the stability guard: step (\d+): (particle \d+ at x = \[|"
+                      r"time step [\d.e+-]+ is [\d.]+ x the \w+ stability limit)",
                       result.stderr)
+    assert result.stderr.count("warning: step") <= 1
     assert match, result.stderr
     step = int(match.group(1))
     assert 20 < step < 420

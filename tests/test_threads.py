@@ -50,8 +50,10 @@ def test_wait_policy_keeps_what_the_environment_chose() -> None:
     env: dict[str, str] = {}
     assert configure_wait_policy(env, load=0.0, cores=2) == {"GOMP_SPINCOUNT": str(SPIN_COUNT)}
     env = {}
-    assert configure_wait_policy(env, load=1.9, cores=2) == {"OMP_WAIT_POLICY": "passive"}
+    # One busy process on two cores: no second core for a second thread.
+    assert configure_wait_policy(env, load=1.0, cores=2) == {"OMP_WAIT_POLICY": "passive"}
     assert env == {"OMP_WAIT_POLICY": "passive"}
+    assert configure_wait_policy({}, load=1.0, cores=8) == {"GOMP_SPINCOUNT": str(SPIN_COUNT)}
 
 
 def test_the_policy_is_set_before_the_compiled_modules_load() -> None:

@@ -74,6 +74,7 @@ def test_limits_of_an_evaluation_are_those_of_its_fields() -> None:
 
 def test_fixed_dt_crossing_a_limit_warns_once_then_the_guard_stops(tmp_path: Path) -> None:
     sim = fired_particle()
+    sim.guard_ratio = 1.5  # stop at once above 1.5 x (the default waits for a sustained excess)
     out = attach_output(sim, tmp_path / "run.h5", "", 1, 1, 0, tmp_path / "run.checkpoint.h5")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -94,9 +95,10 @@ def test_fixed_dt_crossing_a_limit_warns_once_then_the_guard_stops(tmp_path: Pat
 
 def test_guard_stops_a_dt_that_stays_above_a_limit() -> None:
     sim = fired_particle()
-    sim.guard_ratio, sim.guard_steps = math.inf, 1
+    assert math.isinf(sim.guard_ratio)  # the default: no stop for one step alone
+    sim.guard_steps, sim.guard_sustained = 1, 1.0
     sim.on_warning.append(lambda s, message: None)
-    with pytest.raises(StabilityError, match="for 2 steps in a row"):
+    with pytest.raises(StabilityError, match="above 1 x the stability limits for 2 steps in a"):
         sim.run(40)
     assert len(sim.warnings) == 1
 

@@ -212,7 +212,9 @@ def _paper_scene(result: CaseResult, ctx: Context, variants: dict[str, list[str]
         ["variant", "overrides", "liquid peak", "+-", "median", "max rho", "peak error %"])
     rho_l = float(thermo.binodal(water(), 0.5)[1])
     for name, overrides in variants.items():
-        scene = load_scene("quench", overrides=["numerics.backend=cython", *overrides])
+        # At the scene's fixed dt unless a variant says otherwise (its recorded results).
+        scene = load_scene("quench", overrides=["numerics.backend=cython",
+                                                "numerics.adaptive_dt=false", *overrides])
         sim = simulation_from_scene(scene)
         sim.run_protocol()
         fields = sim.fields()

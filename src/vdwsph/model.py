@@ -178,6 +178,8 @@ class Model:
         self.av_beta = float(av_beta)
         self.backend = backends.get(backend) if isinstance(backend, str) else backend
         self.backend.set_threads(threads)
+        self.threads_source = "explicit"
+        """Where the thread count came from (vdwsph.threads.resolve_threads)."""
         self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
         self.evaluations = 0
         self.limits: dict[str, float] | None = None

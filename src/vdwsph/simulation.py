@@ -33,12 +33,18 @@ from vdwsph.model import Fields, Model, StabilityError
 from vdwsph.state import State
 
 __all__ = ["Simulation", "Writer", "Stage", "observables", "TimeStepWarning",
-           "GUARD_RATIO", "GUARD_STEPS"]
+           "GUARD_RATIO", "GUARD_STEPS", "GUARD_SUSTAINED"]
 
-GUARD_RATIO = 1.5
-"""A fixed dt above this multiple of a stability limit stops the run at once."""
+GUARD_RATIO = math.inf
+"""A fixed dt above this multiple of a stability limit stops the run at once (default: never
+for one step alone: near rho b = 1 one close pair's signal speed can spike the CFL limit for
+a few steps of an otherwise stable run, validation/extremes.py)."""
 GUARD_STEPS = 100
-"""A fixed dt above a limit for more than this many steps in a row stops the run."""
+"""A fixed dt above :data:`GUARD_SUSTAINED` times a limit for more than this many steps in a
+row stops the run."""
+GUARD_SUSTAINED = 1.5
+"""The ratio to a limit that a fixed dt may not keep for more than :data:`GUARD_STEPS` steps
+(the limits carry Courant factors: short of it, a run may go on with a warning)."""
 _EPS = 1e-9  # reference steps: positions closer than this to a boundary are on it
 
 
@@ -111,9 +117,9 @@ class Simulation:
 
     With a fixed ``dt`` the limits of every step's evaluation are checked: the
     first crossing warns (:class:`TimeStepWarning`, or the ``on_warning``
-    callbacks), and a dt above :data:`GUARD_RATIO` times a limit, or above a
-    limit for more than :data:`GUARD_STEPS` steps in a row, stops the run
-    with a StabilityError (docs/time_step.md).
+    callbacks), and a dt above :data:`GUARD_SUSTAINED` times a limit for more
+    than :data:`GUARD_STEPS` steps in a row (or above ``guard_ratio`` times one,
+    if a script sets it) stops the run with a StabilityError (docs/time_step.md).
     """
 
     def __init__(
@@ -148,6 +154,7 @@ class Simulation:
         self.warnings: list[str] = []
         self.guard_ratio = GUARD_RATIO
         self.guard_steps = GUARD_STEPS
+        self.guard_sustained = GUARD_SUSTAINED
         self._above = 0  # steps in a row with a fixed dt above a limit
         self.integrator: Integrator = make_integrator(integrator, model, hard_collision)
         self.thermostat: Thermostat | None = None
@@ -248,11 +255,11 @@ class Simulation:
             self.dt = min(self.dt_safety * limit, self.dt_max)
             self.dt_chosen = True
             return
-        if self.dt <= limit:
+        ratio = self.dt / limit
+        if ratio <= 1.0:
             self._above = 0
             return
-        self._above += 1
-        ratio = self.dt / limit
+        self._above = self._above + 1 if ratio > self.guard_sustained else 0
         values = ", ".join(f"{k} {v:.3g}" for k, v in limits.items())
         step = self.state.step
         particle = self.model.limit_particles.get(cause, -1)
@@ -260,18 +267,19 @@ class Simulation:
         if ratio > self.guard_ratio or self._above > self.guard_steps:
             why = (f"is {ratio:.3g} x the {cause} stability limit {limit:.3g}{who}, above "
                    f"the guard's {self.guard_ratio:g} x" if ratio > self.guard_ratio else
-                   f"has been above the stability limits for {self._above} steps in a row "
-                   f"(now {ratio:.3g} x the {cause} limit {limit:.3g}{who})")
+                   f"has been above {self.guard_sustained:g} x the stability limits for "
+                   f"{self._above} steps in a row (now {ratio:.3g} x the {cause} limit "
+                   f"{limit:.3g}{who})")
             raise StabilityError(
                 f"step {step}: time step {self.dt:.3g} {why} (limits: {values}); use a "
                 "smaller numerics.dt or numerics.adaptive_dt = true",
                 (particle,) if particle >= 0 else ())
-        if self._above == 1 and not self.warnings:
+        if not self.warnings:
             self._warn(
                 f"step {step}: time step {self.dt:.3g} is above the {cause} stability limit "
                 f"{limit:.3g}{who} ({ratio:.3g} x; limits: {values}); the run stops if it "
-                f"stays above for {self.guard_steps} steps or reaches {self.guard_ratio:g} x;"
-                " use a smaller numerics.dt or numerics.adaptive_dt = true")
+                f"stays above {self.guard_sustained:g} x for {self.guard_steps} steps in a "
+                "row; use a smaller numerics.dt or numerics.adaptive_dt = true")
 
     def _warn(self, message: str) -> None:
         self.warnings.append(message)

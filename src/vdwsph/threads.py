@@ -19,9 +19,11 @@ variables once when it starts): unless ``OMP_WAIT_POLICY`` or
 then sleeps.  libgomp's default spins up to 300,000 times (about 0.1-1 ms)
 before it sleeps; on a machine whose other cores are busy, a 2-thread run
 then spends much of its time spinning for a partner that is not running
-(measured twice as slow as 1 thread with one busy process beside it).  When
-the 1-minute load average already leaves no core free for a second thread,
-``OMP_WAIT_POLICY=passive`` is set instead (sleep at once).  Neither changes
+(measured twice as slow as 1 thread with one busy process beside it, five
+times under heavier load).  When the 1-minute load average leaves fewer than
+two cores free (load > cores - 1.5), ``OMP_WAIT_POLICY=passive`` is set
+instead (sleep at once): under load a short spin still loses (1.5-1.9 x
+1 thread, benchmarks/results/threads.json), passive waiting does not.  Neither changes
 the numbers a run computes, only how long it takes.
 """
 
@@ -99,8 +101,8 @@ def configure_wait_policy(environ: dict[str, str] | os._Environ[str] | None = No
             load = os.getloadavg()[0]
         except (AttributeError, OSError):
             load = 0.0
-    if cores > 1 and load > cores - 1.0 + 0.25:
-        chosen = {"OMP_WAIT_POLICY": "passive"}  # no core free for a second thread
+    if cores > 1 and load > cores - 1.5:
+        chosen = {"OMP_WAIT_POLICY": "passive"}  # fewer than two cores free
     else:
         chosen = {"GOMP_SPINCOUNT": str(SPIN_COUNT)}
     environ.update(chosen)
