@@ -120,7 +120,8 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
         f"{_adaptive(sim)}, {sim.integrator.name} integrator, "
         f"{m.neighbours.method} neighbour list, backend {backend}",
-        "protocol   " + "; ".join(
+        "protocol   " + (f"(in steps of {sim.dt_reference:g} of simulated time) "
+                         if sim.adaptive else "") + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
         f"threads    {m.backend.get_threads()} ({_thread_source(sim)}), "
