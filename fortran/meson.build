@@ -1,15 +1,17 @@
 # Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
-# Lucy's kernel, the neighbour search and the pair passes (docs/engine.md),
+# the smoothing kernels, the neighbour search and the pair passes (docs/engine.md),
 # with the work arrays the passes keep between calls (workspace.f90).
 fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90')
 
-# lucy_norm is shared between Fortran modules only, so f2py does not wrap it.
+# The kernel helpers (lucy_norm, kernel_norm, ...) are shared between Fortran
+# modules only, so f2py does not wrap them.
 fortran_wrapper = custom_target(
   'fortran_wrapper',
   input: fortran_sources,
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
-            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', ':'],
+            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'kernel_norm', 'kernel_slope', 'wendland_w',
+            'wendland_f', 'wendland_lap', ':'],
 )
 
 fortran_args = ['-O3', '-funroll-loops']

@@ -15,10 +15,12 @@
 ! as are the per-particle factors p/rho^2 and the like.  Work arrays live in
 ! the slots of module workspace, kept between calls.  Each public routine
 ! prepares these, runs the row loop (a *_rows routine) on every part and sums
-! the parts.  Lucy's kernel is inlined: with q = r/h < 1 and C its
-! normalisation,
+! the parts.  Lucy's kernel (the default) is inlined: with q = r/h < 1 and C
+! its normalisation,
 !   W = C (1 + 3q)(1 - q)^3,  F = (dW/dr)/r = -12 C (1 - q)^2 / h^2,
 !   lap W = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2.
+! The Wendland kernels (argument kernel = 1, 2, 3; module kernels) fill the
+! same kernel columns in loops of their own, so the Lucy loops are unchanged.
 ! Optional inputs and outputs not in use are size-1 dummies, ignored unless
 ! their flag is set (and never indexed beyond their size).
 !
@@ -32,7 +34,7 @@
 ! loops about twice as slow.
 module pairs
   !$ use omp_lib
-  use kernels, only: lucy_norm
+  use kernels, only: kernel_norm, kernel_slope, lucy_id, wendland_w, wendland_f, wendland_lap
   use workspace, only: reserve, free_slots, w_x3, w_v3, w_acc, w_acc2, w_ps, w_pl, w_jr, w_ts, w_tl
   implicit none
   private
@@ -44,8 +46,10 @@ module pairs
   ! on one thread: waking a second costs more than the loop.
   integer, parameter :: parallel_min = 2048
 
-  ! One kernel scale: support h, h^2, 1/h, normalisation C and -12 C / h^2.
+  ! One kernel scale: kernel id, support h, h^2, 1/h, normalisation C and
+  ! F(0, h) = a C / h^2 (-12 C / h^2 for Lucy).
   type :: scale
+    integer :: kind
     real(dp) :: h, h2, ih, c, f
   end type scale
 
@@ -91,8 +95,11 @@ contains
   ! lap rho_long = sum_j m_j lapW(r, H) (with the self term).
   subroutine densities(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, hl, &
                        want_long, want_sg, rho, rho_long, nl, grad_long, ng, lap_long, nlap, &
-                       want_store, store_count, nsc, store_j, nsj, store_geo)
+                       want_store, store_count, nsc, store_j, nsj, store_geo, kernel)
     integer(4), intent(in) :: d, n, want_long, want_sg, nl, ng, nlap, want_store, nsc, nsj
+    ! The kernel id (0 Lucy, 1-3 Wendland C2, C4, C6).
+    integer(4), intent(in) :: kernel
+    !f2py integer(4) optional, intent(in) :: kernel = 0
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), m(n), box(d), h, hl
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -117,8 +124,8 @@ contains
     ns = s_rho
     if (long) ns = s_long
     if (sg) ns = s_grad + 2
-    sh = kernel_scale(h, d)
-    sl = kernel_scale(hl, d)
+    sh = kernel_scale(h, d, kernel)
+    sl = kernel_scale(hl, d, kernel)
     geo = image_geometry(box, periodic, d)
     x3 => three_slots(w_x3, x, d, n)
     np = nparts()
@@ -203,17 +210,21 @@ contains
           end if
         end if
         ! Kernel columns first, in loops that vectorise; then the sums.
-        do k = 1, cn
-          qq = sqrt(r2n(k)) * sh%ih
-          omq = 1.0_dp - qq
-          wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-        end do
+        if (sh%kind == lucy_id) then
+          do k = 1, cn
+            qq = sqrt(r2n(k)) * sh%ih
+            omq = 1.0_dp - qq
+            wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+          end do
+        else
+          call wendland_w(sh%kind, sh%c, sh%ih, r2n, cn, wn)
+        end if
         do k = 1, cn
           j = jn(k)
           si(s_rho) = si(s_rho) + m(j) * wn(k)
           acc(s_rho, j) = acc(s_rho, j) + mi * wn(k)
         end do
-        if (long .or. sg) then
+        if ((long .or. sg) .and. sl%kind == lucy_id) then
           do k = 1, cf
             qq = sqrt(r2f(k)) * sl%ih
             omq = 1.0_dp - qq
@@ -221,6 +232,12 @@ contains
             ff(k) = sl%f * omq * omq
             lf(k) = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
           end do
+        else if (long .or. sg) then
+          if (long) call wendland_w(sl%kind, sl%c, sl%ih, r2f, cf, wf)
+          if (sg) then
+            call wendland_f(sl%kind, sl%f, sl%ih, r2f, cf, ff)
+            call wendland_lap(sl%kind, sl%f, sl%ih, dm1, r2f, cf, lf)
+          end if
         end if
         if (long .and. .not. sg) then
           do k = 1, cf
@@ -263,8 +280,10 @@ contains
   !   grad_v(b, a, i) = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     (want_v)
   !   grad_t(a, i)    = sum_j (m_j/rho_j) (T_j - T_i) g_a        (want_t)
   subroutine gradients(x, v, d, n, m, rho, t, nt, box, periodic, offsets, nbrs, npairs, h, &
-                       want_v, want_t, grad_v, ngv, grad_t, ngt)
+                       want_v, want_t, grad_v, ngv, grad_t, ngt, kernel)
     integer(4), intent(in) :: d, n, nt, want_v, want_t, ngv, ngt
+    integer(4), intent(in) :: kernel  ! as in densities
+    !f2py integer(4) optional, intent(in) :: kernel = 0
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), t(nt), box(d), h
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -300,7 +319,7 @@ contains
       sv(:, :, :, p) = 0.0_dp
       st(:, :, p) = 0.0_dp
       call gradient_rows(bnd, nk, p, np, x3, v3, nv, m, mr, t, nt, ntt, n, offsets, nbrs, &
-                         geo, kernel_scale(h, d), gv, gt, sv(:, :, :, p), st(:, :, p))
+                         geo, kernel_scale(h, d, kernel), gv, gt, sv(:, :, :, p), st(:, :, p))
     end do
     !$omp end parallel do
 
@@ -365,10 +384,14 @@ contains
         call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
                         int(offsets(i + 1) - offsets(i)), geo, sh%h2, sh%h2, .false., &
                         jn, dn, r2n, cn, jf, df, r2f, cf)
-        do k = 1, cn
-          omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
-          fn(k) = sh%f * omq * omq
-        end do
+        if (sh%kind == lucy_id) then
+          do k = 1, cn
+            omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
+            fn(k) = sh%f * omq * omq
+          end do
+        else
+          call wendland_f(sh%kind, sh%f, sh%ih, r2n, cn, fn)
+        end if
         do k = 1, cn
           j = jn(k)
           g = fn(k) * dn(:, k)
@@ -404,9 +427,11 @@ contains
                    p_long, npl, tau_root, ntl, heat_flux, nhf, sound_speed, nss, &
                    box, periodic, offsets, nbrs, npairs, h, hl, av_alpha, av_beta, &
                    want_tau, want_long, want_tau_long, want_heat, acc, dudt, &
-                   use_store, store_count, nsc, store_j, nsj, store_geo)
+                   use_store, store_count, nsc, store_j, nsj, store_geo, kernel)
     integer(4), intent(in) :: d, n, nrl, nts, npl, ntl, nhf, nss, &
                               want_tau, want_long, want_tau_long, want_heat, use_store, nsc, nsj
+    integer(4), intent(in) :: kernel  ! as in densities
+    !f2py integer(4) optional, intent(in) :: kernel = 0
     integer(4), intent(in) :: store_count(nsc), store_j(nsj)
     real(8), intent(in) :: store_geo(nsj, 4)
     integer(8), intent(in) :: npairs
@@ -434,8 +459,8 @@ contains
     terms%visc = terms%visc_a .or. av_beta > 0.0_dp
     terms%alpha = av_alpha
     terms%beta = av_beta
-    terms%short = kernel_scale(h, d)
-    terms%lng = kernel_scale(hl, d)
+    terms%short = kernel_scale(h, d, kernel)
+    terms%lng = kernel_scale(hl, d, kernel)
     terms%geo = image_geometry(box, periodic, d)
     terms%stored = use_store /= 0 .and. nsc >= n .and. nsj >= npairs
 
@@ -535,10 +560,14 @@ contains
           call stored_row(i, offsets(i), sc, nsc, sj, nsj, sgeo, jn, dn, r2n, cn)
         end if
         ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
-        do k = 1, cn
-          omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
-          fn(k) = terms%short%f * omq * omq
-        end do
+        if (terms%short%kind == lucy_id) then
+          do k = 1, cn
+            omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
+            fn(k) = terms%short%f * omq * omq
+          end do
+        else
+          call wendland_f(terms%short%kind, terms%short%f, terms%short%ih, r2n, cn, fn)
+        end if
         ! The scalar factor of each pair (p/rho^2 of both and Monaghan's Pi),
         ! and v_ij.dx, in a loop without stores to the accumulators whose pairs
         ! the CPU overlaps; then the forces.  Pi = (beta mu - alpha cbar) mu /
@@ -583,10 +612,14 @@ contains
           sacc(4, j) = sacc(4, j) + mi * (e + sq)
         end do
         if (terms%long) then
-          do k = 1, cf
-            omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
-            ff(k) = terms%lng%f * omq * omq
-          end do
+          if (terms%lng%kind == lucy_id) then
+            do k = 1, cf
+              omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
+              ff(k) = terms%lng%f * omq * omq
+            end do
+          else
+            call wendland_f(terms%lng%kind, terms%lng%f, terms%lng%ih, r2f, cf, ff)
+          end if
           do k = 1, cf
             j = jf(k)
             mj = m(j)
@@ -843,15 +876,16 @@ contains
     bnd(np) = n + 1
   end subroutine split_rows
 
-  pure function kernel_scale(h, d) result(s)
+  pure function kernel_scale(h, d, kind) result(s)
     real(dp), intent(in) :: h
-    integer(4), intent(in) :: d
+    integer(4), intent(in) :: d, kind
     type(scale) :: s
+    s%kind = kind
     s%h = h
     s%h2 = h * h
     s%ih = 1.0_dp / h
-    s%c = lucy_norm(h, d)
-    s%f = -12.0_dp * s%c / s%h2
+    s%c = kernel_norm(h, d, kind)
+    s%f = kernel_slope(kind) * s%c / s%h2
   end function kernel_scale
 
   pure function image_geometry(box, periodic, d) result(geo)

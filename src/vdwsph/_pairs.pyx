@@ -1,5 +1,5 @@
 # cython: language_level=3
-"""Cython pair loops: Lucy kernel and the SPH pair passes of docs/engine.md.
+"""Cython pair loops: the smoothing kernels and the SPH pair passes of docs/engine.md.
 
 The formulas are those of docs/engine.md and vdwsph.kernels; the NumPy
 backend is the reference these are tested against.
@@ -14,11 +14,17 @@ interleaved chunks (a static schedule) for the same reason.
 Positions, velocities and vectors arrive with three components and tensors
 with 3 x 3: a 2D system is passed in with zero z components (see
 _geometry.pxd); ``dim`` only enters the kernel normalisation and the
-Laplacian.  Kernel, with q = r/h < 1 and C the normalisation:
+Laplacian.  Kernel (Lucy's, the default), with q = r/h < 1 and C the
+normalisation:
 
     W    = C (1 + 3q)(1 - q)^3
     F    = (dW/dr)/r = -12 C (1 - q)^2 / h^2          (grad_i W_ij = F dx_ij)
     lapW = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2
+
+The Wendland kernels C2, C4, C6 (``kernel`` = 1, 2, 3, the index in
+vdwsph.kernels.KERNELS) have the formulas of vdwsph.kernels; every pass takes
+the kernel id and evaluates its columns in a loop of its own, so the Lucy
+loops are those of before the choice existed.
 
 Pairs beyond a kernel's support are skipped by comparing r^2 with h^2 before
 any square root.
@@ -114,6 +120,90 @@ cdef inline double lucy_norm(double h, int dim) noexcept nogil:
     return 105.0 / (16.0 * M_PI * h * h * h)
 
 
+cdef enum:
+    LUCY = 0
+    WENDLAND_C2 = 1
+    WENDLAND_C4 = 2
+    WENDLAND_C6 = 3
+
+
+cdef inline double kernel_norm(double h, int dim, int kind) noexcept nogil:
+    """C_d of kernel ``kind`` (vdwsph.kernels)."""
+    cdef double hd = h if dim == 1 else (h * h if dim == 2 else h * h * h)
+    if kind == WENDLAND_C2:
+        return (1.5 if dim == 1 else (7.0 / M_PI if dim == 2 else 21.0 / (2.0 * M_PI))) / hd
+    if kind == WENDLAND_C4:
+        return (27.0 / 16.0 if dim == 1 else
+                (9.0 / M_PI if dim == 2 else 495.0 / (32.0 * M_PI))) / hd
+    if kind == WENDLAND_C6:
+        return (15.0 / 8.0 if dim == 1 else
+                (78.0 / (7.0 * M_PI) if dim == 2 else 1365.0 / (64.0 * M_PI))) / hd
+    return lucy_norm(h, dim)
+
+
+cdef inline double kernel_slope(int kind) noexcept nogil:
+    """a of F = (C / h^2) a (1 - q)^k P_F(q) (vdwsph.kernels)."""
+    if kind == WENDLAND_C2:
+        return -20.0
+    if kind == WENDLAND_C4:
+        return -56.0 / 3.0
+    if kind == WENDLAND_C6:
+        return -22.0
+    return -12.0
+
+
+cdef inline double wendland_w(int kind, double q) noexcept nogil:
+    """W / C of a Wendland kernel at q < 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == WENDLAND_C2:
+        return o2 * o2 * (1.0 + 4.0 * q)
+    if kind == WENDLAND_C4:
+        return o2 * o2 * o2 * (1.0 + q * (6.0 + q * (35.0 / 3.0)))
+    return o2 * o2 * o2 * o2 * (1.0 + q * (8.0 + q * (25.0 + 32.0 * q)))
+
+
+cdef inline double wendland_f(int kind, double q) noexcept nogil:
+    """F h^2 / (a C) = (1 - q)^k P_F(q) of a Wendland kernel at q < 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == WENDLAND_C2:
+        return o2 * omq
+    if kind == WENDLAND_C4:
+        return o2 * o2 * omq * (1.0 + 5.0 * q)
+    return o2 * o2 * o2 * omq * (1.0 + q * (7.0 + 16.0 * q))
+
+
+cdef inline double wendland_lap(int kind, double q, double dim1) noexcept nogil:
+    """lapW h^2 / (a C) of a Wendland kernel at q < 1, dim1 = d - 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == WENDLAND_C2:
+        return o2 * ((1.0 - 4.0 * q) + dim1 * omq)
+    if kind == WENDLAND_C4:
+        return o2 * o2 * ((1.0 + q * (4.0 - 35.0 * q)) + dim1 * omq * (1.0 + 5.0 * q))
+    return o2 * o2 * o2 * ((1.0 + q * (6.0 - q * (15.0 + 160.0 * q)))
+                           + dim1 * omq * (1.0 + q * (7.0 + 16.0 * q)))
+
+
+def kernel_values(const double[::1] r, double h, int dim, int kind):
+    """W(r, h) and dW/dr of kernel ``kind`` (an id of vdwsph.kernels) for separations ``r``."""
+    if kind == LUCY:
+        return lucy_kernel(r, h, dim)
+    cdef Py_ssize_t n = r.shape[0], k
+    cdef double c = kernel_norm(h, dim, kind), fc = kernel_slope(kind) * c / (h * h), q
+    w_arr = np.empty(n)
+    dw_arr = np.empty(n)
+    cdef double[::1] w = w_arr, dw = dw_arr
+    with nogil:
+        for k in range(n):
+            q = r[k] / h
+            if q < 1.0:
+                w[k] = c * wendland_w(kind, q)
+                dw[k] = fc * wendland_f(kind, q) * r[k]
+            else:
+                w[k] = 0.0
+                dw[k] = 0.0
+    return w_arr, dw_arr
+
+
 def lucy_kernel(const double[::1] r, double h, int dim):
     """W(r, h) and dW/dr for an array of separations."""
     cdef Py_ssize_t n = r.shape[0], k
@@ -138,21 +228,23 @@ def lucy_kernel(const double[::1] r, double h, int dim):
 # Kernel constants, per-thread accumulators, and the staged treatment of a row
 
 cdef struct Kernel:
+    int kind          # kernel id (LUCY, WENDLAND_C2, ...)
     double h          # support radius
     double h2         # h^2
     double inv_h      # 1/h
     double w0         # C: W(0, h)
-    double f0         # -12 C / h^2: F(0, h), also the prefactor of lapW
+    double f0         # a C / h^2 (-12 C / h^2 for Lucy): F(0, h), also the prefactor of lapW
     double dim1       # d - 1
 
 
-cdef Kernel make_kernel(double h, int dim) noexcept nogil:
+cdef Kernel make_kernel(double h, int dim, int kind) noexcept nogil:
     cdef Kernel k
+    k.kind = kind
     k.h = h
     k.h2 = h * h
     k.inv_h = 1.0 / h
-    k.w0 = lucy_norm(h, dim)
-    k.f0 = -12.0 * k.w0 / (h * h)
+    k.w0 = kernel_norm(h, dim, kind)
+    k.f0 = kernel_slope(kind) * k.w0 / (h * h)
     k.dim1 = dim - 1.0
     return k
 
@@ -285,6 +377,36 @@ cdef void kernel_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
             out[k] = f0 * omq * ((1.0 - 3.0 * q) + dim1 * omq)
 
 
+cdef void wendland_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
+                           bint want_lap) noexcept nogil:
+    """kernel_columns for the Wendland kernels."""
+    cdef Py_ssize_t k, count = s.count
+    cdef int kind = kn.kind
+    cdef double inv_h = kn.inv_h, w0 = kn.w0, f0 = kn.f0, dim1 = kn.dim1
+    cdef double* r = s.r
+    cdef double* r2 = s.r2
+    for k in range(count):
+        r[k] = sqrt(r2[k])
+    if want_w:
+        for k in range(count):
+            s.w[k] = w0 * wendland_w(kind, r[k] * inv_h)
+    if want_f:
+        for k in range(count):
+            s.f[k] = f0 * wendland_f(kind, r[k] * inv_h)
+    if want_lap:
+        for k in range(count):
+            s.lap[k] = f0 * wendland_lap(kind, r[k] * inv_h, dim1)
+
+
+cdef inline void columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
+                         bint want_lap) noexcept nogil:
+    """The kernel columns of ``s`` for its kernel (Lucy's loops or the Wendland ones)."""
+    if kn.kind == LUCY:
+        kernel_columns(s, kn, want_w, want_f, want_lap)
+    else:
+        wendland_columns(s, kn, want_w, want_f, want_lap)
+
+
 cdef Py_ssize_t longest_row(const long long[::1] offsets) noexcept nogil:
     cdef Py_ssize_t i, longest = 0
     for i in range(offsets.shape[0] - 1):
@@ -413,7 +535,7 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     if p.store.count != NULL:
         p.store.count[i] = <int>(far.count if any_long else near.count)
 
-    kernel_columns(near, &p.ks, True, False, False)
+    columns(near, &p.ks, True, False, False)
     for k in range(near.count):
         w = near.w[k]
         sum_i += p.m[near.j[k]] * w
@@ -422,7 +544,7 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
 
     if not any_long:
         return
-    kernel_columns(far, &p.kl, p.long_range, p.square_gradient, p.square_gradient)
+    columns(far, &p.kl, p.long_range, p.square_gradient, p.square_gradient)
     sum_i = 0.0
     if not p.square_gradient:
         for k in range(far.count):
@@ -463,7 +585,7 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
               double[::1] rho, double[::1] rho_long, double[:, ::1] grad_rho_long,
               double[::1] lap_rho_long, int nthreads, bint fill_store=False,
               int[::1] store_count=None, int[::1] store_j=None,
-              double[:, ::1] store_geometry=None):
+              double[:, ::1] store_geometry=None, int kernel=0):
     """Fill rho (n,) and, if asked, rho_long (n,), grad_rho_long (n, 3), lap_rho_long (n,).
 
     Arrays not asked for may be dummies of any length; they are not touched.
@@ -478,8 +600,8 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
     p.m = &m[0]
     p.offsets = &offsets[0]
     p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
-    p.ks = make_kernel(h, dim)
-    p.kl = make_kernel(H, dim)
+    p.ks = make_kernel(h, dim, kernel)
+    p.kl = make_kernel(H, dim, kernel)
     p.long_range = long_range
     p.square_gradient = square_gradient
     p.store = make_store(fill_store, store_count, store_j, store_geometry)
@@ -548,7 +670,7 @@ cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc,
     cdef double* acci
     cdef Py_ssize_t k, j, a, b, lo = p.offsets[i], ncomp = p.ncomp, c_T = p.c_T
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2, NULL, 0.0)
-    kernel_columns(near, &p.ks, False, True, False)
+    columns(near, &p.ks, False, True, False)
     for a in range(9):
         sv[a] = 0.0
     for a in range(3):
@@ -588,7 +710,7 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
               const double[::1] rho, const double[::1] T, const double[::1] box,
               const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
               double h, int dim, bint velocity, bint temperature,
-              double[:, :, ::1] grad_v, double[:, ::1] grad_T, int nthreads):
+              double[:, :, ::1] grad_v, double[:, ::1] grad_T, int nthreads, int kernel=0):
     """Fill grad_v (n, 3, 3), grad_v[i, a, b] = d v_b / d x_a, and grad_T (n, 3) if asked.
 
     Arrays not needed (v and grad_v without velocity, T and grad_T without
@@ -604,7 +726,7 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     p.T = &T[0]
     p.offsets = &offsets[0]
     p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
-    p.ks = make_kernel(h, dim)
+    p.ks = make_kernel(h, dim, kernel)
     p.velocity = velocity
     p.temperature = temperature
     p.ncomp = 9 if velocity else 0
@@ -727,7 +849,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     # First the scalar factor A of each pair (p/rho^2 of both and Monaghan's
     # Pi) and v_ij.dx, into free columns (w, lap): a loop without stores
     # to the accumulators, whose pairs the CPU overlaps; then the forces.
-    kernel_columns(near, &p.ks, False, True, False)
+    columns(near, &p.ks, False, True, False)
     cdef double* col_a = near.w
     cdef double* col_vdx = near.lap
     for k in range(near.count):
@@ -789,7 +911,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         if tau_long:
             for a in range(3):
                 b_long_i[a] = p.b_long[3 * i + a]
-        kernel_columns(far, &p.kl, False, True, False)
+        columns(far, &p.kl, False, True, False)
         for k in range(far.count):
             j = far.j[k]
             vij[0] = vi0 - v[3 * j]
@@ -835,7 +957,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           bint long_range, bint use_tau_short, bint use_tau_long, bint use_heat,
           double[:, ::1] acc_out, double[::1] dudt, int nthreads, bint read_store=False,
           int[::1] store_count=None, int[::1] store_j=None,
-          double[:, ::1] store_geometry=None):
+          double[:, ::1] store_geometry=None, int kernel=0):
     """Fill acc_out (n, 3) (acceleration) and dudt (n,) (specific energy rate).
 
     ``tau_long_root`` (n, 3) holds w with tau_long = w w^T.  Optional inputs
@@ -856,8 +978,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.c = &sound_speed[0]
     p.offsets = &offsets[0]
     p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
-    p.ks = make_kernel(h, dim)
-    p.kl = make_kernel(H, dim)
+    p.ks = make_kernel(h, dim, kernel)
+    p.kl = make_kernel(H, dim, kernel)
     p.long_range = long_range
     p.tau_short = use_tau_short
     p.tau_long = use_tau_long and long_range

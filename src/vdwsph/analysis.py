@@ -618,11 +618,12 @@ def grid_spacing(h: float) -> float:
     return 0.25 * h
 
 
-def frame_field(frame: dict[str, Any], mass: Array, h: float, periodic: Any) -> GridField:
-    """Density field of a run-file frame on the default analysis grid."""
+def frame_field(frame: dict[str, Any], mass: Array, h: float, periodic: Any,
+                kernel: str = "lucy") -> GridField:
+    """Density field of a run-file frame on the default analysis grid, with the run's kernel."""
     box = np.asarray(frame["box"], dtype=np.float64)
     return density_field(frame["position"], mass, h, box, tuple(bool(p) for p in periodic),
-                         cells_for_spacing(box, grid_spacing(h)))
+                         cells_for_spacing(box, grid_spacing(h)), kernel)
 
 
 def analyse_run(path: str | os.PathLike[str], frame: int = -1) -> RunAnalysis:
@@ -651,7 +652,7 @@ def analyse_run(path: str | os.PathLike[str], frame: int = -1) -> RunAnalysis:
     mean_t = float(np.dot(mass, fr["temperature"]) / mass.sum())
     rho_c = thermo.critical_point(fluid)[1] if fluid.a > 0 and fluid.b > 0 else None
     split = phase_split(rho, mass, rho_critical=rho_c)
-    grid_field = frame_field(fr, mass, h, periodic)
+    grid_field = frame_field(fr, mass, h, periodic, scene.numerics.kernel)
     shape = slab = comparison = None
     notes: list[str] = []
     if split.two_phase and split.vapour is not None and split.liquid is not None:
@@ -668,7 +669,8 @@ def analyse_run(path: str | os.PathLike[str], frame: int = -1) -> RunAnalysis:
             notes.append(f"no binodal comparison: {exc}")
         else:
             # A particle counts itself: no SPH density falls below m W(0, h).
-            own = float(np.mean(mass)) * float(kernels.lucy(0.0, h, len(box)))
+            own = float(np.mean(mass)) * float(
+                kernels.value(0.0, h, len(box), scene.numerics.kernel))
             if own > comparison.rho_v_theory:
                 notes.append(
                     f"resolution limit: a particle alone has the SPH density m W(0, h) = "

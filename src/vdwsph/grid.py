@@ -8,7 +8,8 @@ and any per-particle quantity A_j is interpolated as
 
     A(x) = sum_j (m_j / rho_j) A_j W(|x - x_j|, h)
 
-with Lucy's kernel W (:mod:`vdwsph.kernels`, support radius ``h``).  At a
+with the run's kernel W (:mod:`vdwsph.kernels`, support radius ``h``; Lucy's
+by default).  At a
 particle position the density field equals the particle's own summation
 density, so thresholds found on particle densities apply to the field.
 
@@ -138,7 +139,7 @@ def _stencil(spacing: Array, h: float) -> NDArray[np.int64]:
 
 def _kernel_sum(
     pos: Array, weights: Array, lengths: Array, flags: tuple[bool, ...], h: float,
-    cells: tuple[int, ...],
+    cells: tuple[int, ...], kernel: str = "lucy",
 ) -> Array:
     """sum_j weights_j W(|x_g - x_j|, h) at every grid point x_g; weights (N, k)."""
     dim = pos.shape[1]
@@ -162,7 +163,7 @@ def _kernel_sum(
         inside &= np.all((wrapped >= 0) & (wrapped < n), axis=2)
         b, s = np.nonzero(inside)
         flat = wrapped[b, s] @ strides
-        w = kernels.lucy(r[b, s], h, dim)
+        w = kernels.value(r[b, s], h, dim, kernel)
         for k in range(weights.shape[1]):
             out[:, k] += np.bincount(flat, weights=w * weights[start + b, k],
                                      minlength=out.shape[0])
@@ -171,7 +172,7 @@ def _kernel_sum(
 
 def density_field(
     x: ArrayLike, m: ArrayLike, h: float, box: ArrayLike, periodic: Sequence[bool] | bool,
-    cells: int | Sequence[int],
+    cells: int | Sequence[int], kernel: str = "lucy",
 ) -> GridField:
     """The SPH density rho(x) = sum_j m_j W(|x - x_j|, h) on a grid over the box.
 
@@ -182,19 +183,21 @@ def density_field(
         box: box lengths (a scalar for a cube).
         periodic: per-axis periodicity (or one flag for all axes).
         cells: grid points per axis (or one count for all axes).
+        kernel: the kernel name (:data:`vdwsph.kernels.KERNELS`), the run's.
 
     Returns:
         a :class:`GridField` whose values have units of mass / length^d.
     """
     pos, lengths, flags, n = _check_common(x, box, periodic, h, cells)
     mass = np.broadcast_to(np.asarray(m, dtype=np.float64), (len(pos),))
-    values = _kernel_sum(pos, mass[:, None], lengths, flags, float(h), n)[..., 0]
+    kernels.kernel_id(kernel)
+    values = _kernel_sum(pos, mass[:, None], lengths, flags, float(h), n, kernel)[..., 0]
     return GridField(values, lengths, flags, float(h))
 
 
 def interpolate_field(
     x: ArrayLike, m: ArrayLike, rho: ArrayLike, A: ArrayLike, h: float, box: ArrayLike,
-    periodic: Sequence[bool] | bool, cells: int | Sequence[int],
+    periodic: Sequence[bool] | bool, cells: int | Sequence[int], kernel: str = "lucy",
 ) -> GridField:
     """A(x) = sum_j (m_j / rho_j) A_j W(|x - x_j|, h) on a grid over the box.
 
@@ -212,5 +215,6 @@ def interpolate_field(
     if values.shape[:1] != (len(pos),) or values.ndim > 2:
         raise ValueError(f"A must have shape ({len(pos)},) or ({len(pos)}, k), got {values.shape}")
     weights = (mass / dens)[:, None] * (values[:, None] if scalar else values)
-    out = _kernel_sum(pos, weights, lengths, flags, float(h), n)
+    kernels.kernel_id(kernel)
+    out = _kernel_sum(pos, weights, lengths, flags, float(h), n, kernel)
     return GridField(out[..., 0] if scalar else out, lengths, flags, float(h))

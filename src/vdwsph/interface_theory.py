@@ -97,46 +97,52 @@ Array = NDArray[np.float64]
 # ------------------------------------------------------------------ gradient coefficients
 
 
-def kernel_second_moment(support: float, dim: int) -> float:
-    """<r^2> = int r^2 W(r, support) d^d r of Lucy's kernel, by quadrature (length^2)."""
+def kernel_second_moment(support: float, dim: int, kernel: str = "lucy") -> float:
+    """<r^2> = int r^2 W(r, support) d^d r of ``kernel`` (Lucy's by default), by quadrature."""
     shell = {1: lambda r: 2.0, 2: lambda r: 2 * np.pi * r, 3: lambda r: 4 * np.pi * r * r}[dim]
-    value, _ = quad(lambda r: r * r * shell(r) * float(kernels.lucy(r, support, dim)),
+    w = lambda r: float(kernels.value(r, support, dim, kernel))  # noqa: E731
+    value, _ = quad(lambda r: r * r * shell(r) * w(r),
                     0.0, support, epsabs=0.0, epsrel=1e-13)
     return value
 
 
-def cohesive_gradient_coefficient(fluid: Fluid, H: float, dim: int) -> float:
+def cohesive_gradient_coefficient(fluid: Fluid, H: float, dim: int,
+                                  kernel: str = "lucy") -> float:
     """M_H = a <r^2>_H / d: the gradient coefficient of the H-smoothed cohesion (units of M)."""
-    return fluid.a * kernel_second_moment(H, dim) / dim
+    return fluid.a * kernel_second_moment(H, dim, kernel) / dim
 
 
-def effective_gradient_coefficient(fluid: Fluid, H: float, dim: int) -> float:
+def effective_gradient_coefficient(fluid: Fluid, H: float, dim: int,
+                                   kernel: str = "lucy") -> float:
     """M_total = M + M_H, the coefficient square-gradient theory needs for the SPH model."""
-    return fluid.M + cohesive_gradient_coefficient(fluid, H, dim)
+    return fluid.M + cohesive_gradient_coefficient(fluid, H, dim, kernel)
 
 
 def repulsive_gradient_coefficient(fluid: Fluid, rho: ArrayLike, T: float, h: float,
-                                   dim: int) -> Array:
+                                   dim: int, kernel: str = "lucy") -> Array:
     """K_h(rho) = -(<r^2>_h / d) k_b T b / (1 - rho b)^2 of the h-smoothed repulsion."""
     r = np.asarray(rho, dtype=np.float64)
-    return -(kernel_second_moment(h, dim) / dim) * fluid.k_b * T * fluid.b / (1 - r * fluid.b)**2
+    return (-(kernel_second_moment(h, dim, kernel) / dim) * fluid.k_b * T * fluid.b
+            / (1 - r * fluid.b)**2)
 
 
-def _coefficient(fluid: Fluid, T: float, H: float, dim: int, h: float | None):
-    m_total = effective_gradient_coefficient(fluid, H, dim)
+def _coefficient(fluid: Fluid, T: float, H: float, dim: int, h: float | None,
+                 kernel: str = "lucy"):
+    m_total = effective_gradient_coefficient(fluid, H, dim, kernel)
     if h is None:
         return lambda r: m_total
-    return lambda r: m_total + float(repulsive_gradient_coefficient(fluid, r, T, h, dim))
+    return lambda r: m_total + float(repulsive_gradient_coefficient(fluid, r, T, h, dim, kernel))
 
 
-def local_tension(fluid: Fluid, T: float, H: float, dim: int, h: float | None = None) -> float:
+def local_tension(fluid: Fluid, T: float, H: float, dim: int, h: float | None = None,
+                  kernel: str = "lucy") -> float:
     """Square-gradient tension int sqrt(2 K(rho) dOmega(rho)) drho (energy/length^(d-1)).
 
     K = M_total, plus K_h(rho) when ``h`` is given; NaN where K is not
     positive over the whole density range (the expansion has failed).
     """
     rho_v, rho_l, _ = thermo.binodal(fluid, T)
-    k = _coefficient(fluid, T, H, dim, h)
+    k = _coefficient(fluid, T, H, dim, h, kernel)
     if min(k(rho_v), k(rho_l)) <= 0:
         return float("nan")
     value, _ = quad(lambda r: np.sqrt(2 * k(r) * max(float(
@@ -145,10 +151,11 @@ def local_tension(fluid: Fluid, T: float, H: float, dim: int, h: float | None = 
     return value
 
 
-def local_width(fluid: Fluid, T: float, H: float, dim: int, h: float | None = None) -> float:
+def local_width(fluid: Fluid, T: float, H: float, dim: int, h: float | None = None,
+                kernel: str = "lucy") -> float:
     """10-90 thickness of the square-gradient profile with K(rho) (see :func:`local_tension`)."""
     rho_v, rho_l, _ = thermo.binodal(fluid, T)
-    k = _coefficient(fluid, T, H, dim, h)
+    k = _coefficient(fluid, T, H, dim, h, kernel)
     if min(k(rho_v), k(rho_l)) <= 0:
         return float("nan")
     span = rho_l - rho_v
@@ -166,8 +173,9 @@ def _gauss_legendre(nodes: int) -> tuple[Array, Array]:
     return np.polynomial.legendre.leggauss(nodes)
 
 
-def kernel_transform(k: ArrayLike, support: float, dim: int, nodes: int = 512) -> Array:
-    """Fourier transform of Lucy's kernel at wavenumbers ``k`` (dimensionless, 1 at k = 0).
+def kernel_transform(k: ArrayLike, support: float, dim: int, nodes: int = 512,
+                     kernel: str = "lucy") -> Array:
+    """Fourier transform of ``kernel`` (default Lucy's) at wavenumbers ``k`` (1 at k = 0).
 
     hat W(k) = int W(r) exp(-i k.r) d^d r: 2 pi int r W J0(k r) dr in 2D,
     4 pi int r^2 W sin(k r)/(k r) dr in 3D, 2 int W cos(k r) dr in 1D, by
@@ -177,7 +185,7 @@ def kernel_transform(k: ArrayLike, support: float, dim: int, nodes: int = 512) -
     kk = np.atleast_1d(np.asarray(k, dtype=np.float64))
     t, w = _gauss_legendre(nodes)
     r = 0.5 * support * (t + 1)
-    w = 0.5 * support * w * kernels.lucy(r, support, dim)
+    w = 0.5 * support * w * kernels.value(r, support, dim, kernel)
     kr = kk[:, None] * r[None, :]
     if dim == 1:
         radial = 2.0 * np.cos(kr)
@@ -224,28 +232,30 @@ class PlanarProfile:
     length: float
 
 
-def kernel_first_zero(support: float, dim: int) -> float:
-    """Smallest k > 0 where the transform of Lucy's kernel changes sign (1/length).
+def kernel_first_zero(support: float, dim: int, kernel: str = "lucy") -> float:
+    """Smallest k > 0 where the transform of ``kernel`` changes sign (1/length; inf if none).
 
     Lucy's kernel (Wendland's phi_{2,1}) is positive definite in 1D only: in
     2D and 3D its transform has negative lobes, the first from k h = 15.79
     (2D) and 9.56 (3D).  A uniform continuum with the h-smoothed repulsion is
     then unstable in narrow bands of wavelengths of about a particle
-    spacing; the planar solver keeps only modes below half this k.
+    spacing; the planar solver keeps only modes below half this k.  The
+    Wendland kernels are positive definite in 1, 2 and 3D: no zero (inf).
     """
-    return _first_zero_kh(dim) / support
+    return _first_zero_kh(dim, kernels.kernel_name(kernel)) / support
 
 
 @functools.cache
-def _first_zero_kh(dim: int) -> float:
+def _first_zero_kh(dim: int, kernel: str = "lucy") -> float:
     """First sign change of hat W(k) in units of 1/h (inf when there is none below 40/h)."""
     k = np.linspace(0.5, 40.0, 800)
-    w = kernel_transform(k, 1.0, dim)
+    w = kernel_transform(k, 1.0, dim, kernel=kernel)
     change = np.flatnonzero(np.diff(np.sign(w)) != 0)
     if len(change) == 0:
         return float("inf")
     lo, hi = k[change[0]], k[change[0] + 1]
-    return float(brentq(lambda x: float(kernel_transform(x, 1.0, dim)), lo, hi, xtol=1e-12))
+    return float(brentq(lambda x: float(kernel_transform(x, 1.0, dim, kernel=kernel)), lo, hi,
+                        xtol=1e-12))
 
 
 _BAND = 0.5
@@ -266,14 +276,14 @@ class _Functional:
     """
 
     def __init__(self, fluid: Fluid, T: float, h: float, H: float, dim: int, n: int,
-                 length: float):
+                 length: float, kernel: str = "lucy"):
         self.kt, self.a, self.b, self.M = fluid.k_b * T, fluid.a, fluid.b, fluid.M
         self.dz = length / n
         k = 2 * np.pi * np.fft.rfftfreq(n, self.dz)
-        self.wh = kernel_transform(k, h, dim)
-        self.wH = kernel_transform(k, H, dim)
+        self.wh = kernel_transform(k, h, dim, kernel=kernel)
+        self.wH = kernel_transform(k, H, dim, kernel=kernel)
         self.k2 = k * k
-        self.keep = k < _BAND * kernel_first_zero(h, dim)
+        self.keep = k < _BAND * kernel_first_zero(h, dim, kernel)
         self.linear = -2 * self.a * self.wH + self.M * self.k2 * self.wH**2
         # Preconditioner: the inverse curvature of the uniform liquid, mode by mode.
         rho_l = float(thermo.binodal(fluid, T)[1])
@@ -361,7 +371,7 @@ def _initial_profile(fluid: Fluid, T: float, z: Array, length: float, mass_per_a
 def solve_planar(
     fluid: Fluid, T: float, h: float, H: float, dim: int, length: float,
     mass_per_area: float | None = None, dz: float = 0.1, tol: float = 1e-7,
-    max_iter: int = 60,
+    max_iter: int = 60, kernel: str = "lucy",
 ) -> PlanarProfile:
     """Minimise the model's continuum free energy for a periodic slab (module docstring).
 
@@ -375,6 +385,7 @@ def solve_planar(
             binodal over half the box and vapour over the rest.
         dz: grid spacing (length); the cell count is rounded to an even number.
         tol: Newton stops when the projected max |delta F/delta rho - mu| < tol k_b T.
+        kernel: the kernel of both scales (:data:`vdwsph.kernels.KERNELS`).
 
     Raises RuntimeError when Newton's method does not converge.
     """
@@ -383,8 +394,8 @@ def solve_planar(
     rho_v, rho_l, _ = thermo.binodal(fluid, T)
     if mass_per_area is None:
         mass_per_area = 0.5 * (rho_v + rho_l) * length
-    fn = _Functional(fluid, T, h, H, dim, n, length)
-    width = local_width(fluid, T, H, dim)
+    fn = _Functional(fluid, T, h, H, dim, n, length, kernel)
+    width = local_width(fluid, T, H, dim, kernel=kernel)
     rho = fn.band_limit(_initial_profile(fluid, T, z, length, mass_per_area, width))
     residual = np.inf
     for _ in range(max_iter):

@@ -32,7 +32,7 @@ from types import ModuleType
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import backends, eos
+from vdwsph import backends, eos, kernels
 from vdwsph.backends.pair_store import BYTES_PER_PAIR, PairStore
 from vdwsph.fluid import Fluid
 from vdwsph.neighbours import NeighbourList
@@ -151,6 +151,8 @@ class Model:
             above it the rate pass gathers the listed pairs itself.  0 disables.
             The default, about a last-level cache, keeps the store where it pays:
             streamed from main memory it costs two threads more than it saves.
+        kernel: smoothing kernel of both scales, a name of
+            :data:`vdwsph.kernels.KERNELS` (``"lucy"``, the paper's, by default).
     """
 
     def __init__(
@@ -165,9 +167,12 @@ class Model:
         av_beta: float = 0.0,
         threads: int = 1,
         pair_store_bytes: int = 32 * 2**20,
+        kernel: str = "lucy",
     ):
         if h <= 0:
             raise ValueError(f"h must be positive, got {h}")
+        self.kernel = kernels.kernel_name(kernel)
+        self.kernel_id = kernels.kernel_id(kernel)
         self.fluid = fluid
         self.terms = Terms.for_fluid(fluid, av_alpha, av_beta)
         if self.terms.long_range and H < h:
@@ -202,7 +207,8 @@ class Model:
         store = self._pair_store(state.n, nl.n_pairs)
 
         rho, rho_l, grad_rl, lap_rl = be.densities(
-            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient, store=store
+            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient, store=store,
+            kernel=self.kernel_id,
         )
         if rho_l is None:
             rho_l = rho
@@ -213,6 +219,7 @@ class Model:
             x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
             *geom, self.h, self.H, self.av_alpha, self.av_beta, store=store,
+            kernel=self.kernel_id,
         )
         self.evaluations += 1
         return local.fields(acc, dudt)
@@ -257,7 +264,7 @@ class Model:
             short = self.neighbours.sublist(self.h)  # the h pairs: a small part of the H list
             grad_v, grad_T = self.backend.gradients(
                 state.x, state.v, state.m, rho, e.temperature, state.box, state.periodic,
-                *short, self.h, t.velocity_gradient, t.conduction,
+                *short, self.h, t.velocity_gradient, t.conduction, kernel=self.kernel_id,
             )
 
         p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
@@ -274,7 +281,7 @@ class Model:
         nl.update(state.x, state.box, state.periodic)
         rho, rho_l, _, _ = self.backend.densities(
             state.x, state.m, state.box, state.periodic, nl.offsets, nl.nbrs, self.h, self.H,
-            self.terms.long_range, False,
+            self.terms.long_range, False, kernel=self.kernel_id,
         )
         return rho if rho_l is None else rho_l
 
@@ -292,8 +299,16 @@ class Model:
         ``cfl``: 0.25 h / max(c + |v|) with the repulsive signal speed c;
         ``viscous``: 0.125 h^2 min(rho) / (eta + eta_v);
         ``conductive``: 0.125 h^2 min(rho) c_v / lambda.
+
+        The factors were set for Lucy's kernel.  For another kernel, h is
+        replaced by h times :func:`vdwsph.kernels.width_ratio` (its rms
+        radius relative to Lucy's at the same support: 0.894, 0.784, 0.707
+        for Wendland C2, C4, C6 in 3D), so the limits are those of Lucy's
+        kernel of the same resolution.
         """
         h, f = self.h, self.fluid
+        if self.kernel_id != 0:
+            h = h * kernels.width_ratio(self.kernel_id, state.dim)
         speed = fields.sound_speed + np.sqrt(np.einsum("ij,ij->i", state.v, state.v))
         limits = {"cfl": 0.25 * h / float(speed.max())}
         rho_min = float(fields.rho.min())

@@ -128,6 +128,7 @@ def pair_force_curve(
     h: float = 2.0,
     H: float = 4.0,
     dim: int = 3,
+    kernel: str = "lucy",
 ) -> NDArray[np.float64]:
     """Force between two particles of mass m at separations r, positive = repulsive.
 
@@ -143,8 +144,8 @@ def pair_force_curve(
     p_coh = -fluid.a * rho**2
     p_rep = p_total - p_coh
     radial = np.asarray(r, dtype=np.float64)
-    return -(mass**2) * (2 * p_rep / rho**2 * kernels.lucy_dwdr(radial, h, dim)
-                         + 2 * p_coh / rho**2 * kernels.lucy_dwdr(radial, H, dim))
+    return -(mass**2) * (2 * p_rep / rho**2 * kernels.dwdr(radial, h, dim, kernel)
+                         + 2 * p_coh / rho**2 * kernels.dwdr(radial, H, dim, kernel))
 
 
 def pair_force(

@@ -37,7 +37,7 @@ def model_from_scene(scene: Scene, backend: str | None = None, threads: int | No
     return Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-        threads=threads if threads is not None else n.threads,
+        threads=threads if threads is not None else n.threads, kernel=n.kernel,
     )
 
 

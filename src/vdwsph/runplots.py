@@ -292,7 +292,8 @@ def density_distributions(run: RunFile, path: str | Path | None = None) -> Figur
                                     strict=True):
         ax.hist(rho, bins=bins, density=True, color="C0", alpha=0.8, label="particle densities")
         _mark_binodal(ax, coex, T, legend=True)
-        own = float(np.mean(run.mass)) * float(kernels.lucy(0.0, scene.numerics.h, len(rho_box)))
+        own = float(np.mean(run.mass)) * float(
+            kernels.value(0.0, scene.numerics.h, len(rho_box), scene.numerics.kernel))
         ax.axvline(own, color="0.35", lw=1.0,
                    label=f"lowest SPH density, a lone particle: m W(0, h) = {own:.3g}")
         if name == "final" and coex is not None:
@@ -318,7 +319,8 @@ def density_distributions(run: RunFile, path: str | Path | None = None) -> Figur
 def _render_data(run: RunFile, k: int) -> tuple[dict[str, Any], Any, Any, Any]:
     frame = run.frame(k)
     scene = _scene(run)
-    field = analysis.frame_field(frame, run.mass, scene.numerics.h, run.periodic)
+    field = analysis.frame_field(frame, run.mass, scene.numerics.h, run.periodic,
+                                 scene.numerics.kernel)
     split = analysis.phase_split(np.asarray(frame["density"]), run.mass)
     shape = None
     if split.two_phase:

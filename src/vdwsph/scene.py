@@ -110,6 +110,10 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
                                                                        default 0.6
     av_alpha, av_beta
                     Monaghan artificial viscosity coefficients, >= 0.    default 0
+    kernel          smoothing kernel of both scales (support h resp. H):
+                    "lucy" (the paper's quartic), "wendland_c2", "wendland_c4"
+                    or "wendland_c6" (no pairing instability; see
+                    docs/kernels.md).                                default "lucy"
 
 ``[[stage]]``       (one table per stage, run in order; at least one)
 
@@ -234,6 +238,7 @@ class Numerics:
     hard_collision: float
     av_alpha: float
     av_beta: float
+    kernel: str = "lucy"
 
 
 @dataclass(frozen=True)
@@ -314,7 +319,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     ),
     "numerics": (
         "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
-        "threads", "hard_collision", "av_alpha", "av_beta",
+        "threads", "hard_collision", "av_alpha", "av_beta", "kernel",
     ),
     "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
     "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
@@ -335,6 +340,7 @@ _BOUNDARIES = ("periodic", "wall")
 _INTEGRATORS = ("heun", "verlet")
 _NEIGHBOURS = ("verlet", "cells")
 _BACKENDS = ("fortran", "cython", "numpy")
+_KERNELS = ("lucy", "wendland_c2", "wendland_c4", "wendland_c6")  # vdwsph.kernels.KERNELS
 _THERMOSTATS = ("rescale", "relax", "none")
 _AXES = "xyz"
 
@@ -558,6 +564,7 @@ def _numerics(t: _Table) -> Numerics:
         hard_collision=hard,
         av_alpha=t.non_negative("av_alpha", 0.0) or 0.0,
         av_beta=t.non_negative("av_beta", 0.0) or 0.0,
+        kernel=t.choice("kernel", _KERNELS, "lucy"),
     )
 
 

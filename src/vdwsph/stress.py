@@ -116,8 +116,10 @@ class Impulses:
         return np.einsum("pa,pb->ab", self.dx, self.dp) / self.duration
 
 
-def _grad_factor(r: Array, support: float, dim: int) -> Array:
+def _grad_factor(r: Array, support: float, dim: int, kernel: int = 0) -> Array:
     """(dW/dr)/r, so that grad_i W(r_ij) = factor * r_ij; zero outside the support."""
+    if kernel != 0:
+        return kernels.grad_factor(r, support, dim, kernel)
     q = r / support
     c = kernels.normalisation(support, dim)
     return np.where(q < 1.0, -12.0 * c * (1.0 - q) ** 2 / support**2, 0.0)
@@ -183,7 +185,7 @@ def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
 
     short = r < model.h
     si, sj, sdx, sr = i[short], j[short], dx[short], r[short]
-    g = _grad_factor(sr, model.h, dim)[:, None] * sdx
+    g = _grad_factor(sr, model.h, dim, model.kernel_id)[:, None] * sdx
     p_short = fields.p_rep if fields.p_short is None else fields.p_short
     fs = _tensor_force(si, sj, g, fields.rho, p_short, _short_tau(fields, model, dim))
     if model.terms.artificial_viscosity:
@@ -193,7 +195,7 @@ def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
     f[short] = fs
 
     if model.terms.long_range:
-        g = _grad_factor(r, model.H, dim)[:, None] * dx
+        g = _grad_factor(r, model.H, dim, model.kernel_id)[:, None] * dx
         p_long = fields.p_coh if fields.p_long is None else fields.p_long
         tau_long = None
         if model.terms.square_gradient:

@@ -301,6 +301,11 @@ def kernel_inputs(r: ArrayLike, h: float, dim: int) -> Array:
     return r
 
 
+def kernel_id(kernel: int | str) -> int:
+    """The kernel id the passes take (an index of vdwsph.kernels.KERNELS, or a name)."""
+    return kernels.kernel_id(kernel)
+
+
 @dataclass(slots=True)
 class BoxInputs:
     """Checked positions (n, dim) and box, common to every pass."""

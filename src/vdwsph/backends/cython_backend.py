@@ -70,10 +70,13 @@ def release_workspace() -> None:
     _pairs.release_workspace()
 
 
-def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
-    """Lucy kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
+    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
     r = chk.kernel_inputs(r, h, dim)
-    return _pairs.lucy_kernel(r, float(h), int(dim))
+    kid = chk.kernel_id(kind)
+    if kid == 0:
+        return _pairs.lucy_kernel(r, float(h), int(dim))
+    return _pairs.kernel_values(r, float(h), int(dim), kid)
 
 
 # ---------------------------------------------------------------- three components
@@ -187,7 +190,7 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
-    store: PairStore | None = None,
+    store: PairStore | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
     """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
 
@@ -210,6 +213,7 @@ def densities(
             rho, _NO_SCALAR if rho_long is None else rho_long,
             _NO_VECTOR if grad is None else grad, _NO_SCALAR if lap is None else lap,
             _threads, fill, *(_store_arrays(store) if fill else ()),
+            kernel=chk.kernel_id(kernel),
         )
         if fill:
             store.record(x, nbrs, h, H, long_range or square_gradient)
@@ -222,7 +226,7 @@ def gradients(
     x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool,
+    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
 ) -> tuple[Array | None, Array | None]:
     """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
     a = chk.gradient_inputs(
@@ -241,7 +245,7 @@ def gradients(
             _NO_SCALAR if a.T is None else a.T, box3, per3, a.offsets, a.nbrs, a.h, dim,
             a.velocity, a.temperature,
             _NO_TENSOR if grad_v is None else grad_v, _NO_VECTOR if grad_T is None else grad_T,
-            _threads,
+            _threads, chk.kernel_id(kernel),
         )
     if grad_v is not None:
         grad_v = np.ascontiguousarray(grad_v[:, :dim, :dim])
@@ -257,7 +261,7 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
-    store: PairStore | None = None,
+    store: PairStore | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array]:
     """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
 
@@ -286,7 +290,7 @@ def rates(
             box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
             a.long_range, a.tau_short is not None, a.tau_long_root is not None,
             a.heat_flux is not None, acc, dudt, _threads, use,
-            *(_store_arrays(store) if use else ()),
+            *(_store_arrays(store) if use else ()), kernel=chk.kernel_id(kernel),
         )
     return np.ascontiguousarray(acc[:, :dim]), dudt
 

@@ -58,10 +58,14 @@ def release_workspace() -> None:
     _fortran.pairs.release_workspace()
 
 
-def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
-    """Lucy kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
+    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
     r = chk.kernel_inputs(r, h, dim)
-    w, dwdr = _fortran.kernels.lucy_kernel(r, float(h), int(dim))
+    kid = chk.kernel_id(kind)
+    if kid == 0:
+        w, dwdr = _fortran.kernels.lucy_kernel(r, float(h), int(dim))
+    else:
+        w, dwdr = _fortran.kernels.kernel_values(r, float(h), int(dim), kid)
     return w, dwdr
 
 
@@ -178,7 +182,7 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
-    store: PairStore | None = None,
+    store: PairStore | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
     """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
 
@@ -187,6 +191,7 @@ def densities(
     """
     a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
     n, dim = a.n, a.dim
+    kid = chk.kernel_id(kernel)
     fill = store is not None and store.begin_fill(n, a.offsets[-1])
 
     rho = np.empty(n)
@@ -201,7 +206,7 @@ def densities(
         _dummy(1) if rho_long is None else rho_long,
         _dummy(dim, 1) if grad is None else grad.T,
         _dummy(1) if lap is None else lap,
-        _flag(fill), *_store_arrays(store if fill else None),
+        _flag(fill), *_store_arrays(store if fill else None), kid,
     )
     if fill:
         store.record(x, nbrs, h, H, long_range or square_gradient)
@@ -222,7 +227,7 @@ def gradients(
     x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool,
+    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
 ) -> tuple[Array | None, Array | None]:
     """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
     a = chk.gradient_inputs(
@@ -242,7 +247,7 @@ def gradients(
         a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
         _flag(a.velocity), _flag(a.temperature),
         _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
-        _dummy(dim, 1) if grad_T is None else grad_T.T,
+        _dummy(dim, 1) if grad_T is None else grad_T.T, chk.kernel_id(kernel),
     )
     return grad_v, grad_T
 
@@ -254,7 +259,7 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
-    store: PairStore | None = None,
+    store: PairStore | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array]:
     """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
 
@@ -285,7 +290,7 @@ def rates(
         a.av_alpha, a.av_beta,
         _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long_root is not None),
         _flag(a.heat_flux is not None), acc.T, dudt,
-        _flag(use), *_store_arrays(store if use else None),
+        _flag(use), *_store_arrays(store if use else None), chk.kernel_id(kernel),
     )
     return acc, dudt
 

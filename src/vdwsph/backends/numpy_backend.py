@@ -8,7 +8,9 @@ it suits a few hundred to a few thousand particles; the compiled backends
 are tested against it.
 
 Scaled units throughout: length 2.81 nm, mass 1.247e-23 kg, temperature
-562 K, time 1 ns.  Kernels are Lucy's quartic from :mod:`vdwsph.kernels`.
+562 K, time 1 ns.  Kernels are those of :mod:`vdwsph.kernels`: every pass
+takes ``kernel``, an id of :data:`vdwsph.kernels.KERNELS` (0, Lucy's quartic,
+by default) or a name.
 """
 
 from __future__ import annotations
@@ -55,17 +57,25 @@ def release_workspace() -> None:
     """Accepted for interface compatibility; the NumPy passes keep no work arrays."""
 
 
-def kernel(r: ArrayLike, h: float, dim: int) -> tuple[Array, Array]:
-    """Lucy kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``."""
+def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
+    """Kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``.
+
+    ``kind`` is a kernel id or name (:data:`vdwsph.kernels.KERNELS`; 0 = Lucy).
+    """
     r = chk.as_f64("r", r, (None,))
-    return kernels.lucy(r, h, dim), kernels.lucy_dwdr(r, h, dim)
+    kid = chk.kernel_id(kind)
+    if kid == 0:
+        return kernels.lucy(r, h, dim), kernels.lucy_dwdr(r, h, dim)
+    return kernels.value(r, h, dim, kid), kernels.dwdr(r, h, dim, kid)
 
 
-def _grad_factor(r: Array, h: float, dim: int) -> Array:
-    """F(r, h) = (dW/dr) / r = -12 C_d (1 - q)^2 / h^2, finite at r = 0, zero for q >= 1.
+def _grad_factor(r: Array, h: float, dim: int, kid: int = 0) -> Array:
+    """F(r, h) = (dW/dr) / r (-12 C_d (1 - q)^2 / h^2 for Lucy), finite at r = 0, 0 for q >= 1.
 
     ``grad_i W(r_ij, h) = F(r_ij, h) dx_ij`` then needs no division by r.
     """
+    if kid != 0:
+        return kernels.grad_factor(r, h, dim, kid)
     q = r / h
     return np.where(q < 1.0, -12.0 * kernels.normalisation(h, dim) * (1.0 - q) ** 2 / h**2, 0.0)
 
@@ -238,12 +248,13 @@ def densities(
     x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, long_range: bool, square_gradient: bool,
-    store: object | None = None,
+    store: object | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array | None, Array | None, Array | None]:
     """Summation densities (mass/length^d) and, on request, the long density's derivatives.
 
     ``store`` (a :class:`~vdwsph.backends.pair_store.PairStore`) is accepted and
-    ignored: the reference computes every pass from the list.
+    ignored: the reference computes every pass from the list.  ``kernel``: the
+    kernel id or name of both scales (0 = Lucy).
 
     Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
 
@@ -257,25 +268,26 @@ def densities(
     """
     a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
     n, dim, m, h, H = a.n, a.dim, a.m, a.h, a.H
+    kid = chk.kernel_id(kernel)
 
     listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
     short = listed.within(h)
-    w = kernels.lucy(short.r, h, dim)
-    rho = m * kernels.lucy(0.0, h, dim) + _scatter(n, short, m[short.j] * w, m[short.i] * w)
+    w = kernels.value(short.r, h, dim, kid)
+    rho = m * kernels.value(0.0, h, dim, kid) + _scatter(n, short, m[short.j] * w, m[short.i] * w)
 
     rho_long = grad_rho_long = lap_rho_long = None
     if a.uses_H:
         long = listed.within(H)
         mi, mj = m[long.i], m[long.j]
         if a.long_range:
-            w = kernels.lucy(long.r, H, dim)
-            rho_long = m * kernels.lucy(0.0, H, dim) + _scatter(n, long, mj * w, mi * w)
+            w = kernels.value(long.r, H, dim, kid)
+            rho_long = m * kernels.value(0.0, H, dim, kid) + _scatter(n, long, mj * w, mi * w)
         if a.square_gradient:
-            g = _grad_factor(long.r, H, dim)[:, None] * long.dx
+            g = _grad_factor(long.r, H, dim, kid)[:, None] * long.dx
             # grad_j W_ji = -grad_i W_ij
             grad_rho_long = _scatter(n, long, mj[:, None] * g, -mi[:, None] * g)
-            lap = kernels.lucy_laplacian(long.r, H, dim)
-            lap_rho_long = m * kernels.lucy_laplacian(0.0, H, dim) + _scatter(
+            lap = kernels.laplacian(long.r, H, dim, kid)
+            lap_rho_long = m * kernels.laplacian(0.0, H, dim, kid) + _scatter(
                 n, long, mj * lap, mi * lap
             )
     return rho, rho_long, grad_rho_long, lap_rho_long
@@ -285,9 +297,11 @@ def gradients(
     x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool,
+    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
 ) -> tuple[Array | None, Array | None]:
     """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
+
+    ``kernel``: the kernel id or name (0 = Lucy).
 
     Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
 
@@ -306,7 +320,7 @@ def gradients(
     if not (a.velocity or a.temperature):
         return grad_v, grad_T
     p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs).within(a.h)
-    g = _grad_factor(p.r, a.h, a.dim)[:, None] * p.dx
+    g = _grad_factor(p.r, a.h, a.dim, chk.kernel_id(kernel))[:, None] * p.dx
     if a.velocity:
         outer = g[:, :, None] * (v[p.j] - v[p.i])[:, None, :]
         summed = _scatter(n, p, m[p.j, None, None] * outer, m[p.i, None, None] * outer)
@@ -327,11 +341,11 @@ def rates(
     box: Array, periodic: NDArray[np.bool_],
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
     h: float, H: float, av_alpha: float, av_beta: float,
-    store: object | None = None,
+    store: object | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array]:
     """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
 
-    ``store`` is accepted and ignored, as in :func:`densities`.
+    ``store`` is accepted and ignored, as in :func:`densities`; ``kernel`` as there.
 
     Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
     plus an optional tensor part ``tau`` (``None`` = zero, no tensor work).
@@ -361,13 +375,14 @@ def rates(
         box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
     )
     n, dim, v, m, rho, h = a.n, a.dim, a.v, a.m, a.rho, a.h
+    kid = chk.kernel_id(kernel)
 
     listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
     acc = np.zeros((n, dim))
     dudt = np.zeros(n)
 
     short = listed.within(h)
-    g = _grad_factor(short.r, h, dim)[:, None] * short.dx
+    g = _grad_factor(short.r, h, dim, kid)[:, None] * short.dx
     vij = v[short.i] - v[short.j]
     f = _pressure_force(short, g, rho, a.p_short, a.tau_short)
     if a.av_alpha > 0 or a.av_beta > 0:
@@ -381,7 +396,7 @@ def rates(
 
     if a.long_range:
         long = listed.within(a.H)
-        g = _grad_factor(long.r, a.H, dim)[:, None] * long.dx
+        g = _grad_factor(long.r, a.H, dim, kid)[:, None] * long.dx
         w = a.tau_long_root
         tau_long = None if w is None else w[:, :, None] * w[:, None, :]
         f = _pressure_force(long, g, a.rho_long, a.p_long, tau_long)
