@@ -18,6 +18,11 @@
 - ``file``: positions, velocities and specific energies of a frame of an
   earlier run file; the run starts again at step 0, time 0.
 
+With ``glass = true`` a lattice or slab scene keeps the lattice's particle
+count per phase but places the particles of each phase region (the box; the
+liquid slab and the vapour around it) at seeded random positions relaxed to a
+uniform glass (:mod:`vdwsph.glass`), without jitter.
+
 Velocities start at zero.  The specific internal energy is set from the
 initial temperature, u = c_v T - a rho, which needs a density: the long
 summation density rho_L is the one that enters T = (u + a rho_L) / c_v, but it
@@ -318,7 +323,9 @@ def initial_state(scene: Scene, density: Callable[[State], Array] | None = None)
         rho = np.where(liquid, p.liquid_density, p.vapour_density)
     else:
         raise ValueError(f"unknown init {p.init!r}")
-    if p.jitter:
+    if p.glass:
+        x = _glass(scene, x, rho if p.init == "slab" else None, rng)
+    elif p.jitter:
         x += rng.uniform(-p.jitter, p.jitter, x.shape)
     _wrap(x, box, periodic)
     n = len(x)
@@ -329,6 +336,34 @@ def initial_state(scene: Scene, density: Callable[[State], Array] | None = None)
             raise ValueError(f"density function returned shape {rho.shape}, expected {(n,)}")
     state.u[:] = fluid.c_v * p.temperature - fluid.a * rho
     return state
+
+
+def _glass(scene: Scene, x: Array, rho: Array | None, rng: np.random.Generator) -> Array:
+    """Glass positions replacing lattice sites ``x``: each phase region relaxed on its own.
+
+    ``rho`` (slab) marks the phases by their nominal densities, liquid first in ``x``.
+    """
+    from vdwsph.glass import glass_positions
+
+    p, box = scene.particles, [float(b) for b in scene.domain.box]
+    if p.init != "slab":
+        return glass_positions(box, len(x), rng)
+    assert rho is not None and p.axis is not None and p.liquid_density is not None
+    a = p.axis
+    layout = slab_layout(box, a, p.slab_width, p.mass, p.liquid_density, p.vapour_density)
+    start, w = layout.liquid
+    n_liquid = int(np.count_nonzero(rho == p.liquid_density))
+    parts = []
+    for lo, extent, count in ((start, w, n_liquid),
+                              (start + w, box[a] - w, len(x) - n_liquid)):
+        if count == 0:
+            continue
+        sub = list(box)
+        sub[a] = extent
+        y = glass_positions(sub, count, rng)
+        y[:, a] += lo
+        parts.append(y)
+    return np.concatenate(parts)
 
 
 def _from_file(scene: Scene, box: Array, periodic: NDArray[np.bool_]) -> State:

@@ -72,7 +72,13 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
                     round(L / spacing) sites, evenly spread.     default 1 (if no count)
     jitter          half-width of the uniform position jitter ("lattice",
                     "slab"), >= 0 and below half the smallest lattice
-                    spacing.                                           default 0.1
+                    spacing; not with glass.                           default 0.1
+    glass           ("lattice", "slab") true: instead of the jittered lattice,
+                    seeded random positions relaxed to a uniform disordered
+                    "glass" by a damped density-equalising repulsion, each
+                    phase in its own region with the lattice's particle count
+                    (vdwsph.glass; docs/kernels.md).  Periodic boxes only.
+                                                                   default false
     min_separation  smallest distance between two random particles
                     ("random"), >= 0.           default: numerics.hard_collision
     liquid_density, vapour_density
@@ -219,6 +225,7 @@ class Particles:
     vapour_density: float | None
     slab_width: float | None
     axis: int | None
+    glass: bool = False
 
 
 @dataclass(frozen=True)
@@ -315,7 +322,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "fluid.si": ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"),
     "particles": (
         "init", "count", "spacing", "mass", "temperature", "seed", "jitter", "min_separation",
-        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis",
+        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis", "glass",
     ),
     "numerics": (
         "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
@@ -330,10 +337,10 @@ _FLUID_KEYS = _TABLES["fluid.si"]
 _PRESETS = ("water", "water-paper", "custom")
 _INITS = ("lattice", "random", "slab", "file")
 _INIT_KEYS = {
-    "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter"},
+    "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter", "glass"},
     "random": {"count", "mass", "temperature", "seed", "min_separation"},
     "slab": {"mass", "temperature", "seed", "jitter", "liquid_density", "vapour_density",
-             "slab_width", "axis"},
+             "slab_width", "axis", "glass"},
     "file": {"file", "frame"},
 }
 _BOUNDARIES = ("periodic", "wall")
@@ -754,9 +761,20 @@ def _particles(
         _check_spacing(t, "liquid_density", layout.min_spacing, numerics)
         jitter = _jitter(t, layout.min_spacing)
 
+    glass = False
+    if init in ("lattice", "slab"):
+        glass = t.boolean("glass", False)
+        if glass:
+            if t.has("jitter"):
+                raise t.error("jitter", "has no effect with glass = true (a glass starts from "
+                              "random positions); remove it")
+            if not all(b == "periodic" for b in domain.boundary):
+                raise t.error("glass", "a glass start needs a periodic box on every axis "
+                              "(domain.boundary = 'periodic')")
+            jitter = None
     _check_liquid_separation(t, mass, domain.dimension, fluid, numerics, stages, temperature)
     return Particles(init, count, spacing, mass, temperature, seed, jitter, min_sep, None, None,
-                     rho_l, rho_v, width, axis)
+                     rho_l, rho_v, width, axis, glass)
 
 
 def _longest_axis(box: Sequence[float]) -> int:
