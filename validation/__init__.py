@@ -27,6 +27,7 @@ CASES: dict[str, str] = {
     "interface": "validation.interfaces:interface",
     "drops": "validation.drops:drops",
     "extremes": "validation.extremes:extremes",
+    "strain": "validation.strain:strain",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""
 
