@@ -66,6 +66,7 @@ class StrainSetup:
     every: int = 20
     strain: float = STRAIN
     threads: int = 2
+    skin: float = 0.3
 
     def scene_text(self) -> str:
         rho_l = float(thermo.binodal(_water(), self.T)[1])
@@ -89,6 +90,7 @@ seed = 1
 [numerics]
 h = {self.h}
 H = {self.H}
+skin = {self.skin}
 kernel = "{self.kernel}"
 dt = 1e-4
 integrator = "verlet"
@@ -211,21 +213,28 @@ def candidates(level: str) -> list[StrainSetup]:
     quick = level == "quick"
     b3 = StrainSetup("3D lucy lattice (issue)", side=10 if quick else 12,
                      equilibrate=300 if quick else 400, steps=600 if quick else 800)
+    long = 1500 if quick else 2000
+    lucy_long = replace(b3, label="3D lucy lattice, long equilibration", equilibrate=long)
+    c4 = replace(b3, label="3D wendland_c4 h = 1.9 glass", kernel="wendland_c4", h=1.9,
+                 glass=True)
+    c4_long = replace(c4, label="3D wendland_c4 h = 1.9 glass, long equilibration",
+                      equilibrate=long)
     rows = [
         b3,
-        replace(b3, label="3D no collisions", hard=0.0),
-        replace(b3, label="3D glass start", glass=True),
-        replace(b3, label="3D wendland_c2", kernel="wendland_c2"),
-        replace(b3, label="3D wendland_c4", kernel="wendland_c4"),
-        replace(b3, label="3D wendland_c4 glass", kernel="wendland_c4", glass=True),
-        replace(b3, label="3D M = 0", M=0.0),
-        replace(b3, label="3D h = 2, H = 4 (paper)", h=2.0, H=4.0, side=13),
-        replace(b3, label="3D T = 0.5", T=0.5),
+        lucy_long,
+        replace(lucy_long, label="3D lucy lattice, long equilibration, no collisions",
+                hard=0.0),
+        replace(b3, label="3D lucy glass", glass=True),
+        replace(b3, label="3D lucy glass, no collisions", glass=True, hard=0.0),
+        replace(b3, label="3D wendland_c4 h = 1.5 glass", kernel="wendland_c4", glass=True),
+        c4,
+        c4_long,
+        replace(c4_long, label="3D wendland_c4 h = 1.9 lattice, long equilibration",
+                glass=False),
+        replace(c4, label="3D wendland_c4 h = 1.9 glass, T = 0.5", T=0.5),
+        StrainSetup("2D lucy lattice, long equilibration", dim=2, side=30, mass=0.832,
+                    h=2.0, H=4.0, equilibrate=long, steps=b3.steps),
     ]
-    b2 = StrainSetup("2D lucy lattice", dim=2, side=30, mass=0.832, h=2.0, H=4.0,
-                     equilibrate=b3.equilibrate, steps=b3.steps)
-    rows += [b2, replace(b2, label="2D no collisions", hard=0.0),
-             replace(b2, label="2D T = 0.5", T=0.5)]
     return rows
 
 
@@ -247,32 +256,37 @@ def _figure(out: Path, runs: list[StrainRun]) -> str:
 
 
 def strain(ctx: Context) -> CaseResult:
-    result = CaseResult("strain", "Strain test: shear stress of the liquid after a 2% stretch")
+    """The case: every candidate of the level, one run each, then the table and figure."""
     runs = []
     for setup in candidates(ctx.level):
         ctx.log(f"strain: {setup.label}")
         runs.append(run_strain(setup, log=ctx.log))
+    return summarise(ctx, runs)
+
+
+def summarise(ctx: Context, runs: list[StrainRun]) -> CaseResult:
+    """Table, check and figure of measured runs (the first is the issue's baseline)."""
+    result = CaseResult("strain", "Strain test: shear stress of the liquid after a 2% stretch")
     table = Table("Apparent shear modulus G = -dN / (4 eps), one change at a time",
                   ["case", "dim", "T", "kernel", "h", "H", "start", "collisions", "M",
-                   "neighbours within h", "G_0", "G_late", "G_late error",
-                   "relaxation time (ns)", "eta / G_0 (ns)", "bounces"])
+                   "equilibration steps", "neighbours within h", "G_0", "G_late",
+                   "G_late error", "relaxation time (ns)", "eta / G_0 (ns)", "bounces"])
     for run in runs:
         s = run.setup
         g_late, err = run.late()
         table.add(s.label, s.dim, s.T, s.kernel, s.h, s.H, "glass" if s.glass else "lattice",
-                  s.hard, "water" if s.M is None else s.M, run.neighbours, run.G0, g_late, err,
-                  run.relaxation_time(), run.eta / run.G0 if run.G0 > 0 else float("nan"),
-                  run.collisions)
+                  s.hard, "water" if s.M is None else s.M, s.equilibrate, run.neighbours,
+                  run.G0, g_late, err, run.relaxation_time(),
+                  run.eta / run.G0 if run.G0 > 0 else float("nan"), run.collisions)
     result.tables.append(table)
     result.parameters = {"strain": STRAIN, "level": ctx.level}
-    if ctx.level != "test":
-        base = runs[0]
-        g_late, err = base.late()
-        result.headline = {"G_late of the issue's settings": g_late}
-        best = min(runs, key=lambda r: abs(r.late()[0]) if r.setup.dim == 3 else np.inf)
-        result.check("3D T = 0.7 liquid: smallest G_late of the candidates below 470 "
-                     f"({best.setup.label})", abs(best.late()[0]), 0.0, 470.0, relative=False,
-                     unit="scaled pressure",
+    three = [r for r in runs if r.setup.dim == 3 and r.setup.T == 0.7]
+    if ctx.level != "test" and three:
+        result.headline = {"G_late of the issue's settings": runs[0].late()[0]}
+        best = min(three, key=lambda r: abs(r.late()[0]) + 2 * r.late()[1])
+        result.check(f"3D T = 0.7 liquid: |G_late| below 470 ({best.setup.label}, the "
+                     "candidate with the smallest |G_late| + 2 errors)", abs(best.late()[0]),
+                     0.0, 470.0, relative=False, unit="scaled pressure",
                      detail="issue 20 target: ten times below the 4400-4700 of the lattice "
                             "start at h = 1.5, H = 3 with Lucy's kernel")
     result.figures.append(_figure(ctx.out, runs))
