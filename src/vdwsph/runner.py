@@ -43,7 +43,7 @@ def model_from_scene(scene: Scene, backend: str | None = None, threads: int | No
     model = Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-        threads=threads,
+        threads=threads, kernel=n.kernel,
     )
     model.threads_source = source
     return model
