@@ -99,6 +99,10 @@ class Fields:
     grad_T: Array | None = None
     p_short: Array | None = None
     p_long: Array | None = None
+    h: Array | None = None           # per-particle smoothing lengths (variable h only)
+    H: Array | None = None
+    omega: Array | None = None       # grad-h factors Omega_i, Omega_Li (variable h only)
+    omega_long: Array | None = None
 
     @property
     def pressure(self) -> Array:

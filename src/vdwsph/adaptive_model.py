@@ -1,0 +1,208 @@
+"""The model with variable smoothing lengths (``numerics.smoothing = "adaptive"``).
+
+Each particle solves its short length h_i = eta (m_i / rho_i)^(1/d) and its
+long (cohesive) length H_i = eta_L (m_i / rho_Li)^(1/d) with its summation
+densities, eta_L = eta H / h (the scene's ratio), each clamped: h_i to
+[h_min, h_max], H_i to the same interval times H / h.  The pair terms are
+those of :mod:`vdwsph.adaptive` (grad-h SPH, gather and scatter halves);
+the per-particle EOS and the pressure parts are the fixed-h model's
+(:mod:`vdwsph.eos`).  docs/variable_h.md has the design and its measurements.
+
+The variable-h passes run in the NumPy reference (:mod:`vdwsph.adaptive`)
+whatever the backend; the backend still runs the EOS, the boundaries and
+the hard collisions.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+import numpy as np
+
+from vdwsph import adaptive, eos
+from vdwsph.adaptive_neighbours import AdaptiveNeighbourList
+from vdwsph.fluid import Fluid
+from vdwsph.model import Array, Fields, Hook, Model, StabilityError, _eos_failure, _Local
+from vdwsph.state import State
+
+__all__ = ["AdaptiveModel"]
+
+_ROUNDS = 16  # list rebuilds allowed while the supports grow within one evaluation
+
+
+class AdaptiveModel(Model):
+    """SPH of the van der Waals square-gradient fluid with grad-h variable smoothing.
+
+    Args:
+        fluid: material parameters (scaled units).
+        h, H: the scene's short and long lengths; only their ratio H/h is used
+            (eta_L = eta H / h), and ``h`` is the default of ``h_min``.
+        eta: h_i = eta (m_i / rho_i)^(1/d) (about V_d eta^d neighbours in the support).
+        h_min, h_max: clamps of h_i (length); H_i is clamped to them times H/h.
+        backend, neighbour_method, skin, av_alpha, av_beta, threads: as :class:`Model`
+            (``neighbour_method`` is not used: the per-particle list is a k-d tree gather).
+        growth: room (> 1) a particle's support has before the list is rebuilt.
+    """
+
+    def __init__(
+        self,
+        fluid: Fluid,
+        h: float,
+        H: float,
+        eta: float,
+        h_min: float,
+        h_max: float,
+        backend: str | ModuleType = "fortran",
+        neighbour_method: str = "cells",
+        skin: float = 0.3,
+        av_alpha: float = 0.0,
+        av_beta: float = 0.0,
+        threads: int = 1,
+        growth: float = 1.2,
+    ):
+        super().__init__(fluid, h, H, backend, neighbour_method, skin, av_alpha, av_beta,
+                         threads, pair_store_bytes=0)
+        if eta <= 0:
+            raise ValueError(f"eta must be positive, got {eta}")
+        if not 0 < h_min <= h_max:
+            raise ValueError(f"need 0 < h_min <= h_max, got h_min = {h_min}, h_max = {h_max}")
+        self.eta = float(eta)
+        self.ratio = self.H / self.h  # 1 without cohesion
+        self.eta_long = self.eta * self.ratio
+        self.h_min, self.h_max = float(h_min), float(h_max)
+        self.neighbours = AdaptiveNeighbourList(self.backend, self.support_max, skin, growth)
+        self._h: Array | None = None
+        self._H: Array | None = None
+        self.solve_iterations = 0
+
+    @property
+    def support_max(self) -> float:
+        """The largest support any particle can take: h_max H / h (h_max without cohesion)."""
+        return self.h_max * self.ratio
+
+    @property
+    def cutoff(self) -> float:
+        """Longest kernel support possible."""
+        return self.support_max
+
+    # ------------------------------------------------------------ smoothing
+
+    def smoothing(self, state: State) -> tuple[adaptive.Smoothing, adaptive.Smoothing | None]:
+        """Solve h_i (and H_i with cohesion) for ``state``, rebuilding the list as needed.
+
+        Returns the short and the long solution (``None`` without cohesion).
+        A particle whose solution reaches the largest support its list row
+        serves gets a list twice as wide and is solved again.
+        """
+        n, dim, m = state.n, state.dim, state.m
+        nl, t = self.neighbours, self.terms
+        warm = self._h is not None and self._h.shape == (n,)
+        h0 = self._h if warm else np.full(n, self.h)
+        H0 = self._H if warm else np.full(n, self.H)
+        support = np.maximum(h0, H0)
+        nl.update(state.x, state.box, state.periodic, support)
+        for _ in range(_ROUNDS):
+            p = adaptive.listed_pairs(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
+            caps = nl.caps
+            long = None
+            if t.long_range:
+                long = adaptive.solve_smoothing(
+                    p, m, self.eta_long, dim, self.h_min * self.ratio, self.support_max,
+                    H0, caps)
+            short = adaptive.solve_smoothing(p, m, self.eta, dim, self.h_min, self.h_max, h0,
+                                             caps)
+            capped = short.capped | (long.capped if long is not None else False)
+            self.solve_iterations += short.iterations + (long.iterations if long else 0)
+            if not capped.any():
+                self._h = short.h
+                self._H = long.h if long is not None else short.h
+                self._pairs = p
+                return short, long
+            support = np.maximum(short.h, long.h if long is not None else short.h)
+            support = np.where(capped, 2.0 * caps, support)
+            h0, H0 = short.h, (long.h if long is not None else short.h)
+            nl.build(state.x, state.box, state.periodic, support)
+        raise RuntimeError(f"the smoothing lengths kept outgrowing the neighbour list in "
+                           f"{_ROUNDS} rebuilds")
+
+    # ------------------------------------------------------------ evaluation
+
+    def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
+        """Densities with their own h_i and H_i, EOS and grad-h rates for ``state``."""
+        t, dim = self.terms, state.dim
+        short, long = self.smoothing(state)
+        p = self._pairs
+        rho = short.rho
+        rho_l, H, omega_l = (long.rho, long.h, long.omega) if long is not None else (
+            rho, short.h, short.omega)
+        grad_rl = lap_rl = None
+        if t.square_gradient:
+            grad_rl, lap_rl = adaptive.long_derivatives(adaptive.pairs_within(p, H), state.m,
+                                                        H, dim)
+        if hook is not None:
+            hook(state, rho, rho_l)
+        local = self._local_h(state, p, rho, rho_l, grad_rl, lap_rl, short.h, short.omega)
+        acc, dudt = adaptive.rates(
+            p, state.v, state.m, dim, rho, short.omega, short.h, local.p_short,
+            local.tau_short, rho_l, omega_l, H, local.p_long, local.tau_long_root,
+            local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
+            self.av_alpha, self.av_beta,
+        )
+        self.evaluations += 1
+        fields = local.fields(acc, dudt)
+        fields.h, fields.H, fields.omega, fields.omega_long = short.h, H, short.omega, omega_l
+        return fields
+
+    def refresh(self, state: State, fields: Fields) -> Fields:
+        """Fields of ``state`` from an evaluation at the same positions (see :class:`Model`)."""
+        p = adaptive.listed_pairs(state.x, state.box, state.periodic, self.neighbours.offsets,
+                                  self.neighbours.nbrs)
+        local = self._local_h(state, p, fields.rho, fields.rho_long, fields.grad_rho_long,
+                              fields.lap_rho_long, fields.h, fields.omega)
+        out = local.fields(fields.acc, fields.dudt)
+        out.h, out.H, out.omega, out.omega_long = fields.h, fields.H, fields.omega, \
+            fields.omega_long
+        return out
+
+    def _local_h(self, state: State, p: adaptive._Pairs, rho: Array, rho_l: Array,
+                 grad_rl: Array | None, lap_rl: Array | None, h: Array, omega: Array
+                 ) -> _Local:
+        """EOS, gradients (own h_i) and pressure parts, as :meth:`Model._local`."""
+        f, t = self.fluid, self.terms
+        e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v,
+                       threads=self.backend.get_threads())
+        if e.bad >= 0:
+            raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
+        grad_v, grad_T = None, None
+        if t.velocity_gradient or t.conduction:
+            grad_v, grad_T = adaptive.gradients(
+                adaptive.pairs_within(p, h), state.v, state.m, rho, omega, e.temperature, h,
+                state.dim, t.velocity_gradient, t.conduction)
+        p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
+            e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
+            t.long_range)
+        heat_flux = -f.conductivity * grad_T if grad_T is not None else None
+        return _Local(rho, rho_l, grad_rl, lap_rl, e, grad_v, grad_T, p_short, tau_short,
+                      p_long, tau_long_root, heat_flux)
+
+    def long_density(self, state: State) -> Array:
+        """The density that enters T: rho_L with its own H_i (rho without cohesion)."""
+        short, long = self.smoothing(state)
+        return short.rho if long is None else long.rho
+
+    def stable_time_step(self, state: State, fields: Fields) -> dict[str, float]:
+        """Stability limits with each particle's own h_i (scaled time), by cause.
+
+        ``cfl``: 0.25 min_i h_i / (c_i + |v_i|); ``viscous``: 0.125 min_i h_i^2
+        rho_i / (eta + eta_v); ``conductive``: 0.125 min_i h_i^2 rho_i c_v / lambda.
+        """
+        f = self.fluid
+        h = fields.h if fields.h is not None else np.full(state.n, self.h)
+        speed = fields.sound_speed + np.sqrt(np.einsum("ij,ij->i", state.v, state.v))
+        limits = {"cfl": 0.25 * float(np.min(h / speed))}
+        h2rho = float(np.min(h * h * fields.rho))
+        if self.terms.velocity_gradient:
+            limits["viscous"] = 0.125 * h2rho / (f.eta + f.eta_v)
+        if self.terms.conduction:
+            limits["conductive"] = 0.125 * h2rho * f.c_v / f.conductivity
+        return limits
