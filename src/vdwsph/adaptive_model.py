@@ -96,6 +96,7 @@ class AdaptiveModel(Model):
         """
         n, dim, m = state.n, state.dim, state.m
         nl, t = self.neighbours, self.terms
+        self.check_box(state.box, state.periodic)
         warm = self._h is not None and self._h.shape == (n,)
         h0 = self._h if warm else np.full(n, self.h)
         H0 = self._H if warm else np.full(n, self.H)
@@ -124,6 +125,16 @@ class AdaptiveModel(Model):
             nl.build(state.x, state.box, state.periodic, support)
         raise RuntimeError(f"the smoothing lengths kept outgrowing the neighbour list in "
                            f"{_ROUNDS} rebuilds")
+
+    def check_box(self, box: Array, periodic: np.ndarray) -> None:
+        """ValueError unless every periodic length is at least 2 (h_max H/h + skin)."""
+        need = 2.0 * (self.support_max + self.neighbours.skin)
+        for a, (length, per) in enumerate(zip(box, periodic, strict=True)):
+            if per and length < need:
+                raise ValueError(
+                    f"periodic axis {'xyz'[a]} has length {length:.4g} < 2 (h_max H/h + skin) "
+                    f"= {need:.4g}: the largest support must stay within half the box; "
+                    "lower numerics.h_max or enlarge the box")
 
     # ------------------------------------------------------------ evaluation
 

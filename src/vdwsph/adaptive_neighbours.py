@@ -19,7 +19,6 @@ from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
-
 from scipy.spatial import cKDTree
 
 from vdwsph import _neighbours
