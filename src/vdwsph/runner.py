@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.controls import (
     BoxRescale,
     Constant,
@@ -34,6 +35,12 @@ __all__ = ["model_from_scene", "simulation_from_scene", "resume"]
 def model_from_scene(scene: Scene, backend: str | None = None, threads: int | None = None) -> Model:
     """The model a scene asks for; ``backend`` and ``threads`` override the scene's."""
     n = scene.numerics
+    if n.adaptive:
+        return AdaptiveModel(
+            scene.fluid, n.h, n.H, n.eta, n.h_min, n.h_max, backend=backend or n.backend,
+            skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
+            threads=threads if threads is not None else n.threads,
+        )
     return Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,

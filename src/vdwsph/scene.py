@@ -110,6 +110,16 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
                                                                        default 0.6
     av_alpha, av_beta
                     Monaghan artificial viscosity coefficients, >= 0.    default 0
+    smoothing       "fixed" (h and H the same for every particle) or "adaptive"
+                    (variable smoothing length, grad-h SPH, docs/variable_h.md:
+                    h_i = eta (m_i / rho_i)^(1/d), H_i = h_i-like with eta H / h).
+                                                                  default "fixed"
+    eta             ("adaptive") h_i = eta (m_i/rho_i)^(1/d), > 0; about
+                    (4 pi / 3) eta^3 neighbours in 3D, pi eta^2 in 2D.  default 2
+    h_min, h_max    ("adaptive") clamps of h_i, hard_collision < h_min <= h_max;
+                    H_i is clamped to them times H / h.      default h_min = h / 2,
+                    h_max = the largest the box allows, (L/2 - skin) h / H with L
+                    the shortest periodic length of the run (8 h without one)
 
 ``[[stage]]``       (one table per stage, run in order; at least one)
 
@@ -149,7 +159,7 @@ import math
 import os
 import tomllib
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -234,6 +244,22 @@ class Numerics:
     hard_collision: float
     av_alpha: float
     av_beta: float
+    smoothing: str = "fixed"
+    eta: float | None = None
+    h_min: float | None = None
+    h_max: float | None = None
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether the smoothing lengths follow the density (grad-h SPH)."""
+        return self.smoothing == "adaptive"
+
+    @property
+    def longest_support(self) -> float:
+        """The largest kernel support in the run: H, or h_max H / h when adaptive."""
+        if self.adaptive and self.h_max is not None:
+            return self.h_max * self.H / self.h
+        return self.H
 
 
 @dataclass(frozen=True)
@@ -314,7 +340,7 @@ _TABLES: dict[str, tuple[str, ...]] = {
     ),
     "numerics": (
         "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
-        "threads", "hard_collision", "av_alpha", "av_beta",
+        "threads", "hard_collision", "av_alpha", "av_beta", "smoothing", "eta", "h_min", "h_max",
     ),
     "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
     "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
@@ -333,6 +359,7 @@ _INIT_KEYS = {
 }
 _BOUNDARIES = ("periodic", "wall")
 _INTEGRATORS = ("heun", "verlet")
+_SMOOTHING = ("fixed", "adaptive")
 _NEIGHBOURS = ("verlet", "cells")
 _BACKENDS = ("fortran", "cython", "numpy")
 _THERMOSTATS = ("rescale", "relax", "none")
@@ -546,6 +573,21 @@ def _numerics(t: _Table) -> Numerics:
     assert skin is not None and threads is not None and hard is not None
     if hard >= h:
         raise t.error("hard_collision", f"must be below h = {h}, got {hard}")
+    smoothing = t.choice("smoothing", _SMOOTHING, "fixed")
+    eta = h_min = h_max = None
+    if smoothing == "adaptive":
+        eta = t.positive("eta", 2.0)
+        h_min = t.positive("h_min", 0.5 * h)
+        h_max = t.positive("h_max")
+        assert h_min is not None
+        if hard >= h_min:
+            raise t.error("h_min", f"must exceed the hard-collision distance {hard}, got {h_min}")
+        if h_max is not None and h_max < h_min:
+            raise t.error("h_max", f"must be at least h_min = {h_min}, got {h_max}")
+    else:
+        for key in ("eta", "h_min", "h_max"):
+            if t.has(key):
+                raise t.error(key, 'only used with smoothing = "adaptive"')
     return Numerics(
         h=h, H=H, dt=dt,
         adaptive_dt=t.boolean("adaptive_dt", False),
@@ -558,7 +600,27 @@ def _numerics(t: _Table) -> Numerics:
         hard_collision=hard,
         av_alpha=t.non_negative("av_alpha", 0.0) or 0.0,
         av_beta=t.non_negative("av_beta", 0.0) or 0.0,
+        smoothing=smoothing, eta=eta, h_min=h_min, h_max=h_max,
     )
+
+
+def _default_h_max(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...]) -> Numerics:
+    """Numerics with h_max resolved: the largest support the shortest periodic length allows."""
+    if not numerics.adaptive or numerics.h_max is not None:
+        return numerics
+    shortest, scale = math.inf, 1.0
+    for k in range(len(stages) + 1):
+        if k > 0:
+            scale *= stages[k - 1].box_scale
+        for length, periodic in zip(domain.box, domain.periodic, strict=True):
+            if periodic:
+                shortest = min(shortest, length * scale)
+    if math.isinf(shortest):
+        h_max = 8.0 * numerics.h
+    else:
+        h_max = (0.5 * shortest - numerics.skin) * numerics.h / numerics.H * (1 - 1e-12)
+    assert numerics.h_min is not None
+    return replace(numerics, h_max=max(h_max, numerics.h_min))
 
 
 def _stage(t: _Table, number: int) -> Stage:
@@ -813,8 +875,9 @@ def _check_box(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...],
 
     The box follows a linear ramp within a stage, so its extremes are at stage ends.
     """
-    need = 2 * (numerics.H + numerics.skin)
+    need = 2 * (numerics.longest_support + numerics.skin)
     scale, where = 1.0, "domain.box"
+    support = "h_max H / h" if numerics.adaptive else "H"
     for k in range(len(stages) + 1):
         if k > 0:
             scale *= stages[k - 1].box_scale
@@ -823,8 +886,8 @@ def _check_box(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...],
             if periodic and length * scale < need:
                 raise SceneError(
                     f"{source}: {where}: periodic axis {_AXES[axis]} has length "
-                    f"{length * scale:.4g} < 2 (H + skin) = {need:.4g}; the minimum-image "
-                    "neighbour search needs at least that"
+                    f"{length * scale:.4g} < 2 ({support} + skin) = {need:.4g}; the "
+                    "minimum-image neighbour search needs at least that"
                 )
 
 
@@ -923,6 +986,7 @@ def parse_scene(text: str, source: str = "<string>", overrides: Iterable[str] = 
     fluid = _fluid(table("fluid"))
     numerics = _numerics(table("numerics"))
     stages = _stages(raw.get("stage"), source)
+    numerics = _default_h_max(domain, numerics, stages)
     _check_box(domain, numerics, stages, source)
     particles = _particles(table("particles"), domain, fluid, numerics, stages)
     _check_compression(particles, domain, fluid, stages, source)
