@@ -81,34 +81,45 @@ def eta_for_neighbours(neighbours: float, dim: int) -> float:
 # ------------------------------------------------------------ kernel, array h
 
 
+def _parts(r: Array, h: Array, dim: int) -> tuple[Array, Array, Array]:
+    """q = r/h, (1 - q)_+ (zero beyond the support) and C_d(h) = c_d / h^d."""
+    q = r / h
+    omq = np.maximum(1.0 - q, 0.0)
+    c = kernel_constant(dim) / h**dim if dim != 3 else kernel_constant(3) / (h * h * h)
+    return q, omq, c
+
+
 def w_value(r: Array, h: Array, dim: int) -> Array:
     """W(r, h) for arrays r and h of one shape (1/length^d)."""
-    q = r / h
-    c = kernel_constant(dim) / h**dim
-    return np.where(q < 1.0, c * (1.0 + 3.0 * q) * (1.0 - q) ** 3, 0.0)
+    q, omq, c = _parts(r, h, dim)
+    return c * (1.0 + 3.0 * q) * (omq * omq * omq)
 
 
 def w_grad_factor(r: Array, h: Array, dim: int) -> Array:
     """F(r, h) = (dW/dr)/r = -12 C_d (1 - q)^2 / h^2, so grad_i W = F dx_ij."""
-    q = r / h
-    c = kernel_constant(dim) / h**dim
-    return np.where(q < 1.0, -12.0 * c * (1.0 - q) ** 2 / h**2, 0.0)
+    _, omq, c = _parts(r, h, dim)
+    return -12.0 * c * (omq * omq) / (h * h)
 
 
 def w_dh(r: Array, h: Array, dim: int) -> Array:
     """dW/dh = -(d W + r dW/dr)/h = -(C_d/h)[d (1 + 3q)(1 - q)^3 - 12 q^2 (1 - q)^2]."""
-    q = r / h
-    c = kernel_constant(dim) / h**dim
-    inner = dim * (1.0 + 3.0 * q) * (1.0 - q) ** 3 - 12.0 * q * q * (1.0 - q) ** 2
-    return np.where(q < 1.0, -c * inner / h, 0.0)
+    return _value_and_dh(r, h, dim)[1]
+
+
+def _value_and_dh(r: Array, h: Array, dim: int) -> tuple[Array, Array]:
+    """W(r, h) and dW/dh together (the smoothing-length solve needs both)."""
+    q, omq, c = _parts(r, h, dim)
+    omq2 = omq * omq
+    w = (1.0 + 3.0 * q) * omq2 * omq
+    dh = -(c / h) * (dim * w - 12.0 * q * q * omq2)
+    return c * w, dh
 
 
 def w_laplacian(r: Array, h: Array, dim: int) -> Array:
     """Laplacian of W in ``dim`` dimensions, finite at r = 0 (1/length^(d+2))."""
-    q = r / h
-    c = kernel_constant(dim) / h**dim
-    bracket = (1.0 - 3.0 * q) + (dim - 1) * (1.0 - q)
-    return np.where(q < 1.0, -12.0 * c * (1.0 - q) * bracket / h**2, 0.0)
+    q, omq, c = _parts(r, h, dim)
+    bracket = (1.0 - 3.0 * q) + (dim - 1) * omq
+    return -12.0 * c * omq * bracket / (h * h)
 
 
 # ------------------------------------------------------------ pairs
@@ -157,12 +168,17 @@ def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True
     n = m.shape[0]
     c = kernel_constant(dim)
     hi, hj = h[p.i], h[p.j]
-    rho = m * c / h**dim + _scatter(n, p, m[p.j] * w_value(p.r, hi, dim),
-                                    m[p.i] * w_value(p.r, hj, dim))
     if not derivative:
+        rho = m * c / h**dim + _scatter(n, p, m[p.j] * w_value(p.r, hi, dim),
+                                        m[p.i] * w_value(p.r, hj, dim))
         return rho, None
-    drho = -dim * m * c / h ** (dim + 1) + _scatter(n, p, m[p.j] * w_dh(p.r, hi, dim),
-                                                    m[p.i] * w_dh(p.r, hj, dim))
+    wi, dwi = _value_and_dh(p.r, hi, dim)
+    wj, dwj = _value_and_dh(p.r, hj, dim)
+    mi, mj = m[p.i], m[p.j]
+    both = _scatter(n, p, np.stack([mj * wi, mj * dwi], axis=1),
+                    np.stack([mi * wj, mi * dwj], axis=1))
+    rho = m * c / h**dim + both[:, 0]
+    drho = -dim * m * c / h ** (dim + 1) + both[:, 1]
     return rho, drho
 
 
