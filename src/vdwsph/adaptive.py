@@ -38,6 +38,7 @@ is Lucy's quartic (:mod:`vdwsph.kernels`) with a per-particle support.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+SumsFunction = Callable[[Array, bool], tuple[Array, Array | None]]
 
 _C = {1: 5.0 / 4.0, 2: 5.0 / np.pi, 3: 105.0 / (16.0 * np.pi)}
 
@@ -185,7 +187,7 @@ def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True
 def solve_smoothing(
     p: _Pairs, m: Array, eta: float, dim: int, h_min: float, h_max: float | Array,
     guess: Array | None = None, cap: Array | None = None, tol: float = 1e-13,
-    max_iter: int = 100,
+    max_iter: int = 100, sums: SumsFunction | None = None,
 ) -> Smoothing:
     """Solve h_i = eta (m_i / rho_i(h_i))^(1/d) for every particle, clamped to [h_min, h_max].
 
@@ -195,7 +197,13 @@ def solve_smoothing(
     support can reach up to ``min(h_max, cap)``; ``cap`` (per particle) is
     the largest support the neighbour list is valid for.  Converged when every
     step is below ``tol`` h.  All particles iterate together (vectorised).
+    ``sums(h, derivative)``, when given, computes the kernel sums instead of
+    the NumPy pairs ``p`` (the compiled passes: :mod:`vdwsph.adaptive_passes`).
     """
+    if sums is None:
+        def sums(h: Array, derivative: bool = True) -> tuple[Array, Array | None]:
+            return _sums(p, m, h, dim, derivative)
+
     n = m.shape[0]
     hi = np.broadcast_to(np.asarray(h_max, dtype=np.float64), (n,)).copy()
     limit = hi.copy()
@@ -208,7 +216,7 @@ def solve_smoothing(
                          f"{hi[k]:.4g}, is below h_min = {h_min}")
 
     def f_of(h: Array) -> Array:
-        return _sums(p, m, h, dim, derivative=False)[0] - m * (eta / h) ** dim
+        return sums(h, False)[0] - m * (eta / h) ** dim
 
     f_lo, f_hi = f_of(lo), f_of(hi)
     at_min = f_lo >= 0.0           # even h_min holds more than its share: dense clamp
@@ -225,7 +233,7 @@ def solve_smoothing(
     active = free.copy()
     while active.any() and iterations < max_iter:
         iterations += 1
-        rho, drho = _sums(p, m, h, dim)
+        rho, drho = sums(h, True)
         target = m * (eta / h) ** dim
         f = rho - target
         fp = drho + dim * target / h
@@ -243,7 +251,7 @@ def solve_smoothing(
         k = int(np.flatnonzero(active)[0])
         raise RuntimeError(f"particle {k}: the smoothing length did not converge in "
                            f"{max_iter} iterations (h = {h[k]:.6g})")
-    rho, drho = _sums(p, m, h, dim)
+    rho, drho = sums(h, True)
     omega = np.where(free, 1.0 + h / (dim * rho) * drho, 1.0)
     clamped = np.where(at_min, -1, np.where(at_max, 1, 0)).astype(np.int8)
     capped = at_max & (hi < limit * (1.0 - 1e-12))

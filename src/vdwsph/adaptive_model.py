@@ -9,8 +9,9 @@ the per-particle EOS and the pressure parts are the fixed-h model's
 (:mod:`vdwsph.eos`).  docs/variable_h.md has the design and its measurements.
 
 The variable-h passes run in the NumPy reference (:mod:`vdwsph.adaptive`)
-whatever the backend; the backend still runs the EOS, the boundaries and
-the hard collisions.
+with the ``numpy`` backend and in the Cython loops (``vdwsph._adaptive``)
+with the compiled ones (:mod:`vdwsph.adaptive_passes`); the backend runs the
+EOS, the boundaries and the hard collisions.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from vdwsph import adaptive, eos
 from vdwsph.adaptive_neighbours import AdaptiveNeighbourList
+from vdwsph.adaptive_passes import Geometry, passes_for
 from vdwsph.fluid import Fluid
 from vdwsph.model import Array, Fields, Hook, Model, StabilityError, _eos_failure, _Local
 from vdwsph.state import State
@@ -71,6 +73,7 @@ class AdaptiveModel(Model):
         self.eta_long = self.eta * self.ratio
         self.h_min, self.h_max = float(h_min), float(h_max)
         self.neighbours = AdaptiveNeighbourList(self.backend, self.support_max, skin, growth)
+        self.passes = passes_for(self.backend.__name__.rsplit(".", 1)[-1].split("_")[0])
         self._h: Array | None = None
         self._H: Array | None = None
         self.solve_iterations = 0
@@ -103,21 +106,25 @@ class AdaptiveModel(Model):
         support = np.maximum(h0, H0)
         nl.update(state.x, state.box, state.periodic, support)
         for _ in range(_ROUNDS):
-            p = adaptive.listed_pairs(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
+            g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
             caps = nl.caps
+
+            def sums(h: Array, derivative: bool, g: Geometry = g) -> tuple[Array, Array | None]:
+                return self.passes.sums(g, m, h, derivative)
+
             long = None
             if t.long_range:
                 long = adaptive.solve_smoothing(
-                    p, m, self.eta_long, dim, self.h_min * self.ratio, self.support_max,
-                    H0, caps)
-            short = adaptive.solve_smoothing(p, m, self.eta, dim, self.h_min, self.h_max, h0,
-                                             caps)
+                    None, m, self.eta_long, dim, self.h_min * self.ratio, self.support_max,
+                    H0, caps, sums=sums)
+            short = adaptive.solve_smoothing(None, m, self.eta, dim, self.h_min, self.h_max,
+                                             h0, caps, sums=sums)
             capped = short.capped | (long.capped if long is not None else False)
             self.solve_iterations += short.iterations + (long.iterations if long else 0)
             if not capped.any():
                 self._h = short.h
                 self._H = long.h if long is not None else short.h
-                self._pairs = p
+                self._geometry = g
                 return short, long
             support = np.maximum(short.h, long.h if long is not None else short.h)
             support = np.where(capped, 2.0 * caps, support)
@@ -140,21 +147,20 @@ class AdaptiveModel(Model):
 
     def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
         """Densities with their own h_i and H_i, EOS and grad-h rates for ``state``."""
-        t, dim = self.terms, state.dim
+        t = self.terms
         short, long = self.smoothing(state)
-        p = self._pairs
+        g, ps = self._geometry, self.passes
         rho = short.rho
         rho_l, H, omega_l = (long.rho, long.h, long.omega) if long is not None else (
             rho, short.h, short.omega)
         grad_rl = lap_rl = None
         if t.square_gradient:
-            grad_rl, lap_rl = adaptive.long_derivatives(adaptive.pairs_within(p, H), state.m,
-                                                        H, dim)
+            grad_rl, lap_rl = ps.long_derivatives(g, state.m, H)
         if hook is not None:
             hook(state, rho, rho_l)
-        local = self._local_h(state, p, rho, rho_l, grad_rl, lap_rl, short.h, short.omega)
-        acc, dudt = adaptive.rates(
-            p, state.v, state.m, dim, rho, short.omega, short.h, local.p_short,
+        local = self._local_h(state, g, rho, rho_l, grad_rl, lap_rl, short.h, short.omega)
+        acc, dudt = ps.rates(
+            g, state.v, state.m, rho, short.omega, short.h, local.p_short,
             local.tau_short, rho_l, omega_l, H, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
             self.av_alpha, self.av_beta,
@@ -166,16 +172,16 @@ class AdaptiveModel(Model):
 
     def refresh(self, state: State, fields: Fields) -> Fields:
         """Fields of ``state`` from an evaluation at the same positions (see :class:`Model`)."""
-        p = adaptive.listed_pairs(state.x, state.box, state.periodic, self.neighbours.offsets,
-                                  self.neighbours.nbrs)
-        local = self._local_h(state, p, fields.rho, fields.rho_long, fields.grad_rho_long,
+        g = Geometry(state.x, state.box, state.periodic, self.neighbours.offsets,
+                     self.neighbours.nbrs)
+        local = self._local_h(state, g, fields.rho, fields.rho_long, fields.grad_rho_long,
                               fields.lap_rho_long, fields.h, fields.omega)
         out = local.fields(fields.acc, fields.dudt)
         out.h, out.H, out.omega, out.omega_long = fields.h, fields.H, fields.omega, \
             fields.omega_long
         return out
 
-    def _local_h(self, state: State, p: adaptive._Pairs, rho: Array, rho_l: Array,
+    def _local_h(self, state: State, g: Geometry, rho: Array, rho_l: Array,
                  grad_rl: Array | None, lap_rl: Array | None, h: Array, omega: Array
                  ) -> _Local:
         """EOS, gradients (own h_i) and pressure parts, as :meth:`Model._local`."""
@@ -186,9 +192,9 @@ class AdaptiveModel(Model):
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
         grad_v, grad_T = None, None
         if t.velocity_gradient or t.conduction:
-            grad_v, grad_T = adaptive.gradients(
-                adaptive.pairs_within(p, h), state.v, state.m, rho, omega, e.temperature, h,
-                state.dim, t.velocity_gradient, t.conduction)
+            grad_v, grad_T = self.passes.gradients(
+                g, state.v, state.m, rho, omega, e.temperature, h, t.velocity_gradient,
+                t.conduction)
         p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
             e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
             t.long_range)

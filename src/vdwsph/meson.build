@@ -17,7 +17,7 @@ py.install_sources(
   subdir: 'vdwsph',
 )
 
-foreach name : ['_advance', '_collide', '_eos', '_neighbours', '_pairs']
+foreach name : ['_adaptive', '_advance', '_collide', '_eos', '_neighbours', '_pairs']
   py.extension_module(
     name,
     name + '.pyx',

@@ -1,0 +1,168 @@
+"""The variable-h passes behind one interface: NumPy reference or Cython loops.
+
+A pass set works on a :class:`Geometry` (positions, box and the CSR half list
+of the per-particle neighbour list) and offers ``sums`` (the smoothing-length
+solve's kernel sums), ``long_derivatives``, ``gradients`` and ``rates`` with
+the arguments of :mod:`vdwsph.adaptive`.  ``NumpyPasses`` is the reference;
+``CythonPasses`` runs the loops of ``vdwsph._adaptive`` and agrees with it to
+round-off (tests/test_adaptive_backends.py).  The Fortran backend uses the
+Cython loops: no Fortran variable-h passes are written yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vdwsph import _adaptive, adaptive
+
+__all__ = ["Geometry", "NumpyPasses", "CythonPasses", "passes_for"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class Geometry:
+    """Positions (N, d), box (d,), periodic flags (d,) and a CSR half list."""
+
+    x: Array
+    box: Array
+    periodic: NDArray[np.bool_]
+    offsets: NDArray[np.int64]
+    nbrs: NDArray[np.int32]
+    _pairs: object = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self.x = np.ascontiguousarray(self.x, dtype=np.float64)
+        self.box = np.ascontiguousarray(self.box, dtype=np.float64)
+        self.periodic = np.ascontiguousarray(self.periodic, dtype=bool)
+        self.per32 = self.periodic.astype(np.int32)
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.x.shape[1]
+
+    @property
+    def pairs(self) -> adaptive._Pairs:
+        """The listed pairs with separations (NumPy passes), computed once."""
+        if self._pairs is None:
+            self._pairs = adaptive.listed_pairs(self.x, self.box, self.periodic, self.offsets,
+                                                self.nbrs)
+        return self._pairs
+
+
+class NumpyPasses:
+    """The NumPy reference passes (:mod:`vdwsph.adaptive`)."""
+
+    name = "numpy"
+
+    @staticmethod
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+             ) -> tuple[Array, Array | None]:
+        return adaptive._sums(g.pairs, m, h, g.dim, derivative)
+
+    @staticmethod
+    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
+        return adaptive.long_derivatives(adaptive.pairs_within(g.pairs, H), m, H, g.dim)
+
+    @staticmethod
+    def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
+                  T: Array | None, h: Array, velocity: bool, temperature: bool
+                  ) -> tuple[Array | None, Array | None]:
+        return adaptive.gradients(adaptive.pairs_within(g.pairs, h), v, m, rho, omega, T, h,
+                                  g.dim, velocity, temperature)
+
+    @staticmethod
+    def rates(g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
+              p_short: Array, tau_short: Array | None, rho_long: Array | None = None,
+              omega_long: Array | None = None, H: Array | None = None,
+              p_long: Array | None = None, tau_long_root: Array | None = None,
+              heat_flux: Array | None = None, sound_speed: Array | None = None,
+              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+        return adaptive.rates(g.pairs, v, m, g.dim, rho, omega, h, p_short, tau_short,
+                              rho_long, omega_long, H, p_long, tau_long_root, heat_flux,
+                              sound_speed, av_alpha, av_beta)
+
+
+def _f64(a: Array | None, shape: tuple[int, ...]) -> Array:
+    if a is None:
+        return np.zeros(shape)
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class CythonPasses:
+    """The same passes in Cython loops (one thread)."""
+
+    name = "cython"
+
+    @staticmethod
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+             ) -> tuple[Array, Array | None]:
+        rho, drho = np.empty(g.n), np.empty(g.n)
+        _adaptive.sums(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, _f64(h, ()),
+                       g.dim, rho, drho, derivative)
+        return rho, (drho if derivative else None)
+
+    @staticmethod
+    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
+        grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
+        _adaptive.long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
+                                   _f64(H, ()), g.dim, grad, lap)
+        return grad, lap
+
+    @staticmethod
+    def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
+                  T: Array | None, h: Array, velocity: bool, temperature: bool
+                  ) -> tuple[Array | None, Array | None]:
+        if not (velocity or temperature):
+            return None, None
+        n, d = g.n, g.dim
+        grad_v = np.empty((n, d, d)) if velocity else np.zeros((1, 1, 1))
+        grad_T = np.empty((n, d)) if temperature else np.zeros((1, 1))
+        _adaptive.gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
+                            _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
+                            _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
+                            g.offsets, g.nbrs, _f64(h, ()), d, velocity, temperature,
+                            grad_v, grad_T)
+        return (grad_v if velocity else None), (grad_T if temperature else None)
+
+    @staticmethod
+    def rates(g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
+              p_short: Array, tau_short: Array | None, rho_long: Array | None = None,
+              omega_long: Array | None = None, H: Array | None = None,
+              p_long: Array | None = None, tau_long_root: Array | None = None,
+              heat_flux: Array | None = None, sound_speed: Array | None = None,
+              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+        n, d = g.n, g.dim
+        scale = 1.0 / (omega * rho**2)
+        A_s = np.ascontiguousarray(p_short * scale)
+        B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
+               if tau_short is not None else np.zeros((1, 1, 1)))
+        jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
+              else np.zeros((1, 1)))
+        long = p_long is not None
+        if long:
+            A_l = np.ascontiguousarray(p_long / (omega_long * rho_long**2))
+            b_l = (np.ascontiguousarray(tau_long_root / rho_long[:, None])
+                   if tau_long_root is not None else np.zeros((1, 1)))
+        else:
+            A_l, b_l = np.zeros(1), np.zeros((1, 1))
+        acc, dudt = np.empty((n, d)), np.empty(n)
+        _adaptive.rates(
+            g.x, _f64(v, ()), _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, d,
+            _f64(rho, ()), _f64(omega, ()), _f64(h, ()), A_s, B_s, tau_short is not None,
+            jq, heat_flux is not None, _f64(sound_speed, (1,)), float(av_alpha),
+            float(av_beta), long, _f64(omega_long, (1,)), _f64(H, (1,)), A_l, b_l,
+            long and tau_long_root is not None, acc, dudt)
+        return acc, dudt
+
+
+def passes_for(backend_name: str) -> type[NumpyPasses] | type[CythonPasses]:
+    """The pass set for a backend name: NumPy for ``"numpy"``, Cython loops otherwise."""
+    return NumpyPasses if backend_name == "numpy" else CythonPasses
