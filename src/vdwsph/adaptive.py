@@ -185,20 +185,25 @@ def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True
 
 
 def solve_smoothing(
-    p: _Pairs, m: Array, eta: float, dim: int, h_min: float, h_max: float | Array,
+    p: _Pairs | None, m: Array, eta: float, dim: int, h_min: float, h_max: float | Array,
     guess: Array | None = None, cap: Array | None = None, tol: float = 1e-13,
     max_iter: int = 100, sums: SumsFunction | None = None,
 ) -> Smoothing:
     """Solve h_i = eta (m_i / rho_i(h_i))^(1/d) for every particle, clamped to [h_min, h_max].
 
-    Newton-Raphson on f(h) = rho_sum(h) - m (eta/h)^d inside a bracket that
-    every iteration narrows; a step that leaves the bracket (or a non-positive
-    f') is replaced by bisection.  ``p`` must hold every pair each particle's
-    support can reach up to ``min(h_max, cap)``; ``cap`` (per particle) is
-    the largest support the neighbour list is valid for.  Converged when every
-    step is below ``tol`` h.  All particles iterate together (vectorised).
-    ``sums(h, derivative)``, when given, computes the kernel sums instead of
-    the NumPy pairs ``p`` (the compiled passes: :mod:`vdwsph.adaptive_passes`).
+    Newton-Raphson on f(h) = rho_sum(h) - m (eta/h)^d, from ``guess`` (the
+    previous step's h; the middle of the interval without one), inside a
+    bracket [a, b] that every evaluation narrows (f(a) < 0 < f(b)).  A step
+    that leaves the bracket (or a non-positive f') goes to the interval's end
+    if the bracket still reaches it (to test for a clamp: f(h_min) >= 0 clamps
+    at h_min, f(h_max) <= 0 at h_max), else bisects.  Converged when the
+    Newton step is below ``tol`` h; the last kernel sums then belong to the
+    final h, so a warm start costs about three passes.  ``p`` must hold every
+    pair each particle's support can reach up to ``min(h_max, cap)``;
+    ``cap`` (per particle) is the largest support the neighbour list is
+    valid for.  All particles iterate together (vectorised).  ``sums(h,
+    derivative)``, when given, computes the kernel sums instead of the NumPy
+    pairs ``p`` (the compiled passes: :mod:`vdwsph.adaptive_passes`).
     """
     if sums is None:
         def sums(h: Array, derivative: bool = True) -> tuple[Array, Array | None]:
@@ -214,47 +219,47 @@ def solve_smoothing(
         k = int(np.argmin(hi - lo))
         raise ValueError(f"particle {k}: the largest support its neighbour list allows, "
                          f"{hi[k]:.4g}, is below h_min = {h_min}")
-
-    def f_of(h: Array) -> Array:
-        return sums(h, False)[0] - m * (eta / h) ** dim
-
-    f_lo, f_hi = f_of(lo), f_of(hi)
-    at_min = f_lo >= 0.0           # even h_min holds more than its share: dense clamp
-    at_max = (f_hi <= 0.0) & ~at_min  # even the largest support holds too little
-    free = ~(at_min | at_max)
-    h = np.where(at_min, lo, hi)
-    if guess is not None:
-        start = np.clip(guess, lo, hi)
-    else:
-        start = 0.5 * (lo + hi)
-    h = np.where(free, start, h)
-    a, b = lo.copy(), hi.copy()  # bracket: f(a) < 0 < f(b)
+    h = np.clip(guess, lo, hi) if guess is not None else 0.5 * (lo + hi)
+    a, b = lo.copy(), hi.copy()
+    a_seen = np.zeros(n, bool)  # whether f(a) < 0 was evaluated (else a is only h_min)
+    b_seen = np.zeros(n, bool)
+    clamped = np.zeros(n, np.int8)
+    rho, drho = np.empty(n), np.empty(n)
+    active = np.ones(n, bool)
     iterations = 0
-    active = free.copy()
-    while active.any() and iterations < max_iter:
+    while active.any():
+        if iterations == max_iter:
+            k = int(np.flatnonzero(active)[0])
+            raise RuntimeError(f"particle {k}: the smoothing length did not converge in "
+                               f"{max_iter} iterations (h = {h[k]:.6g})")
         iterations += 1
-        rho, drho = sums(h, True)
+        r, d = sums(h, True)
+        rho[active], drho[active] = r[active], d[active]
         target = m * (eta / h) ** dim
-        f = rho - target
-        fp = drho + dim * target / h
-        a = np.where(active & (f < 0.0), h, a)
-        b = np.where(active & (f > 0.0), h, b)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(fp > 0.0, f / fp, np.inf)
-        done = np.abs(step) <= tol * h  # converged to round-off: keep h, whatever the bracket
+        f = r - target
+        fp = d + dim * target / h
+        low = active & (h <= lo) & (f >= 0.0)
+        high = active & (h >= hi) & (f <= 0.0)
+        clamped[low], clamped[high] = -1, 1
+        active &= ~(low | high)
+        neg, pos = active & (f < 0.0), active & (f > 0.0)
+        a[neg], a_seen[neg] = h[neg], True
+        b[pos], b_seen[pos] = h[pos], True
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            step = np.where(fp > 0.0, f / fp, np.inf * np.sign(f))
+        done = active & (np.abs(step) <= tol * h)
         new = h - step
-        bisect = ~((new > a) & (new < b)) & ~done
-        new = np.where(bisect, 0.5 * (a + b), np.where(done, h, new))
-        h = np.where(active, new, h)
+        below, above = ~(new > a), ~(new < b)
+        new = np.where(below & ~a_seen, lo, new)     # probe h_min: is it a clamp?
+        new = np.where(above & ~b_seen, hi, new)     # probe the upper end likewise
+        outside = (below & a_seen) | (above & b_seen)
+        new = np.where(outside, 0.5 * (a + b), new)
+        move = active & ~done
+        h[move] = new[move]
         active &= ~done
-    if active.any():
-        k = int(np.flatnonzero(active)[0])
-        raise RuntimeError(f"particle {k}: the smoothing length did not converge in "
-                           f"{max_iter} iterations (h = {h[k]:.6g})")
-    rho, drho = sums(h, True)
+    free = clamped == 0
     omega = np.where(free, 1.0 + h / (dim * rho) * drho, 1.0)
-    clamped = np.where(at_min, -1, np.where(at_max, 1, 0)).astype(np.int8)
-    capped = at_max & (hi < limit * (1.0 - 1e-12))
+    capped = (clamped == 1) & (hi < limit * (1.0 - 1e-12))
     return Smoothing(h, rho, omega, clamped, capped, iterations)
 
 
