@@ -1,7 +1,9 @@
 # Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
 # Lucy's kernel, the neighbour search and the pair passes (docs/engine.md),
+# the variable-h passes (adaptive.f90),
 # with the work arrays the passes keep between calls (workspace.f90).
-fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90')
+fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90',
+                        'adaptive.f90')
 
 # lucy_norm is shared between Fortran modules only, so f2py does not wrap it.
 fortran_wrapper = custom_target(
@@ -9,7 +11,8 @@ fortran_wrapper = custom_target(
   input: fortran_sources,
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
-            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', ':'],
+            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'separation', 'grad_factor',
+            'value_and_dh', 'laplacian', 'halves', ':'],
 )
 
 fortran_args = ['-O3', '-funroll-loops']

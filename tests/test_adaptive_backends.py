@@ -1,4 +1,4 @@
-"""The Cython variable-h loops agree with the NumPy reference to round-off."""
+"""The Cython and Fortran variable-h loops agree with the NumPy reference to round-off."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from test_adaptive import _two_phase_state as two_phase_state
 
 from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.adaptive_neighbours import per_particle_pairs
-from vdwsph.adaptive_passes import CythonPasses, Geometry, NumpyPasses
+from vdwsph.adaptive_passes import PASSES, CythonPasses, FortranPasses, Geometry, NumpyPasses
 from vdwsph.fluid import water
 
 
@@ -37,23 +37,29 @@ def agree(a, b, rtol=1e-12) -> None:
     assert np.abs(a - b).max() <= rtol * scale, (np.abs(a - b).max(), scale)
 
 
+COMPILED = pytest.mark.parametrize("compiled", [CythonPasses, FortranPasses],
+                                   ids=["cython", "fortran"])
+
+
+@COMPILED
 @pytest.mark.parametrize("dim, walls", [(2, False), (3, False), (3, True)])
-def test_kernel_sums_and_long_derivatives_agree(dim: int, walls: bool) -> None:
+def test_kernel_sums_and_long_derivatives_agree(dim: int, walls: bool, compiled) -> None:
     g, m, h = geometry(dim, walls)
     for derivative in (True, False):
         ref = NumpyPasses.sums(g, m, h, derivative)
-        got = CythonPasses.sums(g, m, h, derivative)
+        got = compiled.sums(g, m, h, derivative)
         agree(got[0], ref[0])
         if derivative:
             agree(got[1], ref[1])
     H = 2.0 * h
-    for got, ref in zip(CythonPasses.long_derivatives(g, m, H),
+    for got, ref in zip(compiled.long_derivatives(g, m, H),
                         NumpyPasses.long_derivatives(g, m, H), strict=True):
         agree(got, ref)
 
 
+@COMPILED
 @pytest.mark.parametrize("dim, walls", [(2, False), (3, True)])
-def test_gradients_agree(dim: int, walls: bool) -> None:
+def test_gradients_agree(dim: int, walls: bool, compiled) -> None:
     g, m, h = geometry(dim, walls, seed=1)
     rng = np.random.default_rng(4)
     n = g.n
@@ -61,15 +67,16 @@ def test_gradients_agree(dim: int, walls: bool) -> None:
     rho, omega = rng.uniform(0.2, 1.2, n), rng.uniform(0.8, 1.2, n)
     for velocity, temperature in ((True, True), (True, False), (False, True)):
         ref = NumpyPasses.gradients(g, v, m, rho, omega, T, h, velocity, temperature)
-        got = CythonPasses.gradients(g, v, m, rho, omega, T, h, velocity, temperature)
+        got = compiled.gradients(g, v, m, rho, omega, T, h, velocity, temperature)
         for a, b in zip(got, ref, strict=True):
             assert (a is None) == (b is None)
             if a is not None:
                 agree(a, b)
 
 
+@COMPILED
 @pytest.mark.parametrize("dim, walls", [(2, False), (3, False), (3, True)])
-def test_rates_agree_for_every_term(dim: int, walls: bool) -> None:
+def test_rates_agree_for_every_term(dim: int, walls: bool, compiled) -> None:
     g, m, h = geometry(dim, walls, seed=2)
     rng = np.random.default_rng(7)
     n = g.n
@@ -89,7 +96,7 @@ def test_rates_agree_for_every_term(dim: int, walls: bool) -> None:
     ]
     for case in cases:
         ref = NumpyPasses.rates(g, v, m, **common, **case)
-        got = CythonPasses.rates(g, v, m, **common, **case)
+        got = compiled.rates(g, v, m, **common, **case)
         agree(got[0], ref[0])
         agree(got[1], ref[1])
 
@@ -102,7 +109,7 @@ def test_model_on_compiled_backends_matches_numpy() -> None:
     for name in ("numpy", "cython", "fortran"):
         model = AdaptiveModel(fluid, 1.0, 2.0, 2.0, 0.45, 3.6, backend=name, skin=0.3,
                               av_alpha=0.5, av_beta=1.0)
-        assert model.passes is (NumpyPasses if name == "numpy" else CythonPasses)
+        assert model.passes is PASSES[name]
         fields[name] = model.evaluate(st.copy())
     ref = fields["numpy"]
     for name in ("cython", "fortran"):

@@ -5,8 +5,9 @@ of the per-particle neighbour list) and offers ``sums`` (the smoothing-length
 solve's kernel sums), ``long_derivatives``, ``gradients`` and ``rates`` with
 the arguments of :mod:`vdwsph.adaptive`.  ``NumpyPasses`` is the reference;
 ``CythonPasses`` runs the loops of ``vdwsph._adaptive`` and agrees with it to
-round-off (tests/test_adaptive_backends.py).  The Fortran backend uses the
-Cython loops: no Fortran variable-h passes are written yet.
+round-off (tests/test_adaptive_backends.py), and ``FortranPasses`` those of
+``fortran/adaptive.f90`` (module ``adaptive`` of ``vdwsph._fortran``); the
+Fortran arrays are views of the C-ordered ones (x (N, d) is x(d, N)).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 
 from vdwsph import _adaptive, adaptive
 
-__all__ = ["Geometry", "NumpyPasses", "CythonPasses", "passes_for"]
+__all__ = ["Geometry", "NumpyPasses", "CythonPasses", "FortranPasses", "PASSES", "passes_for"]
 
 Array = NDArray[np.float64]
 
@@ -163,6 +164,83 @@ class CythonPasses:
         return acc, dudt
 
 
-def passes_for(backend_name: str) -> type[NumpyPasses] | type[CythonPasses]:
-    """The pass set for a backend name: NumPy for ``"numpy"``, Cython loops otherwise."""
-    return NumpyPasses if backend_name == "numpy" else CythonPasses
+class FortranPasses:
+    """The same passes in Fortran loops (one thread)."""
+
+    name = "fortran"
+
+    @staticmethod
+    def _f():
+        from vdwsph import _fortran
+        return _fortran.adaptive
+
+    @staticmethod
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+             ) -> tuple[Array, Array | None]:
+        rho, drho = np.empty(g.n), np.empty(g.n)
+        FortranPasses._f().adaptive_sums(g.x.T, _f64(m, ()), g.box, g.per32, g.offsets,
+                                         g.nbrs, _f64(h, ()), int(derivative), rho, drho)
+        return rho, (drho if derivative else None)
+
+    @staticmethod
+    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
+        grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
+        FortranPasses._f().adaptive_long_derivatives(g.x.T, _f64(m, ()), g.box, g.per32,
+                                                     g.offsets, g.nbrs, _f64(H, ()), grad.T,
+                                                     lap)
+        return grad, lap
+
+    @staticmethod
+    def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
+                  T: Array | None, h: Array, velocity: bool, temperature: bool
+                  ) -> tuple[Array | None, Array | None]:
+        if not (velocity or temperature):
+            return None, None
+        n, d = g.n, g.dim
+        grad_v = np.empty((n, d, d)) if velocity else np.zeros((1, d, d))
+        grad_T = np.empty((n, d)) if temperature else np.zeros((1, d))
+        vel = _f64(v, ()) if velocity else np.zeros((n, d))
+        FortranPasses._f().adaptive_gradients(
+            g.x.T, vel.T, _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
+            _f64(T, ()) if temperature else np.zeros(1), g.box, g.per32, g.offsets, g.nbrs,
+            _f64(h, ()), int(velocity), int(temperature), grad_v.T, grad_T.T)
+        return (grad_v if velocity else None), (grad_T if temperature else None)
+
+    @staticmethod
+    def rates(g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
+              p_short: Array, tau_short: Array | None, rho_long: Array | None = None,
+              omega_long: Array | None = None, H: Array | None = None,
+              p_long: Array | None = None, tau_long_root: Array | None = None,
+              heat_flux: Array | None = None, sound_speed: Array | None = None,
+              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+        n, d = g.n, g.dim
+        scale = 1.0 / (omega * rho**2)
+        A_s = np.ascontiguousarray(p_short * scale)
+        B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
+               if tau_short is not None else np.zeros((1, d, d)))
+        jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
+              else np.zeros((1, d)))
+        long = p_long is not None
+        if long:
+            A_l = np.ascontiguousarray(p_long / (omega_long * rho_long**2))
+            w_l = (np.ascontiguousarray(tau_long_root / rho_long[:, None])
+                   if tau_long_root is not None else np.zeros((1, d)))
+            om_l, H_l = _f64(omega_long, ()), _f64(H, ())
+        else:
+            A_l, w_l, om_l, H_l = np.zeros(1), np.zeros((1, d)), np.ones(1), np.ones(1)
+        acc, dudt = np.empty((n, d)), np.empty(n)
+        FortranPasses._f().adaptive_rates(
+            g.x.T, _f64(v, ()).T, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
+            _f64(rho, ()), _f64(omega, ()), _f64(h, ()), A_s, B_s.T, int(tau_short is not None),
+            jq.T, int(heat_flux is not None), _f64(sound_speed, (1,)), float(av_alpha),
+            float(av_beta), int(long), om_l, H_l, A_l, w_l.T,
+            int(long and tau_long_root is not None), acc.T, dudt)
+        return acc, dudt
+
+
+PASSES = {"numpy": NumpyPasses, "cython": CythonPasses, "fortran": FortranPasses}
+
+
+def passes_for(backend_name: str) -> type[NumpyPasses] | type[CythonPasses] | type[FortranPasses]:
+    """The pass set of a backend: ``"numpy"``, ``"cython"`` or ``"fortran"``."""
+    return PASSES[backend_name]
