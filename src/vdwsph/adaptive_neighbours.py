@@ -22,7 +22,6 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from vdwsph import _neighbours
-from vdwsph.adaptive import listed_pairs
 from vdwsph.backends._checks import trust_neighbour_list
 
 __all__ = ["AdaptiveNeighbourList"]
@@ -145,18 +144,21 @@ def per_particle_pairs(x: Array, box: Array, periodic: NDArray[np.bool_], radius
     tree = cKDTree(x, boxsize=span)
     found = tree.query_ball_point(x, radius, workers=max(1, threads))
     counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=n)
-    i = np.repeat(np.arange(n, dtype=np.int64), counts)
-    j = np.concatenate([np.asarray(f, dtype=np.int64) for f in found]) if n else i
-    lo, hi = np.minimum(i, j), np.maximum(i, j)
-    key = np.unique((lo * n + hi)[lo != hi])
+    own = np.repeat(np.arange(n, dtype=np.int64), counts)  # whose gather found the pair
+    other = np.concatenate([np.asarray(f, dtype=np.int64) for f in found]) if n else own
+    lo, hi = np.minimum(own, other), np.maximum(own, other)
+    dx = x[lo] - x[hi]
+    for a in np.flatnonzero(periodic):
+        dx[:, a] -= box[a] * np.rint(dx[:, a] / box[a])
+    r = np.sqrt(np.einsum("pa,pa->p", dx, dx))
+    # A pair within both radii is found twice: keep lo's find, and hi's only when lo's
+    # radius does not reach (the tree's test is r <= radius); then r < max(R_lo, R_hi).
+    keep = (own != other) & ((own == lo) | (r > radius[lo]))
+    keep &= r < np.maximum(radius[lo], radius[hi])
+    key = np.sort(lo[keep] * n + hi[keep])
     lo, hi = key // n, key % n
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(lo, minlength=n), out=offsets[1:])
-    p = listed_pairs(x, box, periodic, offsets, hi.astype(np.int32))
-    keep = p.r < np.maximum(radius[p.i], radius[p.j])  # the tree's test is r <= radius
-    if not keep.all():
-        np.cumsum(np.bincount(lo[keep], minlength=n), out=offsets[1:])
-        hi = hi[keep]
     return offsets, np.ascontiguousarray(hi, dtype=np.int32)
 
 
