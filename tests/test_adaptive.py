@@ -308,3 +308,31 @@ def test_stability_limits_use_each_particles_own_h() -> None:
     assert limits["viscous"] == pytest.approx(
         0.125 * np.min(f.h**2 * f.rho) / (fluid.eta + fluid.eta_v), rel=1e-14)
     assert f.h.max() / f.h.min() > 2.0  # the vapour's own h is the larger
+
+
+def test_energy_drift_is_no_worse_than_fixed_h_at_the_smallest_h() -> None:
+    """NVE, jittered uniform liquid (2D, 576 particles), kick-drift-kick at one dt: the
+    variable-h drift lies below that of fixed h at the variable run's smallest h_i (the
+    drift of fixed h falls steeply with h: at 1.14, 1.26 and 1.4 it was 4.2e-5, 1.5e-5
+    and 4.3e-6, against 3.0e-5 with h_i in 1.14-1.34)."""
+    fluid = water().replace(eta=0.0, eta_v=0.0, conductivity=0.0)
+
+    def state() -> State:
+        rng = np.random.default_rng(0)
+        L = 16.8
+        x = (lattice_positions([L, L], [24, 24]) + rng.uniform(-0.1, 0.1, (576, 2))) % L
+        v = rng.normal(0, 3.0, (576, 2))
+        return State(x, v - v.mean(axis=0), np.full(576, 2.0e4), np.full(576, 0.4),
+                     np.full(2, L), np.ones(2, bool))
+
+    def drift(model) -> tuple[float, Simulation]:
+        st = state()
+        sim = Simulation(st, model, dt=4e-5, integrator="verlet", hard_collision=0.0)
+        e0 = _total_energy(st)
+        sim.run(10)
+        return abs(_total_energy(st) - e0) / abs(e0), sim
+
+    adaptive_drift, sim = drift(AdaptiveModel(fluid, 1.0, 2.0, 1.8, 0.5, 3.0, backend="cython"))
+    h_small = float(sim.fields().h.min())
+    fixed_drift, _ = drift(Model(fluid, h_small, 2 * h_small, backend="cython"))
+    assert adaptive_drift < fixed_drift, (adaptive_drift, fixed_drift, h_small)
