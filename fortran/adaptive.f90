@@ -5,12 +5,12 @@
 ! particle's half is computed with its own support (gather and scatter).  Arrays
 ! are Fortran views of the C-ordered Python arrays: positions x(d, n), tensors
 ! t(d, d, n).  Outputs are intent(inout) arrays the caller allocates, so nothing
-! is copied at the boundary.  One thread.  Lucy's kernel, q = r/h < 1, C = c_d/h^d:
-!   W = C (1 + 3q)(1 - q)^3,   F = (dW/dr)/r = -12 C (1 - q)^2 / h^2,
-!   dW/dh = -(C/h) [d (1 + 3q)(1 - q)^3 - 12 q^2 (1 - q)^2],
-!   lapW = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2.
+! is copied at the boundary.  One thread.  Every pass takes the kernel `kind` (an id
+! of vdwsph.kernels.KERNELS), q = r/h < 1, C = C_d(h):  W = C w(q),
+!   F = (dW/dr)/r = (C/h^2) a (1 - q)^k P_F(q),  dW/dh = -(d W + r^2 F)/h,
+!   lapW = (C/h^2) a (1 - q)^(k-1) [P_2(q) + (d - 1)(1 - q) P_F(q)].
 module adaptive
-  use kernels, only: lucy_norm
+  use kernels, only: kernel_norm, kernel_slope
   implicit none
   integer, parameter, private :: dp = kind(1.0d0)
 contains
@@ -29,45 +29,100 @@ contains
     end do
   end subroutine separation
 
-  pure function grad_factor(r, h, d) result(f)
+  ! W / C at q < 1 of kernel kind (0 Lucy, 1-3 Wendland C2, C4, C6).
+  pure function kshape(kind, q) result(w)
+    integer(4), intent(in) :: kind
+    real(dp), intent(in) :: q
+    real(dp) :: w, omq, o2
+    omq = 1.0_dp - q
+    o2 = omq * omq
+    select case (kind)
+    case (1)
+      w = o2 * o2 * (1.0_dp + 4.0_dp * q)
+    case (2)
+      w = o2 * o2 * o2 * (1.0_dp + q * (6.0_dp + q * (35.0_dp / 3.0_dp)))
+    case (3)
+      w = o2 * o2 * o2 * o2 * (1.0_dp + q * (8.0_dp + q * (25.0_dp + 32.0_dp * q)))
+    case default
+      w = (1.0_dp + 3.0_dp * q) * o2 * omq
+    end select
+  end function kshape
+
+  ! F h^2 / (a C) = (1 - q)^k P_F(q) at q < 1.
+  pure function fpoly(kind, q) result(p)
+    integer(4), intent(in) :: kind
+    real(dp), intent(in) :: q
+    real(dp) :: p, omq, o2
+    omq = 1.0_dp - q
+    o2 = omq * omq
+    select case (kind)
+    case (1)
+      p = o2 * omq
+    case (2)
+      p = o2 * o2 * omq * (1.0_dp + 5.0_dp * q)
+    case (3)
+      p = o2 * o2 * o2 * omq * (1.0_dp + q * (7.0_dp + 16.0_dp * q))
+    case default
+      p = o2
+    end select
+  end function fpoly
+
+  ! lapW h^2 / (a C) at q < 1, dm1 = d - 1.
+  pure function lappoly(kind, q, dm1) result(p)
+    integer(4), intent(in) :: kind
+    real(dp), intent(in) :: q, dm1
+    real(dp) :: p, omq, o2
+    omq = 1.0_dp - q
+    o2 = omq * omq
+    select case (kind)
+    case (1)
+      p = o2 * ((1.0_dp - 4.0_dp * q) + dm1 * omq)
+    case (2)
+      p = o2 * o2 * ((1.0_dp + q * (4.0_dp - 35.0_dp * q)) + dm1 * omq * (1.0_dp + 5.0_dp * q))
+    case (3)
+      p = o2 * o2 * o2 * ((1.0_dp + q * (6.0_dp - q * (15.0_dp + 160.0_dp * q))) &
+                          + dm1 * omq * (1.0_dp + q * (7.0_dp + 16.0_dp * q)))
+    case default
+      p = omq * ((1.0_dp - 3.0_dp * q) + dm1 * omq)
+    end select
+  end function lappoly
+
+  pure function grad_factor(r, h, d, kind) result(f)
     real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d
+    integer(4), intent(in) :: d, kind
     real(dp) :: f, q
     q = r / h
     if (q < 1.0_dp) then
-      f = -12.0_dp * lucy_norm(h, d) * (1.0_dp - q)**2 / (h * h)
+      f = kernel_slope(kind) * kernel_norm(h, d, kind) * fpoly(kind, q) / (h * h)
     else
       f = 0.0_dp
     end if
   end function grad_factor
 
-  ! m_j W(r, h) and m_j dW/dh(r, h) for one half of a pair.
-  pure subroutine value_and_dh(r, h, d, w, dwdh)
+  ! W(r, h) and dW/dh = -(d W + r^2 F)/h for one half of a pair.
+  pure subroutine value_and_dh(r, h, d, kind, w, dwdh)
     real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d
+    integer(4), intent(in) :: d, kind
     real(dp), intent(out) :: w, dwdh
-    real(dp) :: q, omq, c, shape
+    real(dp) :: q
     q = r / h
     if (q >= 1.0_dp) then
       w = 0.0_dp
       dwdh = 0.0_dp
       return
     end if
-    omq = 1.0_dp - q
-    c = lucy_norm(h, d)
-    shape = (1.0_dp + 3.0_dp * q) * omq * omq * omq
-    w = c * shape
-    dwdh = -(c / h) * (d * shape - 12.0_dp * q * q * omq * omq)
+    w = kernel_norm(h, d, kind) * kshape(kind, q)
+    dwdh = -(d * w + r * r * grad_factor(r, h, d, kind)) / h
   end subroutine value_and_dh
 
-  pure function laplacian(r, h, d) result(l)
+  pure function laplacian(r, h, d, kind) result(l)
     real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d
-    real(dp) :: l, q, omq
+    integer(4), intent(in) :: d, kind
+    real(dp) :: l, q
     q = r / h
     if (q < 1.0_dp) then
-      omq = 1.0_dp - q
-      l = -12.0_dp * lucy_norm(h, d) * omq * ((1.0_dp - 3.0_dp * q) + (d - 1) * omq) / (h * h)
+      l = kernel_slope(kind) * kernel_norm(h, d, kind) * lappoly(kind, q, real(d - 1, dp)) &
+          / (h * h)
     else
       l = 0.0_dp
     end if
@@ -75,8 +130,8 @@ contains
 
   ! rho_i = sum_j m_j W(r_ij, h_i), drho_i = sum_j m_j dW(r_ij, h_i)/dh_i (self included).
   subroutine adaptive_sums(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, derivative, &
-                           rho, drho)
-    integer(4), intent(in) :: d, n, derivative
+                           kind, rho, drho)
+    integer(4), intent(in) :: d, n, derivative, kind
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), m(n), box(d), h(n)
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -87,19 +142,19 @@ contains
     integer(8) :: k
     real(dp) :: dx(3), r2, r, w, dw, c
     do i = 1, n
-      c = lucy_norm(h(i), d)
-      rho(i) = m(i) * c
-      drho(i) = -d * m(i) * c / h(i)
+      c = kernel_norm(h(i), d, kind)
+      rho(i) = m(i) * c * kshape(kind, 0.0_dp)
+      drho(i) = -d * rho(i) / h(i)
     end do
     do i = 1, n
       do k = offsets(i) + 1, offsets(i + 1)
         j = nbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         r = sqrt(r2)
-        call value_and_dh(r, h(i), d, w, dw)
+        call value_and_dh(r, h(i), d, kind, w, dw)
         rho(i) = rho(i) + m(j) * w
         drho(i) = drho(i) + m(j) * dw
-        call value_and_dh(r, h(j), d, w, dw)
+        call value_and_dh(r, h(j), d, kind, w, dw)
         rho(j) = rho(j) + m(i) * w
         drho(j) = drho(j) + m(i) * dw
       end do
@@ -109,8 +164,8 @@ contains
 
   ! grad rho_L and lap rho_L, each particle with its own H_i (self term in lap).
   subroutine adaptive_long_derivatives(x, d, n, m, box, periodic, offsets, nbrs, npairs, hl, &
-                                       grad, lap)
-    integer(4), intent(in) :: d, n
+                                       kind, grad, lap)
+    integer(4), intent(in) :: d, n, kind
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), m(n), box(d), hl(n)
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -122,27 +177,27 @@ contains
     real(dp) :: dx(3), r2, r, fi, fj
     grad = 0.0_dp
     do i = 1, n
-      lap(i) = m(i) * laplacian(0.0_dp, hl(i), d)
+      lap(i) = m(i) * laplacian(0.0_dp, hl(i), d, kind)
     end do
     do i = 1, n
       do k = offsets(i) + 1, offsets(i + 1)
         j = nbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         r = sqrt(r2)
-        fi = grad_factor(r, hl(i), d)
-        fj = grad_factor(r, hl(j), d)
+        fi = grad_factor(r, hl(i), d, kind)
+        fj = grad_factor(r, hl(j), d, kind)
         grad(:, i) = grad(:, i) + m(j) * fi * dx(1:d)
         grad(:, j) = grad(:, j) - m(i) * fj * dx(1:d)
-        lap(i) = lap(i) + m(j) * laplacian(r, hl(i), d)
-        lap(j) = lap(j) + m(i) * laplacian(r, hl(j), d)
+        lap(i) = lap(i) + m(j) * laplacian(r, hl(i), d, kind)
+        lap(j) = lap(j) + m(i) * laplacian(r, hl(j), d, kind)
       end do
     end do
   end subroutine adaptive_long_derivatives
 
   ! grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i); grad_T_i = sum_j m_j/rho_j (T_j - T_i) g_i.
   subroutine adaptive_gradients(x, v, d, n, m, rho, omega, t, nt, box, periodic, offsets, nbrs, &
-                                npairs, h, velocity, temperature, grad_v, nv, grad_t, ngt)
-    integer(4), intent(in) :: d, n, nt, nv, ngt, velocity, temperature
+                                npairs, h, velocity, temperature, kind, grad_v, nv, grad_t, ngt)
+    integer(4), intent(in) :: d, n, nt, nv, ngt, velocity, temperature, kind
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), omega(n), t(nt), box(d), h(n)
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
@@ -160,8 +215,8 @@ contains
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         if (r2 >= h(i) * h(i) .and. r2 >= h(j) * h(j)) cycle
         r = sqrt(r2)
-        fi = grad_factor(r, h(i), d)
-        fj = grad_factor(r, h(j), d)
+        fi = grad_factor(r, h(i), d, kind)
+        fj = grad_factor(r, h(j), d, kind)
         if (velocity /= 0) then
           do b = 1, d
             do a = 1, d
@@ -212,8 +267,8 @@ contains
   subroutine adaptive_rates(x, v, d, n, m, box, periodic, offsets, nbrs, npairs, rho, omega, h, &
                             a_s, b_s, nbs, has_tensor, jq, njq, has_heat, sound, nsound, &
                             alpha, beta, has_long, omega_l, hl, a_l, nl, w_l, nw, has_root, &
-                            acc, dudt)
-    integer(4), intent(in) :: d, n, nbs, njq, nsound, nl, nw
+                            kind, acc, dudt)
+    integer(4), intent(in) :: d, n, nbs, njq, nsound, nl, nw, kind
     integer(4), intent(in) :: has_tensor, has_heat, has_long, has_root
     integer(8), intent(in) :: npairs
     real(8), intent(in) :: x(d, n), v(d, n), m(n), box(d), rho(n), omega(n), h(n)
@@ -244,8 +299,8 @@ contains
         r = -1.0_dp
         if (r2 < h(i) * h(i) .or. r2 < h(j) * h(j)) then
           r = sqrt(r2)
-          gi = grad_factor(r, h(i), d) * dx
-          gj = grad_factor(r, h(j), d) * dx
+          gi = grad_factor(r, h(i), d, kind) * dx
+          gj = grad_factor(r, h(j), d, kind) * dx
           bi = merge(i, 1, tensor)
           bj = merge(j, 1, tensor)
           call halves(d, gi, gj, a_s(i), a_s(j), b_s(:, :, bi), b_s(:, :, bj), tensor, &
@@ -282,8 +337,8 @@ contains
         if (long) then
           if (r2 < hl(i) * hl(i) .or. r2 < hl(j) * hl(j)) then
             if (r < 0.0_dp) r = sqrt(r2)
-            gi = grad_factor(r, hl(i), d) * dx
-            gj = grad_factor(r, hl(j), d) * dx
+            gi = grad_factor(r, hl(i), d, kind) * dx
+            gj = grad_factor(r, hl(j), d, kind) * dx
             wi = merge(i, 1, root)
             wj = merge(j, 1, root)
             call halves(d, gi, gj, a_l(i), a_l(j), b_s(:, :, 1), b_s(:, :, 1), .false., &

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vdwsph import adaptive
+from vdwsph import adaptive, kernels
 from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.adaptive_neighbours import AdaptiveNeighbourList, per_particle_pairs
 from vdwsph.backends import numpy_backend as ref
@@ -41,8 +41,9 @@ def all_pairs(x: np.ndarray, box: np.ndarray, periodic: np.ndarray):
 # ------------------------------------------------------------ kernel sums
 
 
+@pytest.mark.parametrize("kernel", ["lucy", "wendland_c2"])
 @pytest.mark.parametrize("dim", [2, 3])
-def test_uniform_lattice_gives_the_fixed_h_density(dim: int) -> None:
+def test_uniform_lattice_gives_the_fixed_h_density(dim: int, kernel: str) -> None:
     """On a perfect lattice every particle solves the same h; its density is the fixed-h one."""
     k, spacing, eta = (10, 0.8, 2.0) if dim == 2 else (7, 0.8, 1.6)
     L = k * spacing
@@ -51,14 +52,18 @@ def test_uniform_lattice_gives_the_fixed_h_density(dim: int) -> None:
     m = np.full(n, 0.4)
     box, per = np.full(dim, L), np.ones(dim, bool)
     p = all_pairs(x, box, per)
-    s = adaptive.solve_smoothing(p, m, eta, dim, 0.5, 0.45 * L)
+    kid = kernels.kernel_id(kernel)
+    s = adaptive.solve_smoothing(p, m, eta, dim, 0.5, 0.45 * L, kernel=kid)
     assert np.ptp(s.h) < 1e-12 * s.h[0]
     assert (s.clamped == 0).all()
     # the relation the solve imposes, and the closed form at the lattice density
     np.testing.assert_allclose(s.h, eta * (m / s.rho) ** (1 / dim), rtol=1e-12)
-    assert abs(s.h[0] / (eta * spacing) - 1) < 0.01
+    # the lattice sum of a Wendland kernel carries a larger self-term bias at these few
+    # neighbours (13 in 2D, 17 in 3D): its h is within 2% of eta x spacing, Lucy's within 1%
+    assert abs(s.h[0] / (eta * spacing) - 1) < (0.01 if kid == 0 else 0.025)
     offsets, nbrs = ref.neighbours(x, box, per, float(s.h[0]) + 0.1, "verlet")
-    rho_fixed = ref.densities(x, m, box, per, offsets, nbrs, float(s.h[0]), None, False, False)[0]
+    rho_fixed = ref.densities(x, m, box, per, offsets, nbrs, float(s.h[0]), None, False, False,
+                              kernel=kid)[0]
     np.testing.assert_allclose(s.rho, rho_fixed, rtol=1e-12)
 
 
@@ -112,23 +117,24 @@ def test_bad_bracket_is_a_clear_error() -> None:
 # ------------------------------------------------------------ forces
 
 
-def _energy_and_rates(x, v, m, box, per, dim, eta, ratio, K, gamma, a, h_min, h_max):
+def _energy_and_rates(x, v, m, box, per, dim, eta, ratio, K, gamma, a, h_min, h_max, kernel=0):
     p = all_pairs(x, box, per)
-    s = adaptive.solve_smoothing(p, m, eta, dim, h_min, h_max)
-    L = adaptive.solve_smoothing(p, m, eta * ratio, dim, h_min * ratio, h_max * ratio)
+    s = adaptive.solve_smoothing(p, m, eta, dim, h_min, h_max, kernel=kernel)
+    L = adaptive.solve_smoothing(p, m, eta * ratio, dim, h_min * ratio, h_max * ratio,
+                                 kernel=kernel)
     energy = float(np.sum(m * (K * s.rho ** (gamma - 1) / (gamma - 1) - a * L.rho)))
     acc, dudt = adaptive.rates(p, v, m, dim, s.rho, s.omega, s.h, K * s.rho**gamma, None,
-                               L.rho, L.omega, L.h, -a * L.rho**2)
+                               L.rho, L.omega, L.h, -a * L.rho**2, kernel=kernel)
     return energy, acc, dudt, s, L
 
 
-@pytest.mark.parametrize("dim", [2, 3])
-def test_grad_h_force_is_minus_the_gradient_of_the_energy(dim: int) -> None:
+@pytest.mark.parametrize("dim, kernel", [(2, 0), (3, 0), (3, 2)])
+def test_grad_h_force_is_minus_the_gradient_of_the_energy(dim: int, kernel: int) -> None:
     """U = sum m (e(rho) - a rho_L), p = rho^2 de/drho: m_i acc_i = -dU/dx_i (differences)."""
     x, m, box = contrast_config(dim, seed=1)
     per = np.zeros(dim, bool)
     v = np.zeros_like(x)
-    args = (dim, 2.0, 2.0, 3.0e3, 2.0, 50.0, 0.3, 6.0)
+    args = (dim, 2.0, 2.0, 3.0e3, 2.0, 50.0, 0.3, 6.0, kernel)
     _, acc, _, s, L = _energy_and_rates(x, v, m, box, per, *args)
     assert (s.clamped == 0).sum() > 0.8 * len(m) and s.clamped[-1] == 1  # grad-h terms matter
     assert np.abs(s.omega - 1).max() > 0.05

@@ -41,33 +41,40 @@ COMPILED = pytest.mark.parametrize("compiled", [CythonPasses, FortranPasses],
                                    ids=["cython", "fortran"])
 
 
+KERNEL = pytest.mark.parametrize("kernel", [0, 1, 2, 3],
+                                 ids=["lucy", "wendland_c2", "wendland_c4", "wendland_c6"])
+
+
 @COMPILED
+@KERNEL
 @pytest.mark.parametrize("dim, walls", [(2, False), (3, False), (3, True)])
-def test_kernel_sums_and_long_derivatives_agree(dim: int, walls: bool, compiled) -> None:
+def test_kernel_sums_and_long_derivatives_agree(dim: int, walls: bool, compiled,
+                                                kernel: int) -> None:
     g, m, h = geometry(dim, walls)
     for derivative in (True, False):
-        ref = NumpyPasses.sums(g, m, h, derivative)
-        got = compiled.sums(g, m, h, derivative)
+        ref = NumpyPasses.sums(g, m, h, derivative, kernel)
+        got = compiled.sums(g, m, h, derivative, kernel)
         agree(got[0], ref[0])
         if derivative:
             agree(got[1], ref[1])
     H = 2.0 * h
-    for got, ref in zip(compiled.long_derivatives(g, m, H),
-                        NumpyPasses.long_derivatives(g, m, H), strict=True):
+    for got, ref in zip(compiled.long_derivatives(g, m, H, kernel),
+                        NumpyPasses.long_derivatives(g, m, H, kernel), strict=True):
         agree(got, ref)
 
 
 @COMPILED
+@KERNEL
 @pytest.mark.parametrize("dim, walls", [(2, False), (3, True)])
-def test_gradients_agree(dim: int, walls: bool, compiled) -> None:
+def test_gradients_agree(dim: int, walls: bool, compiled, kernel: int) -> None:
     g, m, h = geometry(dim, walls, seed=1)
     rng = np.random.default_rng(4)
     n = g.n
     v, T = rng.normal(0, 1, (n, dim)), rng.uniform(0.5, 1.5, n)
     rho, omega = rng.uniform(0.2, 1.2, n), rng.uniform(0.8, 1.2, n)
     for velocity, temperature in ((True, True), (True, False), (False, True)):
-        ref = NumpyPasses.gradients(g, v, m, rho, omega, T, h, velocity, temperature)
-        got = compiled.gradients(g, v, m, rho, omega, T, h, velocity, temperature)
+        ref = NumpyPasses.gradients(g, v, m, rho, omega, T, h, velocity, temperature, kernel)
+        got = compiled.gradients(g, v, m, rho, omega, T, h, velocity, temperature, kernel)
         for a, b in zip(got, ref, strict=True):
             assert (a is None) == (b is None)
             if a is not None:
@@ -75,8 +82,9 @@ def test_gradients_agree(dim: int, walls: bool, compiled) -> None:
 
 
 @COMPILED
-@pytest.mark.parametrize("dim, walls", [(2, False), (3, False), (3, True)])
-def test_rates_agree_for_every_term(dim: int, walls: bool, compiled) -> None:
+@KERNEL
+@pytest.mark.parametrize("dim, walls", [(2, False), (3, True)])
+def test_rates_agree_for_every_term(dim: int, walls: bool, compiled, kernel: int) -> None:
     g, m, h = geometry(dim, walls, seed=2)
     rng = np.random.default_rng(7)
     n = g.n
@@ -95,20 +103,21 @@ def test_rates_agree_for_every_term(dim: int, walls: bool, compiled) -> None:
         dict(tau_short=None, **long, av_beta=1.5),
     ]
     for case in cases:
-        ref = NumpyPasses.rates(g, v, m, **common, **case)
-        got = compiled.rates(g, v, m, **common, **case)
+        ref = NumpyPasses.rates(g, v, m, **common, **case, kernel=kernel)
+        got = compiled.rates(g, v, m, **common, **case, kernel=kernel)
         agree(got[0], ref[0])
         agree(got[1], ref[1])
 
 
-def test_model_on_compiled_backends_matches_numpy() -> None:
+@pytest.mark.parametrize("kernel", ["lucy", "wendland_c4"])
+def test_model_on_compiled_backends_matches_numpy(kernel: str) -> None:
     """A whole variable-h evaluation (solve, EOS, all terms) with Cython loops against NumPy."""
     st = two_phase_state()
     fluid = water().replace(M=800.0)
     fields = {}
     for name in ("numpy", "cython", "fortran"):
         model = AdaptiveModel(fluid, 1.0, 2.0, 2.0, 0.45, 3.6, backend=name, skin=0.3,
-                              av_alpha=0.5, av_beta=1.0)
+                              av_alpha=0.5, av_beta=1.0, kernel=kernel)
         assert model.passes is PASSES[name]
         fields[name] = model.evaluate(st.copy())
     ref = fields["numpy"]

@@ -8,12 +8,15 @@ each particle's half is computed with its own support (gather and scatter).
 Positions and vectors are (N, d) C-ordered, tensors (N, d, d); ``box`` (d,),
 ``periodic`` (d,) int32 (1 = periodic).  The loops run on one thread.
 
-Lucy's kernel with q = r/h < 1, C = c_d / h^d:
+Every pass takes the kernel ``kind`` (an id of vdwsph.kernels.KERNELS: Lucy,
+Wendland C2, C4, C6), with q = r/h < 1 and C = c_d / h^d:
 
-    W     = C (1 + 3q)(1 - q)^3
-    F     = (dW/dr)/r = -12 C (1 - q)^2 / h^2
-    dW/dh = -(C/h) [d (1 + 3q)(1 - q)^3 - 12 q^2 (1 - q)^2]
-    lapW  = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2
+    W     = C w(q)
+    F     = (dW/dr)/r = (C/h^2) a (1 - q)^k P_F(q)
+    dW/dh = -(d W + r^2 F) / h
+    lapW  = (C/h^2) a (1 - q)^(k-1) [P_2(q) + (d - 1)(1 - q) P_F(q)]
+
+(the tables of vdwsph.kernels).
 """
 
 from libc.math cimport M_PI, sqrt
@@ -22,12 +25,64 @@ from libc.stdint cimport int64_t
 import numpy as np
 
 
-cdef inline double kernel_c(int dim) noexcept nogil:
-    if dim == 3:
-        return 105.0 / (16.0 * M_PI)
-    if dim == 2:
-        return 5.0 / M_PI
-    return 1.25
+cdef inline double kernel_c(int dim, int kind) noexcept nogil:
+    """C_d h^d of kernel ``kind`` (an id of vdwsph.kernels.KERNELS)."""
+    if kind == 1:
+        return 1.5 if dim == 1 else (7.0 / M_PI if dim == 2 else 21.0 / (2.0 * M_PI))
+    if kind == 2:
+        return 27.0 / 16.0 if dim == 1 else (9.0 / M_PI if dim == 2 else 495.0 / (32.0 * M_PI))
+    if kind == 3:
+        return 15.0 / 8.0 if dim == 1 else (78.0 / (7.0 * M_PI) if dim == 2
+                                            else 1365.0 / (64.0 * M_PI))
+    return 1.25 if dim == 1 else (5.0 / M_PI if dim == 2 else 105.0 / (16.0 * M_PI))
+
+
+cdef inline double slope(int kind) noexcept nogil:
+    """a of F = (C/h^2) a (1 - q)^k P_F(q)."""
+    if kind == 1:
+        return -20.0
+    if kind == 2:
+        return -56.0 / 3.0
+    if kind == 3:
+        return -22.0
+    return -12.0
+
+
+cdef inline double shape(int kind, double q) noexcept nogil:
+    """W / C at q < 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == 1:
+        return o2 * o2 * (1.0 + 4.0 * q)
+    if kind == 2:
+        return o2 * o2 * o2 * (1.0 + q * (6.0 + q * (35.0 / 3.0)))
+    if kind == 3:
+        return o2 * o2 * o2 * o2 * (1.0 + q * (8.0 + q * (25.0 + 32.0 * q)))
+    return (1.0 + 3.0 * q) * o2 * omq
+
+
+cdef inline double fpoly(int kind, double q) noexcept nogil:
+    """F h^2 / (a C) = (1 - q)^k P_F(q) at q < 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == 1:
+        return o2 * omq
+    if kind == 2:
+        return o2 * o2 * omq * (1.0 + 5.0 * q)
+    if kind == 3:
+        return o2 * o2 * o2 * omq * (1.0 + q * (7.0 + 16.0 * q))
+    return o2
+
+
+cdef inline double lappoly(int kind, double q, double dim1) noexcept nogil:
+    """lapW h^2 / (a C) at q < 1, dim1 = d - 1."""
+    cdef double omq = 1.0 - q, o2 = omq * omq
+    if kind == 1:
+        return o2 * ((1.0 - 4.0 * q) + dim1 * omq)
+    if kind == 2:
+        return o2 * o2 * ((1.0 + q * (4.0 - 35.0 * q)) + dim1 * omq * (1.0 + 5.0 * q))
+    if kind == 3:
+        return o2 * o2 * o2 * ((1.0 + q * (6.0 - q * (15.0 + 160.0 * q)))
+                               + dim1 * omq * (1.0 + q * (7.0 + 16.0 * q)))
+    return omq * ((1.0 - 3.0 * q) + dim1 * omq)
 
 
 cdef inline double hpow(double h, int dim) noexcept nogil:
@@ -52,27 +107,29 @@ cdef inline double sep(const double[:, ::1] x, Py_ssize_t i, Py_ssize_t j,
     return r2
 
 
-cdef inline double grad_factor(double r, double h, double c, int dim) noexcept nogil:
-    cdef double q = r / h, omq
+cdef inline double grad_factor(double r, double h, double c, int dim, int kind) noexcept nogil:
+    """F(r, h); c = C_d h^d of the kernel."""
+    cdef double q = r / h
     if q >= 1.0:
         return 0.0
-    omq = 1.0 - q
-    return -12.0 * c / hpow(h, dim) * omq * omq / (h * h)
+    return slope(kind) * c / hpow(h, dim) * fpoly(kind, q) / (h * h)
 
 
 def sums(const double[:, ::1] x, const double[::1] m, const double[::1] box,
          const int[::1] per, const int64_t[::1] offsets, const int[::1] nbrs,
-         const double[::1] h, int dim, double[::1] rho, double[::1] drho, bint derivative):
-    """rho_i = sum_j m_j W(r_ij, h_i) and sum_j m_j dW(r_ij, h_i)/dh_i (self included)."""
+         const double[::1] h, int dim, double[::1] rho, double[::1] drho, bint derivative,
+         int kind):
+    """rho_i = sum_j m_j W(r_ij, h_i) and sum_j m_j dW(r_ij, h_i)/dh_i (self included),
+    dW/dh = -(d W + r^2 F)/h."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
-    cdef double c = kernel_c(dim), dx[3], r, q, omq, omq2, w, ck, hh
+    cdef double c = kernel_c(dim, kind), a = slope(kind), dx[3], r, q, w, ck, hh, f
     cdef int side
     with nogil:
         for i in range(n):
             ck = c / hpow(h[i], dim)
-            rho[i] = m[i] * ck
+            rho[i] = m[i] * ck * shape(kind, 0.0)
             if derivative:
-                drho[i] = -dim * m[i] * ck / h[i]
+                drho[i] = -dim * rho[i] / h[i]
         for i in range(n):
             for k in range(offsets[i], offsets[i + 1]):
                 j = nbrs[k]
@@ -82,65 +139,61 @@ def sums(const double[:, ::1] x, const double[::1] m, const double[::1] box,
                     q = r / hh
                     if q >= 1.0:
                         continue
-                    omq = 1.0 - q
-                    omq2 = omq * omq
                     ck = c / hpow(hh, dim)
-                    w = (1.0 + 3.0 * q) * omq2 * omq
+                    w = ck * shape(kind, q)
+                    if derivative:
+                        f = a * ck * fpoly(kind, q) / (hh * hh)
                     if side == 0:
-                        rho[i] += m[j] * ck * w
+                        rho[i] += m[j] * w
                         if derivative:
-                            drho[i] += m[j] * (-(ck / hh) * (dim * w - 12.0 * q * q * omq2))
+                            drho[i] += m[j] * (-(dim * w + r * r * f) / hh)
                     else:
-                        rho[j] += m[i] * ck * w
+                        rho[j] += m[i] * w
                         if derivative:
-                            drho[j] += m[i] * (-(ck / hh) * (dim * w - 12.0 * q * q * omq2))
+                            drho[j] += m[i] * (-(dim * w + r * r * f) / hh)
 
 
 def long_derivatives(const double[:, ::1] x, const double[::1] m, const double[::1] box,
                      const int[::1] per, const int64_t[::1] offsets, const int[::1] nbrs,
-                     const double[::1] H, int dim, double[:, ::1] grad, double[::1] lap):
+                     const double[::1] H, int dim, double[:, ::1] grad, double[::1] lap,
+                     int kind):
     """grad rho_L and lap rho_L, each particle with its own H_i (self term in lap)."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
-    cdef double c = kernel_c(dim), dx[3], r, q, omq, ck, fi, fj, hh
+    cdef double c = kernel_c(dim, kind), sl = slope(kind), dx[3], r, q, fi, fj, hh
     with nogil:
         for i in range(n):
-            ck = c / hpow(H[i], dim)
-            lap[i] = m[i] * (-12.0 * ck * dim / (H[i] * H[i]))
+            lap[i] = m[i] * sl * c / hpow(H[i], dim) * lappoly(kind, 0.0, dim - 1) / (H[i] * H[i])
             for a in range(dim):
                 grad[i, a] = 0.0
         for i in range(n):
             for k in range(offsets[i], offsets[i + 1]):
                 j = nbrs[k]
                 r = sqrt(sep(x, i, j, box, per, dim, dx))
-                fi = grad_factor(r, H[i], c, dim)
-                fj = grad_factor(r, H[j], c, dim)
+                fi = grad_factor(r, H[i], c, dim, kind)
+                fj = grad_factor(r, H[j], c, dim, kind)
                 for a in range(dim):
                     grad[i, a] += m[j] * fi * dx[a]
                     grad[j, a] -= m[i] * fj * dx[a]
                 hh = H[i]
                 q = r / hh
                 if q < 1.0:
-                    omq = 1.0 - q
-                    lap[i] += m[j] * (-12.0 * c / hpow(hh, dim) * omq
-                                      * ((1.0 - 3.0 * q) + (dim - 1) * omq) / (hh * hh))
+                    lap[i] += m[j] * sl * c / hpow(hh, dim) * lappoly(kind, q, dim - 1) / (hh * hh)
                 hh = H[j]
                 q = r / hh
                 if q < 1.0:
-                    omq = 1.0 - q
-                    lap[j] += m[i] * (-12.0 * c / hpow(hh, dim) * omq
-                                      * ((1.0 - 3.0 * q) + (dim - 1) * omq) / (hh * hh))
+                    lap[j] += m[i] * sl * c / hpow(hh, dim) * lappoly(kind, q, dim - 1) / (hh * hh)
 
 
 def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
               const double[::1] rho, const double[::1] omega, const double[::1] T,
               const double[::1] box, const int[::1] per, const int64_t[::1] offsets,
               const int[::1] nbrs, const double[::1] h, int dim, bint velocity,
-              bint temperature, double[:, :, ::1] grad_v, double[:, ::1] grad_T):
+              bint temperature, double[:, :, ::1] grad_v, double[:, ::1] grad_T, int kind):
     """grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i); grad_T_i = sum_j m_j/rho_j (T_j - T_i) g_i."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a, b
-    cdef double c = kernel_c(dim), dx[3], r2, r, fi, fj, dT
+    cdef double c = kernel_c(dim, kind), dx[3], r2, r, fi, fj, dT
     with nogil:
         for i in range(n):
             for a in range(dim):
@@ -156,8 +209,8 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
                 if r2 >= h[i] * h[i] and r2 >= h[j] * h[j]:
                     continue
                 r = sqrt(r2)
-                fi = grad_factor(r, h[i], c, dim)
-                fj = grad_factor(r, h[j], c, dim)
+                fi = grad_factor(r, h[i], c, dim, kind)
+                fj = grad_factor(r, h[j], c, dim, kind)
                 if velocity:
                     for a in range(dim):
                         for b in range(dim):
@@ -214,7 +267,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           const double[::1] sound, double alpha, double beta,
           bint has_long, const double[::1] omega_l, const double[::1] H,
           const double[::1] A_l, const double[:, ::1] b_l, bint has_root,
-          double[:, ::1] acc, double[::1] dudt):
+          double[:, ::1] acc, double[::1] dudt, int kind):
     """Grad-h pair sums (see vdwsph.adaptive.rates) from per-particle factors.
 
     ``A_s`` = p_short / (Omega rho^2), ``B_s`` = tau_short / (Omega rho^2),
@@ -223,7 +276,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     """
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
-    cdef double c = kernel_c(dim), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3]
+    cdef double c = kernel_c(dim, kind), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3]
     cdef double r2, r, Fi, Fj, ei, ej, s, hbar, vdx, mu, pi, f
     cdef bint av = alpha > 0 or beta > 0
     with nogil:
@@ -240,8 +293,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 r = -1.0
                 if r2 < h[i] * h[i] or r2 < h[j] * h[j]:
                     r = sqrt(r2)
-                    Fi = grad_factor(r, h[i], c, dim)
-                    Fj = grad_factor(r, h[j], c, dim)
+                    Fi = grad_factor(r, h[i], c, dim, kind)
+                    Fj = grad_factor(r, h[j], c, dim, kind)
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]
@@ -285,8 +338,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 if has_long and (r2 < H[i] * H[i] or r2 < H[j] * H[j]):
                     if r < 0.0:
                         r = sqrt(r2)
-                    Fi = grad_factor(r, H[i], c, dim)
-                    Fj = grad_factor(r, H[j], c, dim)
+                    Fi = grad_factor(r, H[i], c, dim, kind)
+                    Fj = grad_factor(r, H[j], c, dim, kind)
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]

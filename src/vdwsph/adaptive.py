@@ -32,8 +32,9 @@ ones of :mod:`vdwsph.backends.numpy_backend`, except that the energy of each
 pair is split by particle (above) instead of in halves; both conserve
 sum_i m_i (v_i^2/2 + u_i).
 
-Scaled units: lengths 2.81 nm, masses 1.247e-23 kg, time 1 ns.  The kernel
-is Lucy's quartic (:mod:`vdwsph.kernels`) with a per-particle support.
+Scaled units: lengths 2.81 nm, masses 1.247e-23 kg, time 1 ns.  Every pass
+takes the kernel (``kernel``, an id of :data:`vdwsph.kernels.KERNELS`; Lucy's
+by default) with a per-particle support: W(r, h) = W(r/h, 1) / h^d.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from vdwsph import kernels
 from vdwsph.backends.numpy_backend import _minimum_image, _Pairs, _scatter
 
 __all__ = [
@@ -83,45 +85,35 @@ def eta_for_neighbours(neighbours: float, dim: int) -> float:
 # ------------------------------------------------------------ kernel, array h
 
 
-def _parts(r: Array, h: Array, dim: int) -> tuple[Array, Array, Array]:
-    """q = r/h, (1 - q)_+ (zero beyond the support) and C_d(h) = c_d / h^d."""
-    q = r / h
-    omq = np.maximum(1.0 - q, 0.0)
-    c = kernel_constant(dim) / h**dim if dim != 3 else kernel_constant(3) / (h * h * h)
-    return q, omq, c
+def _hd(h: Array, dim: int) -> Array:
+    return h * h * h if dim == 3 else h**dim
 
 
-def w_value(r: Array, h: Array, dim: int) -> Array:
-    """W(r, h) for arrays r and h of one shape (1/length^d)."""
-    q, omq, c = _parts(r, h, dim)
-    return c * (1.0 + 3.0 * q) * (omq * omq * omq)
+def w_value(r: Array, h: Array, dim: int, kernel: int = 0) -> Array:
+    """W(r, h) for arrays r and h of one shape (1/length^d); ``kernel`` an id of
+    :data:`vdwsph.kernels.KERNELS`: W(r, h) = W(r/h, 1) / h^d."""
+    return kernels.value(r / h, 1.0, dim, kernel) / _hd(h, dim)
 
 
-def w_grad_factor(r: Array, h: Array, dim: int) -> Array:
-    """F(r, h) = (dW/dr)/r = -12 C_d (1 - q)^2 / h^2, so grad_i W = F dx_ij."""
-    _, omq, c = _parts(r, h, dim)
-    return -12.0 * c * (omq * omq) / (h * h)
+def w_grad_factor(r: Array, h: Array, dim: int, kernel: int = 0) -> Array:
+    """F(r, h) = (dW/dr)/r = F(r/h, 1) / h^(d+2), so grad_i W = F dx_ij."""
+    return kernels.grad_factor(r / h, 1.0, dim, kernel) / (_hd(h, dim) * h * h)
 
 
-def w_dh(r: Array, h: Array, dim: int) -> Array:
-    """dW/dh = -(d W + r dW/dr)/h = -(C_d/h)[d (1 + 3q)(1 - q)^3 - 12 q^2 (1 - q)^2]."""
-    return _value_and_dh(r, h, dim)[1]
+def w_dh(r: Array, h: Array, dim: int, kernel: int = 0) -> Array:
+    """dW/dh = -(d W + r dW/dr)/h = -(d W + r^2 F)/h (any kernel of the form h^-d w(r/h))."""
+    return _value_and_dh(r, h, dim, kernel)[1]
 
 
-def _value_and_dh(r: Array, h: Array, dim: int) -> tuple[Array, Array]:
+def _value_and_dh(r: Array, h: Array, dim: int, kernel: int = 0) -> tuple[Array, Array]:
     """W(r, h) and dW/dh together (the smoothing-length solve needs both)."""
-    q, omq, c = _parts(r, h, dim)
-    omq2 = omq * omq
-    w = (1.0 + 3.0 * q) * omq2 * omq
-    dh = -(c / h) * (dim * w - 12.0 * q * q * omq2)
-    return c * w, dh
+    w = w_value(r, h, dim, kernel)
+    return w, -(dim * w + r * r * w_grad_factor(r, h, dim, kernel)) / h
 
 
-def w_laplacian(r: Array, h: Array, dim: int) -> Array:
+def w_laplacian(r: Array, h: Array, dim: int, kernel: int = 0) -> Array:
     """Laplacian of W in ``dim`` dimensions, finite at r = 0 (1/length^(d+2))."""
-    q, omq, c = _parts(r, h, dim)
-    bracket = (1.0 - 3.0 * q) + (dim - 1) * omq
-    return -12.0 * c * omq * bracket / (h * h)
+    return kernels.laplacian(r / h, 1.0, dim, kernel) / (_hd(h, dim) * h * h)
 
 
 # ------------------------------------------------------------ pairs
@@ -164,18 +156,18 @@ class Smoothing:
     iterations: int
 
 
-def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True
+def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True, kernel: int = 0
           ) -> tuple[Array, Array | None]:
     """rho_i = sum_j m_j W(r_ij, h_i) and sum_j m_j dW(r_ij, h_i)/dh_i, self included."""
     n = m.shape[0]
-    c = kernel_constant(dim)
+    c = float(kernels.value(0.0, 1.0, dim, kernel))  # W(0, h) h^d
     hi, hj = h[p.i], h[p.j]
     if not derivative:
-        rho = m * c / h**dim + _scatter(n, p, m[p.j] * w_value(p.r, hi, dim),
-                                        m[p.i] * w_value(p.r, hj, dim))
+        rho = m * c / h**dim + _scatter(n, p, m[p.j] * w_value(p.r, hi, dim, kernel),
+                                        m[p.i] * w_value(p.r, hj, dim, kernel))
         return rho, None
-    wi, dwi = _value_and_dh(p.r, hi, dim)
-    wj, dwj = _value_and_dh(p.r, hj, dim)
+    wi, dwi = _value_and_dh(p.r, hi, dim, kernel)
+    wj, dwj = _value_and_dh(p.r, hj, dim, kernel)
     mi, mj = m[p.i], m[p.j]
     both = _scatter(n, p, np.stack([mj * wi, mj * dwi], axis=1),
                     np.stack([mi * wj, mi * dwj], axis=1))
@@ -187,7 +179,7 @@ def _sums(p: _Pairs, m: Array, h: Array, dim: int, derivative: bool = True
 def solve_smoothing(
     p: _Pairs | None, m: Array, eta: float, dim: int, h_min: float, h_max: float | Array,
     guess: Array | None = None, cap: Array | None = None, tol: float = 1e-13,
-    max_iter: int = 100, sums: SumsFunction | None = None,
+    max_iter: int = 100, sums: SumsFunction | None = None, kernel: int = 0,
 ) -> Smoothing:
     """Solve h_i = eta (m_i / rho_i(h_i))^(1/d) for every particle, clamped to [h_min, h_max].
 
@@ -207,7 +199,7 @@ def solve_smoothing(
     """
     if sums is None:
         def sums(h: Array, derivative: bool = True) -> tuple[Array, Array | None]:
-            return _sums(p, m, h, dim, derivative)
+            return _sums(p, m, h, dim, derivative, kernel)
 
     n = m.shape[0]
     hi = np.broadcast_to(np.asarray(h_max, dtype=np.float64), (n,)).copy()
@@ -266,7 +258,8 @@ def solve_smoothing(
 # ------------------------------------------------------------ long-scale derivatives
 
 
-def long_derivatives(p: _Pairs, m: Array, H: Array, dim: int) -> tuple[Array, Array]:
+def long_derivatives(p: _Pairs, m: Array, H: Array, dim: int, kernel: int = 0
+                     ) -> tuple[Array, Array]:
     """grad rho_L (mass/length^(d+1)) and lap rho_L (mass/length^(d+2)), each with H_i.
 
         grad_i = sum_j m_j F(r_ij, H_i) dx_ij
@@ -276,11 +269,12 @@ def long_derivatives(p: _Pairs, m: Array, H: Array, dim: int) -> tuple[Array, Ar
     """
     n = m.shape[0]
     Hi, Hj = H[p.i], H[p.j]
-    gi = w_grad_factor(p.r, Hi, dim)[:, None] * p.dx
-    gj = w_grad_factor(p.r, Hj, dim)[:, None] * p.dx
+    gi = w_grad_factor(p.r, Hi, dim, kernel)[:, None] * p.dx
+    gj = w_grad_factor(p.r, Hj, dim, kernel)[:, None] * p.dx
     grad = _scatter(n, p, m[p.j, None] * gi, -m[p.i, None] * gj)
-    lap = m * w_laplacian(np.zeros(n), H, dim) + _scatter(
-        n, p, m[p.j] * w_laplacian(p.r, Hi, dim), m[p.i] * w_laplacian(p.r, Hj, dim))
+    lap = m * w_laplacian(np.zeros(n), H, dim, kernel) + _scatter(
+        n, p, m[p.j] * w_laplacian(p.r, Hi, dim, kernel),
+        m[p.i] * w_laplacian(p.r, Hj, dim, kernel))
     return grad, lap
 
 
@@ -289,7 +283,7 @@ def long_derivatives(p: _Pairs, m: Array, H: Array, dim: int) -> tuple[Array, Ar
 
 def gradients(
     p: _Pairs, v: Array | None, m: Array, rho: Array, omega: Array, T: Array | None,
-    h: Array, dim: int, velocity: bool, temperature: bool,
+    h: Array, dim: int, velocity: bool, temperature: bool, kernel: int = 0,
 ) -> tuple[Array | None, Array | None]:
     """Velocity gradient (1/time) and temperature gradient, each particle with its own h.
 
@@ -303,8 +297,8 @@ def gradients(
     grad_v = grad_T = None
     if not (velocity or temperature):
         return grad_v, grad_T
-    gi = w_grad_factor(p.r, h[p.i], dim)[:, None] * p.dx
-    gj = w_grad_factor(p.r, h[p.j], dim)[:, None] * p.dx
+    gi = w_grad_factor(p.r, h[p.i], dim, kernel)[:, None] * p.dx
+    gj = w_grad_factor(p.r, h[p.j], dim, kernel)[:, None] * p.dx
     if velocity:
         dv = (v[p.j] - v[p.i])[:, None, :]
         summed = _scatter(n, p, m[p.j, None, None] * gi[:, :, None] * dv,
@@ -323,7 +317,7 @@ def gradients(
 def _scale_terms(
     p: _Pairs, v: Array, m: Array, rho: Array, omega: Array, h: Array, dim: int,
     pressure: Array, tau: Array | None, root: Array | None,
-    acc: Array, dudt: Array,
+    acc: Array, dudt: Array, kernel: int = 0,
 ) -> tuple[Array, Array]:
     """One scale's pressure pair terms (grad-h form) added to acc and dudt.
 
@@ -331,8 +325,8 @@ def _scale_terms(
     (tau = w w^T); at most one is given.  Returns (g_i, g_j) for reuse.
     """
     n = m.shape[0]
-    gi = w_grad_factor(p.r, h[p.i], dim)[:, None] * p.dx
-    gj = w_grad_factor(p.r, h[p.j], dim)[:, None] * p.dx
+    gi = w_grad_factor(p.r, h[p.i], dim, kernel)[:, None] * p.dx
+    gj = w_grad_factor(p.r, h[p.j], dim, kernel)[:, None] * p.dx
     scale = 1.0 / (omega * rho**2)
     A = pressure * scale
     fi = A[p.i, None] * gi   # particle i's own half
@@ -360,7 +354,7 @@ def rates(
     rho_long: Array | None = None, omega_long: Array | None = None, H: Array | None = None,
     p_long: Array | None = None, tau_long_root: Array | None = None,
     heat_flux: Array | None = None, sound_speed: Array | None = None,
-    av_alpha: float = 0.0, av_beta: float = 0.0,
+    av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0,
 ) -> tuple[Array, Array]:
     """Acceleration (length/time^2) and du/dt (energy/(mass time)), grad-h pair sums.
 
@@ -369,14 +363,16 @@ def rates(
     (N, d) and Monaghan's viscosity; the long scale runs when ``p_long`` is
     given, with ``rho_long``, ``omega_long``, ``H`` and the optional rank-one
     tensor root ``tau_long_root`` (N, d).  ``p`` must hold every pair within
-    max(H_i, H_j) (max(h_i, h_j) without the long scale).  See the module
-    docstring for the pair terms.
+    max(H_i, H_j) (max(h_i, h_j) without the long scale).  ``kernel`` is an
+    id of :data:`vdwsph.kernels.KERNELS`.  See the module docstring for the
+    pair terms.
     """
     n = m.shape[0]
     acc = np.zeros((n, dim))
     dudt = np.zeros(n)
     short = pairs_within(p, h)
-    gi, gj = _scale_terms(short, v, m, rho, omega, h, dim, p_short, tau_short, None, acc, dudt)
+    gi, gj = _scale_terms(short, v, m, rho, omega, h, dim, p_short, tau_short, None, acc, dudt,
+                          kernel)
     if heat_flux is not None:
         jq = heat_flux / (omega * rho**2)[:, None]
         s = np.einsum("pa,pa->p", jq[short.i], gi) + np.einsum("pa,pa->p", jq[short.j], gj)
@@ -387,7 +383,7 @@ def rates(
     if p_long is not None:
         long = pairs_within(p, H)
         _scale_terms(long, v, m, rho_long, omega_long, H, dim, p_long, None, tau_long_root,
-                     acc, dudt)
+                     acc, dudt, kernel)
     return acc, dudt
 
 

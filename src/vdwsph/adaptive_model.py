@@ -20,7 +20,7 @@ from types import ModuleType
 
 import numpy as np
 
-from vdwsph import adaptive, eos
+from vdwsph import adaptive, eos, kernels
 from vdwsph.adaptive_neighbours import AdaptiveNeighbourList
 from vdwsph.adaptive_passes import Geometry, passes_for
 from vdwsph.fluid import Fluid
@@ -44,6 +44,7 @@ class AdaptiveModel(Model):
         backend, neighbour_method, skin, av_alpha, av_beta, threads: as :class:`Model`
             (``neighbour_method`` is not used: the per-particle list is a k-d tree gather).
         growth: room (> 1) a particle's support has before the list is rebuilt.
+        kernel: smoothing kernel of both scales (a name of :data:`vdwsph.kernels.KERNELS`).
     """
 
     def __init__(
@@ -61,9 +62,10 @@ class AdaptiveModel(Model):
         av_beta: float = 0.0,
         threads: int = 1,
         growth: float = 1.2,
+        kernel: str = "lucy",
     ):
         super().__init__(fluid, h, H, backend, neighbour_method, skin, av_alpha, av_beta,
-                         threads, pair_store_bytes=0)
+                         threads, pair_store_bytes=0, kernel=kernel)
         if eta <= 0:
             raise ValueError(f"eta must be positive, got {eta}")
         if not 0 < h_min <= h_max:
@@ -110,7 +112,7 @@ class AdaptiveModel(Model):
             caps = nl.caps
 
             def sums(h: Array, derivative: bool, g: Geometry = g) -> tuple[Array, Array | None]:
-                return self.passes.sums(g, m, h, derivative)
+                return self.passes.sums(g, m, h, derivative, self.kernel_id)
 
             long = None
             if t.long_range:
@@ -155,7 +157,7 @@ class AdaptiveModel(Model):
             rho, short.h, short.omega)
         grad_rl = lap_rl = None
         if t.square_gradient:
-            grad_rl, lap_rl = ps.long_derivatives(g, state.m, H)
+            grad_rl, lap_rl = ps.long_derivatives(g, state.m, H, self.kernel_id)
         if hook is not None:
             hook(state, rho, rho_l)
         local = self._local_h(state, g, rho, rho_l, grad_rl, lap_rl, short.h, short.omega)
@@ -163,7 +165,7 @@ class AdaptiveModel(Model):
             g, state.v, state.m, rho, short.omega, short.h, local.p_short,
             local.tau_short, rho_l, omega_l, H, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
-            self.av_alpha, self.av_beta,
+            self.av_alpha, self.av_beta, self.kernel_id,
         )
         self.evaluations += 1
         fields = local.fields(acc, dudt)
@@ -194,7 +196,7 @@ class AdaptiveModel(Model):
         if t.velocity_gradient or t.conduction:
             grad_v, grad_T = self.passes.gradients(
                 g, state.v, state.m, rho, omega, e.temperature, h, t.velocity_gradient,
-                t.conduction)
+                t.conduction, self.kernel_id)
         p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
             e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
             t.long_range)
@@ -212,9 +214,13 @@ class AdaptiveModel(Model):
 
         ``cfl``: 0.25 min_i h_i / (c_i + |v_i|); ``viscous``: 0.125 min_i h_i^2
         rho_i / (eta + eta_v); ``conductive``: 0.125 min_i h_i^2 rho_i c_v / lambda.
+        For a kernel other than Lucy's, h_i is scaled by
+        :func:`vdwsph.kernels.width_ratio`, as in :meth:`Model.stable_time_step`.
         """
         f = self.fluid
         h = fields.h if fields.h is not None else np.full(state.n, self.h)
+        if self.kernel_id != 0:
+            h = h * kernels.width_ratio(self.kernel_id, state.dim)
         speed = fields.sound_speed + np.sqrt(np.einsum("ij,ij->i", state.v, state.v))
         limits = {"cfl": 0.25 * float(np.min(h / speed))}
         h2rho = float(np.min(h * h * fields.rho))

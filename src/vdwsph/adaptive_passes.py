@@ -64,20 +64,21 @@ class NumpyPasses:
     name = "numpy"
 
     @staticmethod
-    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
              ) -> tuple[Array, Array | None]:
-        return adaptive._sums(g.pairs, m, h, g.dim, derivative)
+        return adaptive._sums(g.pairs, m, h, g.dim, derivative, kernel)
 
     @staticmethod
-    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
-        return adaptive.long_derivatives(adaptive.pairs_within(g.pairs, H), m, H, g.dim)
+    def long_derivatives(g: Geometry, m: Array, H: Array, kernel: int = 0
+                         ) -> tuple[Array, Array]:
+        return adaptive.long_derivatives(adaptive.pairs_within(g.pairs, H), m, H, g.dim, kernel)
 
     @staticmethod
     def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
-                  T: Array | None, h: Array, velocity: bool, temperature: bool
-                  ) -> tuple[Array | None, Array | None]:
+                  T: Array | None, h: Array, velocity: bool, temperature: bool,
+                  kernel: int = 0) -> tuple[Array | None, Array | None]:
         return adaptive.gradients(adaptive.pairs_within(g.pairs, h), v, m, rho, omega, T, h,
-                                  g.dim, velocity, temperature)
+                                  g.dim, velocity, temperature, kernel)
 
     @staticmethod
     def rates(g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
@@ -85,10 +86,11 @@ class NumpyPasses:
               omega_long: Array | None = None, H: Array | None = None,
               p_long: Array | None = None, tau_long_root: Array | None = None,
               heat_flux: Array | None = None, sound_speed: Array | None = None,
-              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+              av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0
+              ) -> tuple[Array, Array]:
         return adaptive.rates(g.pairs, v, m, g.dim, rho, omega, h, p_short, tau_short,
                               rho_long, omega_long, H, p_long, tau_long_root, heat_flux,
-                              sound_speed, av_alpha, av_beta)
+                              sound_speed, av_alpha, av_beta, kernel)
 
 
 def _f64(a: Array | None, shape: tuple[int, ...]) -> Array:
@@ -103,24 +105,25 @@ class CythonPasses:
     name = "cython"
 
     @staticmethod
-    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
              ) -> tuple[Array, Array | None]:
         rho, drho = np.empty(g.n), np.empty(g.n)
         _adaptive.sums(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, _f64(h, ()),
-                       g.dim, rho, drho, derivative)
+                       g.dim, rho, drho, derivative, int(kernel))
         return rho, (drho if derivative else None)
 
     @staticmethod
-    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
+    def long_derivatives(g: Geometry, m: Array, H: Array, kernel: int = 0
+                         ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
         _adaptive.long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
-                                   _f64(H, ()), g.dim, grad, lap)
+                                   _f64(H, ()), g.dim, grad, lap, int(kernel))
         return grad, lap
 
     @staticmethod
     def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
-                  T: Array | None, h: Array, velocity: bool, temperature: bool
-                  ) -> tuple[Array | None, Array | None]:
+                  T: Array | None, h: Array, velocity: bool, temperature: bool,
+                  kernel: int = 0) -> tuple[Array | None, Array | None]:
         if not (velocity or temperature):
             return None, None
         n, d = g.n, g.dim
@@ -130,7 +133,7 @@ class CythonPasses:
                             _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
                             _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
                             g.offsets, g.nbrs, _f64(h, ()), d, velocity, temperature,
-                            grad_v, grad_T)
+                            grad_v, grad_T, int(kernel))
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
     @staticmethod
@@ -139,7 +142,8 @@ class CythonPasses:
               omega_long: Array | None = None, H: Array | None = None,
               p_long: Array | None = None, tau_long_root: Array | None = None,
               heat_flux: Array | None = None, sound_speed: Array | None = None,
-              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+              av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0
+              ) -> tuple[Array, Array]:
         n, d = g.n, g.dim
         scale = 1.0 / (omega * rho**2)
         A_s = np.ascontiguousarray(p_short * scale)
@@ -160,7 +164,7 @@ class CythonPasses:
             _f64(rho, ()), _f64(omega, ()), _f64(h, ()), A_s, B_s, tau_short is not None,
             jq, heat_flux is not None, _f64(sound_speed, (1,)), float(av_alpha),
             float(av_beta), long, _f64(omega_long, (1,)), _f64(H, (1,)), A_l, b_l,
-            long and tau_long_root is not None, acc, dudt)
+            long and tau_long_root is not None, acc, dudt, int(kernel))
         return acc, dudt
 
 
@@ -175,25 +179,27 @@ class FortranPasses:
         return _fortran.adaptive
 
     @staticmethod
-    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True
+    def sums(g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
              ) -> tuple[Array, Array | None]:
         rho, drho = np.empty(g.n), np.empty(g.n)
         FortranPasses._f().adaptive_sums(g.x.T, _f64(m, ()), g.box, g.per32, g.offsets,
-                                         g.nbrs, _f64(h, ()), int(derivative), rho, drho)
+                                         g.nbrs, _f64(h, ()), int(derivative), int(kernel),
+                                         rho, drho)
         return rho, (drho if derivative else None)
 
     @staticmethod
-    def long_derivatives(g: Geometry, m: Array, H: Array) -> tuple[Array, Array]:
+    def long_derivatives(g: Geometry, m: Array, H: Array, kernel: int = 0
+                         ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
         FortranPasses._f().adaptive_long_derivatives(g.x.T, _f64(m, ()), g.box, g.per32,
-                                                     g.offsets, g.nbrs, _f64(H, ()), grad.T,
-                                                     lap)
+                                                     g.offsets, g.nbrs, _f64(H, ()),
+                                                     int(kernel), grad.T, lap)
         return grad, lap
 
     @staticmethod
     def gradients(g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
-                  T: Array | None, h: Array, velocity: bool, temperature: bool
-                  ) -> tuple[Array | None, Array | None]:
+                  T: Array | None, h: Array, velocity: bool, temperature: bool,
+                  kernel: int = 0) -> tuple[Array | None, Array | None]:
         if not (velocity or temperature):
             return None, None
         n, d = g.n, g.dim
@@ -203,7 +209,7 @@ class FortranPasses:
         FortranPasses._f().adaptive_gradients(
             g.x.T, vel.T, _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
             _f64(T, ()) if temperature else np.zeros(1), g.box, g.per32, g.offsets, g.nbrs,
-            _f64(h, ()), int(velocity), int(temperature), grad_v.T, grad_T.T)
+            _f64(h, ()), int(velocity), int(temperature), int(kernel), grad_v.T, grad_T.T)
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
     @staticmethod
@@ -212,7 +218,8 @@ class FortranPasses:
               omega_long: Array | None = None, H: Array | None = None,
               p_long: Array | None = None, tau_long_root: Array | None = None,
               heat_flux: Array | None = None, sound_speed: Array | None = None,
-              av_alpha: float = 0.0, av_beta: float = 0.0) -> tuple[Array, Array]:
+              av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0
+              ) -> tuple[Array, Array]:
         n, d = g.n, g.dim
         scale = 1.0 / (omega * rho**2)
         A_s = np.ascontiguousarray(p_short * scale)
@@ -234,7 +241,7 @@ class FortranPasses:
             _f64(rho, ()), _f64(omega, ()), _f64(h, ()), A_s, B_s.T, int(tau_short is not None),
             jq.T, int(heat_flux is not None), _f64(sound_speed, (1,)), float(av_alpha),
             float(av_beta), int(long), om_l, H_l, A_l, w_l.T,
-            int(long and tau_long_root is not None), acc.T, dudt)
+            int(long and tau_long_root is not None), int(kernel), acc.T, dudt)
         return acc, dudt
 
 

@@ -39,12 +39,12 @@ def model_from_scene(scene: Scene, backend: str | None = None, threads: int | No
         return AdaptiveModel(
             scene.fluid, n.h, n.H, n.eta, n.h_min, n.h_max, backend=backend or n.backend,
             skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-            threads=threads if threads is not None else n.threads,
+            threads=threads if threads is not None else n.threads, kernel=n.kernel,
         )
     return Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-        threads=threads if threads is not None else n.threads,
+        threads=threads if threads is not None else n.threads, kernel=n.kernel,
     )
 
 

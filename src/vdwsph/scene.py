@@ -72,7 +72,13 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
                     round(L / spacing) sites, evenly spread.     default 1 (if no count)
     jitter          half-width of the uniform position jitter ("lattice",
                     "slab"), >= 0 and below half the smallest lattice
-                    spacing.                                           default 0.1
+                    spacing; not with glass.                           default 0.1
+    glass           ("lattice", "slab") true: instead of the jittered lattice,
+                    seeded random positions relaxed to a uniform disordered
+                    "glass" by a damped density-equalising repulsion, each
+                    phase in its own region with the lattice's particle count
+                    (vdwsph.glass; docs/kernels.md).  Periodic boxes only.
+                                                                   default false
     min_separation  smallest distance between two random particles
                     ("random"), >= 0.           default: numerics.hard_collision
     liquid_density, vapour_density
@@ -110,6 +116,10 @@ the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'
                                                                        default 0.6
     av_alpha, av_beta
                     Monaghan artificial viscosity coefficients, >= 0.    default 0
+    kernel          smoothing kernel of both scales (support h resp. H):
+                    "lucy" (the paper's quartic), "wendland_c2", "wendland_c4"
+                    or "wendland_c6" (no pairing instability; see
+                    docs/kernels.md).                                default "lucy"
     smoothing       "fixed" (h and H the same for every particle) or "adaptive"
                     (variable smoothing length, grad-h SPH, docs/variable_h.md:
                     h_i = eta (m_i / rho_i)^(1/d), H_i = h_i-like with eta H / h).
@@ -225,6 +235,7 @@ class Particles:
     vapour_density: float | None
     slab_width: float | None
     axis: int | None
+    glass: bool = False
 
 
 @dataclass(frozen=True)
@@ -244,6 +255,7 @@ class Numerics:
     hard_collision: float
     av_alpha: float
     av_beta: float
+    kernel: str = "lucy"
     smoothing: str = "fixed"
     eta: float | None = None
     h_min: float | None = None
@@ -336,11 +348,12 @@ _TABLES: dict[str, tuple[str, ...]] = {
     "fluid.si": ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"),
     "particles": (
         "init", "count", "spacing", "mass", "temperature", "seed", "jitter", "min_separation",
-        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis",
+        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis", "glass",
     ),
     "numerics": (
         "h", "H", "dt", "adaptive_dt", "cfl", "integrator", "neighbours", "skin", "backend",
-        "threads", "hard_collision", "av_alpha", "av_beta", "smoothing", "eta", "h_min", "h_max",
+        "threads", "hard_collision", "av_alpha", "av_beta", "kernel", "smoothing", "eta",
+        "h_min", "h_max",
     ),
     "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
     "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file"),
@@ -351,10 +364,10 @@ _FLUID_KEYS = _TABLES["fluid.si"]
 _PRESETS = ("water", "water-paper", "custom")
 _INITS = ("lattice", "random", "slab", "file")
 _INIT_KEYS = {
-    "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter"},
+    "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter", "glass"},
     "random": {"count", "mass", "temperature", "seed", "min_separation"},
     "slab": {"mass", "temperature", "seed", "jitter", "liquid_density", "vapour_density",
-             "slab_width", "axis"},
+             "slab_width", "axis", "glass"},
     "file": {"file", "frame"},
 }
 _BOUNDARIES = ("periodic", "wall")
@@ -362,6 +375,7 @@ _INTEGRATORS = ("heun", "verlet")
 _SMOOTHING = ("fixed", "adaptive")
 _NEIGHBOURS = ("verlet", "cells")
 _BACKENDS = ("fortran", "cython", "numpy")
+_KERNELS = ("lucy", "wendland_c2", "wendland_c4", "wendland_c6")  # vdwsph.kernels.KERNELS
 _THERMOSTATS = ("rescale", "relax", "none")
 _AXES = "xyz"
 
@@ -600,6 +614,7 @@ def _numerics(t: _Table) -> Numerics:
         hard_collision=hard,
         av_alpha=t.non_negative("av_alpha", 0.0) or 0.0,
         av_beta=t.non_negative("av_beta", 0.0) or 0.0,
+        kernel=t.choice("kernel", _KERNELS, "lucy"),
         smoothing=smoothing, eta=eta, h_min=h_min, h_max=h_max,
     )
 
@@ -809,9 +824,20 @@ def _particles(
         _check_spacing(t, "liquid_density", layout.min_spacing, numerics)
         jitter = _jitter(t, layout.min_spacing)
 
+    glass = False
+    if init in ("lattice", "slab"):
+        glass = t.boolean("glass", False)
+        if glass:
+            if t.has("jitter"):
+                raise t.error("jitter", "has no effect with glass = true (a glass starts from "
+                              "random positions); remove it")
+            if not all(b == "periodic" for b in domain.boundary):
+                raise t.error("glass", "a glass start needs a periodic box on every axis "
+                              "(domain.boundary = 'periodic')")
+            jitter = None
     _check_liquid_separation(t, mass, domain.dimension, fluid, numerics, stages, temperature)
     return Particles(init, count, spacing, mass, temperature, seed, jitter, min_sep, None, None,
-                     rho_l, rho_v, width, axis)
+                     rho_l, rho_v, width, axis, glass)
 
 
 def _longest_axis(box: Sequence[float]) -> int:
