@@ -46,6 +46,8 @@ def all_pairs(x: np.ndarray, box: np.ndarray, periodic: np.ndarray):
 def test_uniform_lattice_gives_the_fixed_h_density(dim: int, kernel: str) -> None:
     """On a perfect lattice every particle solves the same h; its density is the fixed-h one."""
     k, spacing, eta = (10, 0.8, 2.0) if dim == 2 else (7, 0.8, 1.6)
+    if kernel != "lucy":
+        eta *= 1.4  # a Wendland kernel needs more neighbours for the same accuracy
     L = k * spacing
     x = lattice_positions([L] * dim, [k] * dim)
     n = len(x)
@@ -58,9 +60,8 @@ def test_uniform_lattice_gives_the_fixed_h_density(dim: int, kernel: str) -> Non
     assert (s.clamped == 0).all()
     # the relation the solve imposes, and the closed form at the lattice density
     np.testing.assert_allclose(s.h, eta * (m / s.rho) ** (1 / dim), rtol=1e-12)
-    # the lattice sum of a Wendland kernel carries a larger self-term bias at these few
-    # neighbours (13 in 2D, 17 in 3D): its h is within 2% of eta x spacing, Lucy's within 1%
-    assert abs(s.h[0] / (eta * spacing) - 1) < (0.01 if kid == 0 else 0.025)
+    # with 13 (2D) and 17 (3D) neighbours a Wendland C2 lattice sum was 2% and 8.5% off
+    assert abs(s.h[0] / (eta * spacing) - 1) < 0.01
     offsets, nbrs = ref.neighbours(x, box, per, float(s.h[0]) + 0.1, "verlet")
     rho_fixed = ref.densities(x, m, box, per, offsets, nbrs, float(s.h[0]), None, False, False,
                               kernel=kid)[0]
