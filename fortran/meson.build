@@ -1,7 +1,9 @@
 # Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
 # the smoothing kernels, the neighbour search and the pair passes (docs/engine.md),
+# the variable-h passes (adaptive.f90),
 # with the work arrays the passes keep between calls (workspace.f90).
-fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90')
+fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90',
+                        'adaptive.f90')
 
 # The kernel helpers (lucy_norm, kernel_norm, ...) are shared between Fortran
 # modules only, so f2py does not wrap them.
@@ -11,7 +13,8 @@ fortran_wrapper = custom_target(
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
             '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'kernel_norm', 'kernel_slope', 'wendland_w',
-            'wendland_f', 'wendland_lap', ':'],
+            'wendland_f', 'wendland_lap', 'separation', 'grad_factor', 'value_and_dh', 'laplacian',
+            'halves', 'kshape', 'fpoly', 'lappoly', ':'],
 )
 
 fortran_args = ['-O3', '-funroll-loops']

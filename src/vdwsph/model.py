@@ -99,6 +99,10 @@ class Fields:
     grad_T: Array | None = None
     p_short: Array | None = None
     p_long: Array | None = None
+    h: Array | None = None           # per-particle smoothing lengths (variable h only)
+    H: Array | None = None
+    omega: Array | None = None       # grad-h factors Omega_i, Omega_Li (variable h only)
+    omega_long: Array | None = None
 
     @property
     def pressure(self) -> Array:
@@ -324,17 +328,21 @@ class Model:
         """
         return self._limits(sound_speed, v, rho)[0]
 
-    def _limits(self, sound_speed: Array, v: Array, rho: Array
+    def _limits(self, sound_speed: Array, v: Array, rho: Array, h: Array | None = None
                 ) -> tuple[dict[str, float], dict[str, int]]:
-        h, f = self.h, self.fluid
-        if self.kernel_id != 0:
-            h = h * kernels.width_ratio(self.kernel_id, v.shape[1])
+        """The limits and the particle that sets each; ``h``: per-particle supports
+        (variable smoothing length) instead of the model's one h."""
+        f, t = self.fluid, self.terms
         speed = np.sqrt(np.einsum("ij,ij->i", v, v))
         speed += sound_speed
+        if h is not None:
+            return self._limits_per_particle(speed, rho, h, v.shape[1])
+        h = self.h
+        if self.kernel_id != 0:
+            h = h * kernels.width_ratio(self.kernel_id, v.shape[1])
         fast = int(speed.argmax())
         limits = {"cfl": 0.25 * h / float(speed[fast])}
         where = {"cfl": fast}
-        t = self.terms
         if t.velocity_gradient or t.conduction:
             thin = int(rho.argmin())
             rho_min = float(rho[thin])
@@ -343,6 +351,27 @@ class Model:
                 where["viscous"] = thin
             if t.conduction:
                 limits["conductive"] = 0.125 * h * h * rho_min * f.c_v / f.conductivity
+                where["conductive"] = thin
+        return limits, where
+
+    def _limits_per_particle(self, speed: Array, rho: Array, h: Array, dim: int
+                             ) -> tuple[dict[str, float], dict[str, int]]:
+        """:meth:`_limits` with each particle's own support h_i."""
+        f, t = self.fluid, self.terms
+        if self.kernel_id != 0:
+            h = h * kernels.width_ratio(self.kernel_id, dim)
+        crossing = h / speed
+        fast = int(crossing.argmin())
+        limits = {"cfl": 0.25 * float(crossing[fast])}
+        where = {"cfl": fast}
+        if t.velocity_gradient or t.conduction:
+            h2rho = h * h * rho
+            thin = int(h2rho.argmin())
+            if t.velocity_gradient:
+                limits["viscous"] = 0.125 * float(h2rho[thin]) / (f.eta + f.eta_v)
+                where["viscous"] = thin
+            if t.conduction:
+                limits["conductive"] = 0.125 * float(h2rho[thin]) * f.c_v / f.conductivity
                 where["conductive"] = thin
         return limits, where
 

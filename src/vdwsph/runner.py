@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.controls import (
     BoxRescale,
     Constant,
@@ -40,6 +41,14 @@ def model_from_scene(scene: Scene, backend: str | None = None, threads: int | No
     """
     n = scene.numerics
     threads, source = resolve_threads(threads, n.threads)
+    if n.adaptive:
+        model = AdaptiveModel(
+            scene.fluid, n.h, n.H, n.eta, n.h_min, n.h_max, backend=backend or n.backend,
+            skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta, threads=threads,
+            kernel=n.kernel,
+        )
+        model.threads_source = source
+        return model
     model = Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
         skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
