@@ -253,7 +253,7 @@ def second_moment(h: float, dim: int, kernel: Kernel = "lucy") -> float:
     return float(np.sum(0.5 * h * w * r * r * shell * value(r, h, dim, kernel)))
 
 
-@functools.lru_cache(maxsize=None)  # the time-step limits ask for it at every evaluation
+@functools.cache  # the time-step limits ask for it at every evaluation
 def width_ratio(kernel: Kernel, dim: int) -> float:
     """sqrt(<r^2>_kernel / <r^2>_Lucy) at the same support: the kernel's resolution length
     relative to Lucy's (exactly 1 for Lucy; 0.894, 0.784, 0.707 for C2, C4, C6 in 3D).
