@@ -381,7 +381,7 @@ KILLED_RUN = textwrap.dedent(
     scene = parse_scene(Path(sys.argv[1]).read_text(), "tiny.toml")
     sim = simulation_from_scene(scene)
     attach_output(sim, sys.argv[2], scene.to_toml(), 5, 2, 4, sys.argv[3])
-    sim.run(9)  # log at 0, 2, ..., 8; frames at 0, 5; checkpoints at 4, 8
+    sim.run(9)  # log at 0, 2, ..., 8; frames at 0, 5 and 6 (end of a stage); checkpoints 4, 8
     os.kill(os.getpid(), signal.SIGKILL)
     """
 )
@@ -408,7 +408,7 @@ def test_killed_and_resumed_run_has_the_log_of_a_straight_run(tmp_path):
                              str(path), str(ckpt)], timeout=120)
     assert killed.returncode == -signal.SIGKILL
     with RunFile(path) as run:  # the checkpoints wrote the entries held since frame 0
-        assert list(run.steps) == [0, 5]
+        assert list(run.steps) == [0, 5, 6]
         assert list(run.log()["step"]) == [0, 2, 4, 6, 8]
     sim, _ = resume(ckpt)
     assert sim.state.step == 8
@@ -416,7 +416,7 @@ def test_killed_and_resumed_run_has_the_log_of_a_straight_run(tmp_path):
     sim.run_protocol()
     out.close()
     with RunFile(tmp_path / "straight.h5") as full, RunFile(path) as part:
-        assert list(part.steps) == list(full.steps) == [0, 5, 10]
+        assert list(part.steps) == list(full.steps) == [0, 5, 6, 10, 12]
         a, b = full.log(), part.log()
         assert list(b["step"]) == list(range(0, 13, 2))
         for name in a:
@@ -467,7 +467,9 @@ def test_checkpoint_save_is_atomic(tmp_path):
     second = make_state(seed=2)
     save_checkpoint(path, second, {"k": 2}, SCENE)
     assert load_checkpoint(path)[0].x.tobytes() == second.x.tobytes()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.h5"]
+    # the replaced checkpoint is kept as the previous one, nothing else is left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.h5", "c.prev.h5"]
+    assert load_checkpoint(tmp_path / "c.prev.h5")[0].x.tobytes() == first.x.tobytes()
     with pytest.raises(ValueError, match="not a vdwsph checkpoint"):
         load_checkpoint_of_run(tmp_path)
 

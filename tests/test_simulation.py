@@ -151,7 +151,7 @@ def test_checkpoint_resume_is_bit_exact(tmp_path, integrator: str) -> None:
                         tmp_path / "run.checkpoint.h5")
     first.run(6)
     first.run(1)  # run past the checkpoint, as a killed run would have
-    out.close()
+    out.close(keep_end=False)  # killed: no end state is written
     second, _ = resume(tmp_path / "run.checkpoint.h5")
     assert second.state.step == 6
     out2 = attach_output(second, tmp_path / "run.h5", scene.to_toml(), 3, 2, 6,

@@ -1,14 +1,31 @@
 """``sph-run``: run a scene from a TOML file (or a bundled scene by name).
 
-Exit status: 0 on success, 2 for an invalid scene or command line, 3 when the
-stability guard stopped the run (the last good frame and checkpoint are kept),
-130 when interrupted.
+Exit status (see docs/running.md):
+
+    0    the run finished (its last step is a frame and a checkpoint)
+    2    bad input: scene, command line, an output that may not be written
+         (exists without --overwrite, not a vdwsph file, locked by another
+         run, a directory, in a missing directory), a foreign or damaged
+         checkpoint, a scene beyond the limits
+    3    the stability guard stopped the run (the last good frame and
+         checkpoint are kept)
+    4    an I/O failure while writing (disk full, file too large, ...): what was
+         written before is kept and readable
+    129, 130, 143  stopped by SIGHUP, SIGINT (Ctrl-C), SIGTERM: the step in
+         progress is finished, then a frame, a checkpoint and the XDMF are written
+
+``run_main`` may be called in-process (the sweep runner does, from worker
+threads): it returns the status and never exits the interpreter; it installs
+its signal handlers only in the main thread and restores the previous ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -16,7 +33,7 @@ from vdwsph import backends
 from vdwsph.model import StabilityError
 from vdwsph.scene import SceneError, bundled_scenes, load_scene
 
-__all__ = ["run_main"]
+__all__ = ["run_main", "main"]
 
 EPILOG = """\
 examples:
@@ -25,6 +42,9 @@ examples:
   sph-run quench --set numerics.dt=5e-5 --set stage.2.steps=6000
   sph-run quench --dry-run              validate, show the work and a time estimate
   sph-run --resume quench.checkpoint.h5 continue an interrupted run exactly
+  sph-run --resume quench.checkpoint.h5 --set stage.3.steps=2000
+                                        ... extending its protocol (the last stage)
+  sph-run --repair quench.h5            make a killed run's file readable by any HDF5 tool
   sph-run quench --report               also write quench_report.md with the figures
 
 The scene format is documented in the vdwsph.scene module (python -m pydoc vdwsph.scene).
@@ -46,7 +66,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=backends.NAMES, help="compute backend (default: scene's)")
     p.add_argument("--threads", type=int, help="OpenMP threads (default: the scene's)")
     p.add_argument("--resume", metavar="CHECKPOINT",
-                   help="continue the run stored in this checkpoint file")
+                   help="continue the run stored in this checkpoint file, in the run file it "
+                   "records (or in -o); a scene or --set may only extend the protocol")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing run file (never a file vdwsph did not write)")
+    p.add_argument("--repair", metavar="RUN_FILE",
+                   help="rewrite a run file left by a killed run so that any HDF5 reader "
+                   "opens it, and exit")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key, e.g. numerics.dt=5e-5 or stage.2.steps=100 "
                    "(value in TOML syntax; repeatable)")
@@ -102,7 +128,7 @@ def _describe(sim, scene, out_path: Path) -> str:
     lines = [
         f"scene      {scene.source}",
         f"particles  {st.n} in {st.dim}D, box {st.box.tolist()}, periodic {st.periodic.tolist()}",
-        f"fluid      {scene.fluid}",
+        f"fluid      {_fluid_text(scene.fluid)}",
         f"terms      {', '.join(on)}",
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
         f"{' (adaptive)' if sim.adaptive else ''}, {sim.integrator.name} integrator, "
@@ -128,66 +154,330 @@ def _estimate(sim) -> str:
             f"about {per_step * steps:.0f} s for {steps} steps")
 
 
+def _fluid_text(fluid) -> str:
+    """The fluid's parameters and critical point, readable (scaled units)."""
+    from vdwsph import thermo
+
+    text = (f"a = {fluid.a:g}, b = {fluid.b:g}, k_b = {fluid.k_b:g}, c_v = {fluid.c_v:g}, "
+            f"M = {fluid.M:g}, eta = {fluid.eta:g}, eta_v = {fluid.eta_v:g}, "
+            f"lambda = {fluid.conductivity:g} (scaled units)")
+    try:
+        T_c, rho_c, p_c = thermo.critical_point(fluid)
+        text += f"\n           critical point T_c = {T_c:.4g}, rho_c = {rho_c:.4g}, p_c = {p_c:.4g}"
+    except (ValueError, ZeroDivisionError):
+        pass
+    return text
+
+
+class Stopped(Exception):
+    """A stop signal arrived; raised between steps so the state is a whole step's."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _StopCheck:
+    """Writer fired after every step (placed last): raises :class:`Stopped` when asked."""
+
+    every = 1
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, sim) -> None:
+        if self.signum is not None:
+            raise Stopped(self.signum)
+
+
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class _Signals:
+    """SIGINT, SIGTERM and SIGHUP ask the run to stop after the current step.
+
+    A second signal stops at once (KeyboardInterrupt).  Installed only in the
+    main thread; the previous handlers are restored on exit.  SIGXFSZ (file size
+    limit) is ignored meanwhile, so that a write beyond the limit fails with an
+    error the run reports instead of killing the process.
+    """
+
+    def __init__(self, check: _StopCheck) -> None:
+        self.check = check
+        self.previous: dict[int, object] = {}
+
+    def _handler(self, signum: int, frame) -> None:
+        if self.check.signum is not None:
+            raise KeyboardInterrupt
+        self.check.signum = signum
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for name in STOP_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                self.previous[sig] = signal.signal(sig, self._handler)
+        if hasattr(signal, "SIGXFSZ"):
+            self.previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+        self.previous.clear()
+
+
+def _err(message: str) -> None:
+    print(f"sph-run: {message}", file=sys.stderr)
+
+
+def _io_message(err: OSError, doing: str) -> str:
+    reason = err.strerror or str(err)
+    name = getattr(err, "filename", None)
+    where = f" ({name})" if name and str(name) not in doing else ""
+    return f"I/O error while {doing}{where}: {reason}"
+
+
+def _check_target(path: Path, what: str) -> str | None:
+    """Why ``path`` cannot be written as a new file (None if it can)."""
+    if path.is_dir():
+        return f"{path}: is a directory; give a file name for the {what}"
+    parent = path.parent
+    if not parent.exists():
+        return f"{path}: the directory {parent} does not exist"
+    if not parent.is_dir():
+        return f"{path}: {parent} is not a directory"
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            return f"{path}: the file is not writable"
+        return None
+    probe = parent / f".{path.name}.{os.getpid()}.probe"
+    try:  # the one sure test: create a file there (os.access says yes to root in /proc)
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        probe.unlink()
+    except OSError as err:
+        return f"{path}: files cannot be written in {parent} ({err.strerror})"
+    return None
+
+
+def _output_problem(out_path: Path, ckpt_path: Path, overwrite: bool, append: bool) -> str | None:
+    """Why this run may not write ``out_path`` and ``ckpt_path`` (None if it may)."""
+    from vdwsph.io.safety import is_checkpoint, is_run_file, lock_holder
+
+    for path, what in ((out_path, "run file"), (ckpt_path, "checkpoint")):
+        problem = _check_target(path, what)
+        if problem:
+            return problem
+    holder = lock_holder(out_path)
+    if holder is not None:
+        return f"{out_path} is being written by {holder}; wait for that run to end or stop it"
+    if append:
+        return None
+    if out_path.exists():
+        if not is_run_file(out_path):
+            return (f"{out_path}: exists and is not a vdwsph run file; it is never replaced, "
+                    "choose another output file (-o)")
+        if not overwrite:
+            return f"{out_path}: exists; give --overwrite to replace it, or another -o"
+    if ckpt_path.exists() and not is_checkpoint(ckpt_path):
+        return (f"{ckpt_path}: exists and is not a vdwsph checkpoint; it is never replaced, "
+                "choose another output file")
+    return None
+
+
+def _resume_target(args, ckpt, scene) -> tuple[Path, Path, bool, str]:
+    """(run file, checkpoint path, append?, note) of a resumed run."""
+    given = Path(args.resume)
+    if args.output is not None:
+        out = Path(args.output)
+    elif ckpt.run_file:
+        out = Path(ckpt.run_file)
+        if not out.exists() and (given.parent / out.name).exists():
+            out = given.parent / out.name  # the run and its checkpoint moved together
+    else:  # a checkpoint written before run files were recorded in it
+        out = Path(scene.output.file)
+    recorded = bool(ckpt.run_file) and out.resolve() == Path(ckpt.run_file).resolve()
+    same_dir = out.resolve().parent == given.resolve().parent
+    if args.output is None or recorded or (same_dir and out.exists()):
+        ckpt_path = given
+    else:
+        ckpt_path = out.with_suffix(".checkpoint.h5")
+    if out.exists():
+        return out, ckpt_path, True, f"continuing {out} from step {ckpt.state.step}"
+    if args.output is None:
+        from vdwsph.io.safety import RunFileError
+
+        raise RunFileError(
+            f"{out}: the run file of checkpoint {given} is missing; give -o NEW.h5 to "
+            f"continue the run from step {ckpt.state.step} in a new run file"
+        )
+    return out, out.with_suffix(".checkpoint.h5"), False, (
+        f"a new run file {out}, starting at step {ckpt.state.step} of checkpoint {given}")
+
+
+def _repair(path: str) -> int:
+    from vdwsph.io.h5md import repair
+    from vdwsph.io.safety import RunFileError
+
+    try:
+        repair(path)
+    except RunFileError as err:
+        _err(str(err))
+        return 2
+    except OSError as err:
+        _err(_io_message(err, "repairing"))
+        return 4
+    print(f"repaired   {path}")
+    return 0
+
+
 def run_main(argv: list[str] | None = None) -> int:
-    """Entry point of ``sph-run``; returns the exit status."""
-    args = _parser().parse_args(argv)
+    """Entry point of ``sph-run``; returns the exit status (never exits the interpreter)."""
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a command line argparse refused (it printed why)
+        return exc.code if isinstance(exc.code, int) else 2
+    if args.repair:
+        return _repair(args.repair)
+    stop = _StopCheck()
+    with _Signals(stop):
+        return _run(args, stop)
+
+
+def _run(args, stop: _StopCheck) -> int:
+    from vdwsph.io.safety import RunFileError
+    from vdwsph.limits import LimitError, check_scene
     from vdwsph.output import attach_output
-    from vdwsph.runner import resume, simulation_from_scene
+    from vdwsph.runner import check_extension, open_checkpoint, resume, simulation_from_scene
+    from vdwsph.scene import parse_scene
 
     if args.threads is not None and args.threads < 1:
-        print(f"sph-run: --threads must be at least 1, got {args.threads}", file=sys.stderr)
+        _err(f"--threads must be at least 1, got {args.threads}")
         return 2
+    notes: list[str] = []
+    ckpt = None
     try:
         if args.resume:
-            if not Path(args.resume).is_file():
-                raise SceneError(f"{args.resume}: checkpoint file not found")
-            sim, scene = resume(args.resume, args.backend, args.threads)
+            ckpt = open_checkpoint(args.resume)
+            new_scene = None
+            if args.scene or args.overrides:
+                old = parse_scene(ckpt.scene_text, source=str(ckpt.path))
+                if args.scene:
+                    new_scene = load_scene(args.scene, overrides=args.overrides)
+                else:
+                    new_scene = parse_scene(ckpt.scene_text, source=str(ckpt.path),
+                                            overrides=args.overrides)
+                added = check_extension(old, new_scene, ckpt.state.step)
+                notes.append("resume     protocol extended: " + ("; ".join(added) or
+                                                                  "nothing changes"))
+            for warning in check_scene(new_scene or parse_scene(ckpt.scene_text), args.threads):
+                _err(f"warning: {warning}")
+            sim, scene = resume(ckpt, args.backend, args.threads, scene=new_scene)
+            damaged = Path(args.resume)
+            if ckpt.path != damaged and not args.dry_run and damaged.exists():
+                # fell back to the previous checkpoint: keep the damaged one aside, so that
+                # the next save does not make it the previous one
+                kept = damaged.with_name(f"{damaged.stem}.damaged{damaged.suffix}")
+                os.replace(damaged, kept)
+                notes.append(f"resume     the damaged checkpoint is kept as {kept}")
+            out_path, ckpt_path, append, note = _resume_target(args, ckpt, scene)
+            notes.append(f"resume     {note}")
         elif args.scene:
             scene = load_scene(args.scene, overrides=args.overrides)
+            for warning in check_scene(scene, args.threads):
+                _err(f"warning: {warning}")
             sim = simulation_from_scene(scene, args.backend, args.threads)
+            out_path = Path(args.output or scene.output.file)
+            ckpt_path = Path(scene.output.checkpoint_file)
+            if args.output is not None:
+                ckpt_path = out_path.with_suffix(".checkpoint.h5")
+            append = False
         else:
-            print("sph-run: give a scene (file or bundled name) or --resume CHECKPOINT; "
-                  f"bundled scenes: {', '.join(bundled_scenes())}", file=sys.stderr)
+            _err("give a scene (file or bundled name) or --resume CHECKPOINT; "
+                 f"bundled scenes: {', '.join(bundled_scenes())}")
             return 2
-    except (SceneError, ValueError) as err:
-        print(f"sph-run: {err}", file=sys.stderr)
+    except (SceneError, RunFileError, LimitError, ValueError) as err:
+        _err(str(err))
         return 2
     except StabilityError as err:
-        print(f"sph-run: the initial state is unstable: {err}", file=sys.stderr)
+        _err(f"the initial state is unstable: {err}")
         return 3
+    except OSError as err:
+        _err(_io_message(err, "reading the input"))
+        return 4
 
-    out_path = Path(args.output or scene.output.file)
     print(_describe(sim, scene, out_path))
+    for note in notes:
+        print(note)
+    problem = _output_problem(out_path, ckpt_path, args.overwrite, append)
     if args.dry_run:
         try:
             print(_estimate(sim))
         except StabilityError as err:
-            print(f"sph-run: the initial state is unstable: {err}", file=sys.stderr)
+            _err(f"the initial state is unstable: {err}")
             return 3
+        if out_path.exists() and problem is None and not append:
+            print(f"note       {out_path} exists and would be replaced (--overwrite)")
+        if problem is not None:
+            _err(f"the run would stop here: {problem}")
+            return 2
         return 0
+    if problem is not None:
+        _err(problem)
+        return 2
 
     o = scene.output
-    ckpt = Path(o.checkpoint_file)
-    if args.output is not None:
-        ckpt = out_path.with_suffix(".checkpoint.h5")
-    output = attach_output(sim, out_path, scene.to_toml(), o.frame_every, o.log_every,
-                           o.checkpoint_every, ckpt, append=bool(args.resume))
+    try:
+        output = attach_output(sim, out_path, scene.to_toml(), o.frame_every, o.log_every,
+                               o.checkpoint_every, ckpt_path, append=append,
+                               run_id=(ckpt.run_id or None) if append and ckpt else None)
+    except RunFileError as err:
+        _err(str(err))
+        return 2
+    except OSError as err:
+        _err(_io_message(err, f"creating {out_path}"))
+        return 4
+    except StabilityError as err:
+        _err(f"the initial state is unstable: {err}")
+        return 3
     if not args.quiet:
         sim.writers.append(Progress(sim, sim.total_steps, 1))
-    status = 0
+    sim.writers.append(stop)
+    status, keep_end = 0, True
     try:
+        if stop.signum is not None:  # arrived while the run was being set up
+            raise Stopped(stop.signum)
         sim.run_protocol()
     except StabilityError as err:
         print(f"\nsph-run: stopped by the stability guard: {err}\n"
               f"sph-run: the last good state is frame {sim.state.step} of {out_path}"
-              f" and checkpoint {ckpt}", file=sys.stderr)
+              f" and checkpoint {ckpt_path}", file=sys.stderr)
         status = 3
+    except Stopped as sig:
+        status = 128 + sig.signum
+        print(f"\nsph-run: stopped by {sig} at step {sim.state.step}; its frame, checkpoint "
+              f"{ckpt_path} and the XDMF are written, resume with "
+              f"sph-run --resume {ckpt_path}", file=sys.stderr)
     except KeyboardInterrupt:
-        print(f"\nsph-run: interrupted at step {sim.state.step}; {out_path} holds every "
-              "frame written", file=sys.stderr)
-        status = 130
-    finally:
-        output.close()
+        status, keep_end = 128 + (stop.signum or signal.SIGINT), False
+        print(f"\nsph-run: interrupted in step {sim.state.step + 1}; {out_path} holds every "
+              f"frame written, {ckpt_path} the last checkpoint", file=sys.stderr)
+    except OSError as err:
+        status, keep_end = 4, False
+        print("\nsph-run: " + _io_message(err, f"writing {out_path}") + "; the frames and "
+              "checkpoints written before are kept", file=sys.stderr)
+    try:
+        output.close(keep_end=keep_end)
+    except OSError as err:
+        if status != 4:
+            _err(_io_message(err, f"closing {out_path}") + "; the frames written before "
+                 "are kept")
+        status = 4
+        try:
+            output.run.close()
+        except OSError:
+            pass
     if status == 0:
         obs = sim.observables()
         print(f"done       {sim.state.step} steps in {sim.wall_time:.1f} s; "
@@ -200,5 +490,19 @@ def run_main(argv: list[str] | None = None) -> int:
     return status
 
 
+def main() -> None:
+    """The ``sph-run`` command: :func:`run_main`, then exit with its status.
+
+    After an I/O failure (status 4) the process ends without the interpreter's
+    clean-up: HDF5 would try again to write to the file that failed, and may crash.
+    """
+    status = run_main()
+    if status == 4:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(run_main())
+    main()

@@ -4,7 +4,10 @@
 run file: frames every ``frame_every`` steps, the log of conserved and mean
 quantities every ``log_every`` steps, checkpoints every ``checkpoint_every``
 steps, and on a stability failure a last frame, log entry and checkpoint of
-the last good state, so that nothing written is lost.
+the last good state, so that nothing written is lost.  The last step of every
+stage is logged and written as a frame whatever the intervals are, and
+:meth:`RunOutput.close` keeps the state the run ended at (interrupted or not)
+as a frame and a checkpoint.
 
 The log is buffered (:data:`LOG_BUFFER` entries or :data:`LOG_FLUSH_SECONDS`
 wall seconds, see :class:`~vdwsph.io.RunWriter`): the held entries are written
@@ -20,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from vdwsph.io import RunWriter, save_checkpoint, write_xdmf
+from vdwsph.io.safety import remove_leftovers
 from vdwsph.model import StabilityError
 from vdwsph.simulation import OBSERVABLE_NAMES, Simulation
 
@@ -48,6 +52,7 @@ class FrameWriter:
     run: RunWriter
     every: int
     last_step: int = -1
+    at_stage_ends: bool = True
 
     def __call__(self, sim: Simulation) -> None:
         f = sim.fields()
@@ -62,6 +67,7 @@ class LogWriter:
     run: RunWriter
     every: int
     last_step: int = -1
+    at_stage_ends: bool = True
 
     def __call__(self, sim: Simulation) -> None:
         self.run.log(sim.state.step, sim.state.time, sim.observables())
@@ -73,18 +79,24 @@ class CheckpointWriter:
     """Writes a checkpoint (atomically replacing the previous one).
 
     With ``run``, its held log entries are written first, so the run file
-    holds the log up to the checkpoint a resumed run starts from.
+    holds the log up to the checkpoint a resumed run starts from, and the
+    checkpoint records that run file's path and run id.
     """
 
     path: Path
     scene_text: str
     every: int
     run: RunWriter | None = None
+    last_step: int = -1
 
     def __call__(self, sim: Simulation) -> None:
+        run_id, run_file = "", None
         if self.run is not None:
             self.run.flush()
-        save_checkpoint(self.path, sim.state, checkpoint_extra(sim), self.scene_text)
+            run_id, run_file = self.run.run_id, self.run.path
+        save_checkpoint(self.path, sim.state, checkpoint_extra(sim), self.scene_text,
+                        run_id=run_id, run_file=run_file)
+        self.last_step = sim.state.step
 
 
 @dataclass
@@ -94,10 +106,45 @@ class RunOutput:
     run: RunWriter
     path: Path
     writers: list[Any] = field(default_factory=list)
+    sim: Simulation | None = None
+    frames: FrameWriter | None = None
+    log: LogWriter | None = None
+    checkpoint: CheckpointWriter | None = None
 
-    def close(self) -> None:
-        """Write the held log entries, close the run file and write its XDMF sidecar."""
-        self.run.close()  # flushes the log buffer first
+    @property
+    def run_id(self) -> str:
+        """The run file's identity, also recorded in its checkpoints."""
+        return self.run.run_id
+
+    def keep_end(self) -> None:
+        """Write the current state as a log entry, a frame and a checkpoint, each unless
+        already written at this step (a state that cannot be evaluated is skipped)."""
+        sim = self.sim
+        if sim is None:
+            return
+        step = sim.state.step
+        try:
+            if self.frames is not None and self.frames.last_step != step:
+                if self.log is not None and self.log.last_step != step:
+                    self.log(sim)
+                self.frames(sim)
+        except StabilityError:
+            pass  # the state itself cannot be evaluated; the checkpoint below holds it
+        if self.checkpoint is not None and self.checkpoint.last_step != step:
+            self.checkpoint(sim)
+
+    def close(self, keep_end: bool = True) -> None:
+        """Keep the end state (see :meth:`keep_end`), write the held log entries, close
+        the run file and write its XDMF sidecar.
+
+        ``keep_end=False`` skips the end state: after an interruption in the middle
+        of a step the state is not one of the run's.
+        """
+        try:
+            if keep_end:
+                self.keep_end()
+        finally:
+            self.run.close()  # flushes the log buffer first
         write_xdmf(self.path)
 
 
@@ -110,18 +157,28 @@ def attach_output(
     checkpoint_every: int = 0,
     checkpoint_path: str | Path | None = None,
     append: bool = False,
+    run_id: str | None = None,
 ) -> RunOutput:
     """Open the run file and register frame, log and checkpoint writers on ``sim``.
 
     With ``append`` the file of an interrupted run is continued from the
     current step (later entries are dropped, as they are about to be redone);
-    otherwise it is created and the current state is written as frame 0.
+    ``run_id`` is then the identity the file must have (the checkpoint's).
+    Otherwise it is created and the current state is written as its first frame.
+    An empty ``scene_text`` (a run scripted with the Python API) is replaced
+    by :func:`vdwsph.describe.model_scene` of the simulation, so the file still
+    says which fluid, model and box it holds.
     """
     path = Path(path)
+    if not scene_text.strip():
+        from vdwsph.describe import model_scene
+
+        scene_text = model_scene(sim, path)
     run = RunWriter(path, sim.state, scene_text, fields=FRAME_FIELDS,
                     observables=OBSERVABLE_NAMES, mode="a" if append else "w", author="vdwsph",
-                    log_buffer=LOG_BUFFER, log_flush_seconds=LOG_FLUSH_SECONDS)
-    out = RunOutput(run, path)
+                    log_buffer=LOG_BUFFER, log_flush_seconds=LOG_FLUSH_SECONDS,
+                    run_id=run_id)
+    out = RunOutput(run, path, sim=sim)
     # The log before the frames: a frame writes the held log entries, its own step's included.
     frames, log = FrameWriter(run, frame_every), LogWriter(run, log_every)
     out.writers += [log, frames]
@@ -130,10 +187,18 @@ def attach_output(
         ckpt_path = Path(checkpoint_path) if checkpoint_path else path.with_suffix(".checkpoint.h5")
         ckpt = CheckpointWriter(ckpt_path, scene_text, checkpoint_every, run)
         out.writers.append(ckpt)
-    sim.writers.extend(out.writers)
+        remove_leftovers(path, ckpt_path)  # the lock is ours: these are a killed run's
+    else:
+        remove_leftovers(path)
+    out.frames, out.log, out.checkpoint = frames, log, ckpt
     if not append:
-        log(sim)
-        frames(sim)
+        try:
+            log(sim)
+            frames(sim)
+        except BaseException:
+            run.close()
+            raise
+    sim.writers.extend(out.writers)
 
     def save_last_good(sim: Simulation, err: StabilityError) -> None:
         # The state is the last good one: keep it as a frame and a checkpoint, and

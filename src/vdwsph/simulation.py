@@ -13,7 +13,9 @@ follow variants, so a quench is declared::
     sim.thermostat = RescaleThermostat(fluid, Steps((0, 50), (1.5, 0.5)))
     sim.run(3050)
 
-Writers are callables fired every ``every`` steps (after the step).
+Writers are callables fired every ``every`` steps (after the step); a writer
+with a true ``at_stage_ends`` attribute also fires at the last step of every
+stage of the protocol, so the end of each stage is kept whatever ``every`` is.
 """
 
 from __future__ import annotations
@@ -192,13 +194,17 @@ class Simulation:
             raise ValueError(f"number of steps must be >= 0, got {n_steps}")
         state = self.state
         t_start = _time.perf_counter()
+        ends = {stage.end for stage in self.stages}
         try:
             if n_steps and not self.adaptive:
                 self.check_time_step(self.dt)
             for _ in range(n_steps):
                 self._one_step()
+                at_end = state.step in ends
                 for writer in self.writers:
-                    if writer.every > 0 and state.step % writer.every == 0:
+                    if (writer.every > 0 and state.step % writer.every == 0) or (
+                        at_end and getattr(writer, "at_stage_ends", False)
+                    ):
                         writer(self)
         except StabilityError as err:
             for callback in self.on_failure:

@@ -7,33 +7,46 @@ A checkpoint is a small HDF5 file::
     /state/extra/<name>                  State.extra arrays
     /extra/...                           the caller's dict (controller values), see below
     /scene                               the scene text
-    attrs format, vdwsph_version
+    attrs format, vdwsph_version, run_id, run_file
+
+Every dataset carries a ``sha256`` attribute, the SHA-256 of its bytes;
+:func:`load_checkpoint` verifies each and raises :class:`CheckpointError`
+naming the damaged dataset.  ``run_id`` and ``run_file`` (absolute path) name
+the run file the checkpoint belongs to (empty when written without one).
+Saving keeps the checkpoint it replaces as ``<name>.prev.h5``
+(:func:`previous_path`), so one damaged checkpoint never loses the run.
 
 ``extra`` may hold ints, floats, bools, strings, NumPy arrays, lists or tuples
 of numbers or of strings, and nested dicts of those; each comes back with its
 type (a tuple comes back as a list).  The file is first written under a
-temporary name in the same directory, synced, then moved over ``path`` with
-``os.replace``, so a crash while saving never leaves a half-written
-checkpoint in its place.
+temporary name in the same directory (with the permissions the replaced
+file had), synced, then moved over ``path`` with ``os.replace``, so a crash
+while saving never leaves a half-written checkpoint in its place.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
-import tempfile
+import uuid
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from vdwsph.io.safety import CheckpointError, ensure_space, new_file_mode
 from vdwsph.state import State
 
-__all__ = ["save_checkpoint", "load_checkpoint", "FORMAT"]
+__all__ = ["save_checkpoint", "load_checkpoint", "read_checkpoint", "previous_path",
+           "Checkpoint", "FORMAT"]
 
-FORMAT = "vdwsph-checkpoint-1"
+FORMAT = "vdwsph-checkpoint-2"
 """Format tag stored in every checkpoint; :func:`load_checkpoint` refuses others."""
+_OLD_FORMATS = ("vdwsph-checkpoint-1",)
+"""Earlier formats still read (without checksums or run identity)."""
 
 _STR = h5py.string_dtype()
 _ARRAYS = ("x", "v", "u", "m", "box", "periodic")
@@ -98,22 +111,58 @@ def _read_value(obj: h5py.Group | h5py.Dataset) -> Any:
     return obj[()].tolist()
 
 
+def _digest(ds: h5py.Dataset) -> str:
+    data = ds[()]
+    if isinstance(data, bytes):
+        raw = data
+    elif isinstance(data, str):
+        raw = data.encode()
+    elif isinstance(data, np.ndarray) and data.dtype.kind == "O":
+        raw = b"\0".join(v if isinstance(v, bytes) else str(v).encode() for v in data.ravel())
+    else:
+        raw = np.ascontiguousarray(data).tobytes()
+    return hashlib.sha256(raw).hexdigest()
+
+
+def _datasets(f: h5py.File) -> list[tuple[str, h5py.Dataset]]:
+    out: list[tuple[str, h5py.Dataset]] = []
+    f.visititems(lambda name, obj: out.append((name, obj)) if isinstance(obj, h5py.Dataset)
+                 else None)
+    return out
+
+
+def previous_path(path: str | os.PathLike[str]) -> Path:
+    """Where :func:`save_checkpoint` keeps the checkpoint it replaced: ``<stem>.prev.h5``."""
+    p = Path(path)
+    return p.with_name(f"{p.stem}.prev{p.suffix}")
+
+
 def save_checkpoint(
-    path: str | os.PathLike[str], state: State, extra: Mapping[str, Any], scene_text: str
+    path: str | os.PathLike[str], state: State, extra: Mapping[str, Any], scene_text: str,
+    run_id: str = "", run_file: str | os.PathLike[str] | None = None, keep_previous: bool = True,
 ) -> None:
     """Write ``state``, ``extra`` and ``scene_text`` to ``path`` atomically.
 
-    Raises ``TypeError`` naming the entry of ``extra`` that cannot be stored.
+    ``run_id`` and ``run_file`` record the run file the checkpoint belongs to.
+    With ``keep_previous`` the checkpoint replaced is kept as
+    :func:`previous_path`.  Raises ``TypeError`` naming the entry of ``extra``
+    that cannot be stored.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    size = sum(np.asarray(getattr(state, n)).nbytes for n in _ARRAYS) + len(scene_text)
+    size += sum(np.asarray(a).nbytes for a in state.extra.values())
+    ensure_space(path, 3 * size + 64 * 1024, current=0)  # the extras are about as big again
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
     try:
+        os.chmod(tmp, new_file_mode(path))
         with h5py.File(tmp, "w") as f:
             from vdwsph import __version__
 
             f.attrs["format"] = FORMAT
             f.attrs["vdwsph_version"] = __version__
+            f.attrs["run_id"] = str(run_id)
+            f.attrs["run_file"] = "" if run_file is None else str(Path(run_file).resolve())
             g = f.create_group("state")
             for name in _ARRAYS:
                 g.create_dataset(name, data=getattr(state, name))
@@ -128,28 +177,87 @@ def save_checkpoint(
                     raise TypeError(f"checkpoint extra: keys must be strings, got {key!r}")
                 _write_value(e, key, value, key)
             f.create_dataset("scene", data=scene_text, dtype=_STR)
+            for _, ds in _datasets(f):
+                ds.attrs["sha256"] = _digest(ds)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
+        if keep_previous and path.is_file():
+            os.replace(path, previous_path(path))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
+@dataclass(frozen=True)
+class Checkpoint:
+    """A checkpoint as read back: the state, the controllers' values, the scene, the run."""
+
+    path: Path
+    state: State
+    extra: dict[str, Any]
+    scene_text: str
+    run_id: str
+    run_file: str
+
+
+def read_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
+    """Read and verify a checkpoint; :class:`CheckpointError` names what is wrong.
+
+    Every dataset's SHA-256 is checked against the one stored when it was written.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a directory, not a checkpoint")
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint file not found")
+    try:
+        with h5py.File(path, "r") as f:
+            return _read(f, path)
+    except CheckpointError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        raise CheckpointError(
+            f"{path}: the checkpoint cannot be read (truncated or damaged?): {err}"
+        ) from None
+
+
+def _read(f: h5py.File, path: Path) -> Checkpoint:
+    fmt = f.attrs.get("format")
+    if fmt != FORMAT and fmt not in _OLD_FORMATS:
+        raise CheckpointError(f"{path}: not a vdwsph checkpoint (format {fmt!r})")
+    if fmt == FORMAT:
+        for name, ds in _datasets(f):
+            stored = ds.attrs.get("sha256")
+            if stored is None:
+                raise CheckpointError(f"{path}: dataset {name!r} has no checksum")
+            if _digest(ds) != stored:
+                raise CheckpointError(
+                    f"{path}: dataset {name!r} is damaged (its SHA-256 checksum does not match)"
+                )
+    state, extra, scene_text = _contents(f)
+    return Checkpoint(path, state, extra, scene_text, str(f.attrs.get("run_id", "")),
+                      str(f.attrs.get("run_file", "")))
+
+
 def load_checkpoint(path: str | os.PathLike[str]) -> tuple[State, dict[str, Any], str]:
-    """Read a checkpoint written by :func:`save_checkpoint`: ``(state, extra, scene_text)``."""
-    with h5py.File(path, "r") as f:
-        fmt = f.attrs.get("format")
-        if fmt != FORMAT:
-            raise ValueError(f"{path}: not a vdwsph checkpoint (format {fmt!r})")
-        g = f["state"]
-        arrays = {name: g[name][()] for name in _ARRAYS}
-        state = State(
-            **arrays,
-            step=int(g.attrs["step"]),
-            time=float(g.attrs["time"]),
-            extra={k: g["extra"][k][()] for k in g["extra"]},
-        )
-        extra = {k: _read_value(f["extra"][k]) for k in f["extra"]}
-        scene_text = f["scene"].asstr()[()]
+    """Read a checkpoint written by :func:`save_checkpoint`: ``(state, extra, scene_text)``.
+
+    Raises :class:`CheckpointError` (a ``ValueError``) if it is damaged.
+    """
+    c = read_checkpoint(path)
+    return c.state, c.extra, c.scene_text
+
+
+def _contents(f: h5py.File) -> tuple[State, dict[str, Any], str]:
+    g = f["state"]
+    arrays = {name: g[name][()] for name in _ARRAYS}
+    state = State(
+        **arrays,
+        step=int(g.attrs["step"]),
+        time=float(g.attrs["time"]),
+        extra={k: g["extra"][k][()] for k in g["extra"]},
+    )
+    extra = {k: _read_value(f["extra"][k]) for k in f["extra"]}
+    scene_text = f["scene"].asstr()[()]
     return state, extra, scene_text

@@ -41,9 +41,12 @@ clean file.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
+import functools
 import os
-import tempfile
+import re
 import time as _time
+import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -53,9 +56,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vdwsph import units
+from vdwsph.io.safety import RunFileError, RunLock, ensure_space, is_run_file, new_file_mode
 from vdwsph.state import State
 
-__all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes"]
+__all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes",
+           "repair"]
 
 DEFAULT_FIELDS: tuple[str, ...] = (
     "position", "velocity", "density", "internal_energy", "temperature",
@@ -102,6 +107,8 @@ _BASE_VALUES = (units.LENGTH, units.MASS, units.TIME, units.TEMPERATURE)
 
 _STR = h5py.string_dtype()
 _CREATOR = "vdwsph"
+_CHECKSUM = {"fletcher32": True}
+"""Filter options of every time series dataset: a Fletcher32 checksum per chunk."""
 
 
 def _version() -> str:
@@ -161,12 +168,18 @@ def _shapes(
 def _time_series(
     group: h5py.Group, trailing: tuple[int, ...], chunk: int, attrs: Mapping[str, object]
 ) -> None:
-    """The step / time / value triple of an H5MD time-dependent element, empty and extendable."""
-    group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64)
-    group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64)
+    """The step / time / value triple of an H5MD time-dependent element, empty and extendable.
+
+    Every chunk carries HDF5's Fletcher32 checksum (:data:`_CHECKSUM`): a damaged
+    chunk is refused on reading instead of giving other numbers.
+    """
+    group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64,
+                         **_CHECKSUM)
+    group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64,
+                         **_CHECKSUM)
     value = group.create_dataset(
         "value", shape=(0, *trailing), maxshape=(None, *trailing), chunks=(chunk, *trailing),
-        dtype=np.float64,
+        dtype=np.float64, **_CHECKSUM,
     )
     value.attrs.update(attrs)
     group["time"].attrs.update(unit_attributes("time", 3))
@@ -225,9 +238,10 @@ def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
 def _recover(path: Path) -> None:
     """Copy a file left open by a killed SWMR writer into a clean file at the same path."""
     with _open_swmr_read(path) as src:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        os.close(fd)
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
         try:
+            os.chmod(tmp, new_file_mode(path))
             with h5py.File(tmp, "w", libver="latest") as dst:
                 dst.attrs.update(src.attrs)
                 for key in src:
@@ -236,6 +250,49 @@ def _recover(path: Path) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+
+
+def _as_os_error(method):
+    """HDF5 reports a failed write (disk full, file too large) as RuntimeError; raise it as
+    the OSError it is, with its errno, so callers can tell I/O failures from bugs."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except RuntimeError as err:
+            text = str(err)
+            if "write failed" not in text and "errno" not in text:
+                raise
+            found = re.search(r"errno = (\d+)", text)
+            code = int(found.group(1)) if found else errno.EIO
+            raise OSError(code, os.strerror(code), str(self.path)) from err
+
+    return wrapper
+
+
+def repair(path: str | os.PathLike[str]) -> bool:
+    """Make the run file of a killed run readable by any HDF5 reader; True if it was needed.
+
+    A run killed while writing leaves the file marked as open by a writer (the
+    SWMR superblock flags), which only SWMR readers (:class:`RunFile`) accept.
+    This copies it into a clean file at the same path (same permissions), under
+    the run file's lock.  A file that plain ``h5py.File(path, "r")`` opens is left
+    alone.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"{path}: no such run file")
+    if not is_run_file(path):
+        raise RunFileError(f"{path}: not a vdwsph run file")
+    with RunLock(path):
+        try:
+            h5py.File(path, "r").close()
+            return False
+        except OSError:
+            pass
+        _recover(path)
+    return True
 
 
 class RunWriter:
@@ -254,13 +311,22 @@ class RunWriter:
         mode: ``"w"`` creates (or overwrites) the file; ``"a"`` continues an existing
             one for a resumed run: its fields, observables and particle count must match,
             and every entry later than ``state.step`` is dropped (that part of the run is
-            about to be redone).
+            about to be redone).  An existing file that is not a vdwsph run file is never
+            overwritten (:class:`~vdwsph.io.safety.RunFileError`).
+        run_id: with ``"w"``, the identity stored in the file's ``run_id`` attribute (a
+            new random one if None); with ``"a"``, the identity the file must have
+            (checked before anything is changed; None: not checked).  The writer's
+            :attr:`run_id` is the file's.
         author: the H5MD author name.
         log_buffer: log entries held in memory before they are written as one block; 1
             writes and flushes every entry.  Held entries are also written before every
             frame, by :meth:`flush` and on :meth:`close`.
         log_flush_seconds: also write the held entries when the oldest is older than this
             many wall seconds (checked when an entry is logged); None: no time limit.
+
+    The writer holds the run file's lock (:class:`~vdwsph.io.safety.RunLock`) from
+    before it opens the file until :meth:`close`: a second writer of the same file
+    gets :class:`~vdwsph.io.safety.LockedError` naming this process.
     """
 
     def __init__(
@@ -274,6 +340,7 @@ class RunWriter:
         author: str = "unknown",
         log_buffer: int = 1,
         log_flush_seconds: float | None = None,
+        run_id: str | None = None,
     ) -> None:
         if int(log_buffer) != log_buffer or log_buffer < 1:
             raise ValueError(f"log_buffer must be a positive integer, got {log_buffer!r}")
@@ -292,13 +359,27 @@ class RunWriter:
         self.dim = state.dim
         self.fields = _shapes(fields, self.dim)
         self.observables = _shapes(observables, self.dim)
-        if mode == "w":
-            self._file = self._create(state, scene_text, author)
-        elif mode == "a":
-            self._file = self._reopen(state, scene_text)
-        else:
+        if mode not in ("w", "a"):
             raise ValueError(f"mode must be 'w' or 'a', got {mode!r}")
-        self._file.swmr_mode = True
+        if self.path.is_dir():
+            raise RunFileError(f"{self.path}: is a directory; give a file name for the run file")
+        self._lock = RunLock(self.path).acquire()
+        try:
+            if mode == "w":
+                if self.path.exists() and not is_run_file(self.path):
+                    raise RunFileError(
+                        f"{self.path}: exists and is not a vdwsph run file; it is never replaced"
+                    )
+                self.run_id = run_id or uuid.uuid4().hex
+                self._file = self._create(state, scene_text, author)
+            else:
+                self._file = self._reopen(state, scene_text, run_id)
+            self._file.swmr_mode = True
+        except BaseException:
+            if getattr(self, "_file", None) is not None and self._file.id.valid:
+                self._file.close()
+            self._lock.release()
+            raise
         particles, obs = self._file["particles/fluid"], self._file["observables"]
         self._frame_series = {name: _series(particles[name]) for name in self.fields}
         self._frame_series["box/edges"] = _series(particles["box/edges"])
@@ -309,6 +390,7 @@ class RunWriter:
         f = h5py.File(self.path, "w", libver="latest")
         try:
             f.attrs["creator"] = _CREATOR
+            f.attrs["run_id"] = self.run_id
             f.attrs["vdwsph_version"] = _version()
             f.attrs["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             h5md = f.create_group("h5md")
@@ -345,15 +427,26 @@ class RunWriter:
             raise
         return f
 
-    def _reopen(self, state: State, scene_text: str) -> h5py.File:
+    def _reopen(self, state: State, scene_text: str, run_id: str | None) -> h5py.File:
+        if not self.path.is_file():
+            raise RunFileError(f"{self.path}: run file not found, nothing to continue")
+        if not is_run_file(self.path):
+            raise RunFileError(f"{self.path}: is not a vdwsph run file; it is not continued")
         try:
             f = h5py.File(self.path, "r+", libver="latest")
         except OSError:
-            if not self.path.exists():
-                raise
             _recover(self.path)
             f = h5py.File(self.path, "r+", libver="latest")
         try:
+            have = str(f.attrs.get("run_id", ""))
+            if run_id is not None and have != run_id:
+                raise RunFileError(
+                    f"{self.path}: belongs to another run (run id {have or 'none'}, the "
+                    f"checkpoint's is {run_id}); it is left as it is"
+                )
+            self.run_id = have or uuid.uuid4().hex
+            if not have:
+                f.attrs["run_id"] = self.run_id
             fluid = f["particles/fluid"]
             for name, trailing in self.fields.items():
                 if name not in fluid:
@@ -382,6 +475,7 @@ class RunWriter:
             raise
         return f
 
+    @_as_os_error
     def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None) -> None:
         """Append one frame: the state's own fields, the others from ``fields``; flush.
 
@@ -407,6 +501,7 @@ class RunWriter:
                     f"field {name!r} has shape {value.shape}, expected {(self.n, *trailing)}"
                 )
             values[name] = value
+        ensure_space(self.path, 2 * sum(v.nbytes for v in values.values()) + 64 * 1024)
         self._write_log()
         for name, value in values.items():
             _append(self._frame_series[name], state.step, state.time, value)
@@ -451,6 +546,7 @@ class RunWriter:
         ):
             self._write_log()
 
+    @_as_os_error
     def _write_log(self) -> None:
         """Write the held log entries, one block per dataset, and flush; nothing if none."""
         if not self._held_steps:
@@ -465,6 +561,7 @@ class RunWriter:
             _extend(self._log_series[name], steps, times, values)
         self._file.flush()
 
+    @_as_os_error
     def flush(self) -> None:
         """Write the held log entries and flush the file."""
         if self._held_steps:
@@ -472,13 +569,17 @@ class RunWriter:
         else:
             self._file.flush()
 
+    @_as_os_error
     def close(self) -> None:
-        """Write the held log entries and close the file."""
-        if self._file.id.valid:
-            try:
-                self._write_log()
-            finally:
-                self._file.close()
+        """Write the held log entries, close the file and release its lock."""
+        try:
+            if self._file.id.valid:
+                try:
+                    self._write_log()
+                finally:
+                    self._file.close()
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> RunWriter:
         return self

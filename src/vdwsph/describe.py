@@ -1,0 +1,80 @@
+"""A scene describing a simulation built with the Python API, for its run file.
+
+A run scripted without a scene file still has a domain, a fluid and a model;
+:func:`model_scene` writes them as a scene (TOML) that :func:`vdwsph.scene.parse_scene`
+accepts, so that ``sph-plot`` and the report read such a run file as they read
+one written by ``sph-run``.  Its particles are ``init = "file"``, frame 0 of
+the run file itself (the state the run started from); its protocol is the
+simulation's stages, or one stage ``scripted`` without thermostat when the
+script drives the controls itself (its ``steps`` are then those of the run at
+the time the file was opened, usually 0).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vdwsph.simulation import Simulation
+
+__all__ = ["model_scene"]
+
+
+def _toml(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
+    """The scene text of ``sim``: its box, fluid, model and stages (see the module)."""
+    st, m, f = sim.state, sim.model, sim.model.fluid
+    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
+    lines = [
+        "# The model of a run scripted with the Python API (vdwsph.output.attach_output):",
+        "# its particles are frame 0 of this run file; the script drove the controls.",
+        "",
+        "[domain]",
+        f"dimension = {st.dim}",
+        f"box = {_toml([float(b) for b in st.box])}",
+        f"boundary = {_toml(['periodic' if p else 'wall' for p in st.periodic])}",
+        "",
+        "[fluid]",
+        'preset = "custom"',
+    ]
+    for key in ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"):
+        lines.append(f"{key} = {float(getattr(f, key))!r}")
+    integrator = sim.integrator
+    lines += [
+        "",
+        "[particles]",
+        'init = "file"',
+        f"file = {_toml(Path(run_file).name)}",
+        "frame = 0",
+        "",
+        "[numerics]",
+        f"h = {m.h!r}",
+        f"H = {m.H!r}",
+        f"dt = {sim.dt!r}",
+        f"adaptive_dt = {_toml(bool(sim.adaptive))}",
+        f"cfl = {sim.dt_safety!r}",
+        f'integrator = "{integrator.name}"',
+        f'neighbours = "{m.neighbours.method}"',
+        f"skin = {m.neighbours.skin!r}",
+        f'backend = "{backend}"',
+        f"threads = {int(m.backend.get_threads())}",
+        f"hard_collision = {float(getattr(integrator, 'hard_collision', 0.0))!r}",
+        f"av_alpha = {m.av_alpha!r}",
+        f"av_beta = {m.av_beta!r}",
+    ]
+    stages = [(s.name, s.end - s.start) for s in sim.stages] or [("scripted", st.step)]
+    for name, steps in stages:
+        lines += ["", "[[stage]]", f"name = {_toml(name)}", f"steps = {steps}",
+                  'thermostat = "none"']
+    lines += ["", "[output]", f"file = {_toml(Path(run_file).name)}", ""]
+    return "\n".join(lines)
