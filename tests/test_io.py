@@ -98,7 +98,11 @@ def test_units_are_attributes_in_scaled_and_si(tmp_path):
         write_run(path, n_frames=1, dim=dim)
         with h5py.File(path, "r") as f:
             rho = f["particles/fluid/density/value"].attrs
-            assert rho["unit"] == f"mass length^-{dim}"
+            assert rho["dimension"] == f"mass length^-{dim}"
+            # the H5MD unit string: the SI factor, then kg and m with integer powers
+            number, *symbols = rho["unit"].split()
+            assert symbols == ["kg", f"m-{dim}"]
+            assert float(number) == pytest.approx(rho["si_factor"], rel=1e-11)
             assert rho["si_factor"] == pytest.approx(units.MASS / units.LENGTH**dim, rel=1e-14)
             pos = f["particles/fluid/position/value"].attrs
             assert pos["si_factor"] == units.unit("length")

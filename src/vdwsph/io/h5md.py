@@ -16,9 +16,14 @@ Layout of a run file (``N`` particles in ``d`` dimensions, scaled units)::
     /parameters/scene            the scene text (TOML) the run was started from
     /parameters/resumed/<k>      scene text of the k-th resumption, attrs step
 
-Every ``value`` dataset carries ``unit`` (in the scaled units, e.g. ``"mass length^-3"``),
-``si_unit`` and ``si_factor`` (multiply by it to get SI) when the quantity is known;
-``/units`` holds the four base units as attributes.  The file attributes give
+Every ``value`` (and ``time``) dataset carries ``unit``, the unit string of the H5MD
+units module for the scaled unit (``"2.81 nm"``, ``"ns"``, ``"562 kg m-3"``: a factor
+times SI units; ``/h5md/modules/units`` declares the module, system "SI"),
+``dimension`` (``"mass length^-3"``), ``si_unit`` and ``si_factor`` (multiply by it to
+get SI) when the quantity is known; ``/units`` holds the four base units as
+attributes.  H5MD's own string attributes (author and creator names, version, box
+boundary, units system) are fixed-length ASCII; ``unit`` strings are ASCII stored
+variable-length, which MDAnalysis needs.  The file attributes give
 the vdwsph version and the creation date.
 
 The writer uses HDF5's single-writer/multiple-reader (SWMR) mode: all groups
@@ -60,7 +65,7 @@ from vdwsph.io.safety import RunFileError, RunLock, ensure_space, is_run_file, n
 from vdwsph.state import State
 
 __all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes",
-           "repair"]
+           "h5md_unit", "repair"]
 
 DEFAULT_FIELDS: tuple[str, ...] = (
     "position", "velocity", "density", "internal_energy", "temperature",
@@ -107,6 +112,9 @@ _BASE_VALUES = (units.LENGTH, units.MASS, units.TIME, units.TEMPERATURE)
 
 _STR = h5py.string_dtype()
 _CREATOR = "vdwsph"
+_LIBVER = ("v110", "v114")
+"""HDF5 file format bounds: SWMR needs 1.10 objects; at most 1.14's keeps the files readable
+by older HDF5 libraries (VTK and ParaView bundle one), whatever the h5py build."""
 _CHECKSUM = {"fletcher32": True}
 """Filter options of every time series dataset: a Fletcher32 checksum per chunk."""
 
@@ -132,11 +140,37 @@ def _unit_string(names: Sequence[str], exps: Sequence[int]) -> str:
     return " ".join(parts) if parts else "1"
 
 
-def unit_attributes(name: str, dim: int) -> dict[str, object]:
-    """``unit``, ``si_unit`` and ``si_factor`` attributes of a field or observable name.
+def h5md_unit(exps: Sequence[int], factor: float) -> str:
+    """The H5MD units-module string of a unit ``factor`` times SI with exponents ``exps``
+    (length, mass, time, temperature): a numerical factor, then unit symbols with
+    integer powers, e.g. ``"2.81 nm"``, ``"ns"``, ``"2.81 nm ns-1"``, ``"562 kg m-3"``.
 
-    Empty for a name whose quantity is not known.  ``si_factor`` converts a
-    value in scaled units to SI (``value * si_factor``).
+    Lengths, times and their products use nm and ns (so the time unit is exactly
+    ``"ns"``); everything else kg, m, s and K.
+    """
+    length, mass, time, temperature = exps
+    if mass == 0 and temperature == 0 and (length or time):
+        scale = factor / (1e-9**length * 1e-9**time)
+        parts = [("nm", length), ("ns", time)]
+    else:
+        scale = factor
+        parts = [("kg", mass), ("m", length), ("s", time), ("K", temperature)]
+    symbols = " ".join(s if e == 1 else f"{s}{e}" for s, e in parts if e)
+    number = f"{scale:.12g}"
+    if number == "1":
+        return symbols or "1"
+    return f"{number} {symbols}".strip()
+
+
+def unit_attributes(name: str, dim: int) -> dict[str, object]:
+    """``unit``, ``dimension``, ``si_unit`` and ``si_factor`` attributes of a field or
+    observable name.
+
+    ``unit`` is the H5MD units-module string of the scaled unit (:func:`h5md_unit`;
+    ASCII, stored as a variable-length string because MDAnalysis's H5MD reader
+    compares it with Python strings), ``dimension`` the quantity in base dimensions
+    (``"mass length^-3"``).  Empty for a name whose quantity is not known.
+    ``si_factor`` converts a value in scaled units to SI (``value * si_factor``).
     """
     quantity = _QUANTITY.get(name)
     if quantity is None:
@@ -148,10 +182,16 @@ def unit_attributes(name: str, dim: int) -> dict[str, object]:
     # Mass before length reads more naturally: "mass length^-3", "kg m^-3".
     order = (1, 0, 2, 3)
     return {
-        "unit": _unit_string([_BASE_NAMES[i] for i in order], [exps[i] for i in order]),
+        "unit": h5md_unit(exps, factor),
+        "dimension": _unit_string([_BASE_NAMES[i] for i in order], [exps[i] for i in order]),
         "si_unit": _unit_string([_SI_NAMES[i] for i in order], [exps[i] for i in order]),
         "si_factor": factor,
     }
+
+
+def _ascii(text: str) -> np.bytes_:
+    """A fixed-length ASCII string attribute, as H5MD asks for its own attributes."""
+    return np.bytes_(text.encode("ascii"))
 
 
 def _shapes(
@@ -230,7 +270,7 @@ def _truncate(group: h5py.Group, keep_up_to_step: int) -> None:
 
 def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
     try:
-        return h5py.File(path, "r", libver="latest", swmr=True)
+        return h5py.File(path, "r", libver=_LIBVER, swmr=True)
     except OSError:
         return h5py.File(path, "r")
 
@@ -242,7 +282,7 @@ def _recover(path: Path) -> None:
         os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
         try:
             os.chmod(tmp, new_file_mode(path))
-            with h5py.File(tmp, "w", libver="latest") as dst:
+            with h5py.File(tmp, "w", libver=_LIBVER) as dst:
                 dst.attrs.update(src.attrs)
                 for key in src:
                     src.copy(src[key], dst, name=key)
@@ -387,7 +427,7 @@ class RunWriter:
         self._held_values = {name: [] for name in self.observables}
 
     def _create(self, state: State, scene_text: str, author: str) -> h5py.File:
-        f = h5py.File(self.path, "w", libver="latest")
+        f = h5py.File(self.path, "w", libver=_LIBVER)
         try:
             f.attrs["creator"] = _CREATOR
             f.attrs["run_id"] = self.run_id
@@ -395,10 +435,14 @@ class RunWriter:
             f.attrs["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             h5md = f.create_group("h5md")
             h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
-            h5md.create_group("author").attrs["name"] = author
+            h5md.create_group("author").attrs["name"] = _ascii(author)
             creator = h5md.create_group("creator")
-            creator.attrs["name"] = _CREATOR
-            creator.attrs["version"] = _version()
+            creator.attrs["name"] = _ascii(_CREATOR)
+            creator.attrs["version"] = _ascii(_version())
+            # H5MD units module: every "unit" attribute is a unit string of the SI system.
+            module = h5md.create_group("modules/units")
+            module.attrs["version"] = np.array([1, 0], dtype=np.int32)
+            module.attrs["system"] = _ascii("SI")
             base = f.create_group("units")
             for name, si, value in zip(_BASE_NAMES, _SI_NAMES, _BASE_VALUES, strict=True):
                 base.attrs[name] = f"{value!r} {si}"
@@ -411,7 +455,7 @@ class RunWriter:
             box = fluid.create_group("box")
             box.attrs["dimension"] = self.dim
             box.attrs["boundary"] = np.array(
-                ["periodic" if p else "none" for p in state.periodic], dtype=_STR
+                [b"periodic" if p else b"none" for p in state.periodic], dtype="S8"
             )
             _time_series(box.create_group("edges"), (self.dim,), 64,
                          unit_attributes("box", self.dim))
@@ -433,10 +477,10 @@ class RunWriter:
         if not is_run_file(self.path):
             raise RunFileError(f"{self.path}: is not a vdwsph run file; it is not continued")
         try:
-            f = h5py.File(self.path, "r+", libver="latest")
+            f = h5py.File(self.path, "r+", libver=_LIBVER)
         except OSError:
             _recover(self.path)
-            f = h5py.File(self.path, "r+", libver="latest")
+            f = h5py.File(self.path, "r+", libver=_LIBVER)
         try:
             have = str(f.attrs.get("run_id", ""))
             if run_id is not None and have != run_id:
