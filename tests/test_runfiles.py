@@ -434,3 +434,55 @@ def test_limits_are_checked_before_anything_is_allocated(tmp_path):
     assert result.returncode == 0
     assert "warning" in result.stderr and "1000 threads" in result.stderr
     assert "critical point" in result.stdout and "k_b =" in result.stdout
+
+
+# -- 8. plots and reports of any run file ---------------------------------------------------
+
+def api_run(path: Path, n_side: int, steps: int = 7) -> None:
+    """A run scripted with the Python API alone, as examples/scripted_quench.py does."""
+    from vdwsph.controls import RescaleThermostat, Steps
+    from vdwsph.fluid import water
+    from vdwsph.model import Model
+    from vdwsph.output import attach_output
+    from vdwsph.simulation import Simulation
+    from vdwsph.state import State
+
+    box = max(1.5 * n_side, 5.0)
+    rng = np.random.default_rng(1)
+    sites = (np.arange(n_side) + 0.5) * box / n_side
+    x = np.stack(np.meshgrid(sites, sites, sites, indexing="ij"), -1).reshape(-1, 3)
+    x = (x + rng.uniform(-0.1, 0.1, x.shape)) % box
+    n = len(x)
+    state = State(x, np.zeros_like(x), np.zeros(n), np.full(n, 0.4), np.full(3, box),
+                  np.ones(3, bool))
+    fluid = water()
+    model = Model(fluid, h=1.0, H=2.0, backend="numpy")
+    state.u[:] = model.internal_energy(1.5, model.long_density(state))
+    sim = Simulation(state, model, dt=1e-4)
+    sim.thermostat = RescaleThermostat(fluid, Steps((0, 3), (1.5, 0.5)))
+    out = attach_output(sim, path, scene_text="", frame_every=3, log_every=1)
+    sim.run(steps)
+    out.close()
+
+
+@pytest.mark.parametrize("n_side", [4, 1])
+def test_api_and_one_particle_runs_plot_what_they_can(tmp_path, n_side, capsys):
+    from vdwsph.fluid import water
+    from vdwsph.runplots import main as sph_plot
+    from vdwsph.scene import parse_scene
+
+    path = tmp_path / "api.h5"
+    api_run(path, n_side)
+    with RunFile(path) as run:
+        scene = parse_scene(run.scene_text)  # the model the API was given, as a scene
+        assert list(run.steps) == [0, 3, 6, 7]  # the end is kept
+    assert scene.fluid == water() and scene.numerics.h == 1.0 and scene.numerics.H == 2.0
+    assert scene.particles.init == "file" and scene.particles.file == "api.h5"
+    which = "positions,distributions,series" + (",render" if n_side == 1 else "")
+    assert sph_plot([str(path), "--which", which]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    for name in ("positions", "distributions", "series"):
+        assert (tmp_path / f"api_{name}.png").stat().st_size > 0
+    if n_side == 1:
+        assert "cannot draw the render figure" in err

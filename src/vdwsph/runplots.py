@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -296,8 +296,11 @@ def density_distributions(run: RunFile, path: str | Path | None = None) -> Figur
         ax.axvline(own, color="0.35", lw=1.0,
                    label=f"lowest SPH density, a lone particle: m W(0, h) = {own:.3g}")
         if name == "final" and coex is not None:
-            split = analysis.phase_split(rho, run.mass)
-            if split.two_phase and split.vapour and split.liquid:
+            try:
+                split = analysis.phase_split(rho, run.mass)
+            except ValueError:  # too few particles or densities too alike to split
+                split = None
+            if split is not None and split.two_phase and split.vapour and split.liquid:
                 ax.axvline(split.vapour.peak, color="k", ls=":", lw=1.2,
                            label=f"measured peaks: vapour {split.vapour.peak:.3g}, "
                            f"liquid {split.liquid.peak:.3g}")
@@ -550,8 +553,14 @@ def time_series(run: RunFile, path: str | Path | None = None) -> Figure:
 
 
 def write_figures(run: RunFile, outdir: str | Path, which: Sequence[str] = FIGURES,
-                  frames: Sequence[int] | None = None) -> list[Path]:
-    """Write the chosen figures as ``<outdir>/<run stem>_<name>.png``; return their paths."""
+                  frames: Sequence[int] | None = None,
+                  on_skip: Callable[[str, str], None] | None = None) -> list[Path]:
+    """Write the chosen figures as ``<outdir>/<run stem>_<name>.png``; return their paths.
+
+    With ``on_skip``, a figure the run file cannot give (too few particles, frames or
+    log entries for it) is skipped and ``on_skip(name, reason)`` called; without, the
+    ValueError is raised.
+    """
     unknown = sorted(set(which) - set(FIGURES))
     if unknown:
         raise ValueError(f"unknown figure {unknown[0]!r}; choose from {', '.join(FIGURES)}")
@@ -561,14 +570,20 @@ def write_figures(run: RunFile, outdir: str | Path, which: Sequence[str] = FIGUR
     paths = []
     for name in which:
         target = outdir / f"{stem}_{name}.png"
-        if name == "positions":
-            positions_figure(run, frames, target)
-        elif name == "distributions":
-            density_distributions(run, target)
-        elif name == "render":
-            density_render(run, -1 if not frames else frames[-1], target)
-        else:
-            time_series(run, target)
+        try:
+            if name == "positions":
+                positions_figure(run, frames, target)
+            elif name == "distributions":
+                density_distributions(run, target)
+            elif name == "render":
+                density_render(run, -1 if not frames else frames[-1], target)
+            else:
+                time_series(run, target)
+        except (ValueError, IndexError, ZeroDivisionError) as exc:
+            if on_skip is None or isinstance(exc, RunError):
+                raise
+            on_skip(name, str(exc) or type(exc).__name__)
+            continue
         paths.append(target)
     return paths
 
@@ -627,13 +642,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             if frames is not None:
                 for k in frames:
                     _frame_index(run, k)
-            paths = write_figures(run, args.outdir or path.parent, which, frames)
+            paths = write_figures(run, args.outdir or path.parent, which, frames, on_skip=(
+                lambda name, why: print(f"sph-plot: {path}: cannot draw the {name} figure: "
+                                        f"{why}", file=sys.stderr)))
         except RunError as exc:
             print(f"sph-plot: {exc}", file=sys.stderr)
             return 2
     for p in paths:
         print(p)
-    return 0
+    return 0 if paths else 2
 
 
 if __name__ == "__main__":
