@@ -486,3 +486,8 @@ def test_api_and_one_particle_runs_plot_what_they_can(tmp_path, n_side, capsys):
         assert (tmp_path / f"api_{name}.png").stat().st_size > 0
     if n_side == 1:
         assert "cannot draw the render figure" in err
+        from vdwsph.report import write_report
+
+        report = write_report(path).read_text()
+        assert "render figure cannot be drawn" in report and "No phase analysis" in report
+        assert "![series]" in report

@@ -195,18 +195,24 @@ def write_report(run_path: str | os.PathLike[str], out_dir: str | os.PathLike[st
     with RunFile(run_path) as run:
         if run.n_frames == 0:
             raise ValueError(f"{run_path}: the run file holds no frames")
-        figures = runplots.write_figures(run, outdir)
+        skipped: list[tuple[str, str]] = []
+        figures = runplots.write_figures(run, outdir,
+                                         on_skip=lambda name, why: skipped.append((name, why)))
         log = run.log()
         scene_text = run.scene_text
         attrs = run.attrs
         n_frames, last_step, last_time = run.n_frames, int(run.steps[-1]), float(run.times[-1])
         n, dim = run.mass.size, len(run.frame(0)["box"])
+        box_edges = run.frame(-1)["box"]
     try:
         scene: Scene | None = parse_scene(scene_text, source=str(run_path))
     except SceneError:
         scene = None
-    result = analysis.analyse_run(run_path)
-    box = " × ".join(f"{b:g}" for b in result.box)
+    try:
+        result: analysis.RunAnalysis | None = analysis.analyse_run(run_path)
+    except ValueError as exc:  # too few particles to tell phases apart
+        result, why_not = None, str(exc)
+    box = " × ".join(f"{b:g}" for b in (result.box if result is not None else box_edges))
     lines = [
         f"# Run report: {run_path.name}",
         "",
@@ -223,7 +229,12 @@ def write_report(run_path: str | os.PathLike[str], out_dir: str | os.PathLike[st
         name = path.stem.removeprefix(f"{run_path.stem}_")
         rel = Path(os.path.relpath(path, outdir)).as_posix()
         lines += [f"![{name}]({rel})", "", _CAPTIONS.get(name, ""), ""]
-    lines += ["## Phase analysis against theory", "", *_analysis_section(result), "",
+    for name, why in skipped:
+        lines += [f"The {name} figure cannot be drawn from this run file: {why.rstrip('.')}.",
+                  ""]
+    phases = (_analysis_section(result) if result is not None else
+              [f"- No phase analysis for this run file: {why_not.rstrip('.')}."])
+    lines += ["## Phase analysis against theory", "", *phases, "",
               "## Conservation", "", *conservation_summary(log, scene), "",
               "## Scene", "", "```toml", scene_text.rstrip("\n"), "```", ""]
     target = outdir / f"{run_path.stem}_report.md"
