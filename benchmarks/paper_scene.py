@@ -50,7 +50,8 @@ PINNING = {"as set": {}, "OMP_PROC_BIND=true": {"OMP_PROC_BIND": "true"}}
 def _sph_run(backend: str, overrides: list[str], out: Path, env: dict[str, str]) -> dict:
     scene = EXAMPLES / "quench.toml"
     cmd = [sys.executable, "-m", "vdwsph.cli", str(scene), "--backend", backend,
-           "--threads", str(THREADS), "-q", "-o", str(out / f"quench_{backend}.h5")]
+           "--threads", str(THREADS), "-q", "--overwrite", "-o",
+           str(out / f"quench_{backend}.h5")]
     for o in overrides:
         cmd += ["--set", o]
     t0 = time.perf_counter()

@@ -214,12 +214,15 @@ class _Signals:
     def __enter__(self) -> _Signals:
         if threading.current_thread() is not threading.main_thread():
             return self
-        for name in STOP_SIGNALS:
-            sig = getattr(signal, name, None)
-            if sig is not None:
-                self.previous[sig] = signal.signal(sig, self._handler)
-        if hasattr(signal, "SIGXFSZ"):
-            self.previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        wanted = [(getattr(signal, name, None), self._handler) for name in STOP_SIGNALS]
+        wanted.append((getattr(signal, "SIGXFSZ", None), signal.SIG_IGN))
+        for sig, handler in wanted:
+            if sig is None:
+                continue
+            try:
+                self.previous[sig] = signal.signal(sig, handler)
+            except (ValueError, OSError):  # an embedding that keeps signals to itself
+                pass
         return self
 
     def __exit__(self, *exc: object) -> None:
