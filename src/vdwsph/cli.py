@@ -138,6 +138,14 @@ def _describe(sim, scene, out_path: Path) -> str:
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
         f"output     {out_path}",
     ]
+    from vdwsph.limits import format_bytes, machine_memory, memory_estimate
+
+    need = memory_estimate(scene)
+    if need is not None:
+        total, available = machine_memory()
+        have = "" if total is None else f" of {format_bytes(total)}" + (
+            "" if available is None else f" ({format_bytes(available)} available)")
+        lines.append(f"memory     about {format_bytes(need)}{have}")
     return "\n".join(lines)
 
 
@@ -324,14 +332,15 @@ def _repair(path: str) -> int:
     from vdwsph.io.safety import RunFileError
 
     try:
-        repair(path)
+        needed = repair(path)
     except RunFileError as err:
         _err(str(err))
         return 2
     except OSError as err:
         _err(_io_message(err, "repairing"))
         return 4
-    print(f"repaired   {path}")
+    print(f"repaired   {path}" if needed else f"nothing to repair: {path} opens in any "
+          "HDF5 reader")
     return 0
 
 
