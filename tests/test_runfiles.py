@@ -177,6 +177,8 @@ def test_existing_output_is_replaced_only_with_overwrite_and_never_a_foreign_fil
     assert (tmp_path / "run.h5").read_bytes() == before
     dry = sph_run(str(scene), "-o", "run.h5", "--dry-run", "--overwrite", cwd=tmp_path)
     assert dry.returncode == 0 and "would be replaced" in dry.stdout
+    dry = sph_run(str(scene), "-o", "run.h5", "--dry-run", cwd=tmp_path)  # the scene is fine
+    assert dry.returncode == 0 and "unless --overwrite is given" in dry.stdout
     assert (tmp_path / "run.h5").read_bytes() == before
     assert sph_run(str(scene), "-o", "run.h5", "-q", "--overwrite", cwd=tmp_path).returncode == 0
     notes = tmp_path / "notes.txt"

@@ -272,6 +272,9 @@ def _check_target(path: Path, what: str) -> str | None:
     return None
 
 
+_NEEDS_OVERWRITE = "exists; give --overwrite to replace it, or another -o"
+
+
 def _output_problem(out_path: Path, ckpt_path: Path, overwrite: bool, append: bool) -> str | None:
     """Why this run may not write ``out_path`` and ``ckpt_path`` (None if it may)."""
     from vdwsph.io.safety import is_checkpoint, is_run_file, lock_holder
@@ -290,7 +293,7 @@ def _output_problem(out_path: Path, ckpt_path: Path, overwrite: bool, append: bo
             return (f"{out_path}: exists and is not a vdwsph run file; it is never replaced, "
                     "choose another output file (-o)")
         if not overwrite:
-            return f"{out_path}: exists; give --overwrite to replace it, or another -o"
+            return f"{out_path}: {_NEEDS_OVERWRITE}"
     if ckpt_path.exists() and not is_checkpoint(ckpt_path):
         return (f"{ckpt_path}: exists and is not a vdwsph checkpoint; it is never replaced, "
                 "choose another output file")
@@ -429,7 +432,12 @@ def _run(args, stop: _StopCheck) -> int:
         except StabilityError as err:
             _err(f"the initial state is unstable: {err}")
             return 3
-        if out_path.exists() and problem is None and not append:
+        if problem is not None and problem.endswith(_NEEDS_OVERWRITE):
+            # the scene is fine and only the flag is missing: the dry run succeeds
+            print(f"note       {out_path} exists: the run would stop (exit 2) unless "
+                  "--overwrite is given")
+            problem = None
+        elif out_path.exists() and not append and problem is None:
             print(f"note       {out_path} exists and would be replaced (--overwrite)")
         if problem is not None:
             _err(f"the run would stop here: {problem}")
