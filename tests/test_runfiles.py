@@ -346,6 +346,24 @@ def test_truncated_or_empty_checkpoints_are_refused_cleanly(tmp_path, damage):
     assert ckpt.name in result.stderr
 
 
+@pytest.mark.parametrize("damage", ["truncated", "empty"])
+def test_truncated_or_empty_run_files_are_refused_cleanly(tmp_path, damage):
+    from vdwsph.runplots import main as sph_plot
+
+    run, ckpt = interrupted_run(tmp_path)
+    data = run.read_bytes()
+    run.write_bytes(data[: len(data) // 2] if damage == "truncated" else b"")
+    for args in (("--resume", ckpt.name, "-q"), ("--repair", run.name)):
+        result = sph_run(*args, cwd=tmp_path, timeout=120)  # HDF5 may loop on such a file
+        assert result.returncode == 2, (args, result.stderr)
+        clean(result)
+        assert run.name in result.stderr
+    assert sph_plot([str(run)]) == 2
+    # the checkpoint still continues the run, into a new file
+    result = sph_run("--resume", ckpt.name, "-o", "new.h5", "-q", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+
+
 def test_run_file_chunks_carry_fletcher32_and_damage_is_detected(tmp_path, full_run):
     path = tmp_path / "run.h5"
     path.write_bytes(full_run.read_bytes())

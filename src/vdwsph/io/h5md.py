@@ -61,7 +61,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vdwsph import units
-from vdwsph.io.safety import RunFileError, RunLock, ensure_space, is_run_file, new_file_mode
+from vdwsph.io.safety import (
+    RunFileError,
+    RunLock,
+    ensure_space,
+    is_run_file,
+    new_file_mode,
+    truncation,
+)
 from vdwsph.state import State
 
 __all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes",
@@ -323,6 +330,9 @@ def repair(path: str | os.PathLike[str]) -> bool:
     path = Path(path)
     if not path.is_file():
         raise RunFileError(f"{path}: no such run file")
+    cut = truncation(path)
+    if cut:
+        raise RunFileError(f"{cut}; what is missing cannot be repaired")
     if not is_run_file(path):
         raise RunFileError(f"{path}: not a vdwsph run file")
     with RunLock(path):
@@ -474,6 +484,10 @@ class RunWriter:
     def _reopen(self, state: State, scene_text: str, run_id: str | None) -> h5py.File:
         if not self.path.is_file():
             raise RunFileError(f"{self.path}: run file not found, nothing to continue")
+        cut = truncation(self.path)
+        if cut:
+            raise RunFileError(f"{cut}; it cannot be continued (give -o NEW.h5 to continue "
+                               "the run in a new file)")
         if not is_run_file(self.path):
             raise RunFileError(f"{self.path}: is not a vdwsph run file; it is not continued")
         try:
@@ -643,6 +657,9 @@ class RunFile:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
+        cut = truncation(self.path)
+        if cut:
+            raise OSError(f"{cut}; HDF5 cannot read it safely")
         self._file = _open_swmr_read(self.path)
         fluid = self._file["particles/fluid"]
         self._fluid = fluid

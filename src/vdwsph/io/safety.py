@@ -19,6 +19,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import re
 import socket
 from pathlib import Path
 
@@ -26,7 +27,7 @@ import h5py
 
 __all__ = ["RunFileError", "CheckpointError", "LockedError", "RunLock", "lock_path",
            "lock_holder", "is_run_file", "is_checkpoint", "remove_leftovers", "new_file_mode",
-           "ensure_space", "SPACE_MARGIN"]
+           "ensure_space", "SPACE_MARGIN", "truncation"]
 
 
 class RunFileError(ValueError):
@@ -145,6 +146,23 @@ def _open_read(path: Path) -> h5py.File:
         return h5py.File(path, "r", libver="latest", swmr=True)
     except OSError:
         return h5py.File(path, "r")
+
+
+def truncation(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` is a cut-off HDF5 file (shorter than its superblock says), or None.
+
+    Such a file must not be copied or continued: HDF5 may loop for ever on it.
+    """
+    try:
+        h5py.File(path, "r").close()
+    except OSError as err:
+        text = str(err)
+        if "truncated file" in text:
+            found = re.search(r"eof = (\d+).*stored_eof = (\d+)", text)
+            sizes = (f" ({found.group(1)} bytes on disk, {found.group(2)} written)"
+                     if found else "")
+            return f"{path}: the file is truncated{sizes}"
+    return None
 
 
 def is_run_file(path: str | os.PathLike[str]) -> bool:
