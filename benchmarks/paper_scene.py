@@ -50,7 +50,8 @@ PINNING = {"as set": {}, "OMP_PROC_BIND=true": {"OMP_PROC_BIND": "true"}}
 def _sph_run(backend: str, overrides: list[str], out: Path, env: dict[str, str]) -> dict:
     scene = EXAMPLES / "quench.toml"
     cmd = [sys.executable, "-m", "vdwsph.cli", str(scene), "--backend", backend,
-           "--threads", str(THREADS), "-q", "-o", str(out / f"quench_{backend}.h5")]
+           "--threads", str(THREADS), "-q", "--overwrite", "-o",
+           str(out / f"quench_{backend}.h5")]
     # The scene's 3050 steps of dt = 1e-4 (its adaptive stepping: the adaptive benchmark).
     for o in ["numerics.adaptive_dt=false", *overrides]:
         cmd += ["--set", o]

@@ -13,7 +13,9 @@ follow variants, so a quench is declared::
     sim.thermostat = RescaleThermostat(fluid, Steps((0, 50), (1.5, 0.5)))
     sim.run(3050)
 
-Writers are callables fired every ``every`` steps (after the step).
+Writers are callables fired every ``every`` steps (after the step); a writer
+with a true ``at_stage_ends`` attribute also fires at the last step of every
+stage of the protocol, so the end of each stage is kept whatever ``every`` is.
 """
 
 from __future__ import annotations
@@ -304,14 +306,18 @@ class Simulation:
         """``n_steps`` steps, or (adaptive) steps until the protocol position ``until``."""
         state = self.state
         t_start = _time.perf_counter()
+        ends = {stage.end for stage in self.stages}
         try:
             if not self.adaptive:
                 if n_steps:
                     self.check_time_step(self.dt)
                 for _ in range(n_steps or 0):
                     self._one_step()
+                    at_end = state.step in ends
                     for writer in self.writers:
-                        if writer.every > 0 and state.step % writer.every == 0:
+                        if (writer.every > 0 and state.step % writer.every == 0) or (
+                            at_end and getattr(writer, "at_stage_ends", False)
+                        ):
                             writer(self)
                 return
             done = 0
@@ -324,8 +330,10 @@ class Simulation:
                 self._one_step()
                 done += 1
                 after = self.position + _EPS
+                at_end = any(abs(self.position - end) < _EPS for end in ends)
                 for writer in self.writers:
-                    if writer.every > 0 and (after // writer.every) > (before // writer.every):
+                    if (writer.every > 0 and (after // writer.every) > (before // writer.every)
+                            ) or (at_end and getattr(writer, "at_stage_ends", False)):
                         writer(self)
         except StabilityError as err:
             for callback in self.on_failure:

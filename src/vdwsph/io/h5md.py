@@ -23,9 +23,14 @@ A field may be written every k-th frame only (``intervals``; its group then
 has ``interval = k`` and its own, shorter step/time); :meth:`RunFile.frame`
 gives the fields a frame holds, always as float64.
 
-Every ``value`` dataset carries ``unit`` (in the scaled units, e.g. ``"mass length^-3"``),
-``si_unit`` and ``si_factor`` (multiply by it to get SI) when the quantity is known;
-``/units`` holds the four base units as attributes.  The file attributes give
+Every ``value`` (and ``time``) dataset carries ``unit``, the unit string of the H5MD
+units module for the scaled unit (``"2.81 nm"``, ``"ns"``, ``"562 kg m-3"``: a factor
+times SI units; ``/h5md/modules/units`` declares the module, system "SI"),
+``dimension`` (``"mass length^-3"``), ``si_unit`` and ``si_factor`` (multiply by it to
+get SI) when the quantity is known; ``/units`` holds the four base units as
+attributes.  H5MD's own string attributes (author and creator names, version, box
+boundary, units system) are fixed-length ASCII; ``unit`` strings are ASCII stored
+variable-length, which MDAnalysis needs.  The file attributes give
 the vdwsph version and the creation date.
 
 The writer uses HDF5's single-writer/multiple-reader (SWMR) mode: all groups
@@ -48,9 +53,12 @@ clean file.
 from __future__ import annotations
 
 import datetime as _dt
+import errno
+import functools
 import os
-import tempfile
+import re
 import time as _time
+import uuid
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -60,9 +68,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vdwsph import units
+from vdwsph.io.safety import (
+    RunFileError,
+    RunLock,
+    ensure_space,
+    is_run_file,
+    new_file_mode,
+    truncation,
+)
 from vdwsph.state import State
 
-__all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes"]
+__all__ = ["DEFAULT_FIELDS", "DEFAULT_OBSERVABLES", "RunWriter", "RunFile", "unit_attributes",
+           "h5md_unit", "repair"]
 
 DEFAULT_FIELDS: tuple[str, ...] = (
     "position", "velocity", "density", "internal_energy", "temperature",
@@ -109,6 +126,11 @@ _BASE_VALUES = (units.LENGTH, units.MASS, units.TIME, units.TEMPERATURE)
 
 _STR = h5py.string_dtype()
 _CREATOR = "vdwsph"
+_LIBVER = ("v110", "v114")
+"""HDF5 file format bounds: SWMR needs 1.10 objects; at most 1.14's keeps the files readable
+by older HDF5 libraries (VTK and ParaView bundle one), whatever the h5py build."""
+_CHECKSUM = {"fletcher32": True}
+"""Filter options of every time series dataset: a Fletcher32 checksum per chunk."""
 
 
 def _version() -> str:
@@ -132,11 +154,37 @@ def _unit_string(names: Sequence[str], exps: Sequence[int]) -> str:
     return " ".join(parts) if parts else "1"
 
 
-def unit_attributes(name: str, dim: int) -> dict[str, object]:
-    """``unit``, ``si_unit`` and ``si_factor`` attributes of a field or observable name.
+def h5md_unit(exps: Sequence[int], factor: float) -> str:
+    """The H5MD units-module string of a unit ``factor`` times SI with exponents ``exps``
+    (length, mass, time, temperature): a numerical factor, then unit symbols with
+    integer powers, e.g. ``"2.81 nm"``, ``"ns"``, ``"2.81 nm ns-1"``, ``"562 kg m-3"``.
 
-    Empty for a name whose quantity is not known.  ``si_factor`` converts a
-    value in scaled units to SI (``value * si_factor``).
+    Lengths, times and their products use nm and ns (so the time unit is exactly
+    ``"ns"``); everything else kg, m, s and K.
+    """
+    length, mass, time, temperature = exps
+    if mass == 0 and temperature == 0 and (length or time):
+        scale = factor / (1e-9**length * 1e-9**time)
+        parts = [("nm", length), ("ns", time)]
+    else:
+        scale = factor
+        parts = [("kg", mass), ("m", length), ("s", time), ("K", temperature)]
+    symbols = " ".join(s if e == 1 else f"{s}{e}" for s, e in parts if e)
+    number = f"{scale:.12g}"
+    if number == "1":
+        return symbols or "1"
+    return f"{number} {symbols}".strip()
+
+
+def unit_attributes(name: str, dim: int) -> dict[str, object]:
+    """``unit``, ``dimension``, ``si_unit`` and ``si_factor`` attributes of a field or
+    observable name.
+
+    ``unit`` is the H5MD units-module string of the scaled unit (:func:`h5md_unit`;
+    ASCII, stored as a variable-length string because MDAnalysis's H5MD reader
+    compares it with Python strings), ``dimension`` the quantity in base dimensions
+    (``"mass length^-3"``).  Empty for a name whose quantity is not known.
+    ``si_factor`` converts a value in scaled units to SI (``value * si_factor``).
     """
     quantity = _QUANTITY.get(name)
     if quantity is None:
@@ -148,10 +196,16 @@ def unit_attributes(name: str, dim: int) -> dict[str, object]:
     # Mass before length reads more naturally: "mass length^-3", "kg m^-3".
     order = (1, 0, 2, 3)
     return {
-        "unit": _unit_string([_BASE_NAMES[i] for i in order], [exps[i] for i in order]),
+        "unit": h5md_unit(exps, factor),
+        "dimension": _unit_string([_BASE_NAMES[i] for i in order], [exps[i] for i in order]),
         "si_unit": _unit_string([_SI_NAMES[i] for i in order], [exps[i] for i in order]),
         "si_factor": factor,
     }
+
+
+def _ascii(text: str) -> np.bytes_:
+    """A fixed-length ASCII string attribute, as H5MD asks for its own attributes."""
+    return np.bytes_(text.encode("ascii"))
 
 
 def _shapes(
@@ -172,11 +226,15 @@ def _time_series(
     """The step / time / value triple of an H5MD time-dependent element, empty and extendable.
 
     ``layout`` (frame fields only): ``chunks`` of the value dataset and its
-    ``compression`` / ``compression_opts`` / ``shuffle`` filters.
+    ``compression`` / ``compression_opts`` / ``shuffle`` filters.  Every chunk carries
+    HDF5's Fletcher32 checksum (:data:`_CHECKSUM`): a damaged chunk is refused on
+    reading instead of giving other numbers.
     """
-    group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64)
-    group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64)
-    options: dict[str, object] = {"chunks": (chunk, *trailing)}
+    group.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64,
+                         **_CHECKSUM)
+    group.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.float64,
+                         **_CHECKSUM)
+    options: dict[str, object] = {"chunks": (chunk, *trailing), **_CHECKSUM}
     options.update(layout or {})
     value = group.create_dataset(
         "value", shape=(0, *trailing), maxshape=(None, *trailing), dtype=dtype, **options,
@@ -250,7 +308,7 @@ def _frame_layout(n: int, compression: str | None, level: int, chunk_particles: 
 
 def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
     try:
-        return h5py.File(path, "r", libver="latest", swmr=True)
+        return h5py.File(path, "r", libver=_LIBVER, swmr=True)
     except OSError:
         return h5py.File(path, "r")
 
@@ -258,10 +316,11 @@ def _open_swmr_read(path: str | os.PathLike[str]) -> h5py.File:
 def _recover(path: Path) -> None:
     """Copy a file left open by a killed SWMR writer into a clean file at the same path."""
     with _open_swmr_read(path) as src:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        os.close(fd)
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
         try:
-            with h5py.File(tmp, "w", libver="latest") as dst:
+            os.chmod(tmp, new_file_mode(path))
+            with h5py.File(tmp, "w", libver=_LIBVER) as dst:
                 dst.attrs.update(src.attrs)
                 for key in src:
                     src.copy(src[key], dst, name=key)
@@ -269,6 +328,52 @@ def _recover(path: Path) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+
+
+def _as_os_error(method):
+    """HDF5 reports a failed write (disk full, file too large) as RuntimeError; raise it as
+    the OSError it is, with its errno, so callers can tell I/O failures from bugs."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except RuntimeError as err:
+            text = str(err)
+            if "write failed" not in text and "errno" not in text:
+                raise
+            found = re.search(r"errno = (\d+)", text)
+            code = int(found.group(1)) if found else errno.EIO
+            raise OSError(code, os.strerror(code), str(self.path)) from err
+
+    return wrapper
+
+
+def repair(path: str | os.PathLike[str]) -> bool:
+    """Make the run file of a killed run readable by any HDF5 reader; True if it was needed.
+
+    A run killed while writing leaves the file marked as open by a writer (the
+    SWMR superblock flags), which only SWMR readers (:class:`RunFile`) accept.
+    This copies it into a clean file at the same path (same permissions), under
+    the run file's lock.  A file that plain ``h5py.File(path, "r")`` opens is left
+    alone.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RunFileError(f"{path}: no such run file")
+    cut = truncation(path)
+    if cut:
+        raise RunFileError(f"{cut}; what is missing cannot be repaired")
+    if not is_run_file(path):
+        raise RunFileError(f"{path}: not a vdwsph run file")
+    with RunLock(path):
+        try:
+            h5py.File(path, "r").close()
+            return False
+        except OSError:
+            pass
+        _recover(path)
+    return True
 
 
 class RunWriter:
@@ -287,7 +392,12 @@ class RunWriter:
         mode: ``"w"`` creates (or overwrites) the file; ``"a"`` continues an existing
             one for a resumed run: its fields, observables and particle count must match,
             and every entry later than ``state.step`` is dropped (that part of the run is
-            about to be redone).
+            about to be redone).  An existing file that is not a vdwsph run file is never
+            overwritten (:class:`~vdwsph.io.safety.RunFileError`).
+        run_id: with ``"w"``, the identity stored in the file's ``run_id`` attribute (a
+            new random one if None); with ``"a"``, the identity the file must have
+            (checked before anything is changed; None: not checked).  The writer's
+            :attr:`run_id` is the file's.
         author: the H5MD author name.
         log_buffer: log entries held in memory before they are written as one block; 1
             writes and flushes every entry.  Held entries are also written before every
@@ -301,6 +411,10 @@ class RunWriter:
         compression: ``None``, ``"gzip"`` or ``"lzf"`` for the frame fields (shuffled).
         compression_level: the gzip level, 0-9.
         chunk_particles: particles per chunk of a frame field; 0 = the whole frame.
+
+    The writer holds the run file's lock (:class:`~vdwsph.io.safety.RunLock`) from
+    before it opens the file until :meth:`close`: a second writer of the same file
+    gets :class:`~vdwsph.io.safety.LockedError` naming this process.
     """
 
     def __init__(
@@ -319,6 +433,7 @@ class RunWriter:
         compression: str | None = None,
         compression_level: int = 4,
         chunk_particles: int = 0,
+        run_id: str | None = None,
     ) -> None:
         self.dtypes = {k: np.dtype(v) for k, v in (dtypes or {}).items()}
         self.intervals = {k: int(v) for k, v in (intervals or {}).items()}
@@ -340,13 +455,27 @@ class RunWriter:
         self.dim = state.dim
         self.fields = _shapes(fields, self.dim)
         self.observables = _shapes(observables, self.dim)
-        if mode == "w":
-            self._file = self._create(state, scene_text, author)
-        elif mode == "a":
-            self._file = self._reopen(state, scene_text)
-        else:
+        if mode not in ("w", "a"):
             raise ValueError(f"mode must be 'w' or 'a', got {mode!r}")
-        self._file.swmr_mode = True
+        if self.path.is_dir():
+            raise RunFileError(f"{self.path}: is a directory; give a file name for the run file")
+        self._lock = RunLock(self.path).acquire()
+        try:
+            if mode == "w":
+                if self.path.exists() and not is_run_file(self.path):
+                    raise RunFileError(
+                        f"{self.path}: exists and is not a vdwsph run file; it is never replaced"
+                    )
+                self.run_id = run_id or uuid.uuid4().hex
+                self._file = self._create(state, scene_text, author)
+            else:
+                self._file = self._reopen(state, scene_text, run_id)
+            self._file.swmr_mode = True
+        except BaseException:
+            if getattr(self, "_file", None) is not None and self._file.id.valid:
+                self._file.close()
+            self._lock.release()
+            raise
         particles, obs = self._file["particles/fluid"], self._file["observables"]
         self._frame_series = {name: _series(particles[name]) for name in self.fields}
         self._frame_series["box/edges"] = _series(particles["box/edges"])
@@ -354,17 +483,22 @@ class RunWriter:
         self._held_values = {name: [] for name in self.observables}
 
     def _create(self, state: State, scene_text: str, author: str) -> h5py.File:
-        f = h5py.File(self.path, "w", libver="latest")
+        f = h5py.File(self.path, "w", libver=_LIBVER)
         try:
             f.attrs["creator"] = _CREATOR
+            f.attrs["run_id"] = self.run_id
             f.attrs["vdwsph_version"] = _version()
             f.attrs["created"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
             h5md = f.create_group("h5md")
             h5md.attrs["version"] = np.array([1, 1], dtype=np.int32)
-            h5md.create_group("author").attrs["name"] = author
+            h5md.create_group("author").attrs["name"] = _ascii(author)
             creator = h5md.create_group("creator")
-            creator.attrs["name"] = _CREATOR
-            creator.attrs["version"] = _version()
+            creator.attrs["name"] = _ascii(_CREATOR)
+            creator.attrs["version"] = _ascii(_version())
+            # H5MD units module: every "unit" attribute is a unit string of the SI system.
+            module = h5md.create_group("modules/units")
+            module.attrs["version"] = np.array([1, 0], dtype=np.int32)
+            module.attrs["system"] = _ascii("SI")
             base = f.create_group("units")
             for name, si, value in zip(_BASE_NAMES, _SI_NAMES, _BASE_VALUES, strict=True):
                 base.attrs[name] = f"{value!r} {si}"
@@ -384,7 +518,7 @@ class RunWriter:
             box = fluid.create_group("box")
             box.attrs["dimension"] = self.dim
             box.attrs["boundary"] = np.array(
-                ["periodic" if p else "none" for p in state.periodic], dtype=_STR
+                [b"periodic" if p else b"none" for p in state.periodic], dtype="S8"
             )
             _time_series(box.create_group("edges"), (self.dim,), 64,
                          unit_attributes("box", self.dim))
@@ -400,15 +534,30 @@ class RunWriter:
             raise
         return f
 
-    def _reopen(self, state: State, scene_text: str) -> h5py.File:
+    def _reopen(self, state: State, scene_text: str, run_id: str | None) -> h5py.File:
+        if not self.path.is_file():
+            raise RunFileError(f"{self.path}: run file not found, nothing to continue")
+        cut = truncation(self.path)
+        if cut:
+            raise RunFileError(f"{cut}; it cannot be continued (give -o NEW.h5 to continue "
+                               "the run in a new file)")
+        if not is_run_file(self.path):
+            raise RunFileError(f"{self.path}: is not a vdwsph run file; it is not continued")
         try:
-            f = h5py.File(self.path, "r+", libver="latest")
+            f = h5py.File(self.path, "r+", libver=_LIBVER)
         except OSError:
-            if not self.path.exists():
-                raise
             _recover(self.path)
-            f = h5py.File(self.path, "r+", libver="latest")
+            f = h5py.File(self.path, "r+", libver=_LIBVER)
         try:
+            have = str(f.attrs.get("run_id", ""))
+            if run_id is not None and have != run_id:
+                raise RunFileError(
+                    f"{self.path}: belongs to another run (run id {have or 'none'}, the "
+                    f"checkpoint's is {run_id}); it is left as it is"
+                )
+            self.run_id = have or uuid.uuid4().hex
+            if not have:
+                f.attrs["run_id"] = self.run_id
             fluid = f["particles/fluid"]
             for name, trailing in self.fields.items():
                 if name not in fluid:
@@ -437,6 +586,7 @@ class RunWriter:
             raise
         return f
 
+    @_as_os_error
     def frame(self, state: State, fields: Mapping[str, NDArray[np.float64]] | None = None,
               number: int = 0, full: bool = False) -> None:
         """Append one frame: the state's own fields, the others from ``fields``; flush.
@@ -467,6 +617,7 @@ class RunWriter:
                     f"field {name!r} has shape {value.shape}, expected {(self.n, *trailing)}"
                 )
             values[name] = value
+        ensure_space(self.path, 2 * sum(v.nbytes for v in values.values()) + 64 * 1024)
         self._write_log()
         for name, value in values.items():
             _append(self._frame_series[name], state.step, state.time, value)
@@ -511,6 +662,7 @@ class RunWriter:
         ):
             self._write_log()
 
+    @_as_os_error
     def _write_log(self) -> None:
         """Write the held log entries, one block per dataset, and flush; nothing if none."""
         if not self._held_steps:
@@ -525,6 +677,7 @@ class RunWriter:
             _extend(self._log_series[name], steps, times, values)
         self._file.flush()
 
+    @_as_os_error
     def flush(self) -> None:
         """Write the held log entries and flush the file."""
         if self._held_steps:
@@ -532,13 +685,17 @@ class RunWriter:
         else:
             self._file.flush()
 
+    @_as_os_error
     def close(self) -> None:
-        """Write the held log entries and close the file."""
-        if self._file.id.valid:
-            try:
-                self._write_log()
-            finally:
-                self._file.close()
+        """Write the held log entries, close the file and release its lock."""
+        try:
+            if self._file.id.valid:
+                try:
+                    self._write_log()
+                finally:
+                    self._file.close()
+        finally:
+            self._lock.release()
 
     def __enter__(self) -> RunWriter:
         return self
@@ -558,6 +715,9 @@ class RunFile:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
+        cut = truncation(self.path)
+        if cut:
+            raise OSError(f"{cut}; HDF5 cannot read it safely")
         self._file = _open_swmr_read(self.path)
         fluid = self._file["particles/fluid"]
         self._fluid = fluid
