@@ -48,8 +48,8 @@ _DONE = re.compile(r"done\s+(\d+) steps in ([0-9.]+) s;.*density ([0-9.]+) - ([0
 
 def _run(seed: int, quench: int, adaptive: bool, out: Path) -> dict:
     path = out / f"quench_{seed}_{'adaptive' if adaptive else 'fixed'}.h5"
-    cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(THREADS), "-q", "--overwrite",
-           "-o", str(path), "--set", f"particles.seed={seed}", "--set",
+    cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(THREADS), "-q",
+           "--overwrite", "-o", str(path), "--set", f"particles.seed={seed}", "--set",
            f"stage.2.steps={quench}", "--set", "output.checkpoint_every=0"]
     cmd += ["--set", f"numerics.adaptive_dt={'true' if adaptive else 'false'}"]
     t0 = time.perf_counter()

@@ -45,8 +45,8 @@ _CLEAN = ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_NUM_THREADS", "VDWSPH_KEEP_O
 
 
 def _run(threads: int, quench: int, env: dict[str, str], out: Path) -> float:
-    cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(threads), "-q", "--overwrite",
-           "-o", str(out / "threads.h5"), "--set", f"stage.2.steps={quench}",
+    cmd = [sys.executable, "-m", "vdwsph.cli", "quench", "--threads", str(threads), "-q",
+           "--overwrite", "-o", str(out / "threads.h5"), "--set", f"stage.2.steps={quench}",
            "--set", "output.checkpoint_every=0", "--set", "output.frame_every=0",
            "--set", "numerics.adaptive_dt=false"]  # the issue's 50 + 600 steps of 1e-4
     base = {k: v for k, v in os.environ.items() if k not in _CLEAN}
