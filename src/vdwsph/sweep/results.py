@@ -1,0 +1,302 @@
+"""The results of a sweep: one row per member, seed groups, Parquet and CSV tables.
+
+A member's folder (``<sweep folder>/members/<hash>/``) holds ``scene.toml``
+(its resolved scene), ``member.json`` (its number and the values it sets),
+the run file ``run.h5`` and checkpoint, ``member.log`` (what ``sph-run``
+printed) and, when it ended, ``result.json`` (status "ok" or "failed", exit
+status, message, wall time, steps).  The phase analysis of the last frame
+(:func:`vdwsph.analysis.analyse_run`) is stored in ``result.json`` by the
+worker and recomputed from the run file by :func:`collect`.
+
+Columns of the member table (densities scaled, mass / length^d; temperature
+scaled, 562 K; times in wall seconds):
+
+    member, key            number (from 1) and folder hash
+    <axis keys>            the values the member sets (lists as TOML text)
+    status                 "ok", "failed" or "pending" (not run yet)
+    exit_status, message   of sph-run (0 ok, 2 bad input, 3 stability guard,
+                           -1 exception or lost worker), and its message
+    mode                   "fresh" or "resumed" (the last run)
+    wall_s, steps          wall time of the last run, steps in the run file
+    dim, n, T_target, rho_mean, T_mean
+                           dimension, particles, the last stage's target
+                           temperature, mean density, mass-weighted mean
+                           temperature of the last frame
+    two_phase, rho_v, rho_v_se, rho_v_peak, rho_l, rho_l_se, rho_l_peak
+                           phase split: medians with bootstrap standard errors
+                           and histogram peaks of each phase's particle densities
+    liquid_mass_fraction, liquid_volume_fraction, valley
+    shape, shape_rank      liquid shape and the number of periodic directions
+                           the liquid wraps around
+    slab_rho_v, slab_rho_v_err, slab_rho_l, slab_rho_l_err
+                           for a slab: the tanh fit of the grid density profile
+                           across it (:func:`vdwsph.analysis.fit_slab`), whose
+                           vapour value is not held up by a particle's own kernel
+    rho_v_binodal, rho_l_binodal, rho_v_dev, rho_v_dev_se, rho_l_dev, rho_l_dev_se
+                           the binodal at T_mean and relative deviations
+    lever_fraction, lever_shape
+                           liquid volume fraction by the lever rule with the
+                           binodal at T_target, and the shape of least interface
+                           area for it (:func:`lever_shape`)
+    notes                  analysis notes ("; "-separated)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import Counter
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "RESULT_FILE",
+    "MEMBER_FILE",
+    "SWEEP_FILE",
+    "analysis_columns",
+    "lever_shape",
+    "member_row",
+    "collect",
+    "seed_groups",
+    "write_tables",
+    "read_json",
+    "write_json",
+]
+
+RESULT_FILE = "result.json"
+MEMBER_FILE = "member.json"
+SWEEP_FILE = "sweep.json"
+TABLE = "results"
+GROUPS = "groups"
+
+_RESULT_NUMBERS = ("rho_v", "rho_l", "rho_v_peak", "rho_l_peak", "slab_rho_v", "slab_rho_l",
+                   "liquid_mass_fraction",
+                   "liquid_volume_fraction", "rho_v_dev", "rho_l_dev", "T_mean", "wall_s",
+                   "steps")
+
+
+def read_json(path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The JSON object in ``path``, or None if it is missing or unreadable (half written)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            value = json.load(f)
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def write_json(path: str | os.PathLike[str], value: dict[str, Any]) -> None:
+    """Write ``value`` to ``path`` atomically (a temporary file, then a rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value, indent=1, default=_plain) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def lever_shape(phi: float, dim: int) -> str:
+    """The liquid shape of least interface area in a periodic cube (square) for a
+    liquid volume fraction ``phi``.
+
+    In 3D a sphere of volume phi L^3 has the area 4 pi (3 phi / 4 pi)^(2/3) L^2,
+    a cylinder along an axis 2 sqrt(pi phi) L^2 and a slab 2 L^2: the sphere
+    (drop) wins below phi = 4 pi / 81, the cylinder below 1 / pi, the slab up
+    to 1 - 1/pi, then the same shapes of vapour (vapour cylinder, bubble).  In
+    2D a disc (perimeter 2 sqrt(pi phi) L) against a band (2 L): drop below
+    1 / pi, band ("slab") to 1 - 1/pi, then a bubble.  ``phi`` <= 0 is
+    "vapour", >= 1 "liquid".
+    """
+    if not math.isfinite(phi):
+        return ""
+    if phi <= 0.0:
+        return "vapour"
+    if phi >= 1.0:
+        return "liquid"
+    if dim == 2:
+        cuts = ((1 / math.pi, "drop"), (1 - 1 / math.pi, "slab"), (1.0, "bubble"))
+    else:
+        sphere = 4 * math.pi / 81
+        cuts = ((sphere, "drop"), (1 / math.pi, "cylinder"), (1 - 1 / math.pi, "slab"),
+                (1 - sphere, "vapour cylinder"), (1.0, "bubble"))
+    return next(name for cut, name in cuts if phi < cut)
+
+
+def _nan() -> float:
+    return float("nan")
+
+
+def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -> dict[str, Any]:
+    """Phase analysis of the last frame of ``run_file`` as flat table columns."""
+    from vdwsph import thermo
+    from vdwsph.analysis import analyse_run
+    from vdwsph.scene import parse_scene
+
+    a = analyse_run(run_file)
+    s = a.split
+    row: dict[str, Any] = {
+        "dim": a.dim, "n": a.n, "T_mean": a.mean_temperature, "rho_mean": a.mean_density,
+        "two_phase": bool(s.two_phase), "valley": s.valley,
+        "liquid_mass_fraction": s.liquid_mass_fraction,
+        "liquid_volume_fraction": s.liquid_volume_fraction,
+    }
+    for phase, stats in (("rho_v", s.vapour), ("rho_l", s.liquid)):
+        row[phase] = stats.median if stats else _nan()
+        row[f"{phase}_se"] = stats.median_se if stats else _nan()
+        row[f"{phase}_peak"] = stats.peak if stats else _nan()
+    row["shape"] = a.shape.kind if a.shape is not None else (
+        "liquid" if s.liquid_mass_fraction == 1 else "vapour" if s.liquid_mass_fraction == 0
+        else "")
+    row["shape_rank"] = a.shape.rank if a.shape is not None else -1
+    f = a.slab
+    row["slab_rho_v"] = f.rho_v if f else _nan()
+    row["slab_rho_v_err"] = f.rho_v_err if f else _nan()
+    row["slab_rho_l"] = f.rho_l if f else _nan()
+    row["slab_rho_l_err"] = f.rho_l_err if f else _nan()
+    c = a.comparison
+    row["rho_v_binodal"] = c.rho_v_theory if c else _nan()
+    row["rho_l_binodal"] = c.rho_l_theory if c else _nan()
+    for phase, col in (("vapour", "rho_v"), ("liquid", "rho_l")):
+        dev, se = c.deviation(phase) if c else (_nan(), _nan())
+        row[f"{col}_dev"], row[f"{col}_dev_se"] = dev, se
+    from vdwsph.io import RunFile
+
+    with RunFile(run_file) as run:
+        fluid = parse_scene(run.scene_text, source=str(run_file)).fluid
+    phi = _nan()
+    if T_target is not None and fluid.a > 0 and fluid.b > 0:
+        if T_target < thermo.critical_point(fluid)[0]:
+            rv, rl, _ = thermo.binodal(fluid, T_target)
+            phi = float(np.clip((a.mean_density - rv) / (rl - rv), 0.0, 1.0))
+    row["lever_fraction"] = phi
+    row["lever_shape"] = lever_shape(phi, a.dim)
+    row["notes"] = "; ".join(a.notes)
+    return row
+
+
+def _axis_value(value: Any) -> Any:
+    if isinstance(value, list | tuple):
+        from vdwsph.sweep.spec import _toml
+
+        return _toml(value)
+    return value
+
+
+def member_row(folder: str | os.PathLike[str], analyse: bool = True) -> dict[str, Any]:
+    """The table row of the member in ``folder``; ``analyse`` recomputes the phase
+    analysis from its run file (else the one stored in result.json is used)."""
+    folder = Path(folder)
+    info = read_json(folder / MEMBER_FILE) or {}
+    row: dict[str, Any] = {"member": info.get("index", -1), "key": folder.name}
+    for k, v in info.get("values", {}).items():
+        row[k] = _axis_value(v)
+    row["T_target"] = info.get("T_target", _nan())
+    result = read_json(folder / "result.json")
+    if result is None:
+        row.update(status="pending", exit_status=None, message="", mode="")
+        return row
+    row.update(status=result.get("status", "failed"), exit_status=result.get("exit_status"),
+               message=result.get("message", ""), mode=result.get("mode", ""),
+               wall_s=result.get("wall_s", _nan()), steps=result.get("steps", -1))
+    if row["status"] == "ok":
+        if analyse:
+            row.update(analysis_columns(folder / "run.h5", info.get("T_target")))
+        else:
+            row.update(result.get("analysis", {}))
+    return row
+
+
+def _frame(rows: list[dict[str, Any]], axes: Sequence[str]):
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    df = df.sort_values("member", kind="stable").reset_index(drop=True)
+    first = ["member", "key", *[a for a in axes if a in df.columns], "status"]
+    return df[first + [c for c in df.columns if c not in first]]
+
+
+def collect(out: str | os.PathLike[str], analyse: bool = True, write: bool = True):
+    """Rebuild the member table of the sweep folder ``out`` from its member folders
+    (and write it, with the seed groups, as Parquet and CSV when ``write``)."""
+    out = Path(out)
+    info = read_json(out / SWEEP_FILE)
+    if info is None:
+        raise FileNotFoundError(f"{out}: not a sweep folder (no readable {SWEEP_FILE})")
+    rows = [member_row(out / "members" / m["key"], analyse=analyse) for m in info["members"]]
+    df = _frame(rows, info.get("axes", []))
+    if write:
+        write_tables(df, out, info.get("axes", []), info.get("seed_key", "particles.seed"))
+    return df
+
+
+def _stderr(values: Any) -> float:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.std(v, ddof=1) / math.sqrt(len(v))) if len(v) > 1 else float("nan")
+
+
+def seed_groups(df: Any, axes: Iterable[str], seed_key: str = "particles.seed"):
+    """Members that differ only in ``seed_key`` grouped: mean, standard error (of
+    the mean, across seeds) and count of the successful members' results, the
+    shapes seen, and how many failed."""
+    import pandas as pd
+
+    keys = [a for a in axes if a != seed_key and a in df.columns]
+    if df.empty:
+        return pd.DataFrame()
+    work = df.copy()
+    if "T_target" in work.columns and "T_target" not in keys:
+        keys.append("T_target")
+    groups = []
+    for values, part in (work.groupby(keys, dropna=False, sort=True) if keys
+                         else [((), work)]):
+        values = values if isinstance(values, tuple) else (values,)
+        g: dict[str, Any] = dict(zip(keys, values, strict=True))
+        ok = part[part["status"] == "ok"]
+        g["count"] = len(ok)
+        g["failed"] = int((part["status"] == "failed").sum())
+        g["pending"] = int((part["status"] == "pending").sum())
+        for col in _RESULT_NUMBERS:
+            if col in ok.columns:
+                vals = pd.to_numeric(ok[col], errors="coerce")
+                g[f"{col}_mean"] = float(vals.mean()) if len(ok) else float("nan")
+                g[f"{col}_stderr"] = _stderr(vals)
+                g[f"{col}_n"] = int(vals.notna().sum())
+        for col in ("shape", "lever_shape"):
+            if col in ok.columns:
+                seen = Counter(str(s) for s in ok[col] if isinstance(s, str) and s)
+                g[f"{col}s"] = ", ".join(f"{k}: {v}" for k, v in seen.most_common())
+                g[col] = seen.most_common(1)[0][0] if seen else ""
+        groups.append(g)
+    return pd.DataFrame(groups)
+
+
+def write_tables(df: Any, out: str | os.PathLike[str], axes: Sequence[str],
+                 seed_key: str = "particles.seed") -> list[Path]:
+    """``results.parquet``/``.csv`` (members) and ``groups.parquet``/``.csv`` in ``out``."""
+    out = Path(out)
+    groups = seed_groups(df, axes, seed_key)
+    written = []
+    for frame, name in ((df, TABLE), (groups, GROUPS)):
+        frame = frame.copy()
+        for col in frame.columns:  # mixed-type object columns: Parquet needs one type
+            if frame[col].dtype == object:
+                kinds = {type(v) for v in frame[col] if v is not None and v == v}
+                if len(kinds) > 1:
+                    frame[col] = frame[col].map(lambda v: "" if v is None else str(v))
+        frame.to_parquet(out / f"{name}.parquet", index=False)
+        frame.to_csv(out / f"{name}.csv", index=False)
+        written += [out / f"{name}.parquet", out / f"{name}.csv"]
+    return written

@@ -1,0 +1,1 @@
+"""Bundled sweeps, runnable by name: ``sph-sweep phase_diagram``."""

@@ -1,0 +1,315 @@
+"""Sweeps on Dask: sweep files, a LocalCluster, a real scheduler, resume, failures, bits."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+pd = pytest.importorskip("pandas")
+
+from vdwsph.cli import run_main  # noqa: E402
+from vdwsph.io import RunFile  # noqa: E402
+from vdwsph.sweep import SweepError, load_sweep, make_sweep, parse_sweep, run_sweep  # noqa: E402
+from vdwsph.sweep.cli import main as sweep_main  # noqa: E402
+from vdwsph.sweep.results import collect, read_json  # noqa: E402
+
+# A 2D scene small enough that a member runs in a fraction of a second.
+SCENE = """
+[domain]
+dimension = 2
+box = 8.0
+
+[particles]
+init = "lattice"
+count = 256
+mass = 0.1
+jitter = 0.1
+seed = 7
+
+[numerics]
+h = 1.0
+H = 2.0
+dt = 1e-4
+integrator = "verlet"
+backend = "fortran"
+threads = 1
+hard_collision = 0.2
+
+[[stage]]
+name = "hot"
+steps = 20
+thermostat = "rescale"
+temperature = 1.5
+
+[[stage]]
+name = "quench"
+steps = 100
+thermostat = "rescale"
+temperature = 0.5
+
+[output]
+file = "tiny.h5"
+frame_every = 40
+log_every = 10
+checkpoint_every = 40
+"""
+
+AXES = {"particles.seed": [1, 2], "stage.2.temperature": [0.5, 0.7]}
+RESULT_COLUMNS = ["member", "key", "particles.seed", "stage.2.temperature", "status", "steps",
+                  "n", "T_mean", "rho_mean", "two_phase", "liquid_mass_fraction", "shape",
+                  "lever_fraction", "lever_shape"]
+
+
+@pytest.fixture()
+def scene_file(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(SCENE, encoding="utf-8")
+    return path
+
+
+def _frames_equal(a: Path, b: Path) -> None:
+    with RunFile(a) as ra, RunFile(b) as rb:
+        assert list(ra.steps) == list(rb.steps)
+        for k in range(ra.n_frames):
+            fa, fb = ra.frame(k), rb.frame(k)
+            for name in ("position", "velocity", "internal_energy", "density"):
+                np.testing.assert_array_equal(fa[name], fb[name])
+
+
+# ------------------------------------------------------------------ bad sweep files
+
+
+def _errors(text: str, tmp_path: Path) -> list[str]:
+    (tmp_path / "s.toml").write_text(text, encoding="utf-8")
+    with pytest.raises(SweepError) as info:
+        load_sweep(tmp_path / "s.toml")
+    return info.value.errors
+
+
+def test_bad_sweep_files_list_every_error_with_member_and_key(
+        tmp_path: Path, scene_file: Path) -> None:
+    head = '[sweep]\nscene = "tiny.toml"\n'
+    # An unknown key and a value of the wrong type, reported together.
+    errors = _errors(head + '[axes]\n"numerics.dtt" = [1e-4]\n"particles.seed" = ["a", "b"]\n',
+                     tmp_path)
+    text = "\n".join(errors)
+    assert "numerics.dtt" in text and "unknown key" in text
+    assert "particles.seed" in text
+    assert "members 1, 2" in text or "all members" in text
+    # Per-member errors name the member: only member 2 has an impossible value.
+    errors = _errors(head + '[axes]\n"stage.2.temperature" = [0.5, -1.0]\n', tmp_path)
+    assert len(errors) == 1 and "member 2" in errors[0] and "stage.2.temperature" in errors[0]
+    # Empty axes, no members, a non-list axis, an unknown table.
+    assert any("empty list" in e for e in _errors(head + '[axes]\n"particles.seed" = []\n',
+                                                  tmp_path))
+    assert any("no members" in e for e in _errors(head, tmp_path))
+    assert any("expected a list" in e
+               for e in _errors(head + '[axes]\n"particles.seed" = 3\n', tmp_path))
+    assert any("axis" in e for e in _errors(head + '[axis]\n"particles.seed" = [1]\n', tmp_path))
+    assert any("sweep.scene" in e for e in _errors('[axes]\n"particles.seed" = [1]\n', tmp_path))
+
+
+def test_sph_sweep_reports_bad_files_with_exit_2(tmp_path: Path, scene_file: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[sweep]\nscene = "tiny.toml"\n[axes]\n"numerics.dtt" = [1]\n'
+                   '"stage.9.steps" = [1]\n', encoding="utf-8")
+    assert sweep_main([str(bad), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "numerics.dtt" in err and "stage.9" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_unreachable_scheduler_is_a_clear_error_within_seconds(
+        tmp_path: Path, scene_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket() as s:  # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text('[sweep]\nscene = "tiny.toml"\n[axes]\n"particles.seed" = [1]\n',
+                          encoding="utf-8")
+    t0 = time.perf_counter()
+    status = sweep_main([str(sweep_file), "-o", str(tmp_path / "out"), "-q",
+                         "--scheduler", f"tcp://127.0.0.1:{port}", "--timeout", "2"])
+    assert status == 2
+    assert time.perf_counter() - t0 < 15
+    err = capsys.readouterr().err
+    assert "cannot connect" in err and str(port) in err and "Traceback" not in err
+    assert sweep_main([str(sweep_file), "-q", "--scheduler-file", str(tmp_path / "no.json")]) == 2
+
+
+def test_members_are_the_product_of_axes_crossed_with_member_tables(scene_file: Path) -> None:
+    sweep = make_sweep(scene_file, axes={"particles.seed": [1, 2, 3]},
+                       members=[{"stage.2.temperature": 0.5}, {"stage.2.temperature": 0.7}])
+    assert len(sweep.members) == 6
+    temps = sorted((m.scene.particles.seed, m.scene.stages[1].temperature)
+                   for m in sweep.members)
+    assert temps == sorted((s, t) for s in (1, 2, 3) for t in (0.5, 0.7))
+    assert len({m.key for m in sweep.members}) == 6
+    # The hash follows the resolved scene, not how a value was written.
+    again = parse_sweep(f'[sweep]\nscene = "{scene_file}"\n[axes]\n"particles.seed" = [1]\n'
+                        '"stage.2.temperature" = [5e-1]\n')
+    assert again.members[0].key in {m.key for m in sweep.members}
+    with pytest.raises(SweepError, match="same scene"):
+        make_sweep(scene_file, axes={"particles.seed": [1, 1]})
+
+
+# ------------------------------------------------------------------ local cluster
+
+
+def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path) -> None:
+    from vdwsph.output import attach_output
+    from vdwsph.runner import simulation_from_scene
+    from vdwsph.scene import load_scene
+
+    sweep = make_sweep(scene_file, axes=AXES, name="tiny")
+    out = tmp_path / "out"
+    run = run_sweep(sweep, out, workers=2, progress=None)
+    assert run.exit_status == 0 and sorted(run.ran) == [1, 2, 3, 4]
+    table = run.table
+    assert list(table["member"]) == [1, 2, 3, 4]
+    assert (table["status"] == "ok").all() and (table["steps"] == 120).all()
+    assert sorted(zip(table["particles.seed"], table["stage.2.temperature"], strict=True)) == [
+        (1, 0.5), (1, 0.7), (2, 0.5), (2, 0.7)]
+    np.testing.assert_allclose(table["T_mean"], table["stage.2.temperature"], rtol=1e-4)
+    assert (out / "results.parquet").is_file() and (out / "results.csv").is_file()
+    groups = pd.read_csv(out / "groups.csv")
+    assert list(groups["count"]) == [2, 2]  # two seeds per temperature
+    # Workers ran the members, not this process; with two processes.
+    workers = {read_json(out / "members" / k / "result.json")["worker"] for k in table["key"]}
+    assert all(not w.endswith(f":{os.getpid()}") for w in workers)
+    # --collect rebuilds the same table from the run files.
+    rebuilt = collect(out, write=False)
+    pd.testing.assert_frame_equal(rebuilt[RESULT_COLUMNS], table[RESULT_COLUMNS])
+
+    # A member gives the bits sph-run gives its resolved scene (same backend, threads).
+    first = out / "members" / table["key"][0]
+    assert run_main([str(first / "scene.toml"), "-o", str(tmp_path / "alone.h5"),
+                     "--threads", "1", "--backend", "fortran", "-q"]) == 0
+    _frames_equal(first / "run.h5", tmp_path / "alone.h5")
+
+    # Interrupt: member 2 lost its record after finishing, member 3 stopped at step 40
+    # (its checkpoint and the frames up to it are all that is left).
+    two, three = (out / "members" / table["key"][i] for i in (1, 2))
+    shutil.copy(three / "run.h5", tmp_path / "three_full.h5")
+    (two / "result.json").unlink()
+    for name in ("result.json", "run.h5", "run.checkpoint.h5", "run.xdmf"):
+        (three / name).unlink(missing_ok=True)
+    scene = load_scene(three / "scene.toml")
+    sim = simulation_from_scene(scene)
+    part = attach_output(sim, three / "run.h5", scene.to_toml(), 40, 10, 40,
+                         three / "run.checkpoint.h5")
+    sim.run(40)
+    part.close()
+    again = run_sweep(sweep, out, workers=2, progress=None)
+    assert again.exit_status == 0
+    assert sorted(again.skipped) == [1, 4] and sorted(again.ran) == [2, 3]
+    assert read_json(three / "result.json")["mode"] == "resumed"
+    pd.testing.assert_frame_equal(again.table[RESULT_COLUMNS], table[RESULT_COLUMNS])
+    _frames_equal(three / "run.h5", tmp_path / "three_full.h5")
+    # Nothing left to do: a third run skips everything.
+    assert sorted(run_sweep(sweep, out, progress=None).skipped) == [1, 2, 3, 4]
+
+
+def _kill_member_workers(folder: Path, stop: threading.Event, killed: list[int]) -> None:
+    """Kill the worker process running the member in ``folder`` each time it starts."""
+    while not stop.is_set():
+        info = read_json(folder / "running.json")
+        if info and info["pid"] not in killed:
+            killed.append(info["pid"])
+            try:
+                os.kill(info["pid"], signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.05)
+
+
+def test_failures_are_recorded_and_exit_4(tmp_path: Path, scene_file: Path,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(
+        '[sweep]\nscene = "tiny.toml"\n'
+        '[[member]]\n"particles.seed" = 1\n'
+        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 0.02\n'  # trips the guard
+        '[[member]]\n"particles.seed" = 3\n"stage.2.steps" = 40000\n',  # its worker is killed
+        encoding="utf-8")
+    sweep = load_sweep(sweep_file)
+    out = tmp_path / "out"
+    victim = out / "members" / sweep.members[2].key
+    stop, killed = threading.Event(), []
+    killer = threading.Thread(target=_kill_member_workers, args=(victim, stop, killed))
+    killer.start()
+    try:
+        status = sweep_main([str(sweep_file), "-o", str(out), "--workers", "2", "-q"])
+    finally:
+        stop.set()
+        killer.join()
+    assert status == 4
+    assert len(killed) == 2  # killed, retried once on a fresh worker, killed again
+    err = capsys.readouterr().err
+    assert "member 2" in err and "member 3" in err and "member 1" not in err
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["status"]) == ["ok", "failed", "failed"]
+    assert list(table["exit_status"]) == [0, 3, -1]
+    assert "stability" in table["message"][1]
+    assert "worker" in table["message"][2] and "died" in table["message"][2]
+
+
+# ------------------------------------------------------------------ a real scheduler
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.DEVNULL,
+                            stderr=open(log, "w"), env=env, start_new_session=True)
+
+
+def test_real_scheduler_and_two_workers_on_loopback(tmp_path: Path, scene_file: Path) -> None:
+    from distributed import Client
+
+    sched_file = tmp_path / "scheduler.json"
+    procs = [_start(["distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+                     "--no-dashboard", "--scheduler-file", str(sched_file)],
+                    tmp_path / "scheduler.log")]
+    try:
+        deadline = time.monotonic() + 60
+        while read_json(sched_file) is None:
+            assert time.monotonic() < deadline, (tmp_path / "scheduler.log").read_text()
+            assert procs[0].poll() is None, (tmp_path / "scheduler.log").read_text()
+            time.sleep(0.2)
+        address = read_json(sched_file)["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for i in range(2):
+            procs.append(_start(["distributed.cli.dask_worker", address, "--nthreads", "1",
+                                 "--no-dashboard", "--no-nanny", "--host", "127.0.0.1"],
+                                tmp_path / f"worker{i}.log"))
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+        sweep = make_sweep(scene_file, axes={"particles.seed": [1, 2, 3]}, name="remote")
+        run = run_sweep(sweep, tmp_path / "out", scheduler=address, progress=None)
+        assert run.exit_status == 0
+        assert list(run.table["status"]) == ["ok"] * 3
+        workers = {read_json(tmp_path / "out" / "members" / k / "result.json")["worker"]
+                   for k in run.table["key"]}
+        pids = {int(w.rsplit(":", 1)[1]) for w in workers}
+        assert pids <= {p.pid for p in procs[1:]}  # the two worker processes ran them
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
