@@ -26,5 +26,6 @@ BENCHMARKS: dict[str, str] = {
     "overhead": "benchmarks.overhead",
     "timestep": "benchmarks.time_step",
     "accuracy": "benchmarks.accuracy",
+    "sweep": "benchmarks.sweep_throughput",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""

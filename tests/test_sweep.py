@@ -146,7 +146,9 @@ def test_unreachable_scheduler_is_a_clear_error_within_seconds(
     assert time.perf_counter() - t0 < 15
     err = capsys.readouterr().err
     assert "cannot connect" in err and str(port) in err and "Traceback" not in err
-    assert sweep_main([str(sweep_file), "-q", "--scheduler-file", str(tmp_path / "no.json")]) == 2
+    assert sweep_main([str(sweep_file), "-o", str(tmp_path / "out"), "-q",
+                       "--scheduler-file", str(tmp_path / "no.json")]) == 2
+    assert not (tmp_path / "out").exists()  # nothing written before the cluster answers
 
 
 def test_members_are_the_product_of_axes_crossed_with_member_tables(scene_file: Path) -> None:
@@ -313,3 +315,91 @@ def test_real_scheduler_and_two_workers_on_loopback(tmp_path: Path, scene_file: 
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=5)
+
+
+# ------------------------------------------------------------------ lever rule and plots
+
+
+def test_lever_shape_picks_the_least_interface_area() -> None:
+    from vdwsph.sweep.results import lever_shape
+
+    def areas3(phi: float) -> dict[str, float]:  # per L^2, periodic unit cube
+        psi = min(phi, 1 - phi)
+        sphere = 4 * np.pi * (3 * psi / (4 * np.pi)) ** (2 / 3)
+        cyl = 2 * np.sqrt(np.pi * psi)
+        inner = phi <= 0.5
+        return {"drop" if inner else "bubble": sphere,
+                "cylinder" if inner else "vapour cylinder": cyl, "slab": 2.0}
+
+    def areas2(phi: float) -> dict[str, float]:
+        psi = min(phi, 1 - phi)
+        return {"drop" if phi <= 0.5 else "bubble": 2 * np.sqrt(np.pi * psi), "slab": 2.0}
+
+    for phi in np.linspace(0.01, 0.99, 197):
+        for dim, areas in ((3, areas3), (2, areas2)):
+            a = areas(float(phi))
+            best = min(a, key=a.get)
+            if sorted(a.values())[1] - a[best] > 1e-9:  # not at a tie
+                assert lever_shape(float(phi), dim) == best, (dim, phi)
+    assert lever_shape(0.0, 3) == "vapour" and lever_shape(1.0, 3) == "liquid"
+
+
+def test_plots_of_a_sweep_folder(tmp_path: Path, scene_file: Path) -> None:
+    from vdwsph import thermo
+    from vdwsph.scene import load_scene
+    from vdwsph.sweep import prepare
+    from vdwsph.sweep.plots import plot_sweep
+    from vdwsph.sweep.results import lever_shape, write_tables
+
+    sweep = make_sweep(scene_file, axes={"particles.count": [196, 256],
+                                         "stage.2.temperature": [0.5, 0.7],
+                                         "particles.seed": [1, 2]})
+    out = tmp_path / "out"
+    prepare(sweep, out)
+    fluid = load_scene(scene_file).fluid
+    rows = []
+    for m in sweep.members:  # rows as a sweep of two-phase members would have them
+        T = m.scene.stages[-1].temperature
+        rv, rl, _ = thermo.binodal(fluid, T)
+        rho = m.values["particles.count"] * 0.1 / 64.0
+        phi = (rho - rv) / (rl - rv)
+        rows.append({"member": m.index, "key": m.key, **m.values, "status": "ok",
+                     "T_target": T, "T_mean": T, "dim": 2, "rho_mean": rho, "two_phase": True,
+                     "rho_v": rv * (1 + 0.01 * m.index), "rho_l": rl * (1 - 0.001 * m.index),
+                     "shape": lever_shape(phi, 2), "lever_shape": lever_shape(phi, 2)})
+    write_tables(pd.DataFrame(rows), out, list(sweep.axes))
+    paths = plot_sweep(out)
+    names = sorted(p.name for p in paths)
+    assert names == ["morphology.png", "numerics_particles_count.png", "phase_diagram.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    assert sweep_main(["--plot", str(tmp_path / "nowhere")]) == 2
+
+
+def test_settings_against_the_reference_with_seed_scatter(scene_file: Path) -> None:
+    from vdwsph.sweep.results import against_reference, seed_groups
+
+    rng = np.random.default_rng(3)
+    rows, member = [], 0
+    shifts = {5e-5: 0.0, 1e-4: 0.001, 2e-4: 0.05}  # only the last is far beyond the scatter
+    for dt, shift in shifts.items():
+        for seed in range(1, 5):
+            member += 1
+            rows.append({"member": member, "numerics.dt": dt, "particles.seed": seed,
+                         "status": "ok", "rho_l": 1.40 + shift + 0.01 * rng.standard_normal(),
+                         "wall_s": 10.0 * 5e-5 / dt})
+    df = pd.DataFrame(rows)
+    groups = seed_groups(df, ["numerics.dt", "particles.seed"])
+    acc = against_reference(groups, {"numerics.dt": 5e-5})
+    for dt in shifts:
+        got = acc[acc["numerics.dt"] == dt].iloc[0]
+        ref, this = (df[df["numerics.dt"] == d]["rho_l"].to_numpy() for d in (5e-5, dt))
+        diff = this.mean() - ref.mean()
+        scatter = np.hypot(this.std(ddof=1) / 2, ref.std(ddof=1) / 2)
+        assert got["rho_l_diff"] == pytest.approx(diff, abs=1e-12)
+        assert got["rho_l_scatter"] == pytest.approx(scatter, rel=1e-12)
+        assert bool(got["rho_l_as_accurate"]) == (abs(diff) <= scatter)
+        assert got["speed_vs_reference"] == pytest.approx(dt / 5e-5)
+    assert not bool(acc[acc["numerics.dt"] == 2e-4]["rho_l_as_accurate"].iloc[0])
+    with pytest.raises(SweepError, match="sweep.reference"):
+        make_sweep(scene_file, axes={"particles.seed": [1, 2]},
+                   reference={"numerics.dt": 1e-4})

@@ -9,7 +9,9 @@ interrupted (finished members are kept; run the sweep again to continue).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -93,6 +95,10 @@ def _dry_run(sweep: Sweep, workers: int) -> None:
           f"on {workers} worker(s) of {sweep.threads} thread(s)")
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sph-sweep``; returns the exit status."""
     import os
@@ -141,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     from vdwsph.sweep.execute import ConnectError, run_sweep
 
     out = Path(args.output or sweep.name)
+    # A batch system stops a job with SIGTERM: shut the cluster down as for Ctrl-C.
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         run = run_sweep(sweep, out, scheduler=args.scheduler,
                         scheduler_file=args.scheduler_file, workers=args.workers,
@@ -152,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nsph-sweep: interrupted; finished members are kept in {out}; run the "
               "sweep again to continue", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     print(f"sweep {sweep.name}: {len(sweep.members) - len(run.failed)} of "
           f"{len(sweep.members)} members ok ({len(run.skipped)} already done, "
           f"{len(run.ran)} run) in {run.wall_s:.1f} s; tables in {run.out}")

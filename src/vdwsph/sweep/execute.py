@@ -84,11 +84,13 @@ def prepare(sweep: Sweep, out: str | os.PathLike[str]) -> list[Path]:
         write_json(folder / MEMBER_FILE, {
             "index": member.index, "key": member.key, "values": member.values,
             "overrides": list(member.overrides), "T_target": _target_temperature(member.scene),
+            "total_steps": member.scene.total_steps,
             "threads": sweep.threads, "backend": sweep.backend,
         })
     write_json(out / SWEEP_FILE, {
         "name": sweep.name, "source": sweep.source, "base_scene": sweep.base_source,
         "common": list(sweep.common), "axes": list(sweep.axes), "seed_key": sweep.seed_key,
+        "reference": sweep.reference,
         "threads": sweep.threads, "backend": sweep.backend,
         "members": [{"index": m.index, "key": m.key, "values": m.values}
                     for m in sweep.members],
@@ -110,27 +112,10 @@ def _steps(run_file: Path) -> int:
         return int(run.steps[-1]) if run.n_frames else 0
 
 
-def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
-    """Run (or resume) the member in ``folder`` with ``sph-run``'s entry; the task a
-    worker runs.  Returns the record also written to ``result.json``; never raises
-    for a failing run (its status and message are in the record)."""
-    from vdwsph.cli import run_main
-
-    path = Path(folder)
-    info = read_json(path / MEMBER_FILE) or {}
-    done = read_json(path / RESULT_FILE)
-    if done is not None and done.get("status") == "ok":
-        return done
-    checkpoint = path / CHECKPOINT_FILE
-    write_json(path / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
-                                     "started": time.time()})
-    common = ["--threads", str(threads), "--backend", backend, "-q"]
-    if checkpoint.is_file():
-        mode, argv = "resumed", ["--resume", str(checkpoint), *common]
-    else:
-        for name in _STALE[:-1]:
-            (path / name).unlink(missing_ok=True)
-        mode, argv = "fresh", [str(path / SCENE_FILE), "-o", str(path / RUN_FILE), *common]
+def _run_logged(run_main: Callable[[list[str]], int], argv: list[str], mode: str,
+                log_file: Path) -> tuple[int, float, str]:
+    """(exit status, wall seconds, stderr) of ``run_main(argv)``; its output appended to
+    ``log_file``.  An exception is a status -1 with its traceback in the log."""
     out, err = io.StringIO(), io.StringIO()
     t0 = time.perf_counter()
     try:
@@ -142,21 +127,56 @@ def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
         status = -1
         err.write(f"sph-run: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
     wall = time.perf_counter() - t0
-    with open(path / LOG_FILE, "a", encoding="utf-8") as log:
+    with open(log_file, "a", encoding="utf-8") as log:
         log.write(f"--- {mode} run: sph-run {' '.join(argv)}\n{out.getvalue()}{err.getvalue()}"
                   f"--- exit status {status} after {wall:.2f} s\n")
+    return status, wall, err.getvalue()
+
+
+def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
+    """Run (or resume) the member in ``folder`` with ``sph-run``'s entry; the task a
+    worker runs.  Returns the record also written to ``result.json``; never raises
+    for a failing run (its status and message are in the record)."""
+    t_task = time.perf_counter()
+    from vdwsph.cli import run_main
+
+    path = Path(folder)
+    info = read_json(path / MEMBER_FILE) or {}
+    done = read_json(path / RESULT_FILE)
+    if done is not None and done.get("status") == "ok":
+        return done
+    checkpoint = path / CHECKPOINT_FILE
+    write_json(path / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
+                                     "started": time.time()})
+    common = ["--threads", str(threads), "--backend", backend, "-q"]
+    mode = "resumed" if checkpoint.is_file() else "fresh"
+    while True:
+        if mode == "resumed":
+            argv = ["--resume", str(checkpoint), *common]
+        else:
+            for name in _STALE[:-1]:
+                (path / name).unlink(missing_ok=True)
+            argv = [str(path / SCENE_FILE), "-o", str(path / RUN_FILE), *common]
+        status, wall, err = _run_logged(run_main, argv, mode, path / LOG_FILE)
+        if mode == "resumed" and status == 2:  # an unreadable checkpoint: start afresh
+            mode = "fresh"
+            continue
+        break
     record: dict[str, Any] = {"status": "ok" if status == 0 else "failed",
                               "exit_status": status, "mode": mode, "wall_s": wall,
-                              "message": "" if status == 0 else _message(err.getvalue(), status),
+                              "message": "" if status == 0 else _message(err, status),
                               "worker": f"{socket.gethostname()}:{os.getpid()}"}
     run_file = path / RUN_FILE
     try:
-        record["steps"] = _steps(run_file) if run_file.is_file() else 0
+        # A finished protocol ran all its steps; a stopped one up to its last frame.
+        record["steps"] = (int(info["total_steps"]) if status == 0 and "total_steps" in info
+                           else _steps(run_file) if run_file.is_file() else 0)
         if status == 0:
             record["analysis"] = analysis_columns(run_file, info.get("T_target"))
     except Exception as exc:  # noqa: BLE001 -- a broken analysis is a failed member
         record.update(status="failed", exit_status=-1,
                       message=f"analysis of {run_file} failed: {type(exc).__name__}: {exc}")
+    record["task_s"] = time.perf_counter() - t_task
     write_json(path / RESULT_FILE, record)
     (path / RUNNING_FILE).unlink(missing_ok=True)
     return record
@@ -164,7 +184,11 @@ def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
 
 @dataclass
 class SweepRun:
-    """What :func:`run_sweep` did: the table, the members it skipped, ran and lost."""
+    """What :func:`run_sweep` did: the table, the members it skipped, ran and lost.
+
+    Wall seconds: ``wall_s`` in all; ``startup_s`` to connect (or start the
+    local cluster); ``members_s`` from the first submission to the last result.
+    """
 
     out: Path
     table: Any
@@ -173,6 +197,8 @@ class SweepRun:
     failed: list[str] = field(default_factory=list)
     dashboard: str | None = None
     wall_s: float = 0.0
+    startup_s: float = 0.0
+    members_s: float = 0.0
 
     @property
     def exit_status(self) -> int:
@@ -238,7 +264,7 @@ class _Progress:
         self.total, self.workers, self.stream = total, max(workers, 1), stream
         self.t0 = time.perf_counter()
         self.tty = bool(stream is not None and stream.isatty())
-        self.last = ""
+        self.last, self.shown = "", -1e9
 
     def show(self, done: int, failed: int, running: int, walls: list[float],
              final: bool = False) -> None:
@@ -251,9 +277,12 @@ class _Progress:
             eta = f"; about {sum(walls) / len(walls) * left / self.workers:.0f} s left"
         line = (f"sweep: {done}/{self.total} done, {running} running, {failed} failed, "
                 f"{waiting} waiting{eta} ({time.perf_counter() - self.t0:.0f} s)")
-        if line.split(" (")[0] == self.last.split(" (")[0] and not final and not self.tty:
+        now = time.perf_counter()
+        unchanged = line.split(" (")[0] == self.last.split(" (")[0]
+        if not final and ((self.tty and now - self.shown < 0.5)
+                          or (not self.tty and unchanged and now - self.shown < 30.0)):
             return
-        self.last = line
+        self.last, self.shown = line, now
         end = "\r" if self.tty and not final else "\n"
         self.stream.write(line.ljust(78) + end if self.tty else line + end)
         self.stream.flush()
@@ -282,7 +311,7 @@ def run_sweep(
 
     t_start = time.perf_counter()
     out = Path(out).resolve()
-    folders = prepare(sweep, out)
+    folders = member_folders(out, sweep)
     todo, skipped = [], []
     for member, folder in zip(sweep.members, folders, strict=True):
         done = read_json(folder / RESULT_FILE)
@@ -291,7 +320,9 @@ def run_sweep(
     result = SweepRun(out, None, skipped=[m.index for m, _ in skipped])
     if todo:
         client, cluster = connect(scheduler, scheduler_file, workers, sweep.threads, timeout)
+        result.startup_s = time.perf_counter() - t_start
         try:
+            prepare(sweep, out)
             result.dashboard = getattr(client, "dashboard_link", None) if (
                 cluster is None or _have_dashboard()) else None
             info = client.scheduler_info().get("workers", {})
@@ -304,6 +335,7 @@ def run_sweep(
                                + (f"; dashboard {result.dashboard}" if result.dashboard
                                   else "") + "\n")
             futures = {}
+            t_submit = time.perf_counter()
             for member, folder in todo:
                 fut = client.submit(run_member, str(folder), sweep.threads, sweep.backend,
                                     key=f"vdwsph-member-{member.key}-{time.time_ns()}",
@@ -338,13 +370,16 @@ def run_sweep(
                 show.show(done, failed, min(running, len(remaining), slots), walls,
                           final=not remaining)
                 if remaining and not batch:
-                    time.sleep(0.2)
+                    time.sleep(0.05)
+            result.members_s = time.perf_counter() - t_submit
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+    else:
+        prepare(sweep, out)
     rows = collect(out, analyse=False, write=False)
-    write_tables(rows, out, list(sweep.axes), sweep.seed_key)
+    write_tables(rows, out, list(sweep.axes), sweep.seed_key, sweep.reference)
     result.table = rows
     result.wall_s = time.perf_counter() - t_start
     return result

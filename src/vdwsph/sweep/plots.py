@@ -73,6 +73,12 @@ def _phase_diagram(out: Path, table: Any, groups: Any, fluid) -> Path | None:
             ax.errorbar(g[f"{col}_mean"], g["T_mean_mean"], xerr=g[f"{col}_stderr"],
                         fmt="o", color=colour, ms=5, capsize=3,
                         label=f"{name}: median particle density, mean +- s.e. over seeds")
+    if "slab_rho_v" in ok.columns and np.isfinite(ok["slab_rho_v"].astype(float)).any():
+        # The slab fit's vapour: mass per volume, not held up by a particle's own kernel.
+        for col, colour, name in (("slab_rho_v", "tab:blue", "vapour"),
+                                  ("slab_rho_l", "tab:red", "liquid")):
+            ax.plot(ok[col], ok["T_mean"], "s", mfc="none", color=colour, ms=6,
+                    label=f"{name}: tanh fit of the slab's density profile (members)")
     ax.set_xlabel("density (scaled, 562 kg/m$^3$)")
     ax.set_ylabel("temperature (scaled, 562 K)")
     ax.set_title("simulated coexistence against the vdW binodal")
@@ -93,7 +99,7 @@ def _morphology(out: Path, table: Any, fluid) -> Path | None:
     ok = table[table["status"] == "ok"]
     if ok.empty or "rho_mean" not in ok.columns or ok["rho_mean"].nunique() < 2:
         return None
-    fig, ax = plt.subplots(figsize=(6.8, 4.8))
+    fig, ax = plt.subplots(figsize=(8.0, 4.8))
     _coexistence(ax, fluid)
     dim = int(ok["dim"].iloc[0])
     # The lever rule's shape of least area, as coloured bands at each temperature.
@@ -127,8 +133,9 @@ def _morphology(out: Path, table: Any, fluid) -> Path | None:
     ax.set_xlim(0, float(ok["rho_mean"].max()) * 1.1)
     ax.set_xlabel("mean density (scaled)")
     ax.set_ylabel("target temperature (scaled)")
-    ax.set_title("liquid shape of each member (bands: lever rule, least interface area)")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("liquid shape of each member (bands: lever rule, least interface area)",
+                 fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     path = out / "morphology.png"
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -161,6 +168,8 @@ def _numerics(out: Path, table: Any, axes: list[str], seed_key: str) -> list[Pat
                             capsize=3, label=str(label) if others else None)
                 if not numeric:
                     ax.set_xticks(range(len(values)), [str(v) for v in values])
+                elif min(values) > 0 and max(values) / min(values) > 20:
+                    ax.set_xscale("log")
         for ax, name in zip(axs, ("liquid density (median)", "vapour density (median)"),
                             strict=True):
             ax.set_xlabel(key)

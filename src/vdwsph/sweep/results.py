@@ -17,7 +17,9 @@ scaled, 562 K; times in wall seconds):
     exit_status, message   of sph-run (0 ok, 2 bad input, 3 stability guard,
                            -1 exception or lost worker), and its message
     mode                   "fresh" or "resumed" (the last run)
-    wall_s, steps          wall time of the last run, steps in the run file
+    wall_s, steps          wall time of the last run; steps of the protocol (of a
+                           stopped member: up to its last frame)
+    frame_step             step of the analysed (last) frame
     dim, n, T_target, rho_mean, T_mean
                            dimension, particles, the last stage's target
                            temperature, mean density, mass-weighted mean
@@ -62,6 +64,7 @@ __all__ = [
     "member_row",
     "collect",
     "seed_groups",
+    "against_reference",
     "write_tables",
     "read_json",
     "write_json",
@@ -73,6 +76,8 @@ SWEEP_FILE = "sweep.json"
 TABLE = "results"
 GROUPS = "groups"
 
+ACCURACY_COLUMNS = ("rho_l", "rho_l_peak", "rho_v", "liquid_mass_fraction")
+"""Result columns compared with the reference group by :func:`against_reference`."""
 _RESULT_NUMBERS = ("rho_v", "rho_l", "rho_v_peak", "rho_l_peak", "slab_rho_v", "slab_rho_l",
                    "liquid_mass_fraction",
                    "liquid_volume_fraction", "rho_v_dev", "rho_l_dev", "T_mean", "wall_s",
@@ -145,7 +150,8 @@ def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -
     a = analyse_run(run_file)
     s = a.split
     row: dict[str, Any] = {
-        "dim": a.dim, "n": a.n, "T_mean": a.mean_temperature, "rho_mean": a.mean_density,
+        "frame_step": a.step, "dim": a.dim, "n": a.n, "T_mean": a.mean_temperature,
+        "rho_mean": a.mean_density,
         "two_phase": bool(s.two_phase), "valley": s.valley,
         "liquid_mass_fraction": s.liquid_mass_fraction,
         "liquid_volume_fraction": s.liquid_volume_fraction,
@@ -237,7 +243,8 @@ def collect(out: str | os.PathLike[str], analyse: bool = True, write: bool = Tru
     rows = [member_row(out / "members" / m["key"], analyse=analyse) for m in info["members"]]
     df = _frame(rows, info.get("axes", []))
     if write:
-        write_tables(df, out, info.get("axes", []), info.get("seed_key", "particles.seed"))
+        write_tables(df, out, info.get("axes", []), info.get("seed_key", "particles.seed"),
+                     info.get("reference") or None)
     return df
 
 
@@ -283,13 +290,51 @@ def seed_groups(df: Any, axes: Iterable[str], seed_key: str = "particles.seed"):
     return pd.DataFrame(groups)
 
 
+def against_reference(groups: Any, reference: dict[str, Any],
+                      columns: Sequence[str] = ACCURACY_COLUMNS):
+    """Every seed group against the reference group (the one with the ``reference``
+    axis values): for each result column its difference from the reference's
+    mean, the seed scatter of that difference (the standard errors of both means
+    added in quadrature) and whether the difference is within it ("as accurate");
+    the speed as the reference's mean wall time over the group's."""
+    import pandas as pd
+
+    if groups.empty:
+        return pd.DataFrame()
+    mask = np.ones(len(groups), dtype=bool)
+    for k, v in reference.items():
+        mask &= (groups[k] == _axis_value(v)).to_numpy()
+    if not mask.any():
+        raise ValueError("no seed group has the reference values "
+                         + ", ".join(f"{k}={v!r}" for k, v in reference.items()))
+    ref = groups[mask].iloc[0]
+    out = groups.copy()
+    for col in columns:
+        if f"{col}_mean" not in groups.columns:
+            continue
+        diff = groups[f"{col}_mean"] - ref[f"{col}_mean"]
+        scatter = np.sqrt(groups[f"{col}_stderr"] ** 2 + ref[f"{col}_stderr"] ** 2)
+        out[f"{col}_diff"] = diff
+        out[f"{col}_scatter"] = scatter
+        out[f"{col}_as_accurate"] = (diff.abs() <= scatter) & np.isfinite(scatter)
+    if "wall_s_mean" in groups.columns:
+        out["speed_vs_reference"] = ref["wall_s_mean"] / groups["wall_s_mean"]
+    out["reference"] = mask
+    return out
+
+
 def write_tables(df: Any, out: str | os.PathLike[str], axes: Sequence[str],
-                 seed_key: str = "particles.seed") -> list[Path]:
-    """``results.parquet``/``.csv`` (members) and ``groups.parquet``/``.csv`` in ``out``."""
+                 seed_key: str = "particles.seed",
+                 reference: dict[str, Any] | None = None) -> list[Path]:
+    """``results.parquet``/``.csv`` (members) and ``groups.parquet``/``.csv`` in ``out``;
+    with a ``reference``, also ``accuracy.parquet``/``.csv`` (:func:`against_reference`)."""
     out = Path(out)
     groups = seed_groups(df, axes, seed_key)
     written = []
-    for frame, name in ((df, TABLE), (groups, GROUPS)):
+    frames = [(df, TABLE), (groups, GROUPS)]
+    if reference:
+        frames.append((against_reference(groups, reference), "accuracy"))
+    for frame, name in frames:
         frame = frame.copy()
         for col in frame.columns:  # mixed-type object columns: Parquet needs one type
             if frame[col].dtype == object:

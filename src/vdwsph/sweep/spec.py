@@ -10,6 +10,8 @@ A sweep file is TOML::
     threads = 1                # OpenMP threads per member (default 1)
     backend = "fortran"        # compute backend (default: the scene's)
     seed_key = "particles.seed"  # the key whose members are grouped as seeds
+    reference = {"numerics.dt" = 5e-5}  # the group the others are compared with
+                               # (accuracy.csv: difference and seed scatter)
 
     [scene]                    # an inline base scene instead of sweep.scene:
     [scene.domain]             # the tables of a scene file under "scene."
@@ -68,7 +70,7 @@ RUN_FILE = "run.h5"
 CHECKPOINT_FILE = "run.checkpoint.h5"
 HASH_LENGTH = 12
 
-_SWEEP_KEYS = ("name", "scene", "set", "threads", "backend", "seed_key")
+_SWEEP_KEYS = ("name", "scene", "set", "threads", "backend", "seed_key", "reference")
 _TOP_KEYS = ("sweep", "scene", "axes", "member", "quick")
 _QUICK_KEYS = ("set", "axes", "member")
 
@@ -117,6 +119,7 @@ class Sweep:
     backend: str
     seed_key: str
     common: tuple[str, ...] = ()
+    reference: dict[str, Any] = field(default_factory=dict)
 
     def member_scene_text(self, member: Member, folder: str | os.PathLike[str]) -> str:
         """The resolved scene of ``member`` with its run and checkpoint files in ``folder``."""
@@ -278,6 +281,7 @@ def make_sweep(
     threads: int = 1,
     backend: str | None = None,
     seed_key: str = "particles.seed",
+    reference: Mapping[str, Any] | None = None,
     source: str = "<sweep>",
     relative_to: str | os.PathLike[str] | None = None,
 ) -> Sweep:
@@ -290,6 +294,7 @@ def make_sweep(
     member.  Raises :class:`SweepError` listing every error at once.
     """
     errors: list[str] = []
+    reference = dict(reference or {})
     axes_d = _axes(dict(axes) if axes is not None else None, "axes", errors)
     member_tables = _members([dict(m) for m in members], "member", errors) if members else []
     common = tuple(common)
@@ -362,9 +367,18 @@ def make_sweep(
         raise SweepError([f"{source}: {line}" for line in lines])
     used_backend = backend or resolved[0].scene.numerics.backend
     keys = list(dict.fromkeys(k for m in resolved for k in m.values))
+    if reference:
+        bad = [k for k in reference if k not in keys or k == seed_key]
+        if bad:
+            raise SweepError([f"{source}: sweep.reference: {k}: not a key the members vary "
+                              f"(they vary {', '.join(keys)})" for k in bad])
+        if not any(all(m.values.get(k) == v for k, v in reference.items()) for m in resolved):
+            raise SweepError([f"{source}: sweep.reference: no member has "
+                              + ", ".join(f"{k}={_toml(v)}" for k, v in reference.items())])
     return Sweep(name=name, source=source, base_text=base_text, base_source=base_source,
                  members=tuple(resolved), axes=tuple(keys), threads=threads,
-                 backend=used_backend, seed_key=seed_key, common=common)
+                 backend=used_backend, seed_key=seed_key, common=common,
+                 reference=reference)
 
 
 def parse_sweep(text: str, source: str = "<sweep>", quick: bool = False,
@@ -404,6 +418,9 @@ def parse_sweep(text: str, source: str = "<sweep>", quick: bool = False,
         if key in head and not isinstance(head[key], kind):
             errors.append(f"sweep.{key}: expected a string, got {_describe(head[key])}")
     common = _strings(head.get("set"), "sweep.set", errors)
+    if "reference" in head and not isinstance(head["reference"], dict):
+        errors.append("sweep.reference: expected a table of axis values, e.g. "
+                      '{"numerics.dt" = 5e-5}')
     axes = _axes(raw.get("axes"), "axes", errors)
     members = _members(raw.get("member"), "member", errors)
     if quick and quick_t:
@@ -421,7 +438,10 @@ def parse_sweep(text: str, source: str = "<sweep>", quick: bool = False,
     return make_sweep(base, axes or None, members, name=name, common=common,
                       threads=threads if threads is not None else head.get("threads", 1),
                       backend=backend or head.get("backend"),
-                      seed_key=head.get("seed_key", "particles.seed"), source=source,
+                      seed_key=head.get("seed_key", "particles.seed"),
+                      reference=head.get("reference") if isinstance(head.get("reference"),
+                                                                     dict) else None,
+                      source=source,
                       relative_to=relative_to)
 
 
