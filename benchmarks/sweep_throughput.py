@@ -120,8 +120,10 @@ def run(ctx: Context) -> Result:
     res.headline["Dask cost per member, % of its wall time"] = 100 * dask_per_member / mean_member
     res.headline["target: Dask cost %"] = 2.0
     res.notes.append(
-        "The serial runs are fresh processes (start-up and imports included, about 2 s with an "
-        "editable install); sweep members run inside long-lived worker processes, the first "
-        "member of each worker paying the imports. The members-phase clock of the client polls "
-        "every 0.05 s, which bounds the resolution of the Dask cost.")
+        "The serial runs are fresh processes (start-up and imports included); sweep members "
+        "run inside long-lived worker processes, the first member of each worker paying the "
+        "imports. The three ways run one after another, so a change of the machine's load "
+        "between them shows in their ratios: compare them only from a run on an idle machine "
+        "(load_average_1min_at_start). The members-phase clock of the client polls every "
+        "0.05 s, which bounds the resolution of the Dask cost.")
     return res

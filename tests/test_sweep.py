@@ -170,11 +170,13 @@ def test_members_are_the_product_of_axes_crossed_with_member_tables(scene_file: 
 # ------------------------------------------------------------------ local cluster
 
 
-def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path) -> None:
+def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
     from vdwsph.output import attach_output
     from vdwsph.runner import simulation_from_scene
     from vdwsph.scene import load_scene
 
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")  # the workers must not inherit it
     sweep = make_sweep(scene_file, axes=AXES, name="tiny")
     out = tmp_path / "out"
     run = run_sweep(sweep, out, workers=2, progress=None)
@@ -189,8 +191,9 @@ def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path) -
     groups = pd.read_csv(out / "groups.csv")
     assert list(groups["count"]) == [2, 2]  # two seeds per temperature
     # Workers ran the members, not this process; with two processes.
-    workers = {read_json(out / "members" / k / "result.json")["worker"] for k in table["key"]}
-    assert all(not w.endswith(f":{os.getpid()}") for w in workers)
+    records = [read_json(out / "members" / k / "result.json") for k in table["key"]]
+    assert all(not r["worker"].endswith(f":{os.getpid()}") for r in records)
+    assert {r["omp_num_threads"] for r in records} == {"1"}  # one OpenMP thread per member
     # --collect rebuilds the same table from the run files.
     rebuilt = collect(out, write=False)
     pd.testing.assert_frame_equal(rebuilt[RESULT_COLUMNS], table[RESULT_COLUMNS])

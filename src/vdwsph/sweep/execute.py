@@ -165,7 +165,8 @@ def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
     record: dict[str, Any] = {"status": "ok" if status == 0 else "failed",
                               "exit_status": status, "mode": mode, "wall_s": wall,
                               "message": "" if status == 0 else _message(err, status),
-                              "worker": f"{socket.gethostname()}:{os.getpid()}"}
+                              "worker": f"{socket.gethostname()}:{os.getpid()}",
+                              "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
     run_file = path / RUN_FILE
     try:
         # A finished protocol ran all its steps; a stopped one up to its last frame.
@@ -212,14 +213,26 @@ def _local_cluster(workers: int, threads: int, dashboard: bool):
 
     env = {"OMP_NUM_THREADS": str(threads), "OMP_THREAD_LIMIT": str(threads),
            "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    # One task per worker thread at a time (no task queued behind a running one,
-    # so a worker's death concerns only the member it was running).
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.scheduler.worker-saturation": 1.0,
-                          "distributed.nanny.pre-spawn-environ": env}):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=":0" if dashboard else None,
-                            host="127.0.0.1", silence_logs=40)
+    # The nannies set their pre-spawn environment from this process's environment
+    # (which takes precedence over Dask's configuration), so it holds these values
+    # while the cluster starts; `env` sets them again in each worker process.
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        # One task per worker thread at a time (no task queued behind a running one,
+        # so a worker's death concerns only the member it was running).
+        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                              "distributed.scheduler.worker-saturation": 1.0,
+                              "distributed.nanny.pre-spawn-environ": env}):
+            return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                dashboard_address=":0" if dashboard else None,
+                                host="127.0.0.1", silence_logs=40, env=env)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _have_dashboard() -> bool:
