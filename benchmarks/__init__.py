@@ -29,5 +29,6 @@ BENCHMARKS: dict[str, str] = {
     "threads": "benchmarks.threads",
     "output": "benchmarks.output_scaling",
     "accuracy": "benchmarks.accuracy",
+    "sweep": "benchmarks.sweep_throughput",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""
