@@ -212,7 +212,7 @@ def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path,
     for name in ("result.json", "run.h5", "run.checkpoint.h5", "run.xdmf"):
         (three / name).unlink(missing_ok=True)
     scene = load_scene(three / "scene.toml")
-    sim = simulation_from_scene(scene)
+    sim = simulation_from_scene(scene, threads=1)  # a member's threads, not OMP_NUM_THREADS
     part = attach_output(sim, three / "run.h5", scene.to_toml(), 40, 10, 40,
                          three / "run.checkpoint.h5")
     sim.run(40)
