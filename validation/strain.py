@@ -21,7 +21,9 @@ reported at the first sample (G_0) and over the second half of the run
 
 The target of issue 20: with the recommended settings, G_late of the 3D liquid
 at T = 0.7 at least ten times below the 4400-4700 of the lattice start with
-Lucy's kernel (h = 1.5, H = 3, m = 0.4, collisions at 0.6), i.e. below 470.
+Lucy's kernel (h = 1.5, H = 3, m = 0.4, collisions at 0.6), i.e. below 470;
+the check takes the best 3D T = 0.7 candidate among those with the longest
+equilibration (the Lucy solid forms over that time).
 The cause is measured one candidate at a time (kernel, neighbour count h/H,
 hard collisions, lattice or glass start, M): each is one row of the table.
 
@@ -143,10 +145,12 @@ class StrainRun:
         return float(g.mean()), float(blocks.std(ddof=1) / math.sqrt(len(blocks)))
 
     def relaxation_time(self) -> float:
-        """First time the 3-sample running mean of dN falls below dN(0)/e (ns; inf if never)."""
-        smooth = np.convolve(self.dN, np.ones(3) / 3, mode="same")
+        """First time the 3-sample running mean of |dN| falls below |dN(0)|/e (ns; inf if never)."""
+        if len(self.dN) < 3:
+            return float("inf")
+        smooth = np.convolve(self.dN, np.ones(3) / 3, mode="valid")  # centred on t[1:-1]
         below = np.flatnonzero(np.abs(smooth) < abs(self.dN[0]) / math.e)
-        return float(self.t[below[0]]) if len(below) else float("inf")
+        return float(self.t[1 + below[0]]) if len(below) else float("inf")
 
 
 def _stretch(state: State, eps: float) -> None:
@@ -215,43 +219,64 @@ def candidates(level: str) -> list[StrainSetup]:
                      equilibrate=300 if quick else 400, steps=600 if quick else 800)
     long = 1500 if quick else 2000
     lucy_long = replace(b3, label="3D lucy lattice, long equilibration", equilibrate=long)
+    lucy_glass = replace(b3, label="3D lucy glass", glass=True)
     c4 = replace(b3, label="3D wendland_c4 h = 1.9 glass", kernel="wendland_c4", h=1.9,
                  glass=True)
     c4_long = replace(c4, label="3D wendland_c4 h = 1.9 glass, long equilibration",
                       equilibrate=long)
+    d2 = StrainSetup("2D lucy lattice, long equilibration", dim=2, side=30, mass=0.832,
+                     h=2.0, H=4.0, equilibrate=long, steps=b3.steps)
+    d2_glass = replace(d2, label="2D lucy glass, long equilibration", glass=True)
+    d2_c4 = replace(d2_glass, label="2D wendland_c4 h = 2.6 glass, long equilibration",
+                    kernel="wendland_c4", h=2.6)
     rows = [
         b3,
         lucy_long,
         replace(lucy_long, label="3D lucy lattice, long equilibration, no collisions",
                 hard=0.0),
-        replace(b3, label="3D lucy glass", glass=True),
-        replace(b3, label="3D lucy glass, no collisions", glass=True, hard=0.0),
-        replace(b3, label="3D wendland_c4 h = 1.5 glass", kernel="wendland_c4", glass=True),
+        lucy_glass,
+        replace(lucy_glass, label="3D lucy glass, no collisions", hard=0.0),
+        replace(lucy_glass, label="3D wendland_c4 h = 1.5 glass", kernel="wendland_c4"),
         c4,
         c4_long,
-        replace(c4_long, label="3D wendland_c4 h = 1.9 lattice, long equilibration",
-                glass=False),
+        replace(c4_long, label="3D wendland_c4 h = 1.9, H = 3.8 glass, long equilibration",
+                H=3.8, side=13),
+        replace(c4_long, label="3D wendland_c4 h = 2.2 glass, long equilibration", h=2.2),
         replace(c4, label="3D wendland_c4 h = 1.9 glass, T = 0.5", T=0.5),
-        StrainSetup("2D lucy lattice, long equilibration", dim=2, side=30, mass=0.832,
-                    h=2.0, H=4.0, equilibrate=long, steps=b3.steps),
+        d2,
+        d2_glass,
+        replace(d2_glass, label="2D lucy glass, long equilibration, no collisions", hard=0.0),
+        d2_c4,
+        replace(d2_glass, label="2D lucy glass, long equilibration, T = 0.5", T=0.5),
+        replace(d2_c4, label="2D wendland_c4 h = 2.6 glass, long equilibration, T = 0.5",
+                T=0.5),
     ]
     return rows
 
 
 def _figure(out: Path, runs: list[StrainRun]) -> str:
+    """G(t) = -dN / (4 eps) per run, 3D and 2D apart; dotted: the Maxwell liquid of eta."""
+    import matplotlib
+
     name = "strain_relaxation.png"
-    with saved_figure(out / name, figsize=(11.0, 6.0)) as (_, ax):
-        for k, run in enumerate(runs):
-            c = f"C{k % 10}"
-            ax.plot(run.t, run.dN, color=c, lw=1.0, label=run.setup.label)
-            maxwell = run.dN[0] * np.exp(-run.t * run.G0 / run.eta)
-            ax.plot(run.t, maxwell, color=c, lw=0.8, ls=":")
-        ax.axhline(0, color="0.6", lw=0.6)
-        ax.set_xlabel("time since the 2% stretch (ns)")
-        ax.set_ylabel("P_xx - P_yy, stretched minus reference (scaled pressure)")
-        ax.set_title("Stress after a volume-preserving stretch; dotted: Maxwell liquid "
-                     "dN(0) exp(-t G0/eta)")
-        ax.legend(fontsize=7, ncol=2)
+    dims = sorted({r.setup.dim for r in runs}, reverse=True)
+    colours = matplotlib.colormaps["tab20"].colors
+    with saved_figure(out / name, 1, len(dims), figsize=(7.0 * len(dims), 6.0),
+                      squeeze=False) as (_, axes):
+        for ax, dim in zip(axes[0], dims, strict=True):
+            mine = [r for r in runs if r.setup.dim == dim]
+            for k, run in enumerate(mine):
+                c = colours[k % len(colours)]
+                ls = "-" if run.setup.kernel == "lucy" else "--"
+                ax.plot(run.t, run.G, color=c, lw=1.1, ls=ls, label=run.setup.label)
+                ax.plot(run.t, run.G0 * np.exp(-run.t * run.G0 / run.eta), color=c, lw=0.7,
+                        ls=":")
+            ax.axhline(0, color="0.6", lw=0.6)
+            ax.set_xlabel("time since the 2% stretch (ns)")
+            ax.set_ylabel(f"apparent shear modulus G = -dN / (4 eps) ({dim}D scaled pressure)")
+            ax.set_title(f"{dim}D (solid: Lucy, dashed: Wendland; dotted: Maxwell liquid "
+                         "G_0 exp(-t G_0 / eta))", fontsize=9)
+            ax.legend(fontsize=6.5)
     return name
 
 
@@ -280,7 +305,9 @@ def summarise(ctx: Context, runs: list[StrainRun]) -> CaseResult:
                   run.eta / run.G0 if run.G0 > 0 else float("nan"), run.collisions)
     result.tables.append(table)
     result.parameters = {"strain": STRAIN, "level": ctx.level}
-    three = [r for r in runs if r.setup.dim == 3 and r.setup.T == 0.7]
+    longest = max(r.setup.equilibrate for r in runs)
+    three = [r for r in runs if r.setup.dim == 3 and r.setup.T == 0.7
+             and r.setup.equilibrate == longest]
     if ctx.level != "test" and three:
         result.headline = {"G_late of the issue's settings": runs[0].late()[0]}
         best = min(three, key=lambda r: abs(r.late()[0]) + 2 * r.late()[1])
