@@ -158,7 +158,7 @@ def test_adaptive_resume_is_bit_exact(tmp_path: Path) -> None:
                         tmp_path / "run.checkpoint.h5")
     while first.position < 31:  # past the checkpoint at 30, as a killed run would be
         first.run(1)
-    out.close()
+    out.close(keep_end=False)  # killed: no end frame or checkpoint
     second, _ = resume(tmp_path / "run.checkpoint.h5")
     assert second.position == pytest.approx(30, rel=1e-14)
     assert second.dt_chosen and second.dt != scene.numerics.dt
