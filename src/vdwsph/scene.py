@@ -207,6 +207,7 @@ __all__ = [
     "parse_scene",
     "find_scene",
     "bundled_scenes",
+    "toml_value",
 ]
 
 
@@ -1145,7 +1146,8 @@ def load_scene(path_or_name: str | os.PathLike[str], overrides: Iterable[str] = 
 # ------------------------------------------------------------------ writing TOML
 
 
-def _toml(value: Any) -> str:
+def toml_value(value: Any) -> str:
+    """A scene value as TOML text (also the form of an override, ``sph-run --set``)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -1155,14 +1157,14 @@ def _toml(value: Any) -> str:
     if isinstance(value, str):
         return json.dumps(value, ensure_ascii=False)
     if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+        return "{" + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items()) + "}"
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
 def _lines(pairs: Iterable[tuple[str, Any]]) -> list[str]:
-    return [f"{k} = {_toml(v)}" for k, v in pairs if v is not None]
+    return [f"{k} = {toml_value(v)}" for k, v in pairs if v is not None]
 
 
 def _to_toml(scene: Scene) -> str:

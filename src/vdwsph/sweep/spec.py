@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import math
 import os
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
@@ -51,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from vdwsph import backends
-from vdwsph.scene import Scene, SceneError, find_scene, parse_scene
+from vdwsph.scene import Scene, SceneError, find_scene, parse_scene, toml_value
 
 __all__ = [
     "SweepError",
@@ -101,7 +100,7 @@ class Member:
 
     def label(self) -> str:
         """``member 3 (particles.seed=2, stage.2.temperature=0.6)``."""
-        inner = ", ".join(f"{k}={_toml(v)}" for k, v in self.values.items())
+        inner = ", ".join(f"{k}={toml_value(v)}" for k, v in self.values.items())
         return f"member {self.index}" + (f" ({inner})" if inner else "")
 
 
@@ -124,28 +123,11 @@ class Sweep:
     def member_scene_text(self, member: Member, folder: str | os.PathLike[str]) -> str:
         """The resolved scene of ``member`` with its run and checkpoint files in ``folder``."""
         folder = Path(folder).resolve()
-        out = [f"output.file={_toml(str(folder / RUN_FILE))}",
-               f"output.checkpoint_file={_toml(str(folder / CHECKPOINT_FILE))}"]
+        out = [f"output.file={toml_value(str(folder / RUN_FILE))}",
+               f"output.checkpoint_file={toml_value(str(folder / CHECKPOINT_FILE))}"]
         scene = parse_scene(_strip_comments(member.scene.to_toml()),
                             source=f"{self.name}: {member.label()}", overrides=out)
         return scene.to_toml()
-
-
-def _toml(value: Any) -> str:
-    """A TOML value as text (the form ``sph-run --set`` reads)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
-    if isinstance(value, str):
-        import json
-
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    raise TypeError(f"a {type(value).__name__} ({value!r}) is not a scene value")
 
 
 def _strip_comments(text: str) -> str:
@@ -163,7 +145,7 @@ def _scene_table_text(raw: Mapping[str, Any]) -> str:
             if isinstance(v, dict):
                 subs.append((k, v))
             else:
-                lines.append(f"{k} = {_toml(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
         for k, v in subs:
             table(f"{prefix}.{k}", v, f"[{prefix}.{k}]")
         lines.append("")
@@ -175,7 +157,7 @@ def _scene_table_text(raw: Mapping[str, Any]) -> str:
         elif isinstance(body, dict):
             table(name, body, f"[{name}]")
         else:
-            lines.append(f"{name} = {_toml(body)}")
+            lines.append(f"{name} = {toml_value(body)}")
     return "\n".join(lines) + "\n"
 
 
@@ -333,14 +315,14 @@ def make_sweep(
     resolved: list[Member] = []
     for index, values in enumerate(combos, start=1):
         try:
-            sets = [f"{k}={_toml(v)}" for k, v in values.items()]
+            sets = [f"{k}={toml_value(v)}" for k, v in values.items()]
         except TypeError as exc:
             messages.append((index, f"{exc}"))
             continue
-        runtime = [f"numerics.threads={threads}", f"output.file={_toml(RUN_FILE)}",
-                   f"output.checkpoint_file={_toml(CHECKPOINT_FILE)}"]
+        runtime = [f"numerics.threads={threads}", f"output.file={toml_value(RUN_FILE)}",
+                   f"output.checkpoint_file={toml_value(CHECKPOINT_FILE)}"]
         if backend is not None:
-            runtime.append(f"numerics.backend={_toml(backend)}")
+            runtime.append(f"numerics.backend={toml_value(backend)}")
         try:
             scene = parse_scene(base_text, source=base_source,
                                 overrides=[*common, *sets, *runtime])
@@ -374,7 +356,7 @@ def make_sweep(
                               f"(they vary {', '.join(keys)})" for k in bad])
         if not any(all(m.values.get(k) == v for k, v in reference.items()) for m in resolved):
             raise SweepError([f"{source}: sweep.reference: no member has "
-                              + ", ".join(f"{k}={_toml(v)}" for k, v in reference.items())])
+                              + ", ".join(f"{k}={toml_value(v)}" for k, v in reference.items())])
     return Sweep(name=name, source=source, base_text=base_text, base_source=base_source,
                  members=tuple(resolved), axes=tuple(keys), threads=threads,
                  backend=used_backend, seed_key=seed_key, common=common,
