@@ -213,3 +213,19 @@ def test_dry_run_reports_the_limits_and_flags_a_dt_above_them(tmp_path: Path) ->
     adaptive = dry("--set", "numerics.adaptive_dt=true", "--set", "numerics.dt=0.02")
     assert adaptive.returncode == 0, adaptive.stderr
     assert "first step" in adaptive.stdout
+
+
+def test_adaptive_run_keeps_a_frame_at_every_stage_end(tmp_path: Path) -> None:
+    scene = parse_scene(ADAPTIVE.replace("{integrator}", "verlet").replace(
+        "frame_every = 15", "frame_every = 25"), "adaptive.toml")
+    sim = simulation_from_scene(scene)
+    out = attach_output(sim, tmp_path / "run.h5", scene.to_toml(), 25, 5, 0)
+    sim.run_protocol()
+    out.close()
+    dt = scene.numerics.dt
+    with RunFile(tmp_path / "run.h5") as run:
+        times = run.times
+    # frames on crossing 0, 25 and 50 reference steps, and at the stage ends 30 and 60
+    assert len(times) == 5
+    ends = [t for t in times if min(abs(t - 30 * dt), abs(t - 60 * dt)) <= 1e-14 * 60 * dt]
+    assert len(ends) == 2
