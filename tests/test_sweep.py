@@ -406,3 +406,10 @@ def test_settings_against_the_reference_with_seed_scatter(scene_file: Path) -> N
     with pytest.raises(SweepError, match="sweep.reference"):
         make_sweep(scene_file, axes={"particles.seed": [1, 2]},
                    reference={"numerics.dt": 1e-4})
+
+
+def test_list_valued_axis_values_are_written_as_toml_text() -> None:
+    from vdwsph.sweep.results import _axis_value
+
+    assert _axis_value([7.0, 7.0, 30.0]) == "[7.0, 7.0, 30.0]"
+    assert _axis_value(0.5) == 0.5

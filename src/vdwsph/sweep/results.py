@@ -192,9 +192,9 @@ def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -
 
 def _axis_value(value: Any) -> Any:
     if isinstance(value, list | tuple):
-        from vdwsph.sweep.spec import _toml
+        from vdwsph.scene import toml_value
 
-        return _toml(value)
+        return toml_value(value)
     return value
 
 
