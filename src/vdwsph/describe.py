@@ -14,21 +14,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vdwsph.scene import toml_value
 from vdwsph.simulation import Simulation
 
 __all__ = ["model_scene"]
-
-
-def _toml(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, float):
-        return repr(value)
-    return str(value)
 
 
 def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
@@ -41,8 +30,8 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         "",
         "[domain]",
         f"dimension = {st.dim}",
-        f"box = {_toml([float(b) for b in st.box])}",
-        f"boundary = {_toml(['periodic' if p else 'wall' for p in st.periodic])}",
+        f"box = {toml_value([float(b) for b in st.box])}",
+        f"boundary = {toml_value(['periodic' if p else 'wall' for p in st.periodic])}",
         "",
         "[fluid]",
         'preset = "custom"',
@@ -54,14 +43,14 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         "",
         "[particles]",
         'init = "file"',
-        f"file = {_toml(Path(run_file).name)}",
+        f"file = {toml_value(Path(run_file).name)}",
         "frame = 0",
         "",
         "[numerics]",
         f"h = {m.h!r}",
         f"H = {m.H!r}",
         f"dt = {sim.dt!r}",
-        f"adaptive_dt = {_toml(bool(sim.adaptive))}",
+        f"adaptive_dt = {toml_value(bool(sim.adaptive))}",
         f"cfl = {sim.dt_safety!r}",
         f'integrator = "{integrator.name}"',
         f'neighbours = "{m.neighbours.method}"',
@@ -74,7 +63,7 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
     ]
     stages = [(s.name, s.end - s.start) for s in sim.stages] or [("scripted", st.step)]
     for name, steps in stages:
-        lines += ["", "[[stage]]", f"name = {_toml(name)}", f"steps = {steps}",
+        lines += ["", "[[stage]]", f"name = {toml_value(name)}", f"steps = {steps}",
                   'thermostat = "none"']
-    lines += ["", "[output]", f"file = {_toml(Path(run_file).name)}", ""]
+    lines += ["", "[output]", f"file = {toml_value(Path(run_file).name)}", ""]
     return "\n".join(lines)
