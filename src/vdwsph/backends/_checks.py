@@ -354,12 +354,14 @@ class DensityInputs(ListInputs):
     long_range: bool
     square_gradient: bool
     uses_H: bool
+    kernel: int = 0
 
 
 def density_inputs(
     x: ArrayLike, m: ArrayLike, box: ArrayLike, periodic: ArrayLike,
     offsets: ArrayLike, nbrs: ArrayLike,
     h: float, H: float | None, long_range: bool, square_gradient: bool,
+    kernel: int | str = 0,
 ) -> DensityInputs:
     """The box is checked against the larger support in use."""
     x, n, dim = positions(x)
@@ -371,7 +373,8 @@ def density_inputs(
     box, periodic = check_box(box, periodic, max(h, H), dim)
     offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
     return DensityInputs(
-        x, n, dim, box, periodic, offsets, nbrs, m, h, H, long_range, square_gradient, uses_H
+        x, n, dim, box, periodic, offsets, nbrs, m, h, H, long_range, square_gradient, uses_H,
+        kernel_id(kernel),
     )
 
 
@@ -386,12 +389,13 @@ class GradientInputs(ListInputs):
     h: float
     velocity: bool
     temperature: bool
+    kernel: int = 0
 
 
 def gradient_inputs(
     x: ArrayLike, v: ArrayLike | None, m: ArrayLike, rho: ArrayLike, T: ArrayLike | None,
     box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
-    h: float, velocity: bool, temperature: bool,
+    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
 ) -> GradientInputs:
     """Positive densities; ``v`` and ``T`` are checked only when their gradient is asked for."""
     x, n, dim = positions(x)
@@ -406,7 +410,8 @@ def gradient_inputs(
     box, periodic = check_box(box, periodic, h, dim)
     offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
     return GradientInputs(
-        x, n, dim, box, periodic, offsets, nbrs, v, m, rho, T, h, velocity, temperature
+        x, n, dim, box, periodic, offsets, nbrs, v, m, rho, T, h, velocity, temperature,
+        kernel_id(kernel),
     )
 
 
@@ -435,6 +440,7 @@ class RateInputs(ListInputs):
     av_alpha: float
     av_beta: float
     long_range: bool
+    kernel: int = 0
 
 
 def rate_inputs(
@@ -443,7 +449,7 @@ def rate_inputs(
     p_long: ArrayLike | None, tau_long_root: ArrayLike | None,
     heat_flux: ArrayLike | None, sound_speed: ArrayLike | None,
     box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
-    h: float, H: float | None, av_alpha: float, av_beta: float,
+    h: float, H: float | None, av_alpha: float, av_beta: float, kernel: int | str = 0,
 ) -> RateInputs:
     """Positive densities of each scale in use; ``tau_long_root`` only together with ``p_long``."""
     x, n, dim = positions(x)
@@ -472,6 +478,7 @@ def rate_inputs(
     return RateInputs(
         x, n, dim, box, periodic, offsets, nbrs, v, m, rho, rho_long, p_short, tau_short,
         p_long, tau_long_root, heat_flux, sound_speed, h, H, av_alpha, av_beta, long_range,
+        kernel_id(kernel),
     )
 
 
