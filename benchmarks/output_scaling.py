@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.record import Context, Result
+from vdwsph import lattice
 from vdwsph.io import RunWriter
 from vdwsph.output import frame_options
 from vdwsph.scene import parse_scene
@@ -84,8 +85,7 @@ def _scene(side: int, extra: str, steps: int = 100):
 
 
 def _synthetic(side: int, rng: np.random.Generator) -> tuple[State, dict[str, np.ndarray]]:
-    g = np.arange(side, dtype=np.float64) + 0.5
-    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x = lattice.sites((side,) * 3, 1.0)
     x += rng.normal(0.0, 0.1, x.shape)
     np.mod(x, side, out=x)
     rho = 0.8 + 0.6 * np.tanh(4.0 * np.cos(2 * np.pi * x[:, 0] / side))

@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import Fluid, Model, State, load_scene, water
+from vdwsph import Fluid, Model, State, lattice, load_scene, water
 from vdwsph.controls import Thermostat
-from vdwsph.initial import lattice_positions
 from vdwsph.integrate import Integrator
 from vdwsph.scene import Scene
 
@@ -49,16 +48,8 @@ def lattice_state(
     each coordinate is jittered uniformly by +-``jitter`` (seeded).  Velocities
     and energies are zero: set u with :func:`set_temperature`.
     """
-    spacing = (mass / density) ** (1.0 / 3.0)
-    side = n_side * spacing
-    box = np.full(3, side)
-    x = lattice_positions(box, (n_side,) * 3)
-    x += np.random.default_rng(seed).uniform(-jitter, jitter, x.shape)
-    x %= side
-    x[x >= side] = 0.0
-    n = len(x)
-    return State(x, np.zeros_like(x), np.zeros(n), np.full(n, mass), box,
-                 np.ones(3, dtype=bool))
+    return lattice.lattice_state((n_side,) * 3, lattice.spacing(mass, density, 3), mass,
+                                 jitter, seed)
 
 
 def set_temperature(state: State, model: Model, temperature: float) -> State:

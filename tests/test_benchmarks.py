@@ -11,23 +11,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from benchmarks import BENCHMARKS  # noqa: E402
-from benchmarks.__main__ import main  # noqa: E402
-from benchmarks.neighbour_search import _crossover  # noqa: E402
-from benchmarks.record import JSON_KEYS, SCHEMA, Table, markdown_table  # noqa: E402
-from benchmarks.systems import (  # noqa: E402
+from benchmarks import BENCHMARKS
+from benchmarks.__main__ import main
+from benchmarks.neighbour_search import _crossover
+from benchmarks.record import JSON_KEYS, SCHEMA, Table, markdown_table
+from benchmarks.systems import (
     lattice_state,
     make_model,
     pairs_within,
     paper_fluid,
     set_temperature,
 )
-from benchmarks.timing import TimedBackend, measure  # noqa: E402
-from vdwsph import backends  # noqa: E402
+from benchmarks.timing import TimedBackend, measure
+from vdwsph import backends
 
 
 def test_smoke_suite_writes_json_tables_and_summary(tmp_path: Path) -> None:

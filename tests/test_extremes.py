@@ -18,11 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from validation.extremes import (  # noqa: E402
+from validation.extremes import (
     MOMENTUM_TOL,
     TEMPERATURE_TOL,
     UNIFORM_AMPLITUDE,
@@ -32,7 +28,6 @@ from validation.extremes import (  # noqa: E402
     extremes,
     fundamental_modes,
     growth_rate,
-    kernel_transform,
     mass_case,
     mode_amplitude,
     mode_growth_rate,
@@ -43,12 +38,12 @@ from validation.extremes import (  # noqa: E402
     theory_rate,
     time_step_case,
 )
-from validation.record import Context  # noqa: E402
-from vdwsph import thermo, water  # noqa: E402
-from vdwsph.io import RunFile  # noqa: E402
-from vdwsph.model import StabilityError  # noqa: E402
-from vdwsph.runner import simulation_from_scene  # noqa: E402
-from vdwsph.scene import SceneError, parse_scene  # noqa: E402
+from validation.record import Context
+from vdwsph import thermo, water
+from vdwsph.io import RunFile
+from vdwsph.model import StabilityError
+from vdwsph.runner import simulation_from_scene
+from vdwsph.scene import SceneError, parse_scene
 
 ENERGY_TOL = 0.1
 """|E - E0| / sum m c_v T of the stable runs without thermostat; measured 1e-4 (the paper's
@@ -207,18 +202,6 @@ def test_guard_stopping_sph_run_midway_exits_3_and_keeps_the_last_good_frame(
 
 
 # ------------------------------------------------------------------ the theory helpers
-
-
-@pytest.mark.parametrize(("dim", "second_moment"), [(3, 1 / 4), (2, 5 / 28)])
-def test_kernel_transform_is_normalised_and_has_the_kernels_second_moment(
-    dim: int, second_moment: float
-) -> None:
-    # W^(k) = 1 - k^2 <r^2> / (2 d) + O(k^4); Lucy's <r^2> = h^2/4 (3D), 5 h^2/28 (2D).
-    h, k = 2.0, 0.01
-    assert kernel_transform(0.0, h, dim) == pytest.approx(1.0, abs=1e-12)
-    expected = 1.0 - k * k * second_moment * h * h / (2 * dim)
-    assert kernel_transform(k, h, dim) == pytest.approx(expected, abs=1e-9)
-    assert 0 < kernel_transform(1.0, h, dim) < kernel_transform(0.5, h, dim) < 1
 
 
 @pytest.mark.parametrize(("rho", "T"), [(0.4, 0.3), (0.4, 1.1), (0.571, 1.1), (0.4, 1.3),

@@ -6,28 +6,14 @@ import functools
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
-from scipy.special import j0
 
+import vdwsph.lattice
 from vdwsph import grid, kernels
 
 
 def lattice(box: float, spacing: float, dim: int) -> np.ndarray:
     """Cell-centred simple cubic lattice filling a periodic box."""
-    sites = (np.arange(round(box / spacing)) + 0.5) * spacing
-    mesh = np.meshgrid(*([sites] * dim), indexing="ij")
-    return np.stack([m.ravel() for m in mesh], axis=1)
-
-
-def kernel_transform(k: float, h: float, dim: int) -> float:
-    """Fourier transform of Lucy's kernel at wavenumber k (radial quadrature)."""
-    if dim == 3:
-        def f(r: float) -> float:
-            return 4 * np.pi * r * r * float(kernels.lucy(r, h, 3)) * np.sinc(k * r / np.pi)
-    else:
-        def f(r: float) -> float:
-            return 2 * np.pi * r * float(kernels.lucy(r, h, 2)) * j0(k * r)
-    return quad(f, 0.0, h, epsabs=1e-14, epsrel=1e-12)[0]
+    return vdwsph.lattice.sites((round(box / spacing),) * dim, spacing)
 
 
 @functools.cache
@@ -72,7 +58,7 @@ def test_smooth_periodic_density_is_reproduced_and_the_error_shrinks(dim: int) -
         exact = rho(points).reshape(f.cells)
         # Closed form: a plane wave convolved with a radial kernel keeps its shape and
         # is damped by the kernel's Fourier transform.
-        smoothed = (1.0 + amplitude * kernel_transform(np.linalg.norm(kv), h, dim)
+        smoothed = (1.0 + amplitude * kernels.fourier_transform(np.linalg.norm(kv), h, dim)
                     * np.sin(points @ kv)).reshape(f.cells)
         tolerance = 2 * lattice_error(h / s, dim) * exact.max()
         assert np.abs(f.values - smoothed).max() <= tolerance
@@ -90,7 +76,7 @@ def test_field_interpolation_matches_the_closed_form_and_vectors_stack() -> None
     a = np.sin(x @ kv)
     f = grid.interpolate_field(x, 0.4, rho, a, h, box, True, 16)
     points = f.points().reshape(-1, dim)
-    smoothed = (kernel_transform(np.linalg.norm(kv), h, dim) * np.sin(points @ kv))
+    smoothed = (kernels.fourier_transform(np.linalg.norm(kv), h, dim) * np.sin(points @ kv))
     assert np.abs(f.values.ravel() - smoothed).max() <= 2 * lattice_error(h / s, dim)
     both = grid.interpolate_field(x, 0.4, rho, np.stack([a, 2 * a], axis=1), h, box, True, 16)
     assert both.values.shape == (16, 16, 16, 2)

@@ -47,22 +47,22 @@ def _projected_transform(k: float, support: float, dim: int) -> float:
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_kernel_transform_is_the_transform_of_the_projected_kernel(dim: int) -> None:
-    assert it.kernel_transform(0.0, 2.0, dim) == pytest.approx(1.0, rel=1e-12)
+def test_fourier_transform_is_the_transform_of_the_projected_kernel(dim: int) -> None:
+    assert kernels.fourier_transform(0.0, 2.0, dim) == pytest.approx(1.0, rel=1e-12)
     for k in (0.7, 3.1):
-        assert it.kernel_transform(k, 2.0, dim) == pytest.approx(
+        assert kernels.fourier_transform(k, 2.0, dim) == pytest.approx(
             _projected_transform(k, 2.0, dim), abs=1e-8)
 
 
 def test_lucy_kernel_is_positive_definite_only_in_1d() -> None:
     assert it.kernel_first_zero(2.0, 1) == np.inf
     k = np.linspace(0.01, 40, 400)
-    assert np.all(it.kernel_transform(k, 1.0, 1) > 0)
+    assert np.all(kernels.fourier_transform(k, 1.0, 1) > 0)
     for dim, zero in ((2, 15.79), (3, 9.56)):
         k0 = it.kernel_first_zero(2.0, dim)
         assert k0 * 2.0 == pytest.approx(zero, abs=0.01)
-        assert it.kernel_transform(0.99 * k0, 2.0, dim) > 0 > it.kernel_transform(1.01 * k0,
-                                                                                    2.0, dim)
+        below, above = kernels.fourier_transform(np.array([0.99, 1.01]) * k0, 2.0, dim)
+        assert below > 0 > above
 
 
 def test_local_theory_with_m_total_is_thermo() -> None:

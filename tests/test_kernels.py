@@ -135,3 +135,56 @@ def test_compiled_kernels_equal_numpy(module_name, attribute, dim, h):
     w, dwdr = lucy_kernel(r, h, dim)
     np.testing.assert_allclose(w, kernels.lucy(r, h, dim), rtol=1e-14, atol=0)
     np.testing.assert_allclose(dwdr, kernels.lucy_dwdr(r, h, dim), rtol=1e-14, atol=0)
+
+
+# ---------------------------------------------------------------- the Fourier transform
+
+
+def _lucy_transform_closed_form(u, dim):
+    """Lucy's hat W at u = k h: by parts, 1D (60 cos u + 120)/u^4 - 180 sin u/u^5, and
+    3D = -(105/4) g'(u)/u with g the 1D cosine integral of the shape."""
+    if dim == 1:
+        return (60 * np.cos(u) + 120) / u**4 - 180 * np.sin(u) / u**5
+    return 105 / 4 * (24 * np.sin(u) / u**5 + (168 * np.cos(u) + 192) / u**6
+                      - 360 * np.sin(u) / u**7)
+
+
+@pytest.mark.parametrize("dim", (1, 3))
+def test_fourier_transform_of_lucy_is_the_closed_form(dim):
+    u = np.array([2.0, 3.0, 9.56, 20.0, 60.0])  # cancellation spoils the closed form below
+    np.testing.assert_allclose(kernels.fourier_transform(u / H, H, dim),
+                               _lucy_transform_closed_form(u, dim), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kernel", kernels.KERNELS)
+@pytest.mark.parametrize("dim", DIMS)
+def test_fourier_transform_is_one_at_zero_and_matches_adaptive_quadrature(kernel, dim):
+    from scipy.special import j0
+
+    assert kernels.fourier_transform(0.0, H, dim, kernel) == pytest.approx(1.0, abs=1e-13)
+    radial = {1: lambda r, k: 2.0 * np.cos(k * r), 2: lambda r, k: 2 * np.pi * r * j0(k * r),
+              3: lambda r, k: 4 * np.pi * r * r * np.sinc(k * r / np.pi)}[dim]
+    for k in (0.3, 2.0, 7.0, 25.0):
+        def integrand(r, k=k):
+            return float(kernels.value(r, H, dim, kernel)) * radial(r, k)
+
+        expected = integrate.quad(integrand, 0.0, H, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+        assert kernels.fourier_transform(k, H, dim, kernel) == pytest.approx(expected, abs=1e-13)
+
+
+@pytest.mark.parametrize("kernel", kernels.KERNELS)
+@pytest.mark.parametrize("dim", DIMS)
+def test_fourier_transform_at_small_k_is_the_second_moment(kernel, dim):
+    k = 1e-3
+    expected = k * k * kernels.second_moment(H, dim, kernel) / (2 * dim)
+    assert 1.0 - kernels.fourier_transform(k, H, dim, kernel) == pytest.approx(expected, rel=1e-5)
+
+
+def test_fourier_transform_keeps_the_shape_of_k():
+    k = np.linspace(0.0, 5.0, 12).reshape(3, 4)
+    w = kernels.fourier_transform(k, H, 3)
+    assert w.shape == (3, 4)
+    assert w[1, 2] == pytest.approx(kernels.fourier_transform(float(k[1, 2]), H, 3), rel=1e-14)
+    assert isinstance(kernels.fourier_transform(1.0, H, 2), float)
+    with pytest.raises(ValueError, match="dimension"):
+        kernels.fourier_transform(1.0, H, 4)

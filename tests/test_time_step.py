@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scenes_for_tests import TINY_SCENE
 
-from vdwsph import backends
+from vdwsph import backends, lattice
 from vdwsph.controls import mean_temperature
 from vdwsph.fluid import water
 from vdwsph.io import RunFile
@@ -42,8 +42,7 @@ def adaptive_scene(integrator: str = "verlet"):
 def fired_particle(speed: float = 2000.0) -> Simulation:
     """No collisions, one particle fired at its neighbour: the CFL limit falls fast."""
     fluid = water().replace(eta=0.0, eta_v=0.0, conductivity=0.0)
-    g = np.arange(6, dtype=np.float64)
-    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + 0.5
+    x = lattice.sites((6, 6, 6), 1.0)
     v = np.zeros_like(x)
     v[0] = [0.0, 0.0, speed]
     u = np.full(len(x), fluid.c_v * 0.6 - fluid.a * 0.4)

@@ -9,36 +9,30 @@ the engine's own linear response and against its continuum limit.
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from validation import terms  # noqa: E402
-from validation.record import Context  # noqa: E402
-from validation.riemann import (  # noqa: E402
+from validation import terms
+from validation.record import Context
+from validation.riemann import (
     SOD_LEFT,
     SOD_RIGHT,
     GasState,
     RiemannSolution,
     solve_riemann,
 )
-from validation.waves import (  # noqa: E402
+from validation.waves import (
     LatticeWaves,
     adiabatic_sound_speed,
     continuum_sound_omega,
     fit_decay,
     fit_oscillation,
-    kernel_transform,
     lattice_sums,
     mode_amplitude,
 )
-from vdwsph import Fluid, kernels, water  # noqa: E402
+from vdwsph import Fluid, kernels, lattice, water
 
 GAMMA = 1.4
 
@@ -163,25 +157,13 @@ def test_adiabatic_sound_speed_rejects_spinodal_states() -> None:
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_kernel_transform_small_k_is_second_moment(dim: int) -> None:
-    h = 2.0
-    r = np.linspace(0.0, h, 20001)
-    shell = 2 * np.pi * r if dim == 2 else 4 * np.pi * r * r
-    second = np.trapezoid(r * r * kernels.lucy(r, h, dim) * shell, r)
-    assert kernel_transform(0.0, h, dim) == pytest.approx(1.0, rel=1e-10)
-    k = 1e-2
-    assert 1.0 - kernel_transform(k, h, dim) == pytest.approx(k * k * second / (2 * dim),
-                                                               rel=1e-3)
-
-
-@pytest.mark.parametrize("dim", [2, 3])
 def test_lattice_sums_tend_to_the_continuum(dim: int) -> None:
     """A -> -rho k W^, B -> rho k k^T W^ as the spacing falls at fixed h."""
     h, rho, spacing = 2.0, 1.0, 0.1 if dim == 2 else 0.2
     k = np.zeros(dim)
     k[0] = 0.7
     s = lattice_sums(k, spacing, rho * spacing**dim, h, dim)
-    w = kernel_transform(0.7, h, dim)
+    w = kernels.fourier_transform(0.7, h, dim)
     assert s.rho == pytest.approx(rho, rel=1e-3)
     assert s.A[0] == pytest.approx(-rho * 0.7 * w, rel=1e-3)
     assert s.B[0, 0] == pytest.approx(rho * 0.49 * w, rel=1e-2)
@@ -201,7 +183,7 @@ def test_lattice_sound_tends_to_the_continuum_dispersion() -> None:
 def _displaced_lattice_response(fluid: Fluid, spacing: float, n: int, rho: float, T: float,
                                 k: np.ndarray, polarisation: np.ndarray, eps: float = 1e-7):
     """Acceleration of the engine for a lattice displaced by eps e cos(k.X), u on the adiabat."""
-    state = terms.lattice_state((n, n), spacing, rho * spacing**2)
+    state = lattice.lattice_state((n, n), spacing, rho * spacing**2)
     model = terms.make_model(fluid, 2.0, 4.0, 1)
     x0 = state.x.copy()
 
@@ -255,7 +237,7 @@ def test_diffusion_rates_tend_to_the_continuum() -> None:
     f = terms.quiet_fluid(eta=1.0, conductivity=1.0)
     theory = LatticeWaves(f, 1.0, 1.0, 0.1, 2, 2.0, 2.0)
     k = np.array([0.5, 0.0])
-    w2 = kernel_transform(0.5, 2.0, 2) ** 2
+    w2 = kernels.fourier_transform(0.5, 2.0, 2) ** 2
     assert theory.shear_rate(k) == pytest.approx(0.25 * w2, rel=2e-3)
     assert theory.heat_rate(k) == pytest.approx(0.25 * w2 / f.c_v, rel=2e-3)
 

@@ -38,12 +38,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import integrate, special
 
 from benchmarks.systems import lattice_state, make_model, paper_fluid, run_steps, total_energy
 from benchmarks.time_step import largest_step
 from validation.record import CaseResult, Context, save_figure
-from vdwsph import kernels, thermo
+from vdwsph import kernels, lattice, thermo
 from vdwsph.analysis import phase_split
 from vdwsph.fluid import Fluid, water
 from vdwsph.model import Fields, StabilityError
@@ -52,7 +51,6 @@ from vdwsph.scene import parse_scene
 from vdwsph.simulation import Simulation
 
 __all__ = [
-    "kernel_transform",
     "restoring_coefficient",
     "mode_growth_rate",
     "fundamental_modes",
@@ -98,20 +96,6 @@ approximation (continuum limit of the pair sums on about 30 neighbours within h)
 # ------------------------------------------------------------------ theory
 
 
-def kernel_transform(k: float, h: float, dim: int = 3) -> float:
-    """Fourier transform of Lucy's kernel of support ``h`` at wavenumber ``k`` (1/length).
-
-    W^(k) = integral of W(r) exp(-i k.r) d^d r; W^(0) = 1.
-    """
-    def radial(r: float) -> float:
-        w = float(kernels.lucy(r, h, dim))
-        if dim == 3:
-            return w * 4.0 * math.pi * r * r * float(np.sinc(k * r / math.pi))
-        return w * 2.0 * math.pi * r * float(special.j0(k * r))
-
-    return integrate.quad(radial, 0.0, h)[0]
-
-
 def restoring_coefficient(
     fluid: Fluid, rho: float, T: float, k: float, h: float, H: float, dim: int = 3
 ) -> float:
@@ -119,7 +103,7 @@ def restoring_coefficient(
 
     Linearising the symmetric SPH momentum equation about a uniform state
     (isothermal, continuum limit of the pair sums, W_h and W_H the kernel
-    transforms of :func:`kernel_transform`) gives omega^2 = k^2 K with
+    transforms of :func:`vdwsph.kernels.fourier_transform`) gives omega^2 = k^2 K with
 
         K = c_T^2 W_h^2 + (M rho k^2 - 2 a rho) W_H^2
             + (2 / rho) [p_rep (W_h - W_h^2) + p_coh (W_H - W_H^2)],
@@ -130,7 +114,7 @@ def restoring_coefficient(
     negative).  As k -> 0 it tends to dp/drho at constant T, negative exactly
     inside the spinodal; at finite k the kernels weaken the cohesion.
     """
-    wh, wl = kernel_transform(k, h, dim), kernel_transform(k, H, dim)
+    wh, wl = kernels.fourier_transform(k, h, dim), kernels.fourier_transform(k, H, dim)
     free = 1.0 - rho * fluid.b
     c2 = fluid.k_b * T / free**2
     p_rep = rho * fluid.k_b * T / free
@@ -149,7 +133,7 @@ def mode_growth_rate(
     gamma = k^2 (2 eta (1 - 1/d) + eta_v) W_h^2 / rho.
     """
     K = restoring_coefficient(fluid, rho, T, k, h, H, dim)
-    wh = kernel_transform(k, h, dim)
+    wh = kernels.fourier_transform(k, h, dim)
     gamma = k * k * (2.0 * fluid.eta * (1.0 - 1.0 / dim) + fluid.eta_v) * wh * wh / rho
     disc = gamma * gamma - 4.0 * k * k * K
     return 0.5 * (-gamma + math.sqrt(disc)) if disc >= 0 else -0.5 * gamma
@@ -411,7 +395,7 @@ def run_extreme(spec: Extreme) -> Outcome:
 
 
 def _lattice_box(mass: float, rho: float, n_side: int) -> float:
-    return n_side * (mass / rho) ** (1.0 / 3.0)
+    return n_side * lattice.spacing(mass, rho, 3)
 
 
 def temperature_case(T: float, steps: int, rho: float = 0.4, hot: int = 50) -> Extreme:

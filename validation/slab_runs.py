@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import interface_theory, stress
+from vdwsph import interface_theory, kernels, stress
 from vdwsph.analysis import fit_slab
 from vdwsph.model import Model
 from vdwsph.runner import simulation_from_scene
@@ -257,7 +257,7 @@ def smoothed(density: Array, length: float, support: float, dim: int) -> Array:
     that kernel (the mean field's ``rho_short`` for h, ``rho_long`` for H).
     """
     k = 2 * np.pi * np.fft.rfftfreq(len(density), length / len(density))
-    w = interface_theory.kernel_transform(k, support, dim)
+    w = kernels.fourier_transform(k, support, dim)
     return np.fft.irfft(np.fft.rfft(density) * w, n=len(density))
 
 

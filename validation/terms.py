@@ -46,11 +46,11 @@ from validation.waves import (
     continuum_sound_omega,
     fit_decay,
     fit_oscillation,
-    kernel_transform,
     mode_amplitude,
 )
 from vdwsph import Fluid, Model, Simulation, State, kernels, water
 from vdwsph.initial import lattice_positions
+from vdwsph.lattice import lattice_state
 
 __all__ = ["sound", "shear", "heat", "sod"]
 
@@ -67,18 +67,6 @@ def _threads(ctx: Context, particles: int) -> int:
     """Two threads for the suite's larger runs; one for the fast tests and small systems,
     where OpenMP's overhead outweighs the work on a shared two-core machine."""
     return 1 if ctx.level == "test" or particles < 4000 else 2
-
-
-def lattice_state(counts: Sequence[int], spacing: float, mass: float) -> State:
-    """A perfect periodic square/cubic lattice of ``counts`` sites per axis, at rest.
-
-    The box is counts * spacing on each axis; u is set later.
-    """
-    box = np.asarray(counts, dtype=np.float64) * spacing
-    x = lattice_positions(box, counts)
-    n = len(x)
-    return State(x, np.zeros_like(x), np.zeros(n), np.full(n, mass), box,
-                 np.ones(len(counts), dtype=bool))
 
 
 def make_model(fluid: Fluid, h: float, H: float, threads: int, skin: float = SKIN,
@@ -512,7 +500,8 @@ def _diffusion_run(setup: DiffusionSetup, fluid: Fluid, diffusivity: float,
     return DiffusionRun(
         setup, times, amps, [fit_decay(times, amps[:, j]) for j in range(len(kvs))],
         [lattice_rate(theory, kv) for kv in kvs],
-        [diffusivity * q * kernel_transform(math.sqrt(q), setup.h, setup.dim) ** 2 for q in k2],
+        [diffusivity * q * kernels.fourier_transform(math.sqrt(q), setup.h, setup.dim) ** 2
+         for q in k2],
         [diffusivity * q for q in k2], dt, steps,
     )
 

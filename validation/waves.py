@@ -58,16 +58,13 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import quad
 from scipy.optimize import curve_fit
-from scipy.special import j0
 
 from vdwsph import kernels, thermo
 from vdwsph.fluid import Fluid
 
 __all__ = [
     "adiabatic_sound_speed",
-    "kernel_transform",
     "lattice_vectors",
     "kernel_gradient_factor",
     "kernel_laplacian_slope",
@@ -103,23 +100,7 @@ def adiabatic_sound_speed(fluid: Fluid, rho: float, T: float, rel_step: float = 
     return math.sqrt(c2)
 
 
-# ------------------------------------------------------------------ kernel transforms
-
-
-def kernel_transform(k: float, h: float, dim: int) -> float:
-    """Fourier transform W^(k) = integral W(r, h) exp(-i k.r) d^d r of Lucy's kernel.
-
-    Dimensionless; W^(0) = 1.  2D: 2 pi int W J0(kr) r dr; 3D: 4 pi int W sinc(kr) r^2 dr.
-    """
-    if dim == 2:
-        def integrand(r: float) -> float:
-            return float(kernels.lucy(r, h, 2)) * j0(k * r) * 2.0 * np.pi * r
-    elif dim == 3:
-        def integrand(r: float) -> float:
-            return float(kernels.lucy(r, h, 3)) * np.sinc(k * r / np.pi) * 4.0 * np.pi * r * r
-    else:
-        raise ValueError(f"dimension must be 2 or 3, got {dim}")
-    return quad(integrand, 0.0, h, limit=200)[0]
+# ------------------------------------------------------------------ continuum dispersion
 
 
 def continuum_sound_omega(fluid: Fluid, rho: float, T: float, k: float, h: float, H: float,
@@ -134,10 +115,10 @@ def continuum_sound_omega(fluid: Fluid, rho: float, T: float, k: float, h: float
     gamma = 1.0 + f.k_b / f.c_v
     cs2 = gamma * f.k_b * T / free**2
     p_s = rho * f.k_b * T / free
-    wh = kernel_transform(k, h, dim)
+    wh = kernels.fourier_transform(k, h, dim)
     w2 = cs2 * wh**2 + 2.0 * p_s / rho * wh * (1.0 - wh)
     if f.has_cohesion:
-        wl = kernel_transform(k, H, dim)
+        wl = kernels.fourier_transform(k, H, dim)
         w2 += -2.0 * f.a * rho * wl + f.M * rho * k * k * wl**2
     return k * math.sqrt(w2)
 

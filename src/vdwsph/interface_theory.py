@@ -39,9 +39,10 @@ rho(z) of fixed mass, the model's continuum free energy per area
 
 with the kernels projected on the normal (convolutions done exactly in
 Fourier space: the projected kernel's transform is the d-dimensional
-transform of W at k along z).  The square-gradient term is written with the
-long density rho_L, on which the SPH Korteweg tensor is built; it is about 1%
-of M_total, so this choice moves sigma by well under 1%.  Newton's method
+transform of W at k along z, :func:`vdwsph.kernels.fourier_transform`).
+The square-gradient term is written with the long density rho_L, on which
+the SPH Korteweg tensor is built; it is about 1% of M_total, so this choice
+moves sigma by well under 1%.  Newton's method
 with the mass constraint and the mirror symmetry of the slab (which fixes
 its position) solves the Euler-Lagrange equation
 
@@ -72,7 +73,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import quad
 from scipy.optimize import brentq
 from scipy.sparse.linalg import LinearOperator, cg
-from scipy.special import j0
 
 from vdwsph import kernels, thermo
 from vdwsph.fluid import Fluid
@@ -84,7 +84,6 @@ __all__ = [
     "repulsive_gradient_coefficient",
     "local_tension",
     "local_width",
-    "kernel_transform",
     "kernel_first_zero",
     "PlanarProfile",
     "solve_planar",
@@ -165,37 +164,6 @@ def local_width(fluid: Fluid, T: float, H: float, dim: int, h: float | None = No
     return value
 
 
-# ------------------------------------------------------------------ kernels in Fourier space
-
-
-@functools.cache
-def _gauss_legendre(nodes: int) -> tuple[Array, Array]:
-    return np.polynomial.legendre.leggauss(nodes)
-
-
-def kernel_transform(k: ArrayLike, support: float, dim: int, nodes: int = 512,
-                     kernel: str = "lucy") -> Array:
-    """Fourier transform of ``kernel`` (default Lucy's) at wavenumbers ``k`` (1 at k = 0).
-
-    hat W(k) = int W(r) exp(-i k.r) d^d r: 2 pi int r W J0(k r) dr in 2D,
-    4 pi int r^2 W sin(k r)/(k r) dr in 3D, 2 int W cos(k r) dr in 1D, by
-    Gauss-Legendre quadrature over the support.  It is also the transform of
-    the kernel projected on one axis, which the planar problem uses.
-    """
-    kk = np.atleast_1d(np.asarray(k, dtype=np.float64))
-    t, w = _gauss_legendre(nodes)
-    r = 0.5 * support * (t + 1)
-    w = 0.5 * support * w * kernels.value(r, support, dim, kernel)
-    kr = kk[:, None] * r[None, :]
-    if dim == 1:
-        radial = 2.0 * np.cos(kr)
-    elif dim == 2:
-        radial = 2 * np.pi * r * j0(kr)
-    else:
-        radial = 4 * np.pi * r * r * np.sinc(kr / np.pi)
-    return (radial * w).sum(axis=1).reshape(np.shape(k))
-
-
 # ------------------------------------------------------------------ planar mean field
 
 
@@ -249,12 +217,12 @@ def kernel_first_zero(support: float, dim: int, kernel: str = "lucy") -> float:
 def _first_zero_kh(dim: int, kernel: str = "lucy") -> float:
     """First sign change of hat W(k) in units of 1/h (inf when there is none below 40/h)."""
     k = np.linspace(0.5, 40.0, 800)
-    w = kernel_transform(k, 1.0, dim, kernel=kernel)
+    w = kernels.fourier_transform(k, 1.0, dim, kernel=kernel)
     change = np.flatnonzero(np.diff(np.sign(w)) != 0)
     if len(change) == 0:
         return float("inf")
     lo, hi = k[change[0]], k[change[0] + 1]
-    return float(brentq(lambda x: float(kernel_transform(x, 1.0, dim, kernel=kernel)), lo, hi,
+    return float(brentq(lambda x: kernels.fourier_transform(x, 1.0, dim, kernel=kernel), lo, hi,
                         xtol=1e-12))
 
 
@@ -280,8 +248,8 @@ class _Functional:
         self.kt, self.a, self.b, self.M = fluid.k_b * T, fluid.a, fluid.b, fluid.M
         self.dz = length / n
         k = 2 * np.pi * np.fft.rfftfreq(n, self.dz)
-        self.wh = kernel_transform(k, h, dim, kernel=kernel)
-        self.wH = kernel_transform(k, H, dim, kernel=kernel)
+        self.wh = kernels.fourier_transform(k, h, dim, kernel=kernel)
+        self.wH = kernels.fourier_transform(k, H, dim, kernel=kernel)
         self.k2 = k * k
         self.keep = k < _BAND * kernel_first_zero(h, dim, kernel)
         self.linear = -2 * self.a * self.wH + self.M * self.k2 * self.wH**2

@@ -19,7 +19,8 @@ ones psi_{3,k}; they are positive definite in 1, 2 and 3 dimensions, so their
 Fourier transforms are non-negative and they have no pairing instability.
 Lucy's kernel (Wendland's psi_{1,2}) is positive definite in 1D only.  In 1D
 the 3D functions are used as well (normalised there), not the 1D Wendland
-family.
+family.  :func:`fourier_transform` gives the transform hat W(k) (dimensionless,
+1 at k = 0) of any of them.
 
 Derivatives, all of the form used by the pair loops (q < 1, zero beyond):
 
@@ -63,6 +64,7 @@ __all__ = [
     "laplacian",
     "second_moment",
     "width_ratio",
+    "fourier_transform",
     "lucy",
     "lucy_dwdr",
     "lucy_d2wdr2",
@@ -251,6 +253,44 @@ def second_moment(h: float, dim: int, kernel: Kernel = "lucy") -> float:
     r = 0.5 * h * (t + 1.0)
     shell = {1: 2.0 * np.ones_like(r), 2: 2.0 * np.pi * r, 3: 4.0 * np.pi * r * r}[dim]
     return float(np.sum(0.5 * h * w * r * r * shell * value(r, h, dim, kernel)))
+
+
+@functools.cache
+def _gauss_legendre(nodes: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    return np.polynomial.legendre.leggauss(nodes)
+
+
+def fourier_transform(k: ArrayLike, h: float, dim: int, kernel: Kernel = "lucy",
+                      nodes: int = 512) -> NDArray[np.float64] | float:
+    """Fourier transform hat W(k) = int W(|r|, h) exp(-i k.r) d^d r of ``kernel``.
+
+    ``k`` is a wavenumber |k| (1/length, any shape); the transform is
+    dimensionless, 1 at k = 0, with 1 - hat W = k^2 <r^2> / (2 d) + O(k^4)
+    (:func:`second_moment`).  It is radial: 2 int W cos(k r) dr in 1D,
+    2 pi int r W J0(k r) dr in 2D, 4 pi int r^2 W sin(k r)/(k r) dr in 3D, by
+    Gauss-Legendre quadrature with ``nodes`` nodes over the support (the
+    integrands are smooth there: exact to round-off for k h up to a few
+    hundred).  It is also the transform of the kernel projected on one axis,
+    which planar problems use.  A float for a scalar ``k``, else an array of
+    its shape.
+    """
+    kk = np.asarray(k, dtype=np.float64).ravel()
+    t, w = _gauss_legendre(nodes)
+    r = 0.5 * h * (t + 1)
+    w = 0.5 * h * w * value(r, h, dim, kernel)
+    kr = kk[:, None] * r[None, :]
+    if dim == 1:
+        radial = 2.0 * np.cos(kr)
+    elif dim == 2:
+        from scipy.special import j0
+
+        radial = 2 * np.pi * r * j0(kr)
+    elif dim == 3:
+        radial = 4 * np.pi * r * r * np.sinc(kr / np.pi)
+    else:
+        raise ValueError(f"dimension must be 1, 2 or 3, got {dim}")
+    out = (radial * w).sum(axis=1).reshape(np.shape(k))
+    return float(out) if out.ndim == 0 else out
 
 
 @functools.cache  # the time-step limits ask for it at every evaluation
