@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from validation.coexistence import coexistence, smoothing_gradient_coefficient  # noqa: E402
-from validation.record import Context  # noqa: E402
-from validation.slabs import SlabSamples, SlabSetup, densities, window  # noqa: E402
-from vdwsph import water  # noqa: E402
+from validation.coexistence import coexistence, smoothing_gradient_coefficient
+from validation.record import Context
+from validation.slabs import SlabFrames, SlabSetup, bulk_densities, window
+from vdwsph import water
 
 
 def test_slab_at_t07_reaches_the_binodal(tmp_path: Path) -> None:
@@ -47,14 +42,14 @@ def test_densities_of_an_ideal_profile_are_exact() -> None:
     # Particles filling the liquid and vapour regions uniformly (many layers, random z) give
     # the mass per volume of each region to sampling accuracy.
     rng = np.random.default_rng(3)
-    setup = SlabSetup(T=0.7, dim=2, thickness=10.0, vapour=30.0, transverse=10.0)
+    setup = SlabSetup.centred(0.7, 2, slab_width=10.0, vapour=30.0, transverse=10.0)
     n_l, n_v = 200_000, 20_000
     z = np.concatenate([rng.uniform(15.0, 25.0, n_l),
                         rng.uniform(25.0, 55.0, n_v) % 40.0])
     mass = np.concatenate([np.full(n_l, 1e-3), np.full(n_v, 1e-4)])
     rho = np.concatenate([np.full(n_l, 2.0), np.full(n_v, 0.1)])
-    samples = SlabSamples(setup, water(), np.array([10.0, 40.0]), mass, [z], [rho], 0.0, 0,
-                          0.0, 0.7)
-    d = densities(samples)
+    samples = SlabFrames(setup, water(), np.array([10.0, 40.0]), mass, [z], [rho], 0.0, 0,
+                         0.0, 0.7)
+    d = bulk_densities(samples)
     assert d.liquid == pytest.approx(n_l * 1e-3 / (10.0 * 10.0), rel=0.02)
     assert d.vapour == pytest.approx(n_v * 1e-4 / (10.0 * 30.0), rel=0.05)

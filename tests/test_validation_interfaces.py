@@ -2,29 +2,23 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from validation.drops import DropSetup, drop_centre, drop_state, drops  # noqa: E402
-from validation.interfaces import interface  # noqa: E402
-from validation.record import Context  # noqa: E402
-from validation.slab_runs import (  # noqa: E402
+from validation.drops import DropSetup, drop_centre, drop_state, drops
+from validation.interfaces import interface
+from validation.record import Context
+from validation.slabs import (
     SlabSetup,
-    block_average,
     bulk_anisotropy,
     centre_shift,
     make_simulation,
     profile_state,
     smoothed,
 )
-from vdwsph import State, thermo, water  # noqa: E402
+from vdwsph import State, thermo, water
 
 
 def test_interface_case_passes_at_test_level(tmp_path: Path) -> None:
@@ -39,15 +33,6 @@ def test_drops_case_passes_at_test_level(tmp_path: Path) -> None:
     result = drops(Context("test", tmp_path, 1, verbose=False))
     assert result.passed, result.failures()
     assert result.checks and all((tmp_path / f).is_file() for f in result.figures)
-
-
-def test_block_average() -> None:
-    values = np.repeat([1.0, 3.0, 2.0, 2.0], 5)
-    mean, err = block_average(values, 4)
-    assert mean == pytest.approx(2.0)
-    assert err == pytest.approx(np.std([1, 3, 2, 2], ddof=1) / 2)
-    assert block_average(np.full(7, 4.0), 3) == (pytest.approx(4.0), 0.0)
-    assert np.isnan(block_average(np.ones(3), 1)[1])
 
 
 def _slab_setup() -> SlabSetup:

@@ -21,11 +21,12 @@ equation of state, hence the binodal, holds.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from validation.record import CaseResult, Context, Table
-from validation.slabs import SlabDensities, SlabSetup, densities, run_slab
+from validation.slabs import SlabDensities, SlabSetup, bulk_densities, run_frames
 from vdwsph import thermo, water
 from vdwsph.analysis import phase_split
 from vdwsph.kernels import lucy
@@ -34,7 +35,7 @@ from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import load_scene
 
 __all__ = [
-    "coexistence", "recommended", "measure", "smoothing_gradient_coefficient",
+    "coexistence", "DensityRun", "recommended", "measure", "smoothing_gradient_coefficient",
     "cohesion_fraction", "film_density_estimate",
 ]
 
@@ -119,7 +120,22 @@ NEAR_CRITICAL_T = 0.95
 """From here to T_c, 3D slabs need lighter particles (see :func:`recommended`)."""
 
 
-def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
+@dataclass(frozen=True)
+class DensityRun:
+    """One slab of the case: its set-up and its steps (equilibrate, then a frame every
+    ``every`` steps for ``sample`` steps)."""
+
+    setup: SlabSetup
+    equilibrate: int
+    sample: int
+    every: int
+
+    def with_(self, **changes) -> DensityRun:
+        """The same steps, the set-up changed (:meth:`validation.slabs.SlabSetup.with_`)."""
+        return replace(self, setup=self.setup.with_(**changes))
+
+
+def recommended(T: float, dim: int, level: str = "full") -> DensityRun:
     """The settings that reach the binodal: a slab >= 3 H and >= 5 interface widths thick.
 
     h = 1.5, H = 3; 2D uses mass 0.25 (liquid spacing 0.41, hard collisions at
@@ -136,8 +152,8 @@ def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
     m_total = fluid.M + smoothing_gradient_coefficient(fluid.a, H, dim)
     width = float(thermo.interface_width(fluid.replace(M=m_total), T))
     thickness = float(max(3 * H, round(5 * width)))
-    base = SlabSetup(T=T, dim=dim, thickness=thickness, vapour=2 * thickness,
-                     transverse=transverse, h=h, H=H)
+    base = SlabSetup.centred(T, dim, thickness, 2 * thickness, transverse, h=h, H=H,
+                             dt=1.5e-4, threads=2)
     if dim == 2:
         base = base.with_(mass=0.25, hard_collision=0.3)
     elif T >= NEAR_CRITICAL_T:
@@ -146,21 +162,23 @@ def recommended(T: float, dim: int, level: str = "full") -> SlabSetup:
     if dim == 3 and level == "full":
         steps["full"] = (1500, 1500, 50)  # 3D slabs settle as fast; they cost 10-100x more
     eq, sample, every = steps[level]
-    return base.with_(equilibrate=eq, sample=sample, every=every)
+    return DensityRun(base, eq, sample, every)
 
 
-_MEASURED: dict[SlabSetup, SlabDensities] = {}
+_MEASURED: dict[DensityRun, SlabDensities] = {}
 
 
-def measure(setup: SlabSetup, ctx: Context) -> SlabDensities:
-    """Run one slab and return its bulk densities (a setup measured before is not rerun)."""
-    if setup not in _MEASURED:
-        _MEASURED[setup] = densities(run_slab(setup, log=ctx.log))
-    return _MEASURED[setup]
+def measure(run: DensityRun, ctx: Context) -> SlabDensities:
+    """Run one slab and return its bulk densities (a run measured before is not rerun)."""
+    if run not in _MEASURED:
+        _MEASURED[run] = bulk_densities(run_frames(run.setup, run.equilibrate, run.sample,
+                                                   run.every, log=ctx.log))
+    return _MEASURED[run]
 
 
 def _row(setup: SlabSetup, d: SlabDensities) -> list[object]:
-    return [setup.dim, setup.T, setup.thickness, setup.thickness / setup.H, setup.mass,
+    return [setup.dim, setup.temperature, setup.slab_width, setup.slab_width / setup.H,
+            setup.mass,
             setup.h, setup.H, d.liquid, d.liquid_err, d.liquid_sph, d.liquid_theory,
             100 * d.liquid_error, d.vapour, d.vapour_err, d.vapour_sph, d.vapour_theory,
             100 * d.vapour_error]
@@ -172,12 +190,13 @@ _COLUMNS = ["dim", "T", "slab", "slab/H", "mass", "h", "H", "rho_l", "+-", "rho_
 
 
 def _series(result: CaseResult, ctx: Context, title: str,
-            setups: Iterable[SlabSetup]) -> list[tuple[SlabSetup, SlabDensities]]:
+            runs: Iterable[DensityRun]) -> list[tuple[SlabSetup, SlabDensities]]:
     table = result.table(title, _COLUMNS)
     out = []
-    for setup in setups:
+    for run in runs:
+        setup = run.setup
         try:
-            d = measure(setup, ctx)
+            d = measure(run, ctx)
         except StabilityError as err:  # a setting outside the envelope is a result, not a crash
             result.notes.append(f"{title}: {setup.describe()} stopped: {err}")
             ctx.log(f"stopped: {err}")
@@ -194,13 +213,13 @@ with the particle mass (the resolution table), not below 1% at affordable masses
 
 def _check_binodal(result: CaseResult, runs: list[tuple[SlabSetup, SlabDensities]]) -> None:
     for setup, d in runs:
-        tag = f"{setup.dim}D T={setup.T:g}"
-        near = setup.T >= NEAR_CRITICAL_T
+        tag = f"{setup.dim}D T={setup.temperature:g}"
+        near = setup.temperature >= NEAR_CRITICAL_T
         result.check(f"{tag} liquid density", d.liquid, d.liquid_theory,
                      NEAR_CRITICAL_LIQUID_TOLERANCE if near else LIQUID_TOLERANCE,
                      detail="Maxwell binodal of the vdW EOS (vdwsph.thermo.binodal)"
                      + ("; 2% near T_c" if near else ""))
-        if setup.T >= VAPOUR_RESOLVED_T:
+        if setup.temperature >= VAPOUR_RESOLVED_T:
             result.check(f"{tag} vapour density", d.vapour, d.vapour_theory, VAPOUR_TOLERANCE,
                          detail="Maxwell binodal; mass per volume of the far vapour")
 
@@ -241,7 +260,7 @@ def _plot_binodal(ctx: Context, runs: list[tuple[SlabSetup, SlabDensities]]) -> 
             pts = [(s, d) for s, d in runs if s.dim == dim]
             if not pts:
                 continue
-            t = [s.T for s, _ in pts]
+            t = [s.temperature for s, _ in pts]
             ax.errorbar([d.liquid for _, d in pts], t, xerr=[d.liquid_err for _, d in pts],
                         fmt=marker, mfc="none", color="C0" if dim == 3 else "C1",
                         label=f"{dim}D slab, liquid")
@@ -261,14 +280,14 @@ def _plot_thickness(ctx: Context, runs: list[tuple[SlabSetup, SlabDensities]]) -
 
     def draw(ax) -> None:
         for dim, marker in ((2, "s-"), (3, "o-")):
-            pts = sorted(((s.thickness / s.H, d) for s, d in runs if s.dim == dim),
+            pts = sorted(((s.slab_width / s.H, d) for s, d in runs if s.dim == dim),
                          key=lambda p: p[0])
             if pts:
                 ax.errorbar([p[0] for p in pts], [100 * p[1].liquid_error for p in pts],
                             yerr=[100 * p[1].liquid_err / p[1].liquid_theory for p in pts],
-                            fmt=marker, label=f"{dim}D slabs, T = {runs[0][0].T:g}")
-        T, H = runs[0][0].T, runs[0][0].H
-        ratios = np.linspace(0.7, max(s.thickness / s.H for s, _ in runs), 60)
+                            fmt=marker, label=f"{dim}D slabs, T = {runs[0][0].temperature:g}")
+        T, H = runs[0][0].temperature, runs[0][0].H
+        ratios = np.linspace(0.7, max(s.slab_width / s.H for s, _ in runs), 60)
         rho_l = float(thermo.binodal(water(), T)[1])
         for dim, style in ((2, "C1--"), (3, "C0:")):
             if any(s.dim == dim for s, _ in runs):
@@ -304,13 +323,14 @@ def coexistence(ctx: Context) -> CaseResult:
         thin = []
         for dim in dims:
             base = recommended(t_thin, dim, level)
-            thin += [base.with_(thickness=f * base.H, vapour=max(2 * f * base.H, 2 * base.H))
+            H = base.setup.H
+            thin += [base.with_(slab_width=f * H, vapour=max(2 * f * H, 2 * H))
                      for f in factors if dim == 2 or f <= 3.0]
         thin_runs = _series(result, ctx, f"Slab thickness relative to H (T = {t_thin:g})", thin)
         result.figures.append(_plot_thickness(ctx, thin_runs))
 
         base = recommended(0.7, 2, level)
-        numerics = [base.with_(h=2.0, H=4.0, transverse=9.0, thickness=12.0, vapour=24.0),
+        numerics = [base.with_(h=2.0, H=4.0, transverse=9.0, slab_width=12.0, vapour=24.0),
                     base.with_(h=1.5, H=2.5), base.with_(H=4.0, transverse=9.0),
                     base.with_(mass=0.1, hard_collision=0.2), base.with_(mass=0.4)]
         if level == "full":

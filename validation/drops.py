@@ -46,8 +46,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from validation.record import CaseResult, Context, saved_figure
-from validation.slab_runs import SlabSetup, block_average, make_simulation, run_slab, summarise
-from vdwsph import interface_theory, stress, thermo, water
+from validation.slabs import SlabSetup, collision_window, make_simulation, run_slab, summarise
+from vdwsph import interface_theory, lattice, stress, thermo, water
+from vdwsph.blocks import block_average
 from vdwsph.initial import lattice_positions
 from vdwsph.model import Model
 from vdwsph.simulation import Simulation
@@ -97,7 +98,8 @@ class DropSetup:
 
 
 def _cubic_sites(side: float, density: float, mass: float) -> Array:
-    n = max(1, round(side / (mass / density) ** (1 / 3)))
+    """Sites of the cubic lattice of about ``density`` filling the cube of ``side``."""
+    n = max(1, round(side / lattice.spacing(mass, density, 3)))
     return lattice_positions([side] * 3, (n, n, n))
 
 
@@ -116,7 +118,7 @@ def drop_state(setup: DropSetup, model: Model) -> State:
     order = np.argsort(np.linalg.norm(liquid - centre, axis=1), kind="stable")
     liquid = liquid[order[:count]]
     vapour = _cubic_sites(side, rho_v, setup.mass)
-    spacing = side / round(side / (setup.mass / rho_v) ** (1 / 3))
+    spacing = side / round(side / lattice.spacing(setup.mass, rho_v, 3))
     vapour = vapour[np.linalg.norm(vapour - centre, axis=1) > setup.radius + 0.5 * spacing]
     x = np.concatenate([liquid, vapour])
     rng = np.random.default_rng(setup.seed)
@@ -180,11 +182,8 @@ class DropSampler:
     def window(self, steps: int) -> None:
         """Run ``steps`` steps recording collisions, then measure the end state."""
         sim, s = self.sim, self.samples
-        sim.integrator.collision_log = []
-        sim.run(steps)
-        log, sim.integrator.collision_log = sim.integrator.collision_log, None
+        log, impulses = collision_window(sim, steps)
         state = sim.state
-        impulses = stress.Impulses.from_log(log, 3, steps * sim.dt)
         fields = sim.fields()
         pairs = stress.pair_forces(state, fields, sim.model)
         centre = drop_centre(state)

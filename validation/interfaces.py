@@ -35,12 +35,11 @@ from pathlib import Path
 import numpy as np
 
 from validation.record import CaseResult, Context, saved_figure
-from validation.slab_runs import SlabSetup, SlabSummary, run_slab, summarise
+from validation.slabs import SlabSetup, SlabSummary, run_slab, summarise
 from vdwsph import interface_theory, stress, thermo, water
 from vdwsph.analysis import fit_slab
-from vdwsph.initial import lattice_positions
+from vdwsph.lattice import lattice_state, spacing
 from vdwsph.model import Model
-from vdwsph.state import State
 
 __all__ = ["SlabRun", "LEVELS", "SlabTheory", "slab_theory", "interface"]
 
@@ -164,18 +163,10 @@ def slab_theory(setup: SlabSetup, mass_per_area: float) -> SlabTheory:
 # ---------------------------------------------------------------- mechanics checks
 
 
-def _lattice_state(dim: int, mass: float, rho: float, n: int) -> State:
-    spacing = (mass / rho) ** (1 / dim)
-    box = np.full(dim, n * spacing)
-    x = lattice_positions(box, (n,) * dim)
-    return State(x, np.zeros_like(x), np.zeros(len(x)), np.full(len(x), mass), box,
-                 np.ones(dim, dtype=bool))
-
-
 def check_lattice_virial(result: CaseResult, dim: int, mass: float, n: int) -> None:
     """A uniform lattice at T = 1: the virial pressure is the EOS pressure and isotropic."""
     fluid = water()
-    state = _lattice_state(dim, mass, 1.0, n)
+    state = lattice_state((n,) * dim, spacing(mass, 1.0, dim), mass)
     model = Model(fluid, 2.0, 4.0, backend="cython", neighbour_method="cells")
     state.u[:] = model.internal_energy(np.full(state.n, 1.0), model.long_density(state))
     fields = model.evaluate(state)
@@ -328,7 +319,7 @@ def _profile_figure(out: Path, run: SlabRun, s: SlabSummary, t: SlabTheory) -> s
 def _smooth_periodic(values: np.ndarray, z: np.ndarray, length: float,
                      setup: SlabSetup) -> np.ndarray:
     """A profile convolved with the projected h kernel (display only)."""
-    from validation.slab_runs import smoothed
+    from validation.slabs import smoothed
 
     return smoothed(np.asarray(values), length, setup.h, setup.dim)
 

@@ -40,7 +40,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from validation.record import CaseResult, Context, Table, saved_figure
+from validation.slabs import collision_window
 from vdwsph import stress, thermo
+from vdwsph.blocks import block_average
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import parse_scene
 from vdwsph.state import State
@@ -141,8 +143,7 @@ class StrainRun:
         g = self.G[len(self.G) // 2:]
         if len(g) < 5:
             return float(g.mean()), float("nan")
-        blocks = np.array([b.mean() for b in np.array_split(g, 5)])
-        return float(g.mean()), float(blocks.std(ddof=1) / math.sqrt(len(blocks)))
+        return block_average(g, 5)
 
     def relaxation_time(self) -> float:
         """First time the 3-sample running mean of |dN| falls below |dN(0)|/e (ns; inf if never)."""
@@ -163,11 +164,8 @@ def _stretch(state: State, eps: float) -> None:
 
 def _anisotropy(sim, steps: int) -> float:
     """Run ``steps`` recording bounces, then P_xx - P_yy of the end state with their flux."""
-    sim.integrator.collision_log = []
-    sim.run(steps)
-    log, sim.integrator.collision_log = sim.integrator.collision_log, None
+    log, impulses = collision_window(sim, steps)
     state = sim.state
-    impulses = stress.Impulses.from_log(log, state.dim, steps * sim.dt)
     pairs = stress.pair_forces(state, sim.fields(), sim.model)
     p = stress.pressure_tensor(state, pairs, impulses)
     sim.extra_collisions = getattr(sim, "extra_collisions", 0) + len(log)
