@@ -9,7 +9,7 @@ import pytest
 
 from validation.coexistence import coexistence, smoothing_gradient_coefficient
 from validation.record import Context
-from validation.slabs import SlabFrames, SlabSetup, bulk_densities, window
+from validation.slabs import SlabFrames, SlabSetup, bulk_densities, region_weights, scene_text
 from vdwsph import water
 
 
@@ -30,11 +30,11 @@ def test_smoothing_gradient_coefficient_is_a_second_moment_of_lucy(
                                                                        rel=1e-7)
 
 
-def test_window_ramps_smoothly_between_regions() -> None:
+def test_region_weights_ramp_smoothly_between_regions() -> None:
     d = np.linspace(0.0, 10.0, 1001)
-    inside = window(d, 5.0, 1.0, True)
+    inside = region_weights(d, 5.0, 1.0, True)
     assert inside[d < 4.0] == pytest.approx(1.0) and inside[d > 6.0] == pytest.approx(0.0)
-    np.testing.assert_allclose(inside + window(d, 5.0, 1.0, False), 1.0)
+    np.testing.assert_allclose(inside + region_weights(d, 5.0, 1.0, False), 1.0)
     assert np.all(np.diff(inside) <= 1e-15)
 
 
@@ -53,3 +53,13 @@ def test_densities_of_an_ideal_profile_are_exact() -> None:
     d = bulk_densities(samples)
     assert d.liquid == pytest.approx(n_l * 1e-3 / (10.0 * 10.0), rel=0.02)
     assert d.vapour == pytest.approx(n_v * 1e-4 / (10.0 * 30.0), rel=0.05)
+
+
+def test_centred_slab_setup_builds_and_resizes_its_box() -> None:
+    setup = SlabSetup.centred(0.7, 3, slab_width=12.0, vapour=24.0, transverse=7.0, mass=0.25)
+    assert setup.box == (7.0, 7.0, 36.0) and setup.length == 36.0 and setup.vapour == 24.0
+    thin = setup.with_(slab_width=4.5, vapour=9.0)
+    assert thin.box == (7.0, 7.0, 13.5) and thin.mass == 0.25
+    assert setup.with_(transverse=9.0).box == (9.0, 9.0, 36.0)
+    assert setup.with_(h=1.0).box == setup.box
+    assert "box = [7.0, 7.0, 36.0]" in scene_text(setup, 10)

@@ -56,7 +56,7 @@ __all__ = [
     "slab_centre",
     "folded_profile",
     "SlabDensities",
-    "window",
+    "region_weights",
     "bulk_densities",
     "SlabSamples",
     "SlabSampler",
@@ -380,7 +380,7 @@ class SlabDensities:
                                "vapour_error": self.vapour_error}
 
 
-def window(d: Array, edge: float, taper: float, inside: bool) -> Array:
+def region_weights(d: Array, edge: float, taper: float, inside: bool) -> Array:
     """Smooth region weights: 1 well inside, 0 well outside, a cosine ramp of half-width
     ``taper`` around ``edge``.  ``inside`` selects d < edge (else d > edge).
 
@@ -395,10 +395,10 @@ def window(d: Array, edge: float, taper: float, inside: bool) -> Array:
 
 def _region_density(d: Array, mass: Array, area: float, edge: float, taper: float,
                     inside: bool, half_length: float) -> float:
-    """Mass per volume of the folded region selected by :func:`window`."""
+    """Mass per volume of the folded region selected by :func:`region_weights`."""
     grid = np.linspace(0.0, half_length, 4001)
-    volume = 2.0 * area * np.trapezoid(window(grid, edge, taper, inside), grid)
-    return float(np.dot(mass, window(d, edge, taper, inside)) / volume)
+    volume = 2.0 * area * np.trapezoid(region_weights(grid, edge, taper, inside), grid)
+    return float(np.dot(mass, region_weights(d, edge, taper, inside)) / volume)
 
 
 def bulk_densities(samples: SlabFrames, taper: float = 1.0) -> SlabDensities:
