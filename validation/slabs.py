@@ -29,7 +29,7 @@ throughout (length 2.81 nm, time 1 ns, temperature 562 K, density 562 kg/m^3).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,7 +54,6 @@ __all__ = [
     "SlabFrames",
     "run_frames",
     "slab_centre",
-    "folded_profile",
     "SlabDensities",
     "region_weights",
     "bulk_densities",
@@ -319,28 +318,6 @@ def slab_centre(z: Array, mass: Array, rho: Array, length: float) -> float:
     return circular_mean(z[dense], mass[dense], length)
 
 
-def folded_profile(samples: SlabFrames, bin_width: float = 0.5) -> tuple[Array, Array, Array]:
-    """Mass per volume against distance from the slab centre, per frame.
-
-    Returns (distance bin centres, profile per frame (frames, bins), bin edges).
-    Both halves of the box are folded onto one, so each bin at distance d
-    collects the two layers at +-d.
-    """
-    length = samples.box[-1]
-    area = float(np.prod(samples.box[:-1]))
-    edges = np.arange(0.0, 0.5 * length + 1e-12, bin_width)
-    if edges[-1] < 0.5 * length - 1e-9:
-        edges = np.append(edges, 0.5 * length)
-    volumes = 2.0 * area * np.diff(edges)
-    profiles = []
-    for z, rho in zip(samples.z, samples.rho, strict=True):
-        c = slab_centre(z, samples.mass, rho, length)
-        d = np.abs((z - c + 0.5 * length) % length - 0.5 * length)
-        mass, _ = np.histogram(d, bins=edges, weights=samples.mass)
-        profiles.append(mass / volumes)
-    return 0.5 * (edges[1:] + edges[:-1]), np.array(profiles), edges
-
-
 @dataclass(frozen=True)
 class SlabDensities:
     """Bulk densities of a sampled slab, against the binodal at its temperature.
@@ -374,10 +351,6 @@ class SlabDensities:
     def vapour_error(self) -> float:
         """(vapour - binodal) / binodal."""
         return self.vapour / self.vapour_theory - 1.0
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self) | {"liquid_error": self.liquid_error,
-                               "vapour_error": self.vapour_error}
 
 
 def region_weights(d: Array, edge: float, taper: float, inside: bool) -> Array:
