@@ -9,10 +9,16 @@
 ! of vdwsph.kernels.KERNELS), q = r/h < 1, C = C_d(h):  W = C w(q),
 !   F = (dW/dr)/r = (C/h^2) a (1 - q)^k P_F(q),  dW/dh = -(d W + r^2 F)/h,
 !   lapW = (C/h^2) a (1 - q)^(k-1) [P_2(q) + (d - 1)(1 - q) P_F(q)].
+!
+! What one pair contributes (the kernel factors of each half, the force halves,
+! heat, viscosity and gradient terms) is in fortran/pair_physics.f90, included
+! at the end of this module so that the loops inline it.
 module adaptive
   use kernels, only: kernel_norm, kernel_slope
   implicit none
-  integer, parameter, private :: dp = kind(1.0d0)
+  private
+  public :: adaptive_sums, adaptive_long_derivatives, adaptive_gradients, adaptive_rates
+  integer, parameter :: dp = kind(1.0d0)
 contains
 
   pure subroutine separation(xi, xj, box, periodic, d, dx, r2)
@@ -28,105 +34,6 @@ contains
       r2 = r2 + dx(a) * dx(a)
     end do
   end subroutine separation
-
-  ! W / C at q < 1 of kernel kind (0 Lucy, 1-3 Wendland C2, C4, C6).
-  pure function kshape(kind, q) result(w)
-    integer(4), intent(in) :: kind
-    real(dp), intent(in) :: q
-    real(dp) :: w, omq, o2
-    omq = 1.0_dp - q
-    o2 = omq * omq
-    select case (kind)
-    case (1)
-      w = o2 * o2 * (1.0_dp + 4.0_dp * q)
-    case (2)
-      w = o2 * o2 * o2 * (1.0_dp + q * (6.0_dp + q * (35.0_dp / 3.0_dp)))
-    case (3)
-      w = o2 * o2 * o2 * o2 * (1.0_dp + q * (8.0_dp + q * (25.0_dp + 32.0_dp * q)))
-    case default
-      w = (1.0_dp + 3.0_dp * q) * o2 * omq
-    end select
-  end function kshape
-
-  ! F h^2 / (a C) = (1 - q)^k P_F(q) at q < 1.
-  pure function fpoly(kind, q) result(p)
-    integer(4), intent(in) :: kind
-    real(dp), intent(in) :: q
-    real(dp) :: p, omq, o2
-    omq = 1.0_dp - q
-    o2 = omq * omq
-    select case (kind)
-    case (1)
-      p = o2 * omq
-    case (2)
-      p = o2 * o2 * omq * (1.0_dp + 5.0_dp * q)
-    case (3)
-      p = o2 * o2 * o2 * omq * (1.0_dp + q * (7.0_dp + 16.0_dp * q))
-    case default
-      p = o2
-    end select
-  end function fpoly
-
-  ! lapW h^2 / (a C) at q < 1, dm1 = d - 1.
-  pure function lappoly(kind, q, dm1) result(p)
-    integer(4), intent(in) :: kind
-    real(dp), intent(in) :: q, dm1
-    real(dp) :: p, omq, o2
-    omq = 1.0_dp - q
-    o2 = omq * omq
-    select case (kind)
-    case (1)
-      p = o2 * ((1.0_dp - 4.0_dp * q) + dm1 * omq)
-    case (2)
-      p = o2 * o2 * ((1.0_dp + q * (4.0_dp - 35.0_dp * q)) + dm1 * omq * (1.0_dp + 5.0_dp * q))
-    case (3)
-      p = o2 * o2 * o2 * ((1.0_dp + q * (6.0_dp - q * (15.0_dp + 160.0_dp * q))) &
-                          + dm1 * omq * (1.0_dp + q * (7.0_dp + 16.0_dp * q)))
-    case default
-      p = omq * ((1.0_dp - 3.0_dp * q) + dm1 * omq)
-    end select
-  end function lappoly
-
-  pure function grad_factor(r, h, d, kind) result(f)
-    real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d, kind
-    real(dp) :: f, q
-    q = r / h
-    if (q < 1.0_dp) then
-      f = kernel_slope(kind) * kernel_norm(h, d, kind) * fpoly(kind, q) / (h * h)
-    else
-      f = 0.0_dp
-    end if
-  end function grad_factor
-
-  ! W(r, h) and dW/dh = -(d W + r^2 F)/h for one half of a pair.
-  pure subroutine value_and_dh(r, h, d, kind, w, dwdh)
-    real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d, kind
-    real(dp), intent(out) :: w, dwdh
-    real(dp) :: q
-    q = r / h
-    if (q >= 1.0_dp) then
-      w = 0.0_dp
-      dwdh = 0.0_dp
-      return
-    end if
-    w = kernel_norm(h, d, kind) * kshape(kind, q)
-    dwdh = -(d * w + r * r * grad_factor(r, h, d, kind)) / h
-  end subroutine value_and_dh
-
-  pure function laplacian(r, h, d, kind) result(l)
-    real(dp), intent(in) :: r, h
-    integer(4), intent(in) :: d, kind
-    real(dp) :: l, q
-    q = r / h
-    if (q < 1.0_dp) then
-      l = kernel_slope(kind) * kernel_norm(h, d, kind) * lappoly(kind, q, real(d - 1, dp)) &
-          / (h * h)
-    else
-      l = 0.0_dp
-    end if
-  end function laplacian
 
   ! rho_i = sum_j m_j W(r_ij, h_i), drho_i = sum_j m_j dW(r_ij, h_i)/dh_i (self included).
   subroutine adaptive_sums(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, derivative, &
@@ -152,11 +59,11 @@ contains
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         r = sqrt(r2)
         call value_and_dh(r, h(i), d, kind, w, dw)
-        rho(i) = rho(i) + m(j) * w
-        drho(i) = drho(i) + m(j) * dw
+        rho(i) = rho(i) + density_term(m(j), w)
+        drho(i) = drho(i) + density_term(m(j), dw)
         call value_and_dh(r, h(j), d, kind, w, dw)
-        rho(j) = rho(j) + m(i) * w
-        drho(j) = drho(j) + m(i) * dw
+        rho(j) = rho(j) + density_term(m(i), w)
+        drho(j) = drho(j) + density_term(m(i), dw)
       end do
     end do
     if (derivative == 0) drho = 0.0_dp
@@ -186,10 +93,10 @@ contains
         r = sqrt(r2)
         fi = grad_factor(r, hl(i), d, kind)
         fj = grad_factor(r, hl(j), d, kind)
-        grad(:, i) = grad(:, i) + m(j) * fi * dx(1:d)
-        grad(:, j) = grad(:, j) - m(i) * fj * dx(1:d)
-        lap(i) = lap(i) + m(j) * laplacian(r, hl(i), d, kind)
-        lap(j) = lap(j) + m(i) * laplacian(r, hl(j), d, kind)
+        grad(:, i) = grad(:, i) + half_density_gradient(m(j), fi, dx(1:d))
+        grad(:, j) = grad(:, j) - half_density_gradient(m(i), fj, dx(1:d))
+        lap(i) = lap(i) + density_term(m(j), laplacian(r, hl(i), d, kind))
+        lap(j) = lap(j) + density_term(m(i), laplacian(r, hl(j), d, kind))
       end do
     end do
   end subroutine adaptive_long_derivatives
@@ -220,15 +127,17 @@ contains
         if (velocity /= 0) then
           do b = 1, d
             do a = 1, d
-              grad_v(b, a, i) = grad_v(b, a, i) + m(j) * fi * dx(a) * (v(b, j) - v(b, i))
-              grad_v(b, a, j) = grad_v(b, a, j) + m(i) * fj * dx(a) * (v(b, j) - v(b, i))
+              grad_v(b, a, i) = grad_v(b, a, i) &
+                                + half_velocity_gradient(m(j), fi, dx(a), v(b, j) - v(b, i))
+              grad_v(b, a, j) = grad_v(b, a, j) &
+                                + half_velocity_gradient(m(i), fj, dx(a), v(b, j) - v(b, i))
             end do
           end do
         end if
         if (temperature /= 0) then
           dt = t(j) - t(i)
-          grad_t(:, i) = grad_t(:, i) + m(j) / rho(j) * dt * fi * dx(1:d)
-          grad_t(:, j) = grad_t(:, j) + m(i) / rho(i) * dt * fj * dx(1:d)
+          grad_t(:, i) = grad_t(:, i) + half_temperature_gradient(m(j), rho(j), dt, fi, dx(1:d))
+          grad_t(:, j) = grad_t(:, j) + half_temperature_gradient(m(i), rho(i), dt, fj, dx(1:d))
         end if
       end do
     end do
@@ -238,28 +147,6 @@ contains
       end do
     end if
   end subroutine adaptive_gradients
-
-  ! Each particle's own half of a pair's pressure force, f_i = A_i g_i + B_i.g_i (+ rank one).
-  pure subroutine halves(d, gi, gj, ai, aj, bi, bj, tensor, wi, wj, oi, oj, root, fi, fj)
-    integer(4), intent(in) :: d
-    real(dp), intent(in) :: gi(3), gj(3), ai, aj, bi(d, d), bj(d, d), wi(d), wj(d), oi, oj
-    logical, intent(in) :: tensor, root
-    real(dp), intent(out) :: fi(3), fj(3)
-    integer :: a
-    fi = ai * gi
-    fj = aj * gj
-    if (tensor) then
-      do a = 1, d
-        ! (B.g)_a = sum_b B[a, b] g_b, and B[a, b] of the C array is b_s(b, a, i) here
-        fi(a) = fi(a) + sum(bi(:, a) * gi(1:d))
-        fj(a) = fj(a) + sum(bj(:, a) * gj(1:d))
-      end do
-    end if
-    if (root) then
-      fi(1:d) = fi(1:d) + (sum(wi * gi(1:d)) / oi) * wi
-      fj(1:d) = fj(1:d) + (sum(wj * gj(1:d)) / oj) * wj
-    end if
-  end subroutine halves
 
   ! Grad-h pair sums from per-particle factors (see src/vdwsph/adaptive_passes.py):
   ! a_s = p/(Omega rho^2), b_s = tau/(Omega rho^2), jq = J/(Omega rho^2),
@@ -281,7 +168,7 @@ contains
     integer :: i, j, bi, bj, wi, wj
     integer(8) :: k
     real(dp) :: dx(3), vij(3), gi(3), gj(3), fi(3), fj(3), f(3)
-    real(dp) :: r2, r, ei, ej, s, hbar, vdx, mu, piv
+    real(dp) :: r2, r, ei, ej, s, vdx
     logical :: tensor, heat, long, root, av
     tensor = has_tensor /= 0
     heat = has_heat /= 0
@@ -308,27 +195,23 @@ contains
           f = fi + fj
           acc(:, i) = acc(:, i) - m(j) * f(1:d)
           acc(:, j) = acc(:, j) + m(i) * f(1:d)
-          ei = sum(vij * fi)
-          ej = sum(vij * fj)
+          ei = half_work(vij, fi)
+          ej = half_work(vij, fj)
           dudt(i) = dudt(i) + m(j) * ei
           dudt(j) = dudt(j) + m(i) * ej
           if (heat) then
-            s = sum(jq(:, i) * gi(1:d)) + sum(jq(:, j) * gj(1:d))
+            s = half_heat(d, jq(:, i), jq(:, j), gi, gj)
             dudt(i) = dudt(i) - m(j) * s
             dudt(j) = dudt(j) + m(i) * s
           end if
           if (av) then
             vdx = sum(vij * dx)
             if (vdx < 0.0_dp) then
-              hbar = 0.5_dp * (h(i) + h(j))
-              mu = hbar * vdx / (r2 + 0.01_dp * hbar * hbar)
-              piv = beta * mu * mu
-              if (alpha > 0.0_dp) piv = piv - alpha * 0.5_dp * (sound(i) + sound(j)) * mu
-              piv = piv / (0.5_dp * (rho(i) + rho(j)))
-              f = piv * 0.5_dp * (gi + gj)
+              call half_viscosity(vdx, r2, h(i), h(j), alpha, beta, sound, i, j, rho(i), rho(j), &
+                                  gi, gj, f)
               acc(:, i) = acc(:, i) - m(j) * f(1:d)
               acc(:, j) = acc(:, j) + m(i) * f(1:d)
-              ei = sum(vij * f)
+              ei = half_work(vij, f)
               dudt(i) = dudt(i) + 0.5_dp * m(j) * ei
               dudt(j) = dudt(j) + 0.5_dp * m(i) * ei
             end if
@@ -346,8 +229,8 @@ contains
             f = fi + fj
             acc(:, i) = acc(:, i) - m(j) * f(1:d)
             acc(:, j) = acc(:, j) + m(i) * f(1:d)
-            ei = sum(vij * fi)
-            ej = sum(vij * fj)
+            ei = half_work(vij, fi)
+            ej = half_work(vij, fj)
             dudt(i) = dudt(i) + m(j) * ei
             dudt(j) = dudt(j) + m(i) * ej
           end if
@@ -355,5 +238,7 @@ contains
       end do
     end do
   end subroutine adaptive_rates
+
+  include 'pair_physics.f90'
 
 end module adaptive

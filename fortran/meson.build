@@ -1,23 +1,39 @@
 # Fortran sources wrapped by f2py into one extension module, vdwsph._fortran:
 # the smoothing kernels, the neighbour search and the pair passes (docs/engine.md),
-# the variable-h passes (adaptive.f90),
-# with the work arrays the passes keep between calls (workspace.f90).
-fortran_sources = files('kernels.f90', 'workspace.f90', 'neighbours.f90', 'pairs.f90',
-                        'adaptive.f90')
+# the variable-h passes (adaptive.f90).
+fortran_sources = files('kernels.f90', 'neighbours.f90', 'pairs.f90', 'adaptive.f90')
 
-# The kernel helpers (lucy_norm, kernel_norm, ...) are shared between Fortran
-# modules only, so f2py does not wrap them.
+# pair_physics.f90, the interaction of one pair, is not a source of its own:
+# pairs.f90 and adaptive.f90 include it, so that their loops inline it.  Meson
+# does not track Fortran includes, so the two are compiled from copies in the
+# build directory that are made again whenever pair_physics.f90 changes (the
+# include is found through the source directory on the include path).
+pair_loops = custom_target(
+  'pair_loops',
+  input: ['pairs.f90', 'adaptive.f90'],
+  output: ['pairs.f90', 'adaptive.f90'],
+  depend_files: files('pair_physics.f90'),
+  command: [py, '-c', 'import shutil, sys; n = len(sys.argv) // 2; '
+            + '[shutil.copyfile(a, b) for a, b in zip(sys.argv[1:n + 1], sys.argv[n + 1:])]',
+            '@INPUT@', '@OUTPUT@'],
+)
+
+# The kernel helpers of module kernels (lucy_norm, kernel_norm, ...) are shared
+# between Fortran modules only, so f2py does not wrap them; modules pairs and
+# adaptive (with what they include) keep their helpers private.
 fortran_wrapper = custom_target(
   'fortran_wrapper',
   input: fortran_sources,
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
+  depend_files: files('pair_physics.f90'),
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
-            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'kernel_norm', 'kernel_slope', 'wendland_w',
-            'wendland_f', 'wendland_lap', 'separation', 'grad_factor', 'value_and_dh', 'laplacian',
-            'halves', 'kshape', 'fpoly', 'lappoly', ':'],
+            '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'kernel_norm', 'kernel_slope',
+            'wendland_w', 'wendland_f', 'wendland_lap', ':'],
 )
 
-fortran_args = ['-O3', '-funroll-loops']
+# The included pair physics (pair_physics.f90) holds the terms of both the
+# fixed-h and the variable-h loops; each module leaves the others' unused.
+fortran_args = ['-O3', '-funroll-loops', '-Wno-unused-function']
 if get_option('native') and meson.get_compiler('fortran').has_argument('-march=native')
   fortran_args += ['-march=native']
 endif
@@ -27,7 +43,8 @@ endif
 # wrapper never causes one, and tests/test_fortran_no_copy.py checks that.
 py.extension_module(
   '_fortran',
-  [fortran_sources, fortran_wrapper, incdir_f2py / 'fortranobject.c'],
+  [files('kernels.f90', 'neighbours.f90'), pair_loops, fortran_wrapper,
+   incdir_f2py / 'fortranobject.c'],
   include_directories: [inc_np, inc_f2py],
   dependencies: [py_dep, omp_f],
   c_args: ['-DF2PY_REPORT_ON_ARRAY_COPY=1'],

@@ -41,9 +41,11 @@ contains
   !
   ! On return offsets(1:n+1) holds the row starts (offsets(1) = 0) and npairs
   ! the number of pairs.  nbrs(1:npairs) is filled only if npairs <= cap;
-  ! otherwise the caller must grow nbrs and call again.
-  subroutine build_list(x, d, n, box, periodic, cutoff, method, offsets, nbrs, cap, npairs)
-    integer(4), intent(in) :: d, n, method
+  ! otherwise the caller must grow nbrs and call again.  The search runs on
+  ! nthreads threads (the list does not depend on them).
+  subroutine build_list(x, d, n, box, periodic, cutoff, method, offsets, nbrs, cap, npairs, &
+                        nthreads)
+    integer(4), intent(in) :: d, n, method, nthreads
     real(8), intent(in) :: x(d, n), box(d), cutoff
     integer(4), intent(in) :: periodic(d)
     integer(8), intent(in) :: cap
@@ -52,16 +54,19 @@ contains
     integer(8), intent(out) :: npairs
     !f2py intent(hide) :: d, n, cap
 
+    integer :: nt
+    nt = max(1, nthreads)
     if (method == 0) then
-      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap, nt)
     else
-      call cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+      call cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap, nt)
     end if
     npairs = offsets(n + 1)
   end subroutine build_list
 
-  subroutine verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+  subroutine verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap, nt)
     integer(4), intent(in) :: d, n
+    integer, intent(in) :: nt
     real(dp), intent(in) :: x(d, n), box(d), cutoff
     integer(4), intent(in) :: periodic(d)
     integer(8), intent(in) :: cap
@@ -77,7 +82,7 @@ contains
     end do
     call set_candidates(x, d, n, box, periodic, cutoff, order, cand)
 
-    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    !$omp parallel do schedule(dynamic, row_chunk) private(m) num_threads(nt)
     do i = 1, n
       m = 0
       call scan(cand, i, i + 1, n, m)
@@ -87,7 +92,7 @@ contains
     call prefix_sum(offsets, n)
     if (offsets(n + 1) > cap) return
 
-    !$omp parallel private(m, buf)
+    !$omp parallel private(m, buf) num_threads(nt)
     allocate (buf(row_capacity(offsets, n)))
     !$omp do schedule(dynamic, row_chunk)
     do i = 1, n
@@ -99,8 +104,9 @@ contains
     !$omp end parallel
   end subroutine verlet_list
 
-  subroutine cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+  subroutine cell_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap, nt)
     integer(4), intent(in) :: d, n
+    integer, intent(in) :: nt
     real(dp), intent(in) :: x(d, n), box(d), cutoff
     integer(4), intent(in) :: periodic(d)
     integer(8), intent(in) :: cap
@@ -123,7 +129,7 @@ contains
     ! With fewer than three cells on every axis each cell neighbours every
     ! other: the all-pairs scan finds the same list without the cell walk.
     if (all(nc < 3)) then
-      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap)
+      call verlet_list(x, d, n, box, periodic, cutoff, offsets, nbrs, cap, nt)
       return
     end if
     ncell = nc(1) * nc(2) * nc(3)
@@ -133,7 +139,7 @@ contains
 
     ! Rows are visited in cell order (entry k of the candidates is particle
     ! cpart(k)), so that neighbouring cells stay in cache.
-    !$omp parallel do schedule(dynamic, row_chunk) private(m)
+    !$omp parallel do schedule(dynamic, row_chunk) private(m) num_threads(nt)
     do k = 1, n
       m = 0
       call scan_cells(k, m)
@@ -143,7 +149,7 @@ contains
     call prefix_sum(offsets, n)
     if (offsets(n + 1) > cap) return
 
-    !$omp parallel private(m, bufa, bufb)
+    !$omp parallel private(m, bufa, bufb) num_threads(nt)
     allocate (bufa(row_capacity(offsets, n)), bufb(row_capacity(offsets, n)))
     !$omp do schedule(dynamic, row_chunk)
     do k = 1, n

@@ -12,15 +12,26 @@
 ! pair loops every vector has three slots, the third zero in 2D, so that the
 ! loops have constant trip counts and strides: positions and velocities are
 ! first laid out as (3, n) work arrays (O(n), negligible beside the pairs),
-! as are the per-particle factors p/rho^2 and the like.  Work arrays live in
-! the slots of module workspace, kept between calls.  Each public routine
-! prepares these, runs the row loop (a *_rows routine) on every part and sums
-! the parts.  Lucy's kernel (the default) is inlined: with q = r/h < 1 and C
-! its normalisation,
-!   W = C (1 + 3q)(1 - q)^3,  F = (dW/dr)/r = -12 C (1 - q)^2 / h^2,
-!   lap W = -12 C (1 - q) [(1 - 3q) + (d - 1)(1 - q)] / h^2.
-! The Wendland kernels (argument kernel = 1, 2, 3; module kernels) fill the
-! same kernel columns in loops of their own, so the Lucy loops are unchanged.
+! as are the per-particle factors p/rho^2 and the like.
+!
+! Work arrays and threads belong to the caller (the Python backend
+! instance), not to this module, which keeps no state: every public routine
+! takes nthreads (its parallel regions run on that many threads and its
+! rows are summed in that many slices) and work(nwork), a float64 array it
+! carves its work arrays from.  It returns need, the length of work the
+! call needs; if nwork is shorter, it returns at once without computing
+! anything and the caller grows work and calls again.  A caller that keeps
+! its work array from call to call writes the same pages on every step (an
+! array allocated afresh faults each 4 KiB page again when first written:
+! about 200 faults per rate pass at 8000 particles, a fifth of its time).
+!
+! Each public routine prepares the work arrays, runs the row loop (a *_rows
+! routine) on every part and sums the parts.  What one pair contributes
+! (kernel factors, forces, work, heat, viscosity, gradient terms) is in
+! fortran/pair_physics.f90, included at the end of this module so that the
+! row loops inline it.  The Wendland kernels (argument kernel = 1, 2, 3;
+! module kernels) fill the kernel columns in loops of their own, so the
+! Lucy loops are unchanged.
 ! Optional inputs and outputs not in use are size-1 dummies, ignored unless
 ! their flag is set (and never indexed beyond their size).
 !
@@ -33,13 +44,10 @@
 ! to nine tenths of the listed pairs are outside a support) and made these
 ! loops about twice as slow.
 module pairs
-  !$ use omp_lib
   use kernels, only: kernel_norm, kernel_slope, lucy_id, wendland_w, wendland_f, wendland_lap
-  use workspace, only: reserve, free_slots, w_x3, w_v3, w_acc, w_acc2, w_ps, w_pl, w_jr, w_ts, w_tl
   implicit none
   private
-  public :: set_threads, get_threads, release_workspace, densities, gradients, rates, &
-            close_pairs
+  public :: densities, gradients, rates, close_pairs
 
   integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
   ! Particles below which the per-particle loops around the pair passes stay
@@ -72,22 +80,6 @@ module pairs
 
 contains
 
-  subroutine set_threads(nthreads)
-    integer(4), intent(in) :: nthreads
-    !$ call omp_set_num_threads(max(1, nthreads))
-  end subroutine set_threads
-
-  function get_threads() result(nthreads)
-    integer(4) :: nthreads
-    nthreads = 1
-    !$ nthreads = omp_get_max_threads()
-  end function get_threads
-
-  ! Free the work arrays the passes keep between calls (module workspace).
-  subroutine release_workspace()
-    call free_slots()
-  end subroutine release_workspace
-
   ! ---------------------------------------------------------------- densities
 
   ! rho = sum_j m_j W(r, h) (with the self term); if want_long, rho_long with
@@ -95,12 +87,15 @@ contains
   ! lap rho_long = sum_j m_j lapW(r, H) (with the self term).
   subroutine densities(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, hl, &
                        want_long, want_sg, rho, rho_long, nl, grad_long, ng, lap_long, nlap, &
-                       want_store, store_count, nsc, store_j, nsj, store_geo, kernel)
+                       want_store, store_count, nsc, store_j, nsj, store_geo, work, nwork, &
+                       nthreads, need, kernel)
     integer(4), intent(in) :: d, n, want_long, want_sg, nl, ng, nlap, want_store, nsc, nsj
+    ! Threads of the call (see the module's header).
+    integer(4), intent(in) :: nthreads
     ! The kernel id (0 Lucy, 1-3 Wendland C2, C4, C6).
     integer(4), intent(in) :: kernel
     !f2py integer(4) optional, intent(in) :: kernel = 0
-    integer(8), intent(in) :: npairs
+    integer(8), intent(in) :: npairs, nwork
     real(8), intent(in) :: x(d, n), m(n), box(d), h, hl
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
@@ -108,10 +103,14 @@ contains
     ! The pair store (see pair_rows): row i's kept pairs at offsets(i) + 1 ...
     integer(4), intent(inout) :: store_count(nsc), store_j(nsj)
     real(8), intent(inout) :: store_geo(nsj, 4)
-    !f2py intent(hide) :: d, n, npairs, nl, ng, nlap, nsc, nsj
+    ! The caller's work array and the length this call needs of it.
+    real(8), intent(inout), target :: work(nwork)
+    integer(8), intent(out) :: need
+    !f2py intent(hide) :: d, n, npairs, nl, ng, nlap, nsc, nsj, nwork
 
     logical :: long, sg, keep
     integer :: np, nk, p, i, ns, a
+    integer(8) :: used
     integer, allocatable :: bnd(:)
     ! acc(:, i, p): part p's sums for particle i, in slots s_rho, s_long, ...
     real(dp), pointer, contiguous :: x3(:, :), acc(:, :, :)
@@ -124,17 +123,20 @@ contains
     ns = s_rho
     if (long) ns = s_long
     if (sg) ns = s_grad + 2
+    np = nparts(nthreads)
+    need = lines(3_i8 * n) + lines(int(ns, i8) * n * np)
+    if (need > nwork) return
     sh = kernel_scale(h, d, kernel)
     sl = kernel_scale(hl, d, kernel)
     geo = image_geometry(box, periodic, d)
-    x3 => three_slots(w_x3, x, d, n)
-    np = nparts()
+    used = 0
+    x3 => three_slots(work, used, x, d, n, np)
+    acc => parts3(work, used, ns, n, np)
     nk = npieces(n, np)
-    acc => parts3(w_acc, ns, n, np)
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) num_threads(np)
     do p = 0, np - 1
       acc(:, :, p) = 0.0_dp
       call density_rows(bnd, nk, p, np, x3, m, n, offsets, nbrs, geo, sh, sl, d, long, sg, &
@@ -144,7 +146,7 @@ contains
 
     ! Sums over parts in part order, plus the self terms W(0, h) = C and
     ! lapW(0, H) = -12 C_H d / H^2.
-    !$omp parallel if (n >= parallel_min) private(a)
+    !$omp parallel if (n >= parallel_min) private(a) num_threads(np)
     call add_parts(acc, ns * n, np)
     !$omp do schedule(static)
     do i = 1, n
@@ -186,7 +188,7 @@ contains
     real(dp), intent(inout) :: acc(ns, n)
 
     integer :: q, i, j, k, cn, cf, width
-    real(dp) :: si(6), qq, omq, f, lw, mi, mj, dm1
+    real(dp) :: si(6), f, lw, mi, mj, dm1
     ! Compacted pairs of one row: near (r < h) and far (r < H) sets.
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), wn(:), df(:, :), r2f(:), wf(:), ff(:), lf(:)
@@ -212,25 +214,21 @@ contains
         ! Kernel columns first, in loops that vectorise; then the sums.
         if (sh%kind == lucy_id) then
           do k = 1, cn
-            qq = sqrt(r2n(k)) * sh%ih
-            omq = 1.0_dp - qq
-            wn(k) = sh%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
+            wn(k) = lucy_w(sh%c, sh%ih, r2n(k))
           end do
         else
           call wendland_w(sh%kind, sh%c, sh%ih, r2n, cn, wn)
         end if
         do k = 1, cn
           j = jn(k)
-          si(s_rho) = si(s_rho) + m(j) * wn(k)
-          acc(s_rho, j) = acc(s_rho, j) + mi * wn(k)
+          si(s_rho) = si(s_rho) + density_term(m(j), wn(k))
+          acc(s_rho, j) = acc(s_rho, j) + density_term(mi, wn(k))
         end do
         if ((long .or. sg) .and. sl%kind == lucy_id) then
           do k = 1, cf
-            qq = sqrt(r2f(k)) * sl%ih
-            omq = 1.0_dp - qq
-            wf(k) = sl%c * (1.0_dp + 3.0_dp * qq) * omq * omq * omq
-            ff(k) = sl%f * omq * omq
-            lf(k) = sl%f * omq * ((1.0_dp - 3.0_dp * qq) + dm1 * omq)
+            wf(k) = lucy_w(sl%c, sl%ih, r2f(k))
+            ff(k) = lucy_f(sl%f, sl%ih, r2f(k))
+            lf(k) = lucy_lap(sl%f, sl%ih, dm1, r2f(k))
           end do
         else if (long .or. sg) then
           if (long) call wendland_w(sl%kind, sl%c, sl%ih, r2f, cf, wf)
@@ -242,8 +240,8 @@ contains
         if (long .and. .not. sg) then
           do k = 1, cf
             j = jf(k)
-            si(s_long) = si(s_long) + m(j) * wf(k)
-            acc(s_long, j) = acc(s_long, j) + mi * wf(k)
+            si(s_long) = si(s_long) + density_term(m(j), wf(k))
+            acc(s_long, j) = acc(s_long, j) + density_term(mi, wf(k))
           end do
         else if (sg) then
           ! rho_long (if long), lap and grad in one loop: j's record is touched once.
@@ -251,20 +249,22 @@ contains
             j = jf(k)
             mj = m(j)
             if (long) then
-              si(s_long) = si(s_long) + mj * wf(k)
-              acc(s_long, j) = acc(s_long, j) + mi * wf(k)
+              si(s_long) = si(s_long) + density_term(mj, wf(k))
+              acc(s_long, j) = acc(s_long, j) + density_term(mi, wf(k))
             end if
             lw = lf(k)
-            si(s_lap) = si(s_lap) + mj * lw
-            acc(s_lap, j) = acc(s_lap, j) + mi * lw
-            ! grad_j W_ji = -grad_i W_ij
+            si(s_lap) = si(s_lap) + density_term(mj, lw)
+            acc(s_lap, j) = acc(s_lap, j) + density_term(mi, lw)
+            ! grad_j W_ji = -grad_i W_ij, one component at a time (as array
+            ! statements the four sums of i become one vector add without
+            ! fused multiply-adds: other bits)
             f = ff(k)
-            si(s_grad) = si(s_grad) + mj * f * df(1, k)
-            si(s_grad + 1) = si(s_grad + 1) + mj * f * df(2, k)
-            si(s_grad + 2) = si(s_grad + 2) + mj * f * df(3, k)
-            acc(s_grad, j) = acc(s_grad, j) - mi * f * df(1, k)
-            acc(s_grad + 1, j) = acc(s_grad + 1, j) - mi * f * df(2, k)
-            acc(s_grad + 2, j) = acc(s_grad + 2, j) - mi * f * df(3, k)
+            si(s_grad) = si(s_grad) + density_gradient_term(mj, f, df(1, k))
+            si(s_grad + 1) = si(s_grad + 1) + density_gradient_term(mj, f, df(2, k))
+            si(s_grad + 2) = si(s_grad + 2) + density_gradient_term(mj, f, df(3, k))
+            acc(s_grad, j) = acc(s_grad, j) - density_gradient_term(mi, f, df(1, k))
+            acc(s_grad + 1, j) = acc(s_grad + 1, j) - density_gradient_term(mi, f, df(2, k))
+            acc(s_grad + 2, j) = acc(s_grad + 2, j) - density_gradient_term(mi, f, df(3, k))
           end do
         end if
         do k = 1, ns
@@ -280,19 +280,24 @@ contains
   !   grad_v(b, a, i) = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     (want_v)
   !   grad_t(a, i)    = sum_j (m_j/rho_j) (T_j - T_i) g_a        (want_t)
   subroutine gradients(x, v, d, n, m, rho, t, nt, box, periodic, offsets, nbrs, npairs, h, &
-                       want_v, want_t, grad_v, ngv, grad_t, ngt, kernel)
+                       want_v, want_t, grad_v, ngv, grad_t, ngt, work, nwork, nthreads, need, &
+                       kernel)
     integer(4), intent(in) :: d, n, nt, want_v, want_t, ngv, ngt
+    integer(4), intent(in) :: nthreads  ! as in densities
     integer(4), intent(in) :: kernel  ! as in densities
     !f2py integer(4) optional, intent(in) :: kernel = 0
-    integer(8), intent(in) :: npairs
+    integer(8), intent(in) :: npairs, nwork
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), t(nt), box(d), h
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     real(8), intent(inout) :: grad_v(d, d, ngv), grad_t(d, ngt)
-    !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt
+    real(8), intent(inout), target :: work(nwork)  ! as in densities
+    integer(8), intent(out) :: need
+    !f2py intent(hide) :: d, n, nt, npairs, ngv, ngt, nwork
 
     logical :: gv, gt
     integer :: np, nk, p, i, nv, ntt, a, b
+    integer(8) :: used
     integer, allocatable :: bnd(:)
     ! sv(:, :, i, p) velocity and st(:, i, p) temperature gradient sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), mr(:), sv(:, :, :, :), st(:, :, :)
@@ -302,19 +307,23 @@ contains
     gt = want_t /= 0 .and. ngt >= n .and. nt >= n
     nv = merge(n, 1, gv)
     ntt = merge(n, 1, gt)
+    np = nparts(nthreads)
+    need = lines(3_i8 * n) + lines(3_i8 * nv) + lines(int(ntt, i8)) &
+           + lines(9_i8 * nv * np) + lines(3_i8 * ntt * np)
+    if (need > nwork) return
     geo = image_geometry(box, periodic, d)
-    x3 => three_slots(w_x3, x, d, n)
-    v3 => three_slots(w_v3, v, d, nv)
-    mr => work1(w_ps, ntt)
+    used = 0
+    x3 => three_slots(work, used, x, d, n, np)
+    v3 => three_slots(work, used, v, d, nv, np)
+    mr => work1(work, used, ntt)
     if (gt) mr = m / rho
-    np = nparts()
     nk = npieces(n, np)
-    sv => parts4(w_acc, 3, 3, nv, np)
-    st => parts3(w_acc2, 3, ntt, np)
+    sv => parts4(work, used, 3, 3, nv, np)
+    st => parts3(work, used, 3, ntt, np)
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) num_threads(np)
     do p = 0, np - 1
       sv(:, :, :, p) = 0.0_dp
       st(:, :, p) = 0.0_dp
@@ -323,7 +332,7 @@ contains
     end do
     !$omp end parallel do
 
-    !$omp parallel if (n >= parallel_min) private(a, b)
+    !$omp parallel if (n >= parallel_min) private(a, b) num_threads(np)
     if (gv) then
       call add_parts(sv, 9 * nv, np)
       !$omp do schedule(static)
@@ -360,8 +369,8 @@ contains
     logical, intent(in) :: gv, gt
     real(dp), intent(inout) :: sv(3, 3, nv), st(3, ntt)
 
-    integer :: q, i, j, a, k, cn, cf, width
-    real(dp) :: vi(3), g(3), dv(3), svi(3, 3), sti(3), omq, mi, mri, ti, dt
+    integer :: q, i, j, k, cn, cf, width
+    real(dp) :: vi(3), g(3), dv(3), svi(3, 3), sti(3), mi, mri, ti, dt
     ! The near set (r < h) of one row; the far set is not used (size-1 dummies).
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), df(:, :), r2f(:)
@@ -386,8 +395,7 @@ contains
                         jn, dn, r2n, cn, jf, df, r2f, cf)
         if (sh%kind == lucy_id) then
           do k = 1, cn
-            omq = 1.0_dp - sqrt(r2n(k)) * sh%ih
-            fn(k) = sh%f * omq * omq
+            fn(k) = lucy_f(sh%f, sh%ih, r2n(k))
           end do
         else
           call wendland_f(sh%kind, sh%f, sh%ih, r2n, cn, fn)
@@ -397,16 +405,13 @@ contains
           g = fn(k) * dn(:, k)
           if (gv) then
             dv = v3(:, j) - vi
-            ! sv(b, a) += m g_a dv_b
-            do a = 1, 3
-              svi(:, a) = svi(:, a) + (m(j) * g(a)) * dv
-              sv(:, a, j) = sv(:, a, j) + (mi * g(a)) * dv
-            end do
+            svi = svi + velocity_gradient_term(m(j), g, dv)
+            sv(:, :, j) = sv(:, :, j) + velocity_gradient_term(mi, g, dv)
           end if
           if (gt) then
             dt = t(j) - ti
-            sti = sti + (mr(j) * dt) * g
-            st(:, j) = st(:, j) + (mri * dt) * g
+            sti = sti + temperature_gradient_term(mr(j), dt, g)
+            st(:, j) = st(:, j) + temperature_gradient_term(mri, dt, g)
           end if
         end do
         if (gv) sv(:, :, i) = sv(:, :, i) + svi
@@ -427,14 +432,16 @@ contains
                    p_long, npl, tau_root, ntl, heat_flux, nhf, sound_speed, nss, &
                    box, periodic, offsets, nbrs, npairs, h, hl, av_alpha, av_beta, &
                    want_tau, want_long, want_tau_long, want_heat, acc, dudt, &
-                   use_store, store_count, nsc, store_j, nsj, store_geo, kernel)
+                   use_store, store_count, nsc, store_j, nsj, store_geo, work, nwork, &
+                   nthreads, need, kernel)
     integer(4), intent(in) :: d, n, nrl, nts, npl, ntl, nhf, nss, &
                               want_tau, want_long, want_tau_long, want_heat, use_store, nsc, nsj
+    integer(4), intent(in) :: nthreads  ! as in densities
     integer(4), intent(in) :: kernel  ! as in densities
     !f2py integer(4) optional, intent(in) :: kernel = 0
     integer(4), intent(in) :: store_count(nsc), store_j(nsj)
     real(8), intent(in) :: store_geo(nsj, 4)
-    integer(8), intent(in) :: npairs
+    integer(8), intent(in) :: npairs, nwork
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), rho_long(nrl), p_short(n), &
                            tau_short(d, d, nts), p_long(npl), tau_root(d, ntl), &
                            heat_flux(d, nhf), sound_speed(nss), box(d), h, hl, &
@@ -442,10 +449,13 @@ contains
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     real(8), intent(inout) :: acc(d, n), dudt(n)
-    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj
+    real(8), intent(inout), target :: work(nwork)  ! as in densities
+    integer(8), intent(out) :: need
+    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj, nwork
 
     type(rate_terms) :: terms
     integer :: np, nk, p, i, nl, nt, ntl3, nh, nc, a
+    integer(8) :: used
     integer, allocatable :: bnd(:)
     ! sacc(1:3, i, p) acceleration and sacc(4, i, p) energy-rate sums of part p.
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :), sacc(:, :, :), ps(:), pl(:), &
@@ -471,14 +481,19 @@ contains
     ntl3 = merge(n, 1, terms%tau_l)
     nh = merge(n, 1, terms%heat)
     nc = merge(n, 1, terms%visc_a)
-    ps => work1(w_ps, n)
-    pl => work1(w_pl, nl)
-    jr => work2(w_jr, 3, nh)
-    ts => work3(w_ts, 3, 3, nt)
-    tl => work2(w_tl, 3, ntl3)
-    x3 => work2(w_x3, 3, n)
-    v3 => work2(w_v3, 3, n)
-    !$omp parallel if (n >= parallel_min)
+    np = nparts(nthreads)
+    need = lines(int(n, i8)) + lines(int(nl, i8)) + lines(3_i8 * nh) + lines(9_i8 * nt) &
+           + lines(3_i8 * ntl3) + 2 * lines(3_i8 * n) + lines(4_i8 * n * np)
+    if (need > nwork) return
+    used = 0
+    ps => work1(work, used, n)
+    pl => work1(work, used, nl)
+    jr => work2(work, used, 3, nh)
+    ts => work3(work, used, 3, 3, nt)
+    tl => work2(work, used, 3, ntl3)
+    x3 => work2(work, used, 3, n)
+    v3 => work2(work, used, 3, n)
+    !$omp parallel if (n >= parallel_min) num_threads(np)
     call fill_three_slots(x, d, n, x3)
     call fill_three_slots(v, d, n, v3)
     call over_rho_squared(p_short, rho, n, .true., ps)
@@ -487,13 +502,12 @@ contains
     call scaled_tensors(tau_short, rho, d, nt, terms%tau_s, ts)
     call scaled_vectors(tau_root, rho_long, d, ntl3, terms%tau_l, 1, tl)
     !$omp end parallel
-    np = nparts()
     nk = npieces(n, np)
-    sacc => parts3(w_acc, 4, n, np)
+    sacc => parts3(work, used, 4, n, np)
     allocate (bnd(0:nk))
     call split_rows(offsets, n, nk, bnd)
 
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) num_threads(np)
     do p = 0, np - 1
       sacc(:, :, p) = 0.0_dp
       call rate_rows(bnd, nk, p, np, x3, v3, m, rho, ps, pl, nl, ts, nt, tl, ntl3, jr, nh, &
@@ -502,7 +516,7 @@ contains
     end do
     !$omp end parallel do
 
-    !$omp parallel if (n >= parallel_min) private(a)
+    !$omp parallel if (n >= parallel_min) private(a) num_threads(np)
     call add_parts(sacc, 4 * n, np)
     !$omp do schedule(static)
     do i = 1, n
@@ -527,8 +541,8 @@ contains
     real(dp), intent(inout) :: sacc(4, n)
 
     integer :: q, i, j, k, cn, cf, width
-    real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), omq, a, e, sq, &
-                mi, mj, vdx, hv, den, s, ci, eps2, psi, rhoi, pli, bi(3), bj(3)
+    real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), a, e, sq, &
+                mi, mj, vdx, ci, eps2, psi, rhoi, pli, bi(3)
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
 
@@ -562,31 +576,22 @@ contains
         ! F(r, h) = f (1 - q)^2 of every near pair, in a loop that vectorises.
         if (terms%short%kind == lucy_id) then
           do k = 1, cn
-            omq = 1.0_dp - sqrt(r2n(k)) * terms%short%ih
-            fn(k) = terms%short%f * omq * omq
+            fn(k) = lucy_f(terms%short%f, terms%short%ih, r2n(k))
           end do
         else
           call wendland_f(terms%short%kind, terms%short%f, terms%short%ih, r2n, cn, fn)
         end if
-        ! The scalar factor of each pair (p/rho^2 of both and Monaghan's Pi),
-        ! and v_ij.dx, in a loop without stores to the accumulators whose pairs
-        ! the CPU overlaps; then the forces.  Pi = (beta mu - alpha cbar) mu /
-        ! rhobar with mu = h vdx / den, den = r^2 + eps^2, is formed as one
-        ! fraction, 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)),
-        ! with vdx = 0 for receding pairs (no viscosity), without a branch.
+        ! The scalar factor A of each pair (p/rho^2 of both and Monaghan's
+        ! Pi) and v_ij.dx, in a loop without stores to the accumulators whose
+        ! pairs the CPU overlaps; then the forces.
         do k = 1, cn
           j = jn(k)
-          vdx = (vi(1) - v3(1, j)) * dn(1, k) + (vi(2) - v3(2, j)) * dn(2, k) &
-                + (vi(3) - v3(3, j)) * dn(3, k)
+          vdx = approach(vi, v3(:, j), dn(:, k))
           vn(k) = vdx
           a = psi + ps(j)
-          if (terms%visc) then
-            hv = terms%short%h * min(vdx, 0.0_dp)
-            den = r2n(k) + eps2
-            s = terms%beta * hv
-            if (terms%visc_a) s = s - terms%alpha * 0.5_dp * (ci + c(j)) * den
-            a = a + 2.0_dp * hv * s / (den * den * (rhoi + rho(j)))
-          end if
+          if (terms%visc) a = a + monaghan(vdx, r2n(k), eps2, terms%short%h, terms%alpha, &
+                                           terms%beta, terms%visc_a, ci, c, j, &
+                                           rhoi, rho(j))
           an(k) = a
         end do
         do k = 1, cn
@@ -594,18 +599,16 @@ contains
           mj = m(j)
           g = fn(k) * dn(:, k)
           a = an(k)
-          fv = a * g
-          e = 0.5_dp * a * fn(k) * vn(k)
+          fv = scalar_force(a, g)
+          e = scalar_work(a, fn(k), vn(k))
           if (terms%tau_s) then
             vij = vi - v3(:, j)
-            tg = 0.0_dp
-            call add_tensor_force(ts, i, j, g, tg)
+            tg = tensor_force(ts(:, :, i), ts(:, :, j), g)
             fv = fv + tg
-            e = e + 0.5_dp * (vij(1) * tg(1) + vij(2) * tg(2) + vij(3) * tg(3))
+            e = e + pair_work(vij, tg)
           end if
           sq = 0.0_dp
-          if (terms%heat) sq = (jr(1, i) + jr(1, j)) * g(1) + (jr(2, i) + jr(2, j)) * g(2) &
-                               + (jr(3, i) + jr(3, j)) * g(3)
+          if (terms%heat) sq = heat_term(jr(:, i), jr(:, j), g)
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
           si(4) = si(4) + mj * (e - sq)
@@ -614,8 +617,7 @@ contains
         if (terms%long) then
           if (terms%lng%kind == lucy_id) then
             do k = 1, cf
-              omq = 1.0_dp - sqrt(r2f(k)) * terms%lng%ih
-              ff(k) = terms%lng%f * omq * omq
+              ff(k) = lucy_f(terms%lng%f, terms%lng%ih, r2f(k))
             end do
           else
             call wendland_f(terms%lng%kind, terms%lng%f, terms%lng%ih, r2f, cf, ff)
@@ -625,13 +627,9 @@ contains
             mj = m(j)
             vij = vi - v3(:, j)
             g = ff(k) * df(:, k)
-            fv = (pli + pl(j)) * g
-            if (terms%tau_l) then  ! (b_i b_i^T + b_j b_j^T).g
-              bj = tl(:, j)
-              fv = fv + (bi(1) * g(1) + bi(2) * g(2) + bi(3) * g(3)) * bi &
-                   + (bj(1) * g(1) + bj(2) * g(2) + bj(3) * g(3)) * bj
-            end if
-            e = 0.5_dp * (vij(1) * fv(1) + vij(2) * fv(2) + vij(3) * fv(3))
+            fv = scalar_force(pli + pl(j), g)
+            if (terms%tau_l) call add_root_force(bi, tl(:, j), g, fv)
+            e = pair_work(vij, fv)
             si(1:3) = si(1:3) - mj * fv
             sacc(1:3, j) = sacc(1:3, j) + mi * fv
             si(4) = si(4) + mj * e
@@ -724,51 +722,46 @@ contains
     !$omp barrier
   end subroutine add_parts
 
-  ! f += (tr_i + tr_j).g with tr(b, a, i) = tau[i, a, b] / rho_i^2, so that
-  ! (B.g)_a = sum_b B[a, b] g_b.
-  pure subroutine add_tensor_force(tr, i, j, g, f)
-    real(dp), intent(in) :: tr(3, 3, *), g(3)
-    integer, intent(in) :: i, j
-    real(dp), intent(inout) :: f(3)
-    integer :: a
-    do a = 1, 3
-      f(a) = f(a) + sum((tr(:, a, i) + tr(:, a, j)) * g)
-    end do
-  end subroutine add_tensor_force
-
   ! -------------------------------------------------------------- close pairs
 
   ! Listed pairs closer than distance and approaching (v_ij . dx < 0), in
   ! list order, 0-based, into pair_i(1:cap), pair_j(1:cap); count is the true
   ! number (the caller grows the buffers and calls again if count > cap).
   subroutine close_pairs(x, v, d, n, box, periodic, offsets, nbrs, npairs, distance, &
-                         pair_i, pair_j, cap, count)
+                         pair_i, pair_j, cap, count, work, nwork, nthreads, need)
     integer(4), intent(in) :: d, n
-    integer(8), intent(in) :: npairs, cap
+    integer(4), intent(in) :: nthreads  ! as in densities
+    integer(8), intent(in) :: npairs, cap, nwork
     real(8), intent(in) :: x(d, n), v(d, n), box(d), distance
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     integer(4), intent(inout) :: pair_i(cap), pair_j(cap)
     integer(8), intent(out) :: count
-    !f2py intent(hide) :: d, n, npairs, cap
+    real(8), intent(inout), target :: work(nwork)  ! as in densities
+    integer(8), intent(out) :: need
+    !f2py intent(hide) :: d, n, npairs, cap, nwork
 
     integer :: np, p, lo, hi
     integer, allocatable :: bnd(:), first(:), last(:)
     integer(8), allocatable :: cnt(:)
-    integer(8) :: c
+    integer(8) :: c, used
     real(dp), pointer, contiguous :: x3(:, :), v3(:, :)
     type(geometry) :: geo
 
+    count = 0
+    np = nparts(nthreads)
+    need = 2 * lines(3_i8 * n)
+    if (need > nwork) return
     geo = image_geometry(box, periodic, d)
-    x3 => three_slots(w_x3, x, d, n)
-    v3 => three_slots(w_v3, v, d, n)
-    np = nparts()
+    used = 0
+    x3 => three_slots(work, used, x, d, n, np)
+    v3 => three_slots(work, used, v, d, n, np)
     allocate (bnd(0:np), first(0:np - 1), last(0:np - 1), cnt(0:np))
     call split_rows(offsets, n, np, bnd)
 
     ! Count per part, remembering the first and last row with a match; close
     ! pairs are rare, so the fill rescans only those rows.
-    !$omp parallel do schedule(static, 1)
+    !$omp parallel do schedule(static, 1) num_threads(np)
     do p = 0, np - 1
       call close_rows(bnd(p), bnd(p + 1) - 1, x3, v3, n, offsets, nbrs, geo, distance**2, &
                       cnt(p + 1), first(p), last(p), .false., pair_i, pair_j, 0_8)
@@ -781,7 +774,7 @@ contains
     count = cnt(np)
     if (count > cap) return
 
-    !$omp parallel do schedule(static, 1) private(c, lo, hi)
+    !$omp parallel do schedule(static, 1) private(c, lo, hi) num_threads(np)
     do p = 0, np - 1
       call close_rows(first(p), last(p), x3, v3, n, offsets, nbrs, geo, distance**2, &
                       c, lo, hi, .true., pair_i, pair_j, cnt(p))
@@ -831,11 +824,13 @@ contains
 
   ! ------------------------------------------------------------------ helpers
 
-  ! Number of parts the rows are split into: the thread count, so that the
-  ! summation order (and thus the bits) depends only on it.
-  integer function nparts()
+  ! Number of parts the rows are split into: the thread count of the call
+  ! (1 without OpenMP), so that the summation order (and thus the bits)
+  ! depends only on it.
+  pure integer function nparts(nthreads)
+    integer(4), intent(in) :: nthreads
     nparts = 1
-    !$ nparts = omp_get_max_threads()
+    !$ nparts = max(1, nthreads)
   end function nparts
 
   ! Pieces the rows are cut into for np accumulator slices: slice p takes
@@ -904,52 +899,82 @@ contains
     end do
   end function image_geometry
 
-  ! Work arrays of the given shapes in a workspace slot.
-  function work1(slot, n1) result(w)
-    integer, intent(in) :: slot, n1
+  ! Work arrays: consecutive pieces of the caller's work array.  Each piece
+  ! starts on a 64-byte line (8 doubles) of the array and holds at least one
+  ! element; `used` counts the elements handed out so far.  lines(m) is the
+  ! length a piece of m elements takes, so that the `need` of a pass is the
+  ! sum of lines() of its pieces.
+  pure integer(i8) function lines(m)
+    integer(i8), intent(in) :: m
+    lines = 8 * ((max(m, 1_i8) + 7) / 8)
+  end function lines
+
+  function piece(work, used, m) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer(i8), intent(in) :: m
     real(dp), pointer, contiguous :: w(:)
-    w => reserve(slot, int(n1, i8))
+    w => work(used + 1:used + max(m, 1_i8))
+    used = used + lines(m)
+  end function piece
+
+  function work1(work, used, n1) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: n1
+    real(dp), pointer, contiguous :: w(:)
+    w => piece(work, used, int(n1, i8))
   end function work1
 
-  function work2(slot, n1, n2) result(w)
-    integer, intent(in) :: slot, n1, n2
+  function work2(work, used, n1, n2) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: n1, n2
     real(dp), pointer, contiguous :: w(:, :), buf(:)
-    buf => reserve(slot, int(n1, i8) * n2)
+    buf => piece(work, used, int(n1, i8) * n2)
     w(1:n1, 1:n2) => buf
   end function work2
 
-  function work3(slot, n1, n2, n3) result(w)
-    integer, intent(in) :: slot, n1, n2, n3
+  function work3(work, used, n1, n2, n3) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: n1, n2, n3
     real(dp), pointer, contiguous :: w(:, :, :), buf(:)
-    buf => reserve(slot, int(n1, i8) * n2 * n3)
+    buf => piece(work, used, int(n1, i8) * n2 * n3)
     w(1:n1, 1:n2, 1:n3) => buf
   end function work3
 
   ! Accumulator slices: as work3 and a 4-index array, the last index (the
   ! part) running from 0 to np - 1.
-  function parts3(slot, n1, n2, np) result(w)
-    integer, intent(in) :: slot, n1, n2, np
+  function parts3(work, used, n1, n2, np) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: n1, n2, np
     real(dp), pointer, contiguous :: w(:, :, :), buf(:)
-    buf => reserve(slot, int(n1, i8) * n2 * np)
+    buf => piece(work, used, int(n1, i8) * n2 * np)
     w(1:n1, 1:n2, 0:np - 1) => buf
   end function parts3
 
-  function parts4(slot, n1, n2, n3, np) result(w)
-    integer, intent(in) :: slot, n1, n2, n3, np
+  function parts4(work, used, n1, n2, n3, np) result(w)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: n1, n2, n3, np
     real(dp), pointer, contiguous :: w(:, :, :, :), buf(:)
-    buf => reserve(slot, int(n1, i8) * n2 * n3 * np)
+    buf => piece(work, used, int(n1, i8) * n2 * n3 * np)
     w(1:n1, 1:n2, 1:n3, 0:np - 1) => buf
   end function parts4
 
-  ! The first m columns of a (d, *) array as a (3, m) work array in a
-  ! workspace slot, the third row zero in 2D.
-  function three_slots(slot, a, d, m) result(a3)
-    integer, intent(in) :: slot, m
+  ! The first m columns of a (d, *) array as a (3, m) work array, the third
+  ! row zero in 2D, filled on np threads.
+  function three_slots(work, used, a, d, m, np) result(a3)
+    real(dp), intent(inout), target :: work(*)
+    integer(i8), intent(inout) :: used
+    integer, intent(in) :: m, np
     integer(4), intent(in) :: d
     real(dp), intent(in) :: a(d, *)
     real(dp), pointer, contiguous :: a3(:, :)
-    a3 => work2(slot, 3, m)
-    !$omp parallel if (m >= parallel_min)
+    a3 => work2(work, used, 3, m)
+    !$omp parallel if (m >= parallel_min) num_threads(np)
     call fill_three_slots(a, d, m, a3)
     !$omp end parallel
   end function three_slots
@@ -1131,5 +1156,7 @@ contains
       r2 = r2 + dx(k) * dx(k)
     end do
   end subroutine separation
+
+  include 'pair_physics.f90'
 
 end module pairs
