@@ -1,177 +1,46 @@
-"""The Fortran backend against a dense all-pairs reference (docs/engine.md).
+"""What is specific to the Fortran backend (docs/engine.md): its instances and its buffers.
 
-The reference below takes every pair i < j straight from the positions (no
-neighbour list), applies the minimum image, and writes each sum of the
-engine contract with NumPy and the kernel functions of :mod:`vdwsph.kernels`.
-Small random systems in 2D and 3D, with periodic and wall axes, are run
-through every flag combination; results must agree to 1e-12 relative.
+Agreement with the NumPy reference over every flag and geometry is the
+backend contract suite's; here: the neighbour buffers (grown, reused, never
+overwritten while held), the close-pair capacity, threads per instance (two
+instances with different thread counts, in turns and from two Python
+threads, each give their solo bits), the module functions of the former
+interface, and the errors f2py raises for arguments the Python layer would
+never pass.
 """
 
 from __future__ import annotations
 
-import itertools
+import threading
 
 import numpy as np
 import pytest
 
 from vdwsph import kernels
+from vdwsph.backends import _checks as chk
+from vdwsph.backends import numpy_backend as nb
+from vdwsph.backends.base import Backend
+from vdwsph.backends.pair_store import PairStore
 
 fb = pytest.importorskip("vdwsph.backends.fortran_backend")
+_fortran = pytest.importorskip("vdwsph._fortran")
+FortranBackend = fb.FortranBackend
 
 H_SHORT, H_LONG, SKIN = 2.0, 4.0, 0.5
+# The all-pairs search under the name the checks know ("verlet" before it was renamed).
+ALL_PAIRS = "all_pairs" if "all_pairs" in chk.METHODS else "verlet"
 CUTOFF = H_LONG + SKIN
-RTOL = 1e-12
-
-# (dimension, box lengths, periodic axes)
-GEOMETRIES = [
-    (2, (9.0, 11.0), (True, True)),
-    (2, (9.5, 12.0), (True, False)),
-    (2, (10.0, 9.0), (False, False)),
-    (3, (9.0, 10.0, 11.0), (True, True, True)),
-    (3, (9.5, 10.0, 12.0), (True, False, True)),
-    (3, (10.0, 9.0, 9.5), (False, False, False)),
-]
-
-
-def _ids(geometries: list) -> list[str]:
-    return [f"{d}d-" + "".join("p" if p else "w" for p in per) for d, _, per in geometries]
-
-
-# ---------------------------------------------------------------- reference
-
-
-def all_pairs(x: np.ndarray, box: np.ndarray, periodic: np.ndarray):
-    """Every pair i < j with its minimum-image separation x_i - x_j and distance."""
-    i, j = np.triu_indices(len(x), k=1)
-    dx = x[i] - x[j]
-    for a in np.flatnonzero(periodic):
-        dx[:, a] -= box[a] * np.round(dx[:, a] / box[a])
-    return i, j, dx, np.sqrt(np.einsum("pa,pa->p", dx, dx))
-
-
-def scatter(n: int, i: np.ndarray, j: np.ndarray, to_i: np.ndarray, to_j: np.ndarray):
-    """Per-particle sums of pair values sent to i and to j (values may be vectors, tensors)."""
-    tail = to_i.shape[1:]
-    to_i = to_i.reshape(len(i), -1)
-    to_j = to_j.reshape(len(j), -1)
-    out = np.stack([np.bincount(i, to_i[:, c], n) + np.bincount(j, to_j[:, c], n)
-                    for c in range(to_i.shape[1])], axis=1)
-    return out.reshape((n, *tail))
-
-
-def grad_factor(r: np.ndarray, h: float, dim: int) -> np.ndarray:
-    """(dW/dr)/r from the NumPy kernel (no pair here is at r = 0)."""
-    return kernels.lucy_dwdr(r, h, dim) / r
-
-
-def ref_neighbours(x, box, periodic, cutoff):
-    i, j, _, r = all_pairs(x, box, periodic)
-    keep = r < cutoff
-    offsets = np.zeros(len(x) + 1, np.int64)
-    np.cumsum(np.bincount(i[keep], minlength=len(x)), out=offsets[1:])
-    return offsets, j[keep].astype(np.int32)  # triu_indices is ordered by (i, j)
-
-
-def ref_densities(x, m, box, periodic, long_range, square_gradient):
-    n, dim = x.shape
-    i, j, dx, r = all_pairs(x, box, periodic)
-    w = kernels.lucy(r, H_SHORT, dim)
-    rho = m * kernels.lucy(0.0, H_SHORT, dim) + scatter(n, i, j, m[j] * w, m[i] * w)
-    rho_long = grad = lap = None
-    if long_range:
-        w = kernels.lucy(r, H_LONG, dim)
-        rho_long = m * kernels.lucy(0.0, H_LONG, dim) + scatter(n, i, j, m[j] * w, m[i] * w)
-    if square_gradient:
-        g = grad_factor(r, H_LONG, dim)[:, None] * dx
-        grad = scatter(n, i, j, m[j, None] * g, -m[i, None] * g)
-        lw = kernels.lucy_laplacian(r, H_LONG, dim)
-        lap = m * kernels.lucy_laplacian(0.0, H_LONG, dim) + scatter(n, i, j, m[j] * lw,
-                                                                     m[i] * lw)
-    return rho, rho_long, grad, lap
-
-
-def ref_gradients(x, v, m, rho, T, box, periodic, velocity, temperature):
-    n, dim = x.shape
-    i, j, dx, r = all_pairs(x, box, periodic)
-    g = grad_factor(r, H_SHORT, dim)[:, None] * dx
-    grad_v = grad_T = None
-    if velocity:
-        outer = g[:, :, None] * (v[j] - v[i])[:, None, :]
-        grad_v = scatter(n, i, j, m[j, None, None] * outer, m[i, None, None] * outer)
-        grad_v /= rho[:, None, None]
-    if temperature:
-        dTg = (T[j] - T[i])[:, None] * g
-        grad_T = scatter(n, i, j, (m[j] / rho[j])[:, None] * dTg, (m[i] / rho[i])[:, None] * dTg)
-    return grad_v, grad_T
-
-
-def ref_rates(x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux,
-              sound_speed, box, periodic, av_alpha, av_beta):
-    n, dim = x.shape
-    i, j, dx, r = all_pairs(x, box, periodic)
-    vij = v[i] - v[j]
-    acc = np.zeros((n, dim))
-    dudt = np.zeros(n)
-
-    def pressure_work(h, dens, p, tau, extra=None):
-        g = grad_factor(r, h, dim)[:, None] * dx
-        a = p / dens**2
-        f = (a[i] + a[j])[:, None] * g
-        if tau is not None:
-            b = tau / dens[:, None, None] ** 2
-            f += np.einsum("pab,pb->pa", b[i] + b[j], g)
-        if extra is not None:
-            f += extra[:, None] * g
-        e = 0.5 * np.einsum("pa,pa->p", vij, f)
-        return g, scatter(n, i, j, -m[j, None] * f, m[i, None] * f), scatter(n, i, j, m[j] * e,
-                                                                               m[i] * e)
-
-    visc = None
-    if av_alpha > 0 or av_beta > 0:
-        vdx = np.einsum("pa,pa->p", vij, dx)
-        mu = np.where(vdx < 0, H_SHORT * vdx / (r**2 + 0.01 * H_SHORT**2), 0.0)
-        visc = av_beta * mu**2
-        if av_alpha > 0:
-            visc -= av_alpha * 0.5 * (sound_speed[i] + sound_speed[j]) * mu
-        visc /= 0.5 * (rho[i] + rho[j])
-    g, da, de = pressure_work(H_SHORT, rho, p_short, tau_short, visc)
-    acc += da
-    dudt += de
-    if heat_flux is not None:
-        jr = heat_flux / rho[:, None] ** 2
-        s = np.einsum("pa,pa->p", jr[i] + jr[j], g)
-        dudt += scatter(n, i, j, -m[j] * s, m[i] * s)
-    if p_long is not None:
-        w = tau_long_root
-        tau_long = None if w is None else w[:, :, None] * w[:, None, :]
-        _, da, de = pressure_work(H_LONG, rho_long, p_long, tau_long)
-        acc += da
-        dudt += de
-    return acc, dudt
-
-
-def ref_close_pairs(x, v, box, periodic, offsets, nbrs, distance):
-    i = np.repeat(np.arange(len(x)), np.diff(offsets))
-    j = nbrs.astype(np.int64)
-    dx = x[i] - x[j]
-    for a in np.flatnonzero(periodic):
-        dx[:, a] -= box[a] * np.round(dx[:, a] / box[a])
-    hit = (np.einsum("pa,pa->p", dx, dx) < distance**2) & (
-        np.einsum("pa,pa->p", v[i] - v[j], dx) < 0
-    )
-    return i[hit], j[hit]
-
-
-# ---------------------------------------------------------------- fixtures
 
 
 class System:
     """Random particles with random fields, a few tens of neighbours within H each."""
 
-    def __init__(self, dim: int, box, periodic, n: int | None = None, seed: int = 7):
+    def __init__(self, dim: int = 3, n: int | None = None, seed: int = 7,
+                 box: tuple[float, ...] | None = None,
+                 periodic: tuple[bool, ...] | None = None) -> None:
         rng = np.random.default_rng(seed)
-        self.box = np.array(box)
-        self.periodic = np.array(periodic)
+        self.box = np.array(box or (12.0, 11.0, 13.0)[:dim])
+        self.periodic = np.array(periodic or (True, False, True)[:dim])
         n = n or int((0.6 if dim == 2 else 0.25) * np.prod(self.box))
         self.x = rng.uniform(0.0, 1.0, (n, dim)) * self.box
         self.v = rng.normal(size=(n, dim))
@@ -181,73 +50,163 @@ class System:
         self.rho_long = rng.uniform(0.5, 1.5, n)
         self.p_short = rng.normal(size=n)
         self.p_long = rng.normal(size=n)
-        # Not symmetric, so that the contraction (B.g)_a = B[a, b] g_b is tested.
         self.tau_short = rng.normal(size=(n, dim, dim))
         self.tau_long_root = rng.normal(size=(n, dim))
         self.heat_flux = rng.normal(size=(n, dim))
         self.sound_speed = rng.uniform(1.0, 3.0, n)
-        offsets, nbrs = fb.neighbours(self.x, self.box, self.periodic, CUTOFF, "cells")
+        offsets, nbrs = FortranBackend().neighbours(self.neighbour_inputs())
         self.offsets, self.nbrs = offsets.copy(), nbrs.copy()
 
-    @property
-    def geom(self):
-        return self.box, self.periodic, self.offsets, self.nbrs
+    def neighbour_inputs(self, cutoff: float = CUTOFF, method: str = "cells"):
+        return chk.neighbour_inputs(self.x, self.box, self.periodic, cutoff, method)
+
+    def density_inputs(self, long_range: bool = True, square_gradient: bool = True,
+                       kernel: int = 0):
+        return chk.density_inputs(self.x, self.m, self.box, self.periodic, self.offsets,
+                                  self.nbrs, H_SHORT, H_LONG, long_range, square_gradient,
+                                  kernel)
+
+    def gradient_inputs(self, kernel: int = 0):
+        return chk.gradient_inputs(self.x, self.v, self.m, self.rho, self.T, self.box,
+                                   self.periodic, self.offsets, self.nbrs, H_SHORT, True, True,
+                                   kernel)
+
+    def rate_args(self, alpha: float = 0.7, beta: float = 1.3) -> tuple:
+        return (self.x, self.v, self.m, self.rho, self.rho_long, self.p_short, self.tau_short,
+                self.p_long, self.tau_long_root, self.heat_flux, self.sound_speed, self.box,
+                self.periodic, self.offsets, self.nbrs, H_SHORT, H_LONG, alpha, beta)
+
+    def rate_inputs(self, kernel: int = 0):
+        return chk.rate_inputs(*self.rate_args(), kernel)
+
+    def close_pair_inputs(self, distance: float = 1.2):
+        return chk.close_pair_inputs(self.x, self.v, self.box, self.periodic, self.offsets,
+                                     self.nbrs, distance)
 
 
-@pytest.fixture(params=GEOMETRIES, ids=_ids(GEOMETRIES))
-def system(request) -> System:
-    dim, box, periodic = request.param
-    return System(dim, box, periodic)
+def all_outputs(be: FortranBackend, s: System, kernel: int = 0) -> list[np.ndarray]:
+    """Every output of the pair passes with every term on."""
+    dens = be.densities(s.density_inputs(kernel=kernel))
+    grads = be.gradients(s.gradient_inputs(kernel))
+    rates = be.rates(s.rate_inputs(kernel))
+    pairs = be.close_pairs(s.close_pair_inputs())
+    return [*dens, *grads, *rates, *pairs]
 
 
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    before = fb.get_threads()
-    yield
-    fb.set_threads(before)
+def same_bits(a: list[np.ndarray], b: list[np.ndarray]) -> None:
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        assert x.shape == y.shape and x.tobytes() == y.tobytes(), f"output {k} differs"
 
 
-def assert_close(actual, expected, what: str) -> None:
-    """Agreement to RTOL relative to the largest reference entry (sums of mixed sign)."""
-    if expected is None:
-        assert actual is None, f"{what}: expected None"
-        return
-    assert actual is not None, f"{what}: got None"
-    assert actual.shape == expected.shape, what
-    scale = np.abs(expected).max()
-    assert scale > 0, f"{what}: empty reference"
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=RTOL * scale, err_msg=what)
+def openmp() -> bool:
+    """Whether two threads give other bits than one (the extension was built with OpenMP)."""
+    s = System(3, n=900)
+    return not all(a.tobytes() == b.tobytes() for a, b in zip(
+        all_outputs(FortranBackend(1), s), all_outputs(FortranBackend(2), s), strict=True))
+
+
+# ---------------------------------------------------------------- the class
+
+
+def test_is_a_backend_with_its_own_threads() -> None:
+    one, two = FortranBackend(), FortranBackend(threads=2)
+    assert isinstance(one, Backend) and one.compiled and one.name == "fortran"
+    assert (one.threads, two.threads) == (1, 2)
+    two.threads = 3
+    assert (one.threads, two.threads) == (1, 3)
+    with pytest.raises(ValueError, match="at least 1"):
+        FortranBackend(0)
+    with pytest.raises(TypeError, match="integer"):
+        one.threads = 1.5
+
+
+def test_passes_agree_with_the_numpy_reference() -> None:
+    """One all-terms case per dimension (the contract suite covers the flags)."""
+    for dim in (2, 3):
+        s = System(dim, n=150 if dim == 2 else 200, seed=dim)
+        be = FortranBackend(2)
+        ref = getattr(nb, "NumpyBackend", None)
+        if ref is not None:
+            ref = ref()
+            want = [*ref.densities(s.density_inputs()), *ref.gradients(s.gradient_inputs()),
+                    *ref.rates(s.rate_inputs())]
+        else:  # the module functions of the former interface
+            want = [*nb.densities(s.x, s.m, s.box, s.periodic, s.offsets, s.nbrs, H_SHORT,
+                                  H_LONG, True, True),
+                    *nb.gradients(s.x, s.v, s.m, s.rho, s.T, s.box, s.periodic, s.offsets,
+                                  s.nbrs, H_SHORT, True, True),
+                    *nb.rates(*s.rate_args())]
+        got = all_outputs(be, s)[:len(want)]
+        for k, (a, b) in enumerate(zip(got, want, strict=True)):
+            scale = np.abs(b).max()
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * scale, err_msg=f"output {k}")
+
+
+def test_the_pair_store_gives_the_bits_of_gathering() -> None:
+    s = System(3, n=400)
+    be = FortranBackend(2)
+    plain = be.rates(s.rate_inputs())
+    store = PairStore.for_list(len(s.x), int(s.offsets[-1]))
+    be.densities(s.density_inputs(), store=store)
+    assert store.holds(s.x, s.nbrs, H_SHORT, H_LONG, True)
+    same_bits(list(be.rates(s.rate_inputs(), store=store)), list(plain))
+
+
+def test_kernel_matches_numpy_reference() -> None:
+    be = FortranBackend()
+    r = np.linspace(0.0, 2.5, 51)
+    for dim in (1, 2, 3):
+        w, dwdr = be.kernel(r, 2.0, dim)
+        np.testing.assert_allclose(w, kernels.lucy(r, 2.0, dim), rtol=1e-14, atol=0)
+        np.testing.assert_allclose(dwdr, kernels.lucy_dwdr(r, 2.0, dim), rtol=1e-14, atol=0)
+        w, dwdr = be.kernel(r, 2.0, dim, "wendland_c4")
+        np.testing.assert_allclose(w, kernels.value(r, 2.0, dim, 2), rtol=1e-13, atol=1e-16)
+
+
+def test_empty_systems_and_lists() -> None:
+    be = FortranBackend()
+    s = System(3, n=40)
+    x = s.x[:0]
+    box, per = s.box, s.periodic
+    offsets, nbrs = be.neighbours(chk.neighbour_inputs(x, box, per, CUTOFF, "cells"))
+    assert offsets.tolist() == [0] and nbrs.size == 0
+    d = be.densities(chk.density_inputs(x, s.m[:0], box, per, offsets, nbrs, H_SHORT, H_LONG,
+                                        True, True))
+    assert d.rho.shape == (0,) and d.grad_rho_long.shape == (0, 3)
+    far = np.array([[0.5, 0.5, 0.5], [11.0, 10.0, 6.0]])
+    offsets, nbrs = be.neighbours(chk.neighbour_inputs(far, box, per, 1.0, ALL_PAIRS))
+    assert nbrs.size == 0
+    rho = be.densities(chk.density_inputs(far, np.ones(2), box, per, offsets, nbrs, 1.0, 1.0,
+                                          False, False)).rho
+    np.testing.assert_allclose(rho, kernels.lucy(0.0, 1.0, 3))
 
 
 # ---------------------------------------------------------------- neighbours
 
 
-NEIGHBOUR_CASES = [
-    # dim, box, periodic, cutoff: from one cell per axis to five
-    (2, (9.0, 9.0), (True, True), 4.5),
-    (2, (23.0, 14.0), (True, False), 4.5),
-    (2, (30.0, 12.5), (False, True), 2.5),
-    (3, (9.0, 9.0, 9.0), (True, True, True), 4.5),
-    (3, (14.0, 20.0, 9.5), (True, False, True), 4.5),
-    (3, (13.0, 8.0, 16.0), (False, False, False), 2.6),
-    (3, (8.0, 16.0, 8.0), (False, True, False), 7.5),
-]
+def ref_neighbours(x, box, periodic, cutoff):
+    i, j = np.triu_indices(len(x), k=1)
+    dx = x[i] - x[j]
+    for a in np.flatnonzero(periodic):
+        dx[:, a] -= box[a] * np.round(dx[:, a] / box[a])
+    keep = np.einsum("pa,pa->p", dx, dx) < cutoff**2
+    offsets = np.zeros(len(x) + 1, np.int64)
+    np.cumsum(np.bincount(i[keep], minlength=len(x)), out=offsets[1:])
+    return offsets, j[keep].astype(np.int32)
 
 
-@pytest.mark.parametrize(("dim", "box", "periodic", "cutoff"), NEIGHBOUR_CASES)
-def test_neighbour_lists_match_all_pairs(dim, box, periodic, cutoff) -> None:
+@pytest.mark.parametrize("method", [ALL_PAIRS, "cells"])
+def test_neighbour_lists_on_any_thread_count(method: str) -> None:
     rng = np.random.default_rng(3)
-    box = np.array(box)
-    n = int(0.8 * np.prod(box))
-    x = rng.uniform(0.0, 1.0, (n, dim)) * box
-    x[:3] = 0.0  # coordinates on the walls (and the periodic origin) are allowed
-    x[3:6] = np.where(np.array(periodic), 0.0, box)
-    want = ref_neighbours(x, box, np.array(periodic), cutoff)
-    for method in ("verlet", "cells"):
-        offsets, nbrs = fb.neighbours(x, box, np.array(periodic), cutoff, method)
+    box, per = np.array([14.0, 20.0, 9.5]), np.array([True, False, True])
+    x = rng.uniform(0.0, 1.0, (900, 3)) * box
+    want = ref_neighbours(x, box, per, 4.5)
+    for threads in (1, 2, 3):
+        offsets, nbrs = FortranBackend(threads).neighbours(
+            chk.neighbour_inputs(x, box, per, 4.5, method))
         assert offsets.dtype == np.int64 and nbrs.dtype == np.int32
-        np.testing.assert_array_equal(offsets, want[0], err_msg=method)
-        np.testing.assert_array_equal(nbrs, want[1], err_msg=method)
+        np.testing.assert_array_equal(offsets, want[0])
+        np.testing.assert_array_equal(nbrs, want[1])
 
 
 def test_neighbour_buffers_grow_and_never_overwrite_a_held_list() -> None:
@@ -255,10 +214,11 @@ def test_neighbour_buffers_grow_and_never_overwrite_a_held_list() -> None:
     box, per = np.full(3, 12.0), np.ones(3, bool)
     sparse = rng.uniform(0.0, 12.0, (40, 3))
     dense = rng.uniform(0.0, 12.0, (1500, 3))
-    held = fb.neighbours(sparse, box, per, 4.0, "cells")
+    be = FortranBackend()
+    held = be.neighbours(chk.neighbour_inputs(sparse, box, per, 4.0, "cells"))
     kept = (held[0].copy(), held[1].copy())
-    for method in ("cells", "verlet"):
-        grown = fb.neighbours(dense, box, per, 4.0, method)
+    for method in ("cells", ALL_PAIRS):
+        grown = be.neighbours(chk.neighbour_inputs(dense, box, per, 4.0, method))
         want = ref_neighbours(dense, box, per, 4.0)
         assert len(grown[1]) > 20 * len(kept[1])
         np.testing.assert_array_equal(grown[0], want[0])
@@ -268,97 +228,24 @@ def test_neighbour_buffers_grow_and_never_overwrite_a_held_list() -> None:
     np.testing.assert_array_equal(held[1], kept[1])
 
 
-def test_neighbour_buffers_are_reused_when_released() -> None:
+def test_neighbour_buffers_are_reused_when_released_and_belong_to_the_instance() -> None:
     rng = np.random.default_rng(6)
     box, per = np.full(3, 10.0), np.ones(3, bool)
-    x = rng.uniform(0.0, 10.0, (300, 3))
+    a = chk.neighbour_inputs(rng.uniform(0.0, 10.0, (300, 3)), box, per, 4.0, "cells")
 
     def address(lst):
         return lst[1].__array_interface__["data"][0]
 
+    be, other = FortranBackend(), FortranBackend()
     # The pattern of a simulation: the new list replaces the previous one.
-    lst = fb.neighbours(x, box, per, 4.0, "cells")
+    lst = be.neighbours(a)
     first = address(lst)
-    lst = fb.neighbours(x, box, per, 4.0, "cells")
+    theirs = other.neighbours(a)  # another instance never takes this one's buffers
+    lst = be.neighbours(a)
     second = address(lst)
-    lst = fb.neighbours(x, box, per, 4.0, "cells")
-    assert second != first
+    lst = be.neighbours(a)
+    assert second != first and address(theirs) not in (first, second)
     assert address(lst) == first
-
-
-# ---------------------------------------------------------------- passes
-
-
-@pytest.mark.parametrize(("long_range", "square_gradient"),
-                         list(itertools.product((False, True), repeat=2)))
-def test_densities(system: System, long_range: bool, square_gradient: bool) -> None:
-    s = system
-    got = fb.densities(s.x, s.m, *s.geom, H_SHORT, H_LONG, long_range, square_gradient)
-    want = ref_densities(s.x, s.m, s.box, s.periodic, long_range, square_gradient)
-    for name, a, b in zip(("rho", "rho_long", "grad_rho_long", "lap_rho_long"), got, want,
-                          strict=True):
-        assert_close(a, b, name)
-
-
-@pytest.mark.parametrize(("velocity", "temperature"),
-                         list(itertools.product((False, True), repeat=2)))
-def test_gradients(system: System, velocity: bool, temperature: bool) -> None:
-    s = system
-    got = fb.gradients(s.x, s.v if velocity else None, s.m, s.rho, s.T if temperature else None,
-                       *s.geom, H_SHORT, velocity, temperature)
-    want = ref_gradients(s.x, s.v, s.m, s.rho, s.T, s.box, s.periodic, velocity, temperature)
-    for name, a, b in zip(("grad_v", "grad_T"), got, want, strict=True):
-        assert_close(a, b, name)
-
-
-RATE_FLAGS = [
-    (tau, long, tau_long, heat, visc)
-    for tau, long, tau_long, heat, visc in itertools.product(
-        (False, True), (False, True), (False, True), (False, True),
-        ((0.0, 0.0), (0.7, 0.0), (0.0, 1.3), (0.7, 1.3)),
-    )
-    if long or not tau_long
-]
-
-
-def _rate_args(s: System, tau: bool, long: bool, tau_long: bool, heat: bool, visc):
-    alpha, beta = visc
-    return (
-        s.x, s.v, s.m, s.rho, s.rho_long if long else None, s.p_short,
-        s.tau_short if tau else None, s.p_long if long else None,
-        s.tau_long_root if tau_long else None, s.heat_flux if heat else None,
-        s.sound_speed if alpha > 0 else None, *s.geom, H_SHORT, H_LONG, alpha, beta,
-    )
-
-
-def test_rates_every_flag_combination(system: System) -> None:
-    s = system
-    for flags in RATE_FLAGS:
-        args = _rate_args(s, *flags)
-        acc, dudt = fb.rates(*args)
-        want_acc, want_dudt = ref_rates(*args[:11], s.box, s.periodic, *args[-2:])
-        assert_close(acc, want_acc, f"acc {flags}")
-        assert_close(dudt, want_dudt, f"dudt {flags}")
-
-
-def test_rates_conserve_momentum_and_energy(system: System) -> None:
-    """sum m a = 0 and sum m (v.a + du/dt) = 0 pair by pair, so to round-off."""
-    s = system
-    acc, dudt = fb.rates(*_rate_args(s, True, True, True, True, (0.7, 1.3)))
-    momentum = s.m[:, None] * acc
-    assert np.abs(momentum.sum(0)).max() < 1e-13 * np.abs(momentum).sum()
-    power = s.m * (np.einsum("ia,ia->i", s.v, acc) + dudt)
-    assert abs(power.sum()) < 1e-13 * np.abs(power).sum()
-
-
-def test_close_pairs(system: System) -> None:
-    s = system
-    got = fb.close_pairs(s.x, s.v, *s.geom, 1.2)
-    want = ref_close_pairs(s.x, s.v, s.box, s.periodic, s.offsets, s.nbrs, 1.2)
-    assert got[0].dtype == np.int32 and got[1].dtype == np.int32
-    assert len(want[0]) > 0
-    np.testing.assert_array_equal(got[0], want[0])
-    np.testing.assert_array_equal(got[1], want[1])
 
 
 def test_close_pairs_beyond_initial_capacity() -> None:
@@ -367,72 +254,120 @@ def test_close_pairs_beyond_initial_capacity() -> None:
     box, per = np.full(3, 10.0), np.ones(3, bool)
     x = 5.0 + rng.uniform(-1.0, 1.0, (120, 3))
     v = -(x - 5.0)
-    offsets, nbrs = fb.neighbours(x, box, per, 3.0, "cells")
-    got = fb.close_pairs(x, v, box, per, offsets, nbrs, 1.0)
-    want = ref_close_pairs(x, v, box, per, offsets, nbrs, 1.0)
-    assert len(want[0]) > 500
-    np.testing.assert_array_equal(got[0], want[0])
-    np.testing.assert_array_equal(got[1], want[1])
-
-
-def test_kernel_matches_numpy_reference() -> None:
-    r = np.linspace(0.0, 2.5, 51)
-    for dim in (1, 2, 3):
-        w, dwdr = fb.kernel(r, 2.0, dim)
-        np.testing.assert_allclose(w, kernels.lucy(r, 2.0, dim), rtol=1e-14, atol=0)
-        np.testing.assert_allclose(dwdr, kernels.lucy_dwdr(r, 2.0, dim), rtol=1e-14, atol=0)
+    be = FortranBackend(2)
+    offsets, nbrs = be.neighbours(chk.neighbour_inputs(x, box, per, 3.0, "cells"))
+    i, j = be.close_pairs(chk.close_pair_inputs(x, v, box, per, offsets, nbrs, 1.0))
+    rows = np.repeat(np.arange(len(x)), np.diff(offsets))
+    dx = x[rows] - x[nbrs]
+    hit = (np.einsum("pa,pa->p", dx, dx) < 1.0) & (
+        np.einsum("pa,pa->p", v[rows] - v[nbrs], dx) < 0)
+    assert hit.sum() > 500 and i.dtype == np.int32 and j.dtype == np.int32
+    np.testing.assert_array_equal(i, rows[hit])
+    np.testing.assert_array_equal(j, nbrs[hit])
 
 
 # ---------------------------------------------------------------- threads
 
 
-def _all_outputs(s: System):
-    dens = fb.densities(s.x, s.m, *s.geom, H_SHORT, H_LONG, True, True)
-    grads = fb.gradients(s.x, s.v, s.m, s.rho, s.T, *s.geom, H_SHORT, True, True)
-    rates = fb.rates(*_rate_args(s, True, True, True, True, (0.7, 1.3)))
-    return [*dens, *grads, *rates]
-
-
 def test_threads_agree_and_reruns_are_bit_identical() -> None:
-    fb.set_threads(2)
-    if fb.get_threads() != 2:
-        pytest.skip("built without OpenMP")
-    s = System(3, (12.0, 12.0, 12.0), (True, True, True), n=900)
-    two = _all_outputs(s)
-    again = _all_outputs(s)
-    fb.set_threads(1)
-    assert fb.get_threads() == 1
-    one = _all_outputs(s)
-    for a, b, c in zip(two, again, one, strict=True):
-        np.testing.assert_array_equal(a, b)
-        assert_close(a, c, "2 threads against 1")
+    s = System(3, n=900)
+    two = FortranBackend(2)
+    first = all_outputs(two, s)
+    same_bits(all_outputs(two, s), first)
+    one = all_outputs(FortranBackend(1), s)
+    for a, b in zip(first, one, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(np.abs(b).max(), 1))
 
 
-# ---------------------------------------------------------------- bad input
+def test_two_instances_with_other_threads_alternating_give_their_solo_bits() -> None:
+    s = System(3, n=900)
+    solo = {t: all_outputs(FortranBackend(t), s, kernel=2) for t in (1, 2)}
+    if not openmp():
+        pytest.skip("built without OpenMP: every thread count gives the same bits")
+    a, b = FortranBackend(1), FortranBackend(2)
+    for _ in range(3):
+        same_bits(all_outputs(a, s, kernel=2), solo[1])
+        same_bits(all_outputs(b, s, kernel=2), solo[2])
 
 
-def test_bad_input_is_rejected() -> None:
-    s = System(3, (9.0, 10.0, 11.0), (True, True, True), n=50)
+def test_two_instances_in_two_python_threads_give_their_solo_bits() -> None:
+    systems = {1: System(3, n=700, seed=1), 2: System(2, n=500, seed=2)}
+    solo = {t: all_outputs(FortranBackend(t), systems[t]) for t in (1, 2)}
+    failures: list[str] = []
+
+    def work(threads: int) -> None:
+        be = FortranBackend(threads)
+        try:
+            for _ in range(10):
+                same_bits(all_outputs(be, systems[threads]), solo[threads])
+        except AssertionError as exc:  # pragma: no cover - reported below
+            failures.append(f"{threads} thread(s): {exc}")
+
+    workers = [threading.Thread(target=work, args=(t,)) for t in (1, 2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert not failures, failures
+
+
+# ---------------------------------------------------------------- former interface
+
+
+def test_module_functions_run_on_their_own_instance() -> None:
+    s = System(3, n=300)
+    before = fb.get_threads()
+    try:
+        fb.set_threads(2)
+        assert fb.get_threads() == 2
+        got = [*fb.densities(s.x, s.m, s.box, s.periodic, s.offsets, s.nbrs, H_SHORT, H_LONG,
+                             True, True),
+               *fb.gradients(s.x, s.v, s.m, s.rho, s.T, s.box, s.periodic, s.offsets, s.nbrs,
+                             H_SHORT, True, True),
+               *fb.rates(*s.rate_args()),
+               *fb.close_pairs(s.x, s.v, s.box, s.periodic, s.offsets, s.nbrs, 1.2)]
+        same_bits(got, all_outputs(FortranBackend(2), s))
+        with pytest.raises(ValueError, match="at least 1"):
+            fb.set_threads(0)
+        fb.release_workspace()
+    finally:
+        fb.set_threads(before)
+
+
+def test_module_functions_check_their_arguments() -> None:
+    s = System(3, n=50)
     with pytest.raises(ValueError, match=r"axis 0 \(x\)"):
         fb.neighbours(s.x, np.array([8.0, 10.0, 11.0]), s.periodic, CUTOFF, "cells")
-    with pytest.raises(ValueError, match="axis 2"):
-        fb.densities(s.x, s.m, np.array([9.0, 10.0, 7.0]), s.periodic, s.offsets, s.nbrs,
-                     H_SHORT, H_LONG, True, False)
     with pytest.raises(TypeError, match="float64"):
-        fb.densities(s.x.astype(np.float32), s.m, *s.geom, H_SHORT, H_LONG, False, False)
-    with pytest.raises(ValueError, match="shape"):
-        fb.densities(s.x, s.m[:-1], *s.geom, H_SHORT, H_LONG, False, False)
-    with pytest.raises(ValueError, match="method"):
-        fb.neighbours(s.x, s.box, s.periodic, CUTOFF, "octree")
-    with pytest.raises(ValueError, match="outside the box"):
-        fb.neighbours(s.x + np.array([0.0, 0.0, 11.5]), s.box, s.periodic, CUTOFF, "verlet")
-    with pytest.raises(TypeError, match="int32"):
-        fb.densities(s.x, s.m, s.box, s.periodic, s.offsets, s.nbrs.astype(np.int64),
+        fb.densities(s.x.astype(np.float32), s.m, s.box, s.periodic, s.offsets, s.nbrs,
                      H_SHORT, H_LONG, False, False)
     with pytest.raises(ValueError, match="sound_speed"):
-        fb.rates(*_rate_args(s, False, False, False, False, (0.5, 0.0))[:10], None,
-                 *s.geom, H_SHORT, H_LONG, 0.5, 0.0)
+        fb.rates(*s.rate_args()[:10], None, *s.rate_args()[11:17], 0.5, 0.0)
     with pytest.raises(ValueError, match="kernel distances"):
         fb.kernel(np.array([-0.1, 0.2]), 2.0, 3)
-    with pytest.raises(ValueError, match="at least 1"):
-        fb.set_threads(0)
+
+
+# ---------------------------------------------------------------- f2py errors
+
+
+def test_f2py_rejects_what_the_python_layer_never_passes() -> None:
+    """The compiled entry points check ranks and shapes themselves (and take no state)."""
+    s = System(3, n=60)
+    per = s.periodic.astype(np.int32)
+    rho = np.empty(len(s.x))
+    args = [s.x.T, s.m, s.box, per, s.offsets, s.nbrs, H_SHORT, H_LONG, 0, 0, rho,
+            np.zeros(1), np.zeros((3, 1), order="F"), np.zeros(1), 0,
+            np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros((1, 4), order="F")]
+    work = np.empty(1)
+    need = _fortran.pairs.densities(*args, work, 1)
+    assert need > work.size and not hasattr(_fortran.pairs, "set_threads")
+    work = np.empty(need)
+    assert _fortran.pairs.densities(*args, work, 1) == need
+    np.testing.assert_array_equal(rho, FortranBackend().densities(s.density_inputs(
+        False, False)).rho)
+    with pytest.raises(ValueError):  # masses of the wrong length
+        _fortran.pairs.densities(*args[:1], s.m[:-1], *args[2:], work, 1)
+    with pytest.raises((ValueError, TypeError)):  # positions of the wrong rank
+        _fortran.pairs.densities(s.x.ravel(), *args[1:], work, 1)
+    with pytest.raises(TypeError):  # no thread count
+        _fortran.pairs.densities(*args, work)

@@ -1,9 +1,17 @@
 """Fortran backend: neighbour search and pair passes compiled with f2py and OpenMP.
 
-The functions, their arguments and units are those of docs/engine.md and
-of the NumPy reference, :mod:`vdwsph.backends.numpy_backend` (which this
-backend agrees with to round-off, and whose docstrings give the formulas).
-The loops live in ``fortran/neighbours.f90`` and ``fortran/pairs.f90``.
+:class:`FortranBackend` runs the passes of docs/engine.md with the units
+and formulas of the NumPy reference (:mod:`vdwsph.backends.numpy_backend`,
+which it agrees with to round-off).  The loops live in
+``fortran/neighbours.f90`` and ``fortran/pairs.f90``, what one pair
+contributes in ``fortran/pair_physics.f90``; the per-particle passes are the
+Cython ones of :class:`~vdwsph.backends.particle_passes.CompiledParticlePasses`.
+
+An instance owns everything a call reuses: its thread count, passed to
+every compiled call (the Fortran module keeps no state), the work array the
+pair passes carve their scratch from, the neighbour-list buffers and the
+close-pair capacity.  Two instances with different thread counts, used in
+turns or from two Python threads, each give the bits they give alone.
 
 Arrays cross into Fortran without copies: an (N, d) C-ordered float64 array
 is passed as its transpose, a (d, N) Fortran-ordered array; (N, d, d)
@@ -21,9 +29,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _fortran
 from vdwsph.backends import _checks as chk
+from vdwsph.backends.base import Backend, Densities
 from vdwsph.backends.pair_store import PairStore
+from vdwsph.backends.particle_passes import CompiledParticlePasses
 
 __all__ = [
+    "FortranBackend",
     "set_threads",
     "get_threads",
     "release_workspace",
@@ -37,39 +48,12 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-_METHOD_CODES = {"verlet": 0, "cells": 1}
+# The neighbour methods' codes in fortran/neighbours.f90 ("verlet" is the old
+# name of "all_pairs").
+_METHOD_CODES = {"all_pairs": 0, "verlet": 0, "cells": 1}
 # Spare room when a buffer grows, so that a slowly growing pair count does
 # not reallocate at every rebuild.
 _HEADROOM = 1.25
-
-
-def set_threads(n: int) -> None:
-    """Number of OpenMP threads for the neighbour search and pair passes (>= 1)."""
-    _fortran.pairs.set_threads(chk.check_threads(n))
-
-
-def get_threads() -> int:
-    """Number of OpenMP threads in use (1 if the module was built without OpenMP)."""
-    return int(_fortran.pairs.get_threads())
-
-
-def release_workspace() -> None:
-    """Free the work arrays the passes keep between calls (fortran/workspace.f90)."""
-    _fortran.pairs.release_workspace()
-
-
-def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
-    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
-    r = chk.kernel_inputs(r, h, dim)
-    kid = chk.kernel_id(kind)
-    if kid == 0:
-        w, dwdr = _fortran.kernels.lucy_kernel(r, float(h), int(dim))
-    else:
-        w, dwdr = _fortran.kernels.kernel_values(r, float(h), int(dim), kid)
-    return w, dwdr
-
-
-# ---------------------------------------------------------------- neighbours
 
 
 class _ListBuffers:
@@ -115,32 +99,7 @@ class _ListBuffers:
         return bufs
 
 
-_buffers = _ListBuffers()
-
-
-def neighbours(
-    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md).
-
-    The arrays are views of buffers that later calls reuse once no view of
-    them is left, and that grow (with headroom) when the list outgrows them.
-    """
-    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
-    per = _flags(a.periodic)
-    bufs = _buffers.take(a.n)
-    while True:
-        offsets, nbrs = bufs
-        npairs = int(_fortran.neighbours.build_list(
-            a.x.T, a.box, per, a.cutoff, _METHOD_CODES[a.method], offsets, nbrs
-        ))
-        _buffers.last_pairs = npairs
-        if npairs <= nbrs.size:
-            return offsets, nbrs[:npairs]
-        bufs[1] = np.empty(int(_HEADROOM * npairs) + 1, np.int32)
-
-
-# ---------------------------------------------------------------- passes
+# ------------------------------------------------------------ immutable caches
 
 
 def _flag(on: bool) -> int:
@@ -152,11 +111,13 @@ def _flags(periodic: NDArray[np.bool_]) -> NDArray[np.int32]:
     key = periodic.tobytes()
     flags = _FLAGS.get(key)
     if flags is None:
-        flags = _FLAGS[key] = periodic.astype(np.int32)
+        flags = periodic.astype(np.int32)
         flags.flags.writeable = False
+        flags = _FLAGS.setdefault(key, flags)
     return flags
 
 
+# Read-only arrays shared by every instance: nothing writes them.
 _FLAGS: dict[bytes, NDArray[np.int32]] = {}
 _DUMMIES: dict[tuple[int, ...], Array] = {}
 
@@ -165,52 +126,22 @@ def _dummy(*shape: int) -> Array:
     """Stand-in for an optional array that is not used (size 1 along the particle axis).
 
     The passes never write one (their flags keep them off it), so each shape
-    has one, made on first use.
+    has one, made on first use.  (f2py takes read-only arrays for intent(in)
+    arguments only, so these stay writeable; no pass writes them.)
     """
     d = _DUMMIES.get(shape)
     if d is None:
-        d = _DUMMIES[shape] = np.zeros(shape, order="F")
+        d = _DUMMIES.setdefault(shape, np.zeros(shape, order="F"))
     return d
+
+
+_EMPTY_NBRS = np.zeros(1, np.int32)
+_EMPTY_NBRS.flags.writeable = False
 
 
 def _nonempty(nbrs: NDArray[np.int32]) -> NDArray[np.int32]:
     """The list's neighbour array, or a never-read stand-in if it is empty (f2py rejects size 0)."""
-    return nbrs if nbrs.size else np.zeros(1, np.int32)
-
-
-def densities(
-    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, long_range: bool, square_gradient: bool,
-    store: PairStore | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
-
-    With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
-    are kept in it for the rate pass at the same positions.
-    """
-    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
-    n, dim = a.n, a.dim
-    kid = chk.kernel_id(kernel)
-    fill = store is not None and store.begin_fill(n, a.offsets[-1])
-
-    rho = np.empty(n)
-    rho_long = np.empty(n) if a.long_range else None
-    grad = np.empty((n, dim)) if a.square_gradient else None
-    lap = np.empty(n) if a.square_gradient else None
-    if n == 0:
-        return rho, rho_long, grad, lap
-    _fortran.pairs.densities(
-        a.x.T, a.m, a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
-        _flag(a.long_range), _flag(a.square_gradient), rho,
-        _dummy(1) if rho_long is None else rho_long,
-        _dummy(dim, 1) if grad is None else grad.T,
-        _dummy(1) if lap is None else lap,
-        _flag(fill), *_store_arrays(store if fill else None), kid,
-    )
-    if fill:
-        store.record(x, nbrs, h, H, long_range or square_gradient)
-    return rho, rho_long, grad, lap
+    return nbrs if nbrs.size else _EMPTY_NBRS
 
 
 _NO_STORE = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros((1, 4), order="F"))
@@ -223,6 +154,230 @@ def _store_arrays(store: PairStore | None) -> tuple[NDArray[np.int32], NDArray[n
     return store.counts, store.j, store.geometry.T
 
 
+# ------------------------------------------------------------------ backend
+
+
+class FortranBackend(CompiledParticlePasses, Backend):
+    """The f2py/OpenMP pair passes and neighbour search on this instance's threads.
+
+    Args:
+        threads: OpenMP threads of every compiled pass (>= 1); 1 if the
+            extension was built without OpenMP.
+    """
+
+    name = "fortran"
+    compiled = True
+
+    def __init__(self, threads: int = 1) -> None:
+        super().__init__(threads)
+        self._buffers = _ListBuffers()
+        self._work = np.empty(1)
+        self._close_capacity = 64
+
+    def release_workspace(self) -> None:
+        """Free the work array and list buffers (the memory of the largest system so far)."""
+        self._work = np.empty(1)
+        self._buffers = _ListBuffers()
+
+    @property
+    def work_size(self) -> int:
+        """Length (float64 elements) of the work array the pair passes share."""
+        return int(self._work.size)
+
+    def _call(self, routine, *args, **kwargs):
+        """Call a pair pass with this instance's work array and threads.
+
+        The pass returns the work length it needs (last of its outputs) and
+        computes nothing if the array is shorter; then the array grows to
+        that length and the pass runs again.  f2py holds the GIL for the
+        whole call, so a call never sees its work array replaced.
+        """
+        while True:
+            out = routine(*args, self._work, self.threads, **kwargs)
+            need = int(out[-1] if isinstance(out, tuple) else out)
+            if need <= self._work.size:
+                return out
+            self._work = np.empty(need)
+
+    # ------------------------------------------------------------ pair passes
+
+    def kernel(self, r: ArrayLike, h: float, dim: int, kind: int | str = 0
+               ) -> tuple[Array, Array]:
+        """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+        r = chk.kernel_inputs(r, h, dim)
+        kid = chk.kernel_id(kind)
+        if kid == 0:
+            return _fortran.kernels.lucy_kernel(r, float(h), int(dim))
+        return _fortran.kernels.kernel_values(r, float(h), int(dim), kid)
+
+    def neighbours(self, a: chk.NeighbourInputs
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+        """CSR half list of pairs within ``a.cutoff`` (docs/engine.md).
+
+        The arrays are views of buffers that later calls reuse once no view
+        of them is left, and that grow (with headroom) when the list
+        outgrows them.
+        """
+        per = _flags(a.periodic)
+        buffers = self._buffers
+        bufs = buffers.take(a.n)
+        while True:
+            offsets, nbrs = bufs
+            npairs = int(_fortran.neighbours.build_list(
+                a.x.T, a.box, per, a.cutoff, _METHOD_CODES[a.method], offsets, nbrs,
+                self.threads))
+            buffers.last_pairs = npairs
+            if npairs <= nbrs.size:
+                return offsets, nbrs[:npairs]
+            bufs[1] = np.empty(int(_HEADROOM * npairs) + 1, np.int32)
+
+    def densities(self, a: chk.DensityInputs, store: PairStore | None = None) -> Densities:
+        """Densities and long-density derivatives (docs/engine.md, pass 1).
+
+        With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs
+        found are kept in it for the rate pass at the same positions.
+        """
+        n, dim = a.n, a.dim
+        fill = store is not None and store.begin_fill(n, a.offsets[-1])
+        rho = np.empty(n)
+        rho_long = np.empty(n) if a.long_range else None
+        grad = np.empty((n, dim)) if a.square_gradient else None
+        lap = np.empty(n) if a.square_gradient else None
+        if n == 0:
+            return Densities(rho, rho_long, grad, lap)
+        self._call(
+            _fortran.pairs.densities,
+            a.x.T, a.m, a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+            _flag(a.long_range), _flag(a.square_gradient), rho,
+            _dummy(1) if rho_long is None else rho_long,
+            _dummy(dim, 1) if grad is None else grad.T,
+            _dummy(1) if lap is None else lap,
+            _flag(fill), *_store_arrays(store if fill else None), kernel=a.kernel,
+        )
+        if fill:
+            store.record(a.x, a.nbrs, a.h, a.H, a.uses_H)
+        return Densities(rho, rho_long, grad, lap)
+
+    def gradients(self, a: chk.GradientInputs) -> tuple[Array | None, Array | None]:
+        """Velocity and temperature gradients (docs/engine.md, pass 2)."""
+        n, dim = a.n, a.dim
+        if not (a.velocity or a.temperature):
+            return None, None
+        grad_v = np.empty((n, dim, dim)) if a.velocity else None
+        grad_T = np.empty((n, dim)) if a.temperature else None
+        if n == 0:
+            return grad_v, grad_T
+        self._call(
+            _fortran.pairs.gradients,
+            # Without velocities the (unused) velocity slot takes the positions.
+            a.x.T, a.x.T if a.v is None else a.v.T, a.m, a.rho,
+            _dummy(1) if a.T is None else a.T,
+            a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
+            _flag(a.velocity), _flag(a.temperature),
+            _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
+            _dummy(dim, 1) if grad_T is None else grad_T.T, kernel=a.kernel,
+        )
+        return grad_v, grad_T
+
+    def rates(self, a: chk.RateInputs, store: PairStore | None = None
+              ) -> tuple[Array, Array]:
+        """Acceleration and du/dt from the pair sums (docs/engine.md, pass 3).
+
+        A ``store`` that :meth:`densities` filled with these positions and
+        this list (and the same h and H) replaces the gathering of the
+        listed pairs.
+        """
+        use = store is not None and store.holds(a.x, a.nbrs, a.h, a.H, a.long_range)
+        n, dim = a.n, a.dim
+        acc = np.empty((n, dim))
+        dudt = np.empty(n)
+        if n == 0:
+            return acc, dudt
+        self._call(
+            _fortran.pairs.rates,
+            a.x.T, a.v.T, a.m, a.rho,
+            a.rho_long if a.long_range else _dummy(1),
+            a.p_short,
+            _dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
+            _dummy(1) if a.p_long is None else a.p_long,
+            _dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
+            _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
+            _dummy(1) if a.sound_speed is None else a.sound_speed,
+            a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
+            a.av_alpha, a.av_beta,
+            _flag(a.tau_short is not None), _flag(a.long_range),
+            _flag(a.tau_long_root is not None), _flag(a.heat_flux is not None), acc.T, dudt,
+            _flag(use), *_store_arrays(store if use else None), kernel=a.kernel,
+        )
+        return acc, dudt
+
+    def close_pairs(self, a: chk.ClosePairInputs
+                    ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+        """Close approaching pairs in list order (docs/engine.md)."""
+        if a.n == 0:
+            return np.empty(0, np.int32), np.empty(0, np.int32)
+        per = _flags(a.periodic)
+        while True:
+            cap = self._close_capacity
+            pi = np.empty(cap, np.int32)
+            pj = np.empty(cap, np.int32)
+            count, _ = self._call(
+                _fortran.pairs.close_pairs,
+                a.x.T, a.v.T, a.box, per, a.offsets, _nonempty(a.nbrs), a.distance, pi, pj,
+            )
+            count = int(count)
+            if count <= cap:
+                return pi[:count], pj[:count]
+            self._close_capacity = int(_HEADROOM * count) + 1
+
+
+# ------------------------------------------------------------------
+# The module functions of the backend modules' former interface (positional
+# arguments, checked here, on one instance of this module).  They keep the
+# callers that still take a backend module (vdwsph.Model until it holds a
+# backend instance) working; new code makes its own FortranBackend.
+
+_default = FortranBackend()
+
+
+def set_threads(n: int) -> None:
+    """Threads of the module functions' instance (>= 1)."""
+    _default.threads = n
+
+
+def get_threads() -> int:
+    """Threads of the module functions' instance."""
+    return _default.threads
+
+
+def release_workspace() -> None:
+    """Free the module functions' instance's work arrays."""
+    _default.release_workspace()
+
+
+def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
+    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
+    return _default.kernel(r, h, dim, kind)
+
+
+def neighbours(
+    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
+) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md)."""
+    return _default.neighbours(chk.neighbour_inputs(x, box, periodic, cutoff, method))
+
+
+def densities(
+    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
+    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+    h: float, H: float, long_range: bool, square_gradient: bool,
+    store: PairStore | None = None, kernel: int | str = 0,
+) -> Densities:
+    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
+    return _default.densities(chk.density_inputs(
+        x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient, kernel), store)
+
+
 def gradients(
     x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
     box: Array, periodic: NDArray[np.bool_],
@@ -230,26 +385,8 @@ def gradients(
     h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
 ) -> tuple[Array | None, Array | None]:
     """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
-    a = chk.gradient_inputs(
-        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
-    )
-    n, dim = a.n, a.dim
-    if not (a.velocity or a.temperature):
-        return None, None
-
-    grad_v = np.empty((n, dim, dim)) if a.velocity else None
-    grad_T = np.empty((n, dim)) if a.temperature else None
-    if n == 0:
-        return grad_v, grad_T
-    _fortran.pairs.gradients(
-        # Without velocities the (unused) velocity slot takes the positions.
-        a.x.T, a.x.T if a.v is None else a.v.T, a.m, a.rho, _dummy(1) if a.T is None else a.T,
-        a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
-        _flag(a.velocity), _flag(a.temperature),
-        _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
-        _dummy(dim, 1) if grad_T is None else grad_T.T, chk.kernel_id(kernel),
-    )
-    return grad_v, grad_T
+    return _default.gradients(chk.gradient_inputs(
+        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature, kernel))
 
 
 def rates(
@@ -261,44 +398,10 @@ def rates(
     h: float, H: float, av_alpha: float, av_beta: float,
     store: PairStore | None = None, kernel: int | str = 0,
 ) -> tuple[Array, Array]:
-    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
-
-    A ``store`` that :func:`densities` filled with these positions and this
-    list (and the same h and H) replaces the gathering of the listed pairs.
-    """
-    use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
-    a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
-        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
-    )
-    n, dim = a.n, a.dim
-
-    acc = np.empty((n, dim))
-    dudt = np.empty(n)
-    if n == 0:
-        return acc, dudt
-    _fortran.pairs.rates(
-        a.x.T, a.v.T, a.m, a.rho,
-        a.rho_long if a.long_range else _dummy(1),
-        a.p_short,
-        _dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
-        _dummy(1) if a.p_long is None else a.p_long,
-        _dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
-        _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
-        _dummy(1) if a.sound_speed is None else a.sound_speed,
-        a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
-        a.av_alpha, a.av_beta,
-        _flag(a.tau_short is not None), _flag(a.long_range), _flag(a.tau_long_root is not None),
-        _flag(a.heat_flux is not None), acc.T, dudt,
-        _flag(use), *_store_arrays(store if use else None), chk.kernel_id(kernel),
-    )
-    return acc, dudt
-
-
-class _PairBuffer:
-    """Capacity of the close-pair output, kept between calls (close pairs are few)."""
-
-    capacity = 64
+    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
+    return _default.rates(chk.rate_inputs(
+        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux,
+        sound_speed, box, periodic, offsets, nbrs, h, H, av_alpha, av_beta, kernel), store)
 
 
 def close_pairs(
@@ -306,17 +409,5 @@ def close_pairs(
     offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
 ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
     """Close approaching pairs, as numpy_backend.close_pairs (docs/engine.md)."""
-    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
-    if a.n == 0:
-        return np.empty(0, np.int32), np.empty(0, np.int32)
-    per = _flags(a.periodic)
-    while True:
-        cap = _PairBuffer.capacity
-        pi = np.empty(cap, np.int32)
-        pj = np.empty(cap, np.int32)
-        count = int(_fortran.pairs.close_pairs(
-            a.x.T, a.v.T, a.box, per, a.offsets, _nonempty(a.nbrs), a.distance, pi, pj
-        ))
-        if count <= cap:
-            return pi[:count], pj[:count]
-        _PairBuffer.capacity = int(_HEADROOM * count) + 1
+    return _default.close_pairs(chk.close_pair_inputs(
+        x, v, box, periodic, offsets, nbrs, distance))
