@@ -117,22 +117,35 @@ def _flags(periodic: NDArray[np.bool_]) -> NDArray[np.int32]:
     return flags
 
 
-# Read-only arrays shared by every instance: nothing writes them.
+# Read-only (their arguments are intent(in)), so shared by every instance.
 _FLAGS: dict[bytes, NDArray[np.int32]] = {}
-_DUMMIES: dict[tuple[int, ...], Array] = {}
 
 
-def _dummy(*shape: int) -> Array:
-    """Stand-in for an optional array that is not used (size 1 along the particle axis).
+class _Dummies:
+    """Stand-ins for optional arrays that are not used (size 1 along the particle axis).
 
-    The passes never write one (their flags keep them off it), so each shape
-    has one, made on first use.  (f2py takes read-only arrays for intent(in)
-    arguments only, so these stay writeable; no pass writes them.)
+    The passes never write one (their flags keep them off it), but some are
+    passed for intent(inout) arguments, which f2py takes writeable only; so
+    each instance has its own, made on first use.
     """
-    d = _DUMMIES.get(shape)
-    if d is None:
-        d = _DUMMIES.setdefault(shape, np.zeros(shape, order="F"))
-    return d
+
+    def __init__(self) -> None:
+        self._arrays: dict[tuple[int, ...], Array] = {}
+        self.no_store = (np.zeros(1, np.int32), np.zeros(1, np.int32),
+                         np.zeros((1, 4), order="F"))
+
+    def __call__(self, *shape: int) -> Array:
+        d = self._arrays.get(shape)
+        if d is None:
+            d = self._arrays[shape] = np.zeros(shape, order="F")
+        return d
+
+    def store(self, store: PairStore | None
+              ) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
+        """The store's counts, partners and geometry as the passes take them (or stand-ins)."""
+        if store is None:
+            return self.no_store
+        return store.counts, store.j, store.geometry.T
 
 
 _EMPTY_NBRS = np.zeros(1, np.int32)
@@ -142,16 +155,6 @@ _EMPTY_NBRS.flags.writeable = False
 def _nonempty(nbrs: NDArray[np.int32]) -> NDArray[np.int32]:
     """The list's neighbour array, or a never-read stand-in if it is empty (f2py rejects size 0)."""
     return nbrs if nbrs.size else _EMPTY_NBRS
-
-
-_NO_STORE = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros((1, 4), order="F"))
-
-
-def _store_arrays(store: PairStore | None) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
-    """The store's counts, partners and geometry as the Fortran passes take them."""
-    if store is None:
-        return _NO_STORE
-    return store.counts, store.j, store.geometry.T
 
 
 # ------------------------------------------------------------------ backend
@@ -173,6 +176,7 @@ class FortranBackend(CompiledParticlePasses, Backend):
         self._buffers = _ListBuffers()
         self._work = np.empty(1)
         self._close_capacity = 64
+        self._dummy = _Dummies()
 
     def release_workspace(self) -> None:
         """Free the work array and list buffers (the memory of the largest system so far)."""
@@ -249,10 +253,10 @@ class FortranBackend(CompiledParticlePasses, Backend):
             _fortran.pairs.densities,
             a.x.T, a.m, a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
             _flag(a.long_range), _flag(a.square_gradient), rho,
-            _dummy(1) if rho_long is None else rho_long,
-            _dummy(dim, 1) if grad is None else grad.T,
-            _dummy(1) if lap is None else lap,
-            _flag(fill), *_store_arrays(store if fill else None), kernel=a.kernel,
+            self._dummy(1) if rho_long is None else rho_long,
+            self._dummy(dim, 1) if grad is None else grad.T,
+            self._dummy(1) if lap is None else lap,
+            _flag(fill), *self._dummy.store(store if fill else None), kernel=a.kernel,
         )
         if fill:
             store.record(a.x, a.nbrs, a.h, a.H, a.uses_H)
@@ -271,11 +275,11 @@ class FortranBackend(CompiledParticlePasses, Backend):
             _fortran.pairs.gradients,
             # Without velocities the (unused) velocity slot takes the positions.
             a.x.T, a.x.T if a.v is None else a.v.T, a.m, a.rho,
-            _dummy(1) if a.T is None else a.T,
+            self._dummy(1) if a.T is None else a.T,
             a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
             _flag(a.velocity), _flag(a.temperature),
-            _dummy(dim, dim, 1) if grad_v is None else grad_v.T,
-            _dummy(dim, 1) if grad_T is None else grad_T.T, kernel=a.kernel,
+            self._dummy(dim, dim, 1) if grad_v is None else grad_v.T,
+            self._dummy(dim, 1) if grad_T is None else grad_T.T, kernel=a.kernel,
         )
         return grad_v, grad_T
 
@@ -296,18 +300,18 @@ class FortranBackend(CompiledParticlePasses, Backend):
         self._call(
             _fortran.pairs.rates,
             a.x.T, a.v.T, a.m, a.rho,
-            a.rho_long if a.long_range else _dummy(1),
+            a.rho_long if a.long_range else self._dummy(1),
             a.p_short,
-            _dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
-            _dummy(1) if a.p_long is None else a.p_long,
-            _dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
-            _dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
-            _dummy(1) if a.sound_speed is None else a.sound_speed,
+            self._dummy(dim, dim, 1) if a.tau_short is None else a.tau_short.T,
+            self._dummy(1) if a.p_long is None else a.p_long,
+            self._dummy(dim, 1) if a.tau_long_root is None else a.tau_long_root.T,
+            self._dummy(dim, 1) if a.heat_flux is None else a.heat_flux.T,
+            self._dummy(1) if a.sound_speed is None else a.sound_speed,
             a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h, a.H,
             a.av_alpha, a.av_beta,
             _flag(a.tau_short is not None), _flag(a.long_range),
             _flag(a.tau_long_root is not None), _flag(a.heat_flux is not None), acc.T, dudt,
-            _flag(use), *_store_arrays(store if use else None), kernel=a.kernel,
+            _flag(use), *self._dummy.store(store if use else None), kernel=a.kernel,
         )
         return acc, dudt
 
