@@ -2,8 +2,9 @@
 """Cython loops of the variable smoothing length (grad-h) passes.
 
 The formulas are those of :mod:`vdwsph.adaptive` (the NumPy reference these
-loops are tested against, to round-off): every particle has its own kernel
-support, each listed pair (i, j) of the CSR half list is visited once and
+loops are tested against, to round-off), written as functions of one pair
+in _pair_physics.pxd with those of the fixed-h loops: every particle has its
+own kernel support, each listed pair (i, j) of the CSR half list is visited once and
 each particle's half is computed with its own support (gather and scatter).
 Positions and vectors are (N, d) C-ordered, tensors (N, d, d); ``box`` (d,),
 ``periodic`` (d,) int32 (1 = periodic).  The loops run on one thread.
@@ -19,78 +20,16 @@ Wendland C2, C4, C6), with q = r/h < 1 and C = c_d / h^d:
 (the tables of vdwsph.kernels).
 """
 
-from libc.math cimport M_PI, sqrt
+from libc.math cimport sqrt
 from libc.stdint cimport int64_t
 
 import numpy as np
 
-
-cdef inline double kernel_c(int dim, int kind) noexcept nogil:
-    """C_d h^d of kernel ``kind`` (an id of vdwsph.kernels.KERNELS)."""
-    if kind == 1:
-        return 1.5 if dim == 1 else (7.0 / M_PI if dim == 2 else 21.0 / (2.0 * M_PI))
-    if kind == 2:
-        return 27.0 / 16.0 if dim == 1 else (9.0 / M_PI if dim == 2 else 495.0 / (32.0 * M_PI))
-    if kind == 3:
-        return 15.0 / 8.0 if dim == 1 else (78.0 / (7.0 * M_PI) if dim == 2
-                                            else 1365.0 / (64.0 * M_PI))
-    return 1.25 if dim == 1 else (5.0 / M_PI if dim == 2 else 105.0 / (16.0 * M_PI))
-
-
-cdef inline double slope(int kind) noexcept nogil:
-    """a of F = (C/h^2) a (1 - q)^k P_F(q)."""
-    if kind == 1:
-        return -20.0
-    if kind == 2:
-        return -56.0 / 3.0
-    if kind == 3:
-        return -22.0
-    return -12.0
-
-
-cdef inline double shape(int kind, double q) noexcept nogil:
-    """W / C at q < 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == 1:
-        return o2 * o2 * (1.0 + 4.0 * q)
-    if kind == 2:
-        return o2 * o2 * o2 * (1.0 + q * (6.0 + q * (35.0 / 3.0)))
-    if kind == 3:
-        return o2 * o2 * o2 * o2 * (1.0 + q * (8.0 + q * (25.0 + 32.0 * q)))
-    return (1.0 + 3.0 * q) * o2 * omq
-
-
-cdef inline double fpoly(int kind, double q) noexcept nogil:
-    """F h^2 / (a C) = (1 - q)^k P_F(q) at q < 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == 1:
-        return o2 * omq
-    if kind == 2:
-        return o2 * o2 * omq * (1.0 + 5.0 * q)
-    if kind == 3:
-        return o2 * o2 * o2 * omq * (1.0 + q * (7.0 + 16.0 * q))
-    return o2
-
-
-cdef inline double lappoly(int kind, double q, double dim1) noexcept nogil:
-    """lapW h^2 / (a C) at q < 1, dim1 = d - 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == 1:
-        return o2 * ((1.0 - 4.0 * q) + dim1 * omq)
-    if kind == 2:
-        return o2 * o2 * ((1.0 + q * (4.0 - 35.0 * q)) + dim1 * omq * (1.0 + 5.0 * q))
-    if kind == 3:
-        return o2 * o2 * o2 * ((1.0 + q * (6.0 - q * (15.0 + 160.0 * q)))
-                               + dim1 * omq * (1.0 + q * (7.0 + 16.0 * q)))
-    return omq * ((1.0 - 3.0 * q) + dim1 * omq)
-
-
-cdef inline double hpow(double h, int dim) noexcept nogil:
-    if dim == 3:
-        return h * h * h
-    if dim == 2:
-        return h * h
-    return h
+from ._pair_physics cimport (
+    gradh_heat, gradh_monaghan_pi, gradh_pressure, gradient_factor, hpow,
+    kernel_constant as kernel_c, kernel_f as fpoly, kernel_lap as lappoly,
+    kernel_slope as slope, kernel_w as shape,
+)
 
 
 cdef inline double sep(const double[:, ::1] x, Py_ssize_t i, Py_ssize_t j,
@@ -105,14 +44,6 @@ cdef inline double sep(const double[:, ::1] x, Py_ssize_t i, Py_ssize_t j,
         dx[a] = d
         r2 += d * d
     return r2
-
-
-cdef inline double grad_factor(double r, double h, double c, int dim, int kind) noexcept nogil:
-    """F(r, h); c = C_d h^d of the kernel."""
-    cdef double q = r / h
-    if q >= 1.0:
-        return 0.0
-    return slope(kind) * c / hpow(h, dim) * fpoly(kind, q) / (h * h)
 
 
 def sums(const double[:, ::1] x, const double[::1] m, const double[::1] box,
@@ -170,8 +101,8 @@ def long_derivatives(const double[:, ::1] x, const double[::1] m, const double[:
             for k in range(offsets[i], offsets[i + 1]):
                 j = nbrs[k]
                 r = sqrt(sep(x, i, j, box, per, dim, dx))
-                fi = grad_factor(r, H[i], c, dim, kind)
-                fj = grad_factor(r, H[j], c, dim, kind)
+                fi = gradient_factor(r, H[i], c, dim, kind)
+                fj = gradient_factor(r, H[j], c, dim, kind)
                 for a in range(dim):
                     grad[i, a] += m[j] * fi * dx[a]
                     grad[j, a] -= m[i] * fj * dx[a]
@@ -209,8 +140,8 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
                 if r2 >= h[i] * h[i] and r2 >= h[j] * h[j]:
                     continue
                 r = sqrt(r2)
-                fi = grad_factor(r, h[i], c, dim, kind)
-                fj = grad_factor(r, h[j], c, dim, kind)
+                fi = gradient_factor(r, h[i], c, dim, kind)
+                fj = gradient_factor(r, h[j], c, dim, kind)
                 if velocity:
                     for a in range(dim):
                         for b in range(dim):
@@ -226,36 +157,6 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
                 for a in range(dim):
                     for b in range(dim):
                         grad_v[i, a, b] /= omega[i] * rho[i]
-
-
-cdef inline void pair_halves(
-    int dim, double* dx, double* gi, double* gj, double* fi, double* fj,
-    Py_ssize_t i, Py_ssize_t j, const double[::1] A,
-    const double[:, :, ::1] B, bint has_tensor,
-    const double[:, ::1] bvec, const double[::1] omega, bint has_root,
-) noexcept nogil:
-    """Each particle's own half of a pair's pressure force: f_i = A_i g_i + B_i.g_i (+ rank one)."""
-    cdef int a, b
-    cdef double si, sj
-    for a in range(dim):
-        fi[a] = A[i] * gi[a]
-        fj[a] = A[j] * gj[a]
-    if has_tensor:
-        for a in range(dim):
-            for b in range(dim):
-                fi[a] += B[i, a, b] * gi[b]
-                fj[a] += B[j, a, b] * gj[b]
-    if has_root:
-        si = 0.0
-        sj = 0.0
-        for a in range(dim):
-            si += bvec[i, a] * gi[a]
-            sj += bvec[j, a] * gj[a]
-        si /= omega[i]
-        sj /= omega[j]
-        for a in range(dim):
-            fi[a] += si * bvec[i, a]
-            fj[a] += sj * bvec[j, a]
 
 
 def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
@@ -277,7 +178,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
     cdef double c = kernel_c(dim, kind), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3]
-    cdef double r2, r, Fi, Fj, ei, ej, s, hbar, vdx, mu, pi, f
+    cdef double r2, r, Fi, Fj, ei, ej, s, vdx, pi, f
     cdef bint av = alpha > 0 or beta > 0
     with nogil:
         for i in range(n):
@@ -293,13 +194,15 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 r = -1.0
                 if r2 < h[i] * h[i] or r2 < h[j] * h[j]:
                     r = sqrt(r2)
-                    Fi = grad_factor(r, h[i], c, dim, kind)
-                    Fj = grad_factor(r, h[j], c, dim, kind)
+                    Fi = gradient_factor(r, h[i], c, dim, kind)
+                    Fj = gradient_factor(r, h[j], c, dim, kind)
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]
-                    pair_halves(dim, dx, gi, gj, fi, fj, i, j, A_s, B_s, has_tensor,
-                                b_l, omega, False)
+                    gradh_pressure(dim, gi, gj, fi, fj, A_s[i], A_s[j],
+                                   &B_s[i, 0, 0] if has_tensor else NULL,
+                                   &B_s[j, 0, 0] if has_tensor else NULL, has_tensor,
+                                   NULL, NULL, omega[i], omega[j], False)
                     ei = 0.0
                     ej = 0.0
                     for a in range(dim):
@@ -311,9 +214,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                     dudt[i] += m[j] * ei
                     dudt[j] += m[i] * ej
                     if has_heat:
-                        s = 0.0
-                        for a in range(dim):
-                            s += jq[i, a] * gi[a] + jq[j, a] * gj[a]
+                        s = gradh_heat(dim, &jq[i, 0], &jq[j, 0], gi, gj)
                         dudt[i] -= m[j] * s
                         dudt[j] += m[i] * s
                     if av:
@@ -321,12 +222,9 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                         for a in range(dim):
                             vdx += vij[a] * dx[a]
                         if vdx < 0.0:
-                            hbar = 0.5 * (h[i] + h[j])
-                            mu = hbar * vdx / (r2 + 0.01 * hbar * hbar)
-                            pi = beta * mu * mu
-                            if alpha > 0:
-                                pi -= alpha * 0.5 * (sound[i] + sound[j]) * mu
-                            pi /= 0.5 * (rho[i] + rho[j])
+                            pi = gradh_monaghan_pi(vdx, r2, h[i], h[j], alpha, beta,
+                                                   sound[i] + sound[j] if alpha > 0 else 0.0,
+                                                   rho[i], rho[j])
                             ei = 0.0
                             for a in range(dim):
                                 f = pi * 0.5 * (gi[a] + gj[a])
@@ -338,13 +236,15 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 if has_long and (r2 < H[i] * H[i] or r2 < H[j] * H[j]):
                     if r < 0.0:
                         r = sqrt(r2)
-                    Fi = grad_factor(r, H[i], c, dim, kind)
-                    Fj = grad_factor(r, H[j], c, dim, kind)
+                    Fi = gradient_factor(r, H[i], c, dim, kind)
+                    Fj = gradient_factor(r, H[j], c, dim, kind)
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]
-                    pair_halves(dim, dx, gi, gj, fi, fj, i, j, A_l, B_s, False,
-                                b_l, omega_l, has_root)
+                    gradh_pressure(dim, gi, gj, fi, fj, A_l[i], A_l[j], NULL, NULL, False,
+                                   &b_l[i, 0] if has_root else NULL,
+                                   &b_l[j, 0] if has_root else NULL,
+                                   omega_l[i], omega_l[j], has_root)
                     ei = 0.0
                     ej = 0.0
                     for a in range(dim):

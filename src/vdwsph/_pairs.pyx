@@ -2,7 +2,11 @@
 """Cython pair loops: the smoothing kernels and the SPH pair passes of docs/engine.md.
 
 The formulas are those of docs/engine.md and vdwsph.kernels; the NumPy
-backend is the reference these are tested against.
+backend is the reference these are tested against.  The interaction of one
+pair (kernel factors, every term's pair formula) is written once, in
+_pair_physics.pxd; this module holds the loop drivers, which gather the
+pairs, call those functions and scatter the results.  The thread count is an
+argument of every pass and the work arrays belong to the caller (``work``).
 
 Every pass runs over the CSR half list: each listed pair (i, j) is visited
 once, by the thread that owns row i, and its contribution is added to both
@@ -31,15 +35,19 @@ any square root.
 """
 
 from cython.parallel cimport prange, threadid
-from libc.math cimport M_PI, fabs, sqrt
-from libc.string cimport memcpy, memset
-
-import threading
+from libc.math cimport sqrt
+from libc.string cimport memset
 
 import numpy as np
 
 from ._blocks cimport threads_for
 from ._geometry cimport Box, make_box, separation, wrap
+from ._pair_physics cimport (
+    LUCY, approach, density_gradient_pair, heat_conduction, kernel_gradient, kernel_norm,
+    kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap, lucy_norm,
+    lucy_w, monaghan_pi, short_pressure, short_tensor, temperature_gradient_pair,
+    velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
+)
 
 cdef extern from *:
     """
@@ -78,20 +86,20 @@ cdef inline int chunk_rows(Py_ssize_t n, int nthreads) noexcept nogil:
 # The O(n) work arrays of the passes (accumulator slices, per-particle
 # factors) are kept from one call to the next, as in the Fortran passes
 # (fortran/workspace.f90): allocated afresh, their memory goes back to the
-# system between calls and faults again page by page.  The passes run without
-# the GIL, so each Python thread has its own set.
-_work = threading.local()
+# system between calls and faults again page by page.  They belong to the
+# caller: every pass takes ``work``, a dict that holds them (a backend
+# instance keeps one per Python thread, since the passes run without the
+# GIL); without one a pass allocates its arrays for that call alone.
 
 
-cdef object work_array(str slot, tuple shape, object dtype=np.float64):
-    """This thread's work array ``slot`` (float64 unless ``dtype``), of ``shape``, reused while large enough.
+cdef object work_array(dict work, str slot, tuple shape, object dtype=np.float64):
+    """Work array ``slot`` of ``work`` (float64 unless ``dtype``), of ``shape``, reused while large enough.
 
     The views of the last few shapes are kept too: a run asks for the same
     ones on every step.
     """
     cdef Py_ssize_t size = 1, k
-    slots = _work.__dict__.setdefault("slots", {})
-    entry = slots.get(slot)
+    entry = work.get(slot)
     if entry is not None:
         view = entry[1].get(shape)
         if view is not None:
@@ -99,88 +107,12 @@ cdef object work_array(str slot, tuple shape, object dtype=np.float64):
     for k in shape:
         size *= k
     if entry is None or entry[0].shape[0] < size:
-        entry = slots[slot] = (np.empty(max(size, 1), dtype=dtype), {})
+        entry = work[slot] = (np.empty(max(size, 1), dtype=dtype), {})
     views = entry[1]
     if len(views) >= 8:
         views.clear()
     view = views[shape] = entry[0][:size].reshape(shape)
     return view
-
-
-def release_workspace():
-    """Free this Python thread's work arrays."""
-    _work.__dict__.pop("slots", None)
-
-
-cdef inline double lucy_norm(double h, int dim) noexcept nogil:
-    if dim == 1:
-        return 5.0 / (4.0 * h)
-    if dim == 2:
-        return 5.0 / (M_PI * h * h)
-    return 105.0 / (16.0 * M_PI * h * h * h)
-
-
-cdef enum:
-    LUCY = 0
-    WENDLAND_C2 = 1
-    WENDLAND_C4 = 2
-    WENDLAND_C6 = 3
-
-
-cdef inline double kernel_norm(double h, int dim, int kind) noexcept nogil:
-    """C_d of kernel ``kind`` (vdwsph.kernels)."""
-    cdef double hd = h if dim == 1 else (h * h if dim == 2 else h * h * h)
-    if kind == WENDLAND_C2:
-        return (1.5 if dim == 1 else (7.0 / M_PI if dim == 2 else 21.0 / (2.0 * M_PI))) / hd
-    if kind == WENDLAND_C4:
-        return (27.0 / 16.0 if dim == 1 else
-                (9.0 / M_PI if dim == 2 else 495.0 / (32.0 * M_PI))) / hd
-    if kind == WENDLAND_C6:
-        return (15.0 / 8.0 if dim == 1 else
-                (78.0 / (7.0 * M_PI) if dim == 2 else 1365.0 / (64.0 * M_PI))) / hd
-    return lucy_norm(h, dim)
-
-
-cdef inline double kernel_slope(int kind) noexcept nogil:
-    """a of F = (C / h^2) a (1 - q)^k P_F(q) (vdwsph.kernels)."""
-    if kind == WENDLAND_C2:
-        return -20.0
-    if kind == WENDLAND_C4:
-        return -56.0 / 3.0
-    if kind == WENDLAND_C6:
-        return -22.0
-    return -12.0
-
-
-cdef inline double wendland_w(int kind, double q) noexcept nogil:
-    """W / C of a Wendland kernel at q < 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == WENDLAND_C2:
-        return o2 * o2 * (1.0 + 4.0 * q)
-    if kind == WENDLAND_C4:
-        return o2 * o2 * o2 * (1.0 + q * (6.0 + q * (35.0 / 3.0)))
-    return o2 * o2 * o2 * o2 * (1.0 + q * (8.0 + q * (25.0 + 32.0 * q)))
-
-
-cdef inline double wendland_f(int kind, double q) noexcept nogil:
-    """F h^2 / (a C) = (1 - q)^k P_F(q) of a Wendland kernel at q < 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == WENDLAND_C2:
-        return o2 * omq
-    if kind == WENDLAND_C4:
-        return o2 * o2 * omq * (1.0 + 5.0 * q)
-    return o2 * o2 * o2 * omq * (1.0 + q * (7.0 + 16.0 * q))
-
-
-cdef inline double wendland_lap(int kind, double q, double dim1) noexcept nogil:
-    """lapW h^2 / (a C) of a Wendland kernel at q < 1, dim1 = d - 1."""
-    cdef double omq = 1.0 - q, o2 = omq * omq
-    if kind == WENDLAND_C2:
-        return o2 * ((1.0 - 4.0 * q) + dim1 * omq)
-    if kind == WENDLAND_C4:
-        return o2 * o2 * ((1.0 + q * (4.0 - 35.0 * q)) + dim1 * omq * (1.0 + 5.0 * q))
-    return o2 * o2 * o2 * ((1.0 + q * (6.0 - q * (15.0 + 160.0 * q)))
-                           + dim1 * omq * (1.0 + q * (7.0 + 16.0 * q)))
 
 
 def kernel_values(const double[::1] r, double h, int dim, int kind):
@@ -216,7 +148,7 @@ def lucy_kernel(const double[::1] r, double h, int dim):
             q = r[k] / h
             if q < 1.0:
                 omq = 1.0 - q
-                w[k] = c * (1.0 + 3.0 * q) * omq * omq * omq
+                w[k] = lucy_w(c, q)
                 dw[k] = -12.0 * c * q * omq * omq / h
             else:
                 w[k] = 0.0
@@ -352,7 +284,7 @@ cdef void kernel_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
                          bint want_lap) noexcept nogil:
     """Fill r and, as asked, W, F and lapW for the pairs of ``s`` (all inside the support)."""
     cdef Py_ssize_t k, count = s.count
-    cdef double inv_h = kn.inv_h, w0 = kn.w0, f0 = kn.f0, dim1 = kn.dim1, q, omq
+    cdef double inv_h = kn.inv_h, w0 = kn.w0, f0 = kn.f0, dim1 = kn.dim1
     cdef double* r = s.r
     cdef double* r2 = s.r2
     cdef double* out
@@ -361,20 +293,15 @@ cdef void kernel_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
     if want_w:
         out = s.w
         for k in range(count):
-            q = r[k] * inv_h
-            omq = 1.0 - q
-            out[k] = w0 * (1.0 + 3.0 * q) * omq * omq * omq
+            out[k] = lucy_w(w0, r[k] * inv_h)
     if want_f:
         out = s.f
         for k in range(count):
-            omq = 1.0 - r[k] * inv_h
-            out[k] = f0 * omq * omq
+            out[k] = lucy_f(f0, r[k] * inv_h)
     if want_lap:
         out = s.lap
         for k in range(count):
-            q = r[k] * inv_h
-            omq = 1.0 - q
-            out[k] = f0 * omq * ((1.0 - 3.0 * q) + dim1 * omq)
+            out[k] = lucy_lap(f0, r[k] * inv_h, dim1)
 
 
 cdef void wendland_columns(PairSet* s, const Kernel* kn, bint want_w, bint want_f,
@@ -427,14 +354,14 @@ cdef inline void thread_sets(const Scratch* s, int t, PairSet* near, PairSet* fa
     bind_set(far, s.cols + (2 * t + 1) * NCOLS * s.width, s.js + (2 * t + 1) * s.width, s.width)
 
 
-def scratch_arrays(int nthreads, const long long[::1] offsets):
+def scratch_arrays(dict work, int nthreads, const long long[::1] offsets):
     """Storage for Scratch: per thread two sets as long as the longest row plus one.
 
-    Work arrays (see :func:`work_array`) of this Python thread.
+    Work arrays (see :func:`work_array`) of ``work``.
     """
     cdef Py_ssize_t width = longest_row(offsets) + 1
-    return (work_array("scratch_cols", (nthreads, 2, NCOLS * width)),
-            work_array("scratch_js", (nthreads, 2, width), np.int32))
+    return (work_array(work, "scratch_cols", (nthreads, 2, NCOLS * width)),
+            work_array(work, "scratch_js", (nthreads, 2, width), np.int32))
 
 
 cdef Scratch make_scratch(double[:, :, ::1] cols, int[:, :, ::1] js) noexcept:
@@ -522,10 +449,12 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     thread_sets(scratch, t, near, far)
     cdef Py_ssize_t k, lo = p.offsets[i], c_long = p.c_long, c_grad = p.c_grad, c_lap = p.c_lap
     cdef Py_ssize_t ncomp = p.ncomp
-    cdef double mi = p.m[i], mj, w, f, sum_i = 0.0, lap_i = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0
+    cdef double mi = p.m[i], mj, sum_i = 0.0, lap_i = 0.0
+    cdef double grad_i[3]
     cdef double* accj
     cdef bint long_range = p.long_range
     cdef bint any_long = p.long_range or p.square_gradient
+    grad_i[0] = grad_i[1] = grad_i[2] = 0.0
     if p.store.count != NULL:
         # Gathered straight into the store: the row's listed pairs fit in its
         # slots there (from its list offset on), and the kept ones come first.
@@ -537,9 +466,7 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
 
     columns(near, &p.ks, True, False, False)
     for k in range(near.count):
-        w = near.w[k]
-        sum_i += p.m[near.j[k]] * w
-        acc[near.j[k] * ncomp] += mi * w
+        kernel_sum_pair(mi, p.m[near.j[k]], near.w[k], &sum_i, acc + near.j[k] * ncomp)
     acc[i * ncomp] += sum_i
 
     if not any_long:
@@ -548,34 +475,25 @@ cdef void densities_row(const DensityPass* p, Py_ssize_t i, double* acc,
     sum_i = 0.0
     if not p.square_gradient:
         for k in range(far.count):
-            w = far.w[k]
-            sum_i += p.m[far.j[k]] * w
-            acc[far.j[k] * ncomp + c_long] += mi * w
+            kernel_sum_pair(mi, p.m[far.j[k]], far.w[k], &sum_i,
+                            acc + far.j[k] * ncomp + c_long)
     else:
         # rho_long (if wanted), grad and lap in one loop: j's record is touched once.
         for k in range(far.count):
             mj = p.m[far.j[k]]
             accj = acc + far.j[k] * ncomp
             if long_range:
-                w = far.w[k]
-                sum_i += mj * w
-                accj[c_long] += mi * w
-            f = far.f[k]
-            g0 += mj * f * far.dx[k]
-            g1 += mj * f * far.dy[k]
-            g2 += mj * f * far.dz[k]
-            accj[c_grad] -= mi * f * far.dx[k]
-            accj[c_grad + 1] -= mi * f * far.dy[k]
-            accj[c_grad + 2] -= mi * f * far.dz[k]
-            lap_i += mj * far.lap[k]
-            accj[c_lap] += mi * far.lap[k]
+                kernel_sum_pair(mi, mj, far.w[k], &sum_i, accj + c_long)
+            density_gradient_pair(mi, mj, far.f[k], far.dx[k], far.dy[k], far.dz[k], grad_i,
+                                  accj + c_grad)
+            kernel_sum_pair(mi, mj, far.lap[k], &lap_i, accj + c_lap)
     accj = acc + i * ncomp
     if long_range:
         accj[c_long] += sum_i
     if p.square_gradient:
-        accj[c_grad] += g0
-        accj[c_grad + 1] += g1
-        accj[c_grad + 2] += g2
+        accj[c_grad] += grad_i[0]
+        accj[c_grad + 1] += grad_i[1]
+        accj[c_grad + 2] += grad_i[2]
         accj[c_lap] += lap_i
 
 
@@ -585,16 +503,19 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
               double[::1] rho, double[::1] rho_long, double[:, ::1] grad_rho_long,
               double[::1] lap_rho_long, int nthreads, bint fill_store=False,
               int[::1] store_count=None, int[::1] store_j=None,
-              double[:, ::1] store_geometry=None, int kernel=0):
+              double[:, ::1] store_geometry=None, int kernel=0, dict work=None):
     """Fill rho (n,) and, if asked, rho_long (n,), grad_rho_long (n, 3), lap_rho_long (n,).
 
     Arrays not asked for may be dummies of any length; they are not touched.
     With ``fill_store`` the pairs inside the longest support in use are kept
     in the store arrays (counts (n,), j (L,), geometry (4, L), L listed pairs).
+    ``work`` keeps the work arrays between calls (see :func:`work_array`).
     Units: m mass, lengths in scaled length; densities mass/length^d.
     """
     cdef Py_ssize_t n = x.shape[0], i
     cdef DensityPass p
+    if work is None:
+        work = {}
     make_box(&p.box, box, periodic)
     p.x = &x[0, 0]
     p.m = &m[0]
@@ -614,8 +535,8 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
         p.c_grad = p.ncomp
         p.c_lap = p.ncomp + 3
         p.ncomp += 4
-    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, p.ncomp))
-    cols, js = scratch_arrays(nthreads, offsets)
+    cdef double[:, :, ::1] acc = work_array(work, "acc", (nthreads, n, p.ncomp))
+    cols, js = scratch_arrays(work, nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
     cdef double lap0 = p.kl.f0 * dim  # lapW(0, H)
@@ -662,13 +583,12 @@ cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc,
     cdef PairSet* near = &near_set
     thread_sets(scratch, t, near, &far_set)
     cdef double g[3]
-    cdef double dv[3]
     cdef double sv[9]
     cdef double st[3]
-    cdef double mi = p.m[i], mj, f, dT, wi, wj
+    cdef double mi = p.m[i]
     cdef double* accj
     cdef double* acci
-    cdef Py_ssize_t k, j, a, b, lo = p.offsets[i], ncomp = p.ncomp, c_T = p.c_T
+    cdef Py_ssize_t k, j, a, lo = p.offsets[i], ncomp = p.ncomp, c_T = p.c_T
     gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2, NULL, 0.0)
     columns(near, &p.ks, False, True, False)
     for a in range(9):
@@ -677,26 +597,13 @@ cdef void gradients_row(const GradientPass* p, Py_ssize_t i, double* acc,
         st[a] = 0.0
     for k in range(near.count):
         j = near.j[k]
-        f = near.f[k]
-        g[0] = f * near.dx[k]
-        g[1] = f * near.dy[k]
-        g[2] = f * near.dz[k]
+        kernel_gradient(near.f[k], near.dx[k], near.dy[k], near.dz[k], g)
         accj = acc + j * ncomp
         if p.velocity:
-            mj = p.m[j]
-            for b in range(3):
-                dv[b] = p.v[3 * j + b] - p.v[3 * i + b]
-            for a in range(3):
-                for b in range(3):
-                    sv[3 * a + b] += mj * g[a] * dv[b]
-                    accj[3 * a + b] += mi * g[a] * dv[b]
+            velocity_gradient_pair(mi, p.m[j], g, p.v + 3 * i, p.v + 3 * j, sv, accj)
         if p.temperature:
-            dT = p.T[j] - p.T[i]
-            wj = p.m_over_rho[j] * dT
-            wi = p.m_over_rho[i] * dT
-            for a in range(3):
-                st[a] += wj * g[a]
-                accj[c_T + a] += wi * g[a]
+            temperature_gradient_pair(p.T[j] - p.T[i], p.m_over_rho[i], p.m_over_rho[j], g, st,
+                                      accj + c_T)
     acci = acc + i * ncomp
     if p.velocity:
         for a in range(9):
@@ -710,15 +617,19 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
               const double[::1] rho, const double[::1] T, const double[::1] box,
               const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
               double h, int dim, bint velocity, bint temperature,
-              double[:, :, ::1] grad_v, double[:, ::1] grad_T, int nthreads, int kernel=0):
+              double[:, :, ::1] grad_v, double[:, ::1] grad_T, int nthreads, int kernel=0,
+              dict work=None):
     """Fill grad_v (n, 3, 3), grad_v[i, a, b] = d v_b / d x_a, and grad_T (n, 3) if asked.
 
     Arrays not needed (v and grad_v without velocity, T and grad_T without
-    temperature) may be dummies; they are not touched.
+    temperature) may be dummies; they are not touched.  ``work`` keeps the
+    work arrays between calls (see :func:`work_array`).
     Units: velocity gradient 1/time, temperature gradient temperature/length.
     """
     cdef Py_ssize_t n = x.shape[0], i, a, b
     cdef GradientPass p
+    if work is None:
+        work = {}
     make_box(&p.box, box, periodic)
     p.x = &x[0, 0]
     p.v = &v[0, 0]
@@ -733,11 +644,11 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     p.c_T = p.ncomp
     if temperature:
         p.ncomp += 3
-    m_over_rho_arr = work_array("m_over_rho", (n if temperature else 1,))
+    m_over_rho_arr = work_array(work, "m_over_rho", (n if temperature else 1,))
     cdef double[::1] m_over_rho = m_over_rho_arr
     p.m_over_rho = &m_over_rho[0]
-    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, p.ncomp))
-    cols, js = scratch_arrays(nthreads, offsets)
+    cdef double[:, :, ::1] acc = work_array(work, "acc", (nthreads, n, p.ncomp))
+    cols, js = scratch_arrays(work, nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
     cdef int chunk = chunk_rows(n, nthreads)
@@ -789,15 +700,6 @@ cdef struct RatesPass:
     PairStore store          # read instead of gathering when store.count != NULL
 
 
-cdef inline void tensor_g(const double* bi, const double* bj, const double* g,
-                          double* bg) noexcept nogil:
-    """bg = (B_i + B_j).g, bg_a = sum_b B_ab g_b, for 3 x 3 row-major B."""
-    cdef int a
-    for a in range(3):
-        bg[a] = ((bi[3 * a] + bj[3 * a]) * g[0] + (bi[3 * a + 1] + bj[3 * a + 1]) * g[1]
-                 + (bi[3 * a + 2] + bj[3 * a + 2]) * g[2])
-
-
 cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
                     const Scratch* scratch, int t) noexcept nogil:
     cdef PairSet near_set, far_set
@@ -807,9 +709,9 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double vij[3]
     cdef double g[3]
     cdef double f[3]
-    cdef double bg[3]
+    cdef double bg[3]  # the short tensor part's (B_i + B_j).g (see _pair_physics.pxd)
     cdef double fi[3]
-    cdef double mi = p.m[i], mj, A, e, s, vdx, den, du_i = 0.0
+    cdef double mi = p.m[i], mj, A, e, s, vdx, du_i = 0.0
     cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2, alpha = p.av_alpha, beta = p.av_beta
     cdef double* accj
     cdef Py_ssize_t k, j, a, lo = p.offsets[i]
@@ -849,50 +751,30 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     # First the scalar factor A of each pair (p/rho^2 of both and Monaghan's
     # Pi) and v_ij.dx, into free columns (w, lap): a loop without stores
     # to the accumulators, whose pairs the CPU overlaps; then the forces.
+    # The pair formulas are those of _pair_physics.pxd.
     columns(near, &p.ks, False, True, False)
     cdef double* col_a = near.w
     cdef double* col_vdx = near.lap
     for k in range(near.count):
         j = near.j[k]
-        vdx = ((vi0 - v[3 * j]) * near.dx[k] + (vi1 - v[3 * j + 1]) * near.dy[k]
-               + (vi2 - v[3 * j + 2]) * near.dz[k])
+        vdx = approach(vi0, vi1, vi2, v + 3 * j, near.dx[k], near.dy[k], near.dz[k])
         col_vdx[k] = vdx
         A = a_i + a_short[j]
         if viscosity:
-            # Monaghan's Pi = (beta mu - alpha cbar) mu / rhobar with
-            # mu = h vdx / den, den = r^2 + eps^2, enters exactly like an extra
-            # p/rho^2.  As one fraction it costs one division:
-            #   Pi = 2 h vdx (beta h vdx - alpha cbar den) / (den^2 (rho_i + rho_j)).
-            # vdx = 0 (no viscosity) for receding pairs, without a branch:
-            # (vdx - |vdx|)/2 is vdx (exactly) when negative and 0 otherwise.
-            vdx = 0.5 * h * (vdx - fabs(vdx))
-            den = near.r2[k] + eps2
-            s = beta * vdx
-            if alpha > 0.0:  # c is read only then
-                s -= alpha * 0.5 * (c_i + c[j]) * den
-            A += 2.0 * vdx * s / (den * den * (rho_i + rho[j]))
+            A += monaghan_pi(vdx, near.r2[k], h, eps2, alpha, beta,
+                             c_i + c[j] if alpha > 0.0 else 0.0,  # c is read only then
+                             rho_i + rho[j])
         col_a[k] = A
     for k in range(near.count):
         j = near.j[k]
-        g[0] = near.f[k] * near.dx[k]
-        g[1] = near.f[k] * near.dy[k]
-        g[2] = near.f[k] * near.dz[k]
-        A = col_a[k]
-        for a in range(3):
-            f[a] = A * g[a]
-        e = 0.5 * A * near.f[k] * col_vdx[k]
+        kernel_gradient(near.f[k], near.dx[k], near.dy[k], near.dz[k], g)
+        e = short_pressure(col_a[k], near.f[k], col_vdx[k], g, f)
         if tau_short:
             vij[0] = vi0 - v[3 * j]
             vij[1] = vi1 - v[3 * j + 1]
             vij[2] = vi2 - v[3 * j + 2]
-            tensor_g(b_short_i, p.b_short + 9 * j, g, bg)
-            for a in range(3):
-                f[a] += bg[a]
-            e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
-        s = 0.0
-        if heat:
-            for a in range(3):
-                s += (j_heat_i[a] + p.j_heat[3 * j + a]) * g[a]
+            e += short_tensor(b_short_i, p.b_short + 9 * j, g, vij, f, bg)
+        s = heat_conduction(j_heat_i, p.j_heat + 3 * j, g) if heat else 0.0
         mj = m[j]
         accj = acc + 4 * j
         for a in range(3):
@@ -902,9 +784,8 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         accj[3] += mi * (e + s)
 
     # Long scale: pressure and the rank-one tensor part, kernel H.
-    cdef double a_long_i, bgi, bgj
+    cdef double a_long_i
     cdef double b_long_i[3]  # particle i's tensor factor, in locals (see above)
-    cdef const double* bj
     cdef bint tau_long = p.tau_long
     if p.long_range:
         a_long_i = p.a_long[i]
@@ -917,21 +798,10 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
             vij[0] = vi0 - v[3 * j]
             vij[1] = vi1 - v[3 * j + 1]
             vij[2] = vi2 - v[3 * j + 2]
-            g[0] = far.f[k] * far.dx[k]
-            g[1] = far.f[k] * far.dy[k]
-            g[2] = far.f[k] * far.dz[k]
-            A = a_long_i + p.a_long[j]
-            for a in range(3):
-                f[a] = A * g[a]
-            e = 0.5 * A * (vij[0] * g[0] + vij[1] * g[1] + vij[2] * g[2])
-            if tau_long:  # (b_i b_i^T + b_j b_j^T).g
-                bj = p.b_long + 3 * j
-                bgi = b_long_i[0] * g[0] + b_long_i[1] * g[1] + b_long_i[2] * g[2]
-                bgj = bj[0] * g[0] + bj[1] * g[1] + bj[2] * g[2]
-                for a in range(3):
-                    bg[a] = bgi * b_long_i[a] + bgj * bj[a]
-                    f[a] += bg[a]
-                e += 0.5 * (vij[0] * bg[0] + vij[1] * bg[1] + vij[2] * bg[2])
+            kernel_gradient(far.f[k], far.dx[k], far.dy[k], far.dz[k], g)
+            e = long_pressure(a_long_i + p.a_long[j], g, vij, f)
+            if tau_long:
+                e += long_tensor(b_long_i, p.b_long + 3 * j, g, vij, f)
             mj = m[j]
             accj = acc + 4 * j
             for a in range(3):
@@ -957,7 +827,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           bint long_range, bint use_tau_short, bint use_tau_long, bint use_heat,
           double[:, ::1] acc_out, double[::1] dudt, int nthreads, bint read_store=False,
           int[::1] store_count=None, int[::1] store_j=None,
-          double[:, ::1] store_geometry=None, int kernel=0):
+          double[:, ::1] store_geometry=None, int kernel=0, dict work=None):
     """Fill acc_out (n, 3) (acceleration) and dudt (n,) (specific energy rate).
 
     ``tau_long_root`` (n, 3) holds w with tau_long = w w^T.  Optional inputs
@@ -966,10 +836,13 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     sound_speed with av_alpha = 0) may be dummies; they are not touched.
     Viscosity is on when av_alpha or av_beta is positive.  With ``read_store``
     the pairs come from a store that ``densities`` filled at the same
-    positions, with the same list and the same kernels.
+    positions, with the same list and the same kernels.  ``work`` keeps the
+    work arrays between calls (see :func:`work_array`).
     """
     cdef Py_ssize_t n = x.shape[0], i, a
     cdef RatesPass p
+    if work is None:
+        work = {}
     make_box(&p.box, box, periodic)
     p.x = &x[0, 0]
     p.v = &v[0, 0]
@@ -990,11 +863,11 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.store = make_store(read_store, store_count, store_j, store_geometry)
 
     # Per-particle factors of the pair terms, formed once.
-    a_short_arr = work_array("a_short", (n,))
-    a_long_arr = work_array("a_long", (n if long_range else 1,))
-    b_short_arr = work_array("b_short", (n if p.tau_short else 1, 9))
-    b_long_arr = work_array("b_long", (n if p.tau_long else 1, 3))
-    j_heat_arr = work_array("j_heat", (n if use_heat else 1, 3))
+    a_short_arr = work_array(work, "a_short", (n,))
+    a_long_arr = work_array(work, "a_long", (n if long_range else 1,))
+    b_short_arr = work_array(work, "b_short", (n if p.tau_short else 1, 9))
+    b_long_arr = work_array(work, "b_long", (n if p.tau_long else 1, 3))
+    j_heat_arr = work_array(work, "j_heat", (n if use_heat else 1, 3))
     cdef double[::1] a_short = a_short_arr, a_long = a_long_arr
     cdef double[:, ::1] b_short = b_short_arr, b_long = b_long_arr, j_heat = j_heat_arr
     cdef double ir2, il2, il
@@ -1021,8 +894,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.b_long = &b_long[0, 0]
     p.j_heat = &j_heat[0, 0]
 
-    cdef double[:, :, ::1] acc = work_array("acc", (nthreads, n, 4))
-    cols, js = scratch_arrays(nthreads, offsets)
+    cdef double[:, :, ::1] acc = work_array(work, "acc", (nthreads, n, 4))
+    cols, js = scratch_arrays(work, nthreads, offsets)
     cdef Scratch scratch = make_scratch(cols, js)
     cdef int t
     cdef int chunk = chunk_rows(n, nthreads)

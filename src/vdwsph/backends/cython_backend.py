@@ -1,20 +1,28 @@
 """Cython backend: the compiled neighbour search and pair passes of docs/engine.md.
 
-This module checks the arguments (with the checks every backend shares),
-brings them into the form the compiled loops take and calls them:
+:class:`CythonBackend` brings the checked inputs of
+:mod:`vdwsph.backends._checks` into the form the compiled loops take and
+calls them:
 
 - ``vdwsph._neighbours``: all-pairs and cell-linked neighbour search;
-- ``vdwsph._pairs``: the Lucy kernel and the pair passes.
+- ``vdwsph._pairs``: the kernels and the pair passes (the pair formulas are
+  those of ``_pair_physics.pxd``);
+- the per-particle passes are Cython too
+  (:class:`~vdwsph.backends.particle_passes.CompiledParticlePasses`).
 
 The loops always work on three components.  A 2D system is handed to them
 with a zero z column on a wall axis: every z term is then an exact zero and
-the x, y results are those of a 2D computation; the wrapper drops the z
+the x, y results are those of a 2D computation; the backend drops the z
 parts again.  Optional inputs that are ``None`` become one-element dummies
 and the loops are told by flags to do none of that work.
 
-The loops run on OpenMP threads (``set_threads``), each adding into its own
-accumulator slice; the slices are summed in thread order, so a given thread
-count gives the same bits on every run.
+An instance holds its thread count, which it passes to every loop, and its
+work arrays (accumulator slices, per-particle factors, list and close-pair
+buffers), one set per Python thread that calls it: two instances, with the
+same or different thread counts, alternating or in two Python threads, each
+give the bits they give alone.  Each thread adds into its own accumulator
+slice and the slices are summed in thread order, so a given thread count
+gives the same bits on every run.
 
 Formulas and units are those of the NumPy reference,
 :mod:`vdwsph.backends.numpy_backend`, which this backend agrees with to
@@ -24,59 +32,31 @@ round-off.
 from __future__ import annotations
 
 import sys
+import threading
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _neighbours, _pairs
 from vdwsph.backends import _checks as chk
+from vdwsph.backends.base import Backend, Densities
 from vdwsph.backends.pair_store import PairStore
+from vdwsph.backends.particle_passes import CompiledParticlePasses
 
-__all__ = [
-    "set_threads",
-    "get_threads",
-    "release_workspace",
-    "kernel",
-    "neighbours",
-    "densities",
-    "gradients",
-    "rates",
-    "close_pairs",
-]
+__all__ = ["CythonBackend", "default_threads"]
 
 Array = NDArray[np.float64]
 
-_threads = max(1, int(_pairs.default_threads()))
-
-# Stand-ins for optional arrays the loops are told not to read.
+# Stand-ins for optional arrays the loops are told not to touch (never read or
+# written, so every instance and thread may share them).
 _NO_SCALAR = np.zeros(1)
 _NO_VECTOR = np.zeros((1, 3))
 _NO_TENSOR = np.zeros((1, 3, 3))
 
 
-def set_threads(n: int) -> None:
-    """Number of OpenMP threads for the neighbour search and the pair passes (>= 1)."""
-    global _threads
-    _threads = chk.check_threads(n)
-
-
-def get_threads() -> int:
-    """Number of threads the compiled loops use (OpenMP's default at import)."""
-    return _threads
-
-
-def release_workspace() -> None:
-    """Free the work arrays the passes keep between calls (this Python thread's)."""
-    _pairs.release_workspace()
-
-
-def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
-    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
-    r = chk.kernel_inputs(r, h, dim)
-    kid = chk.kernel_id(kind)
-    if kid == 0:
-        return _pairs.lucy_kernel(r, float(h), int(dim))
-    return _pairs.kernel_values(r, float(h), int(dim), kid)
+def default_threads() -> int:
+    """OpenMP's default thread count (OMP_NUM_THREADS or the cores); 1 without OpenMP."""
+    return max(1, int(_pairs.default_threads()))
 
 
 # ---------------------------------------------------------------- three components
@@ -100,29 +80,15 @@ def _tensors3(t: Array) -> Array:
     return out
 
 
-def _box3(
-    box: Array, periodic: NDArray[np.bool_], z_length: float
-) -> tuple[Array, NDArray[np.int32]]:
-    """Lengths (3,) and 0/1 periodic flags (3,); a 2D box gains a z wall of ``z_length``.
-
-    Read-only arrays, kept for the last few boxes (a run passes the same box
-    on every call).
-    """
-    key = (box.tobytes(), periodic.tobytes(), z_length)
-    found = _boxes3.get(key)
-    if found is None:
-        box3 = np.full(3, z_length)
-        per3 = np.zeros(3, dtype=np.int32)
-        box3[: box.size] = box
-        per3[: box.size] = periodic
-        box3.flags.writeable = per3.flags.writeable = False
-        if len(_boxes3) >= 16:
-            _boxes3.clear()
-        found = _boxes3[key] = (box3, per3)
-    return found
-
-
-_boxes3: dict[tuple[bytes, bytes, float], tuple[Array, NDArray[np.int32]]] = {}
+def _make_box3(box: Array, periodic: NDArray[np.bool_], z_length: float
+               ) -> tuple[Array, NDArray[np.int32]]:
+    """Lengths (3,) and 0/1 periodic flags (3,); a 2D box gains a z wall of ``z_length``."""
+    box3 = np.full(3, z_length)
+    per3 = np.zeros(3, dtype=np.int32)
+    box3[: box.size] = box
+    per3[: box.size] = periodic
+    box3.flags.writeable = per3.flags.writeable = False
+    return box3, per3
 
 
 # ---------------------------------------------------------------- neighbours
@@ -168,137 +134,6 @@ class _ListBuffer:
         return self._pool[-1].array
 
 
-_list_buffer = _ListBuffer()
-
-
-def neighbours(
-    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md)."""
-    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
-    # A 2D system's z wall as long as the cutoff: one cell along z.
-    box3, per3 = _box3(a.box, a.periodic, a.cutoff)
-    return _neighbours.build(
-        _vectors3(a.x), box3, per3, a.cutoff, a.method == "cells", _threads, _list_buffer.get
-    )
-
-
-# ---------------------------------------------------------------- passes
-
-
-def densities(
-    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, long_range: bool, square_gradient: bool,
-    store: PairStore | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md).
-
-    With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
-    are kept in it for the rate pass at the same positions.
-    """
-    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
-    n, dim = a.n, a.dim
-    fill = store is not None and store.begin_fill(n, a.offsets[-1])
-
-    rho = np.empty(n)
-    rho_long = np.empty(n) if a.long_range else None
-    grad = np.empty((n, 3)) if a.square_gradient else None
-    lap = np.empty(n) if a.square_gradient else None
-    if n > 0:
-        box3, per3 = _box3(a.box, a.periodic, 1.0)
-        _pairs.densities(
-            _vectors3(a.x), a.m, box3, per3, a.offsets, a.nbrs, a.h, a.H, dim,
-            a.long_range, a.square_gradient,
-            rho, _NO_SCALAR if rho_long is None else rho_long,
-            _NO_VECTOR if grad is None else grad, _NO_SCALAR if lap is None else lap,
-            _threads, fill, *(_store_arrays(store) if fill else ()),
-            kernel=chk.kernel_id(kernel),
-        )
-        if fill:
-            store.record(x, nbrs, h, H, long_range or square_gradient)
-    if grad is not None:
-        grad = np.ascontiguousarray(grad[:, :dim])
-    return rho, rho_long, grad, lap
-
-
-def gradients(
-    x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
-) -> tuple[Array | None, Array | None]:
-    """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
-    a = chk.gradient_inputs(
-        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
-    )
-    n, dim = a.n, a.dim
-
-    if not (a.velocity or a.temperature):
-        return None, None
-    grad_v = np.empty((n, 3, 3)) if a.velocity else None
-    grad_T = np.empty((n, 3)) if a.temperature else None
-    if n > 0:
-        box3, per3 = _box3(a.box, a.periodic, 1.0)
-        _pairs.gradients(
-            _vectors3(a.x), _NO_VECTOR if a.v is None else _vectors3(a.v), a.m, a.rho,
-            _NO_SCALAR if a.T is None else a.T, box3, per3, a.offsets, a.nbrs, a.h, dim,
-            a.velocity, a.temperature,
-            _NO_TENSOR if grad_v is None else grad_v, _NO_VECTOR if grad_T is None else grad_T,
-            _threads, chk.kernel_id(kernel),
-        )
-    if grad_v is not None:
-        grad_v = np.ascontiguousarray(grad_v[:, :dim, :dim])
-    if grad_T is not None:
-        grad_T = np.ascontiguousarray(grad_T[:, :dim])
-    return grad_v, grad_T
-
-
-def rates(
-    x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long_root: Array | None,
-    heat_flux: Array | None, sound_speed: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, av_alpha: float, av_beta: float,
-    store: PairStore | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array]:
-    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md).
-
-    A ``store`` that :func:`densities` filled with these positions and this
-    list (and the same h and H) replaces the gathering of the listed pairs.
-    """
-    use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
-    a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
-        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
-    )
-    n, dim = a.n, a.dim
-
-    acc = np.empty((n, 3))
-    dudt = np.empty(n)
-    if n > 0:
-        box3, per3 = _box3(a.box, a.periodic, 1.0)
-        _pairs.rates(
-            _vectors3(a.x), _vectors3(a.v), a.m, a.rho,
-            _NO_SCALAR if a.rho_long is None else a.rho_long,
-            a.p_short, _NO_TENSOR if a.tau_short is None else _tensors3(a.tau_short),
-            _NO_SCALAR if a.p_long is None else a.p_long,
-            _NO_VECTOR if a.tau_long_root is None else _vectors3(a.tau_long_root),
-            _NO_VECTOR if a.heat_flux is None else _vectors3(a.heat_flux),
-            _NO_SCALAR if a.sound_speed is None else a.sound_speed,
-            box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
-            a.long_range, a.tau_short is not None, a.tau_long_root is not None,
-            a.heat_flux is not None, acc, dudt, _threads, use,
-            *(_store_arrays(store) if use else ()), kernel=chk.kernel_id(kernel),
-        )
-    return np.ascontiguousarray(acc[:, :dim]), dudt
-
-
-def _store_arrays(store: PairStore) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
-    return store.counts, store.j, store.geometry
-
-
 class _PairBuffers:
     """Per-thread output storage for close_pairs, enlarged (with headroom) when too small."""
 
@@ -310,26 +145,241 @@ class _PairBuffers:
         self.j = np.empty_like(self.i)
 
 
-_pair_buffers = _PairBuffers()
+class _Work(threading.local):
+    """One Python thread's work arrays of one backend instance."""
+
+    def __init__(self) -> None:
+        self.arrays: dict = {}  # the compiled passes' work arrays (vdwsph._pairs.work_array)
+        self.lists = _ListBuffer()
+        self.pairs = _PairBuffers()
+        self.boxes: dict[tuple[bytes, bytes, float], tuple[Array, NDArray[np.int32]]] = {}
 
 
-def close_pairs(
-    x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
-) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """Close approaching pairs, as numpy_backend.close_pairs (docs/engine.md)."""
-    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
-    if a.n == 0:
-        return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32)
-    box3, per3 = _box3(a.box, a.periodic, 1.0)
-    args = (_vectors3(a.x), _vectors3(a.v), box3, per3, a.offsets, a.nbrs, a.distance)
-    counts = np.zeros(_threads, dtype=np.int64)
-    buf = _pair_buffers
-    if buf.i.shape[0] != _threads:
-        buf.grow(_threads, buf.i.shape[1])
-    _pairs.close_pairs(*args, buf.i, buf.j, counts)
-    if counts.max() > buf.i.shape[1]:
-        buf.grow(_threads, int(counts.max()))
+class CythonBackend(CompiledParticlePasses, Backend):
+    """The Cython loops on ``threads`` OpenMP threads, with work arrays of its own.
+
+    Args:
+        threads: OpenMP threads of every pass (>= 1).
+    """
+
+    name = "cython"
+    compiled = True
+
+    def __init__(self, threads: int = 1) -> None:
+        super().__init__(threads)
+        self._work = _Work()
+
+    def release_workspace(self) -> None:
+        """Free the work arrays of this instance kept for the calling Python thread."""
+        self._work.__init__()
+
+    def _box3(self, box: Array, periodic: NDArray[np.bool_], z_length: float
+              ) -> tuple[Array, NDArray[np.int32]]:
+        """:func:`_make_box3`, kept for the last few boxes (a run passes the same box each call)."""
+        boxes = self._work.boxes
+        key = (box.tobytes(), periodic.tobytes(), z_length)
+        found = boxes.get(key)
+        if found is None:
+            if len(boxes) >= 16:
+                boxes.clear()
+            found = boxes[key] = _make_box3(box, periodic, z_length)
+        return found
+
+    # ------------------------------------------------------------ pair passes
+
+    def kernel(self, r: ArrayLike, h: float, dim: int, kind: int | str = 0
+               ) -> tuple[Array, Array]:
+        """Kernel W and dW/dr, as NumpyBackend.kernel (docs/engine.md)."""
+        r = chk.kernel_inputs(r, h, dim)
+        kid = chk.kernel_id(kind)
+        if kid == 0:
+            return _pairs.lucy_kernel(r, float(h), int(dim))
+        return _pairs.kernel_values(r, float(h), int(dim), kid)
+
+    def neighbours(self, a: chk.NeighbourInputs
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+        """CSR half list of pairs within ``a.cutoff`` (docs/engine.md).
+
+        ``nbrs`` is a view of a buffer of this instance, filled again only
+        once no array made from it is alive.
+        """
+        # A 2D system's z wall as long as the cutoff: one cell along z.
+        box3, per3 = self._box3(a.box, a.periodic, a.cutoff)
+        return _neighbours.build(_vectors3(a.x), box3, per3, a.cutoff, a.method == "cells",
+                                 self.threads, self._work.lists.get)
+
+    def densities(self, a: chk.DensityInputs, store: PairStore | None = None) -> Densities:
+        """Densities and long-density derivatives (docs/engine.md).
+
+        With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
+        are kept in it for the rate pass at the same positions.
+        """
+        n, dim = a.n, a.dim
+        fill = store is not None and store.begin_fill(n, a.offsets[-1])
+        rho = np.empty(n)
+        rho_long = np.empty(n) if a.long_range else None
+        grad = np.empty((n, 3)) if a.square_gradient else None
+        lap = np.empty(n) if a.square_gradient else None
+        if n > 0:
+            box3, per3 = self._box3(a.box, a.periodic, 1.0)
+            _pairs.densities(
+                _vectors3(a.x), a.m, box3, per3, a.offsets, a.nbrs, a.h, a.H, dim,
+                a.long_range, a.square_gradient,
+                rho, _NO_SCALAR if rho_long is None else rho_long,
+                _NO_VECTOR if grad is None else grad, _NO_SCALAR if lap is None else lap,
+                self.threads, fill, *(_store_arrays(store) if fill else ()),
+                kernel=a.kernel, work=self._work.arrays,
+            )
+            if fill:
+                store.record(a.x, a.nbrs, a.h, a.H, a.uses_H)
+        if grad is not None:
+            grad = np.ascontiguousarray(grad[:, :dim])
+        return Densities(rho, rho_long, grad, lap)
+
+    def gradients(self, a: chk.GradientInputs) -> tuple[Array | None, Array | None]:
+        """Velocity and temperature gradients (docs/engine.md)."""
+        n, dim = a.n, a.dim
+        if not (a.velocity or a.temperature):
+            return None, None
+        grad_v = np.empty((n, 3, 3)) if a.velocity else None
+        grad_T = np.empty((n, 3)) if a.temperature else None
+        if n > 0:
+            box3, per3 = self._box3(a.box, a.periodic, 1.0)
+            _pairs.gradients(
+                _vectors3(a.x), _NO_VECTOR if a.v is None else _vectors3(a.v), a.m, a.rho,
+                _NO_SCALAR if a.T is None else a.T, box3, per3, a.offsets, a.nbrs, a.h, dim,
+                a.velocity, a.temperature,
+                _NO_TENSOR if grad_v is None else grad_v,
+                _NO_VECTOR if grad_T is None else grad_T,
+                self.threads, a.kernel, work=self._work.arrays,
+            )
+        if grad_v is not None:
+            grad_v = np.ascontiguousarray(grad_v[:, :dim, :dim])
+        if grad_T is not None:
+            grad_T = np.ascontiguousarray(grad_T[:, :dim])
+        return grad_v, grad_T
+
+    def rates(self, a: chk.RateInputs, store: PairStore | None = None
+              ) -> tuple[Array, Array]:
+        """Acceleration and du/dt from the pair sums (docs/engine.md).
+
+        A ``store`` that :meth:`densities` filled with these positions and this
+        list (and the same h and H) replaces the gathering of the listed pairs.
+        """
+        use = store is not None and store.holds(a.x, a.nbrs, a.h, a.H, a.long_range)
+        n, dim = a.n, a.dim
+        acc = np.empty((n, 3))
+        dudt = np.empty(n)
+        if n > 0:
+            box3, per3 = self._box3(a.box, a.periodic, 1.0)
+            _pairs.rates(
+                _vectors3(a.x), _vectors3(a.v), a.m, a.rho,
+                _NO_SCALAR if a.rho_long is None else a.rho_long,
+                a.p_short, _NO_TENSOR if a.tau_short is None else _tensors3(a.tau_short),
+                _NO_SCALAR if a.p_long is None else a.p_long,
+                _NO_VECTOR if a.tau_long_root is None else _vectors3(a.tau_long_root),
+                _NO_VECTOR if a.heat_flux is None else _vectors3(a.heat_flux),
+                _NO_SCALAR if a.sound_speed is None else a.sound_speed,
+                box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
+                a.long_range, a.tau_short is not None, a.tau_long_root is not None,
+                a.heat_flux is not None, acc, dudt, self.threads, use,
+                *(_store_arrays(store) if use else ()), kernel=a.kernel,
+                work=self._work.arrays,
+            )
+        return np.ascontiguousarray(acc[:, :dim]), dudt
+
+    def close_pairs(self, a: chk.ClosePairInputs
+                    ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+        """Close approaching pairs, in list order (docs/engine.md)."""
+        if a.n == 0:
+            return np.empty(0, dtype=np.int32), np.empty(0, dtype=np.int32)
+        box3, per3 = self._box3(a.box, a.periodic, 1.0)
+        args = (_vectors3(a.x), _vectors3(a.v), box3, per3, a.offsets, a.nbrs, a.distance)
+        threads = self.threads
+        counts = np.zeros(threads, dtype=np.int64)
+        buf = self._work.pairs
+        if buf.i.shape[0] != threads:
+            buf.grow(threads, buf.i.shape[1])
         _pairs.close_pairs(*args, buf.i, buf.j, counts)
-    return (np.concatenate([buf.i[t, :c] for t, c in enumerate(counts)]),
-            np.concatenate([buf.j[t, :c] for t, c in enumerate(counts)]))
+        if counts.max() > buf.i.shape[1]:
+            buf.grow(threads, int(counts.max()))
+            _pairs.close_pairs(*args, buf.i, buf.j, counts)
+        return (np.concatenate([buf.i[t, :c] for t, c in enumerate(counts)]),
+                np.concatenate([buf.j[t, :c] for t, c in enumerate(counts)]))
+
+
+def _store_arrays(store: PairStore) -> tuple[NDArray[np.int32], NDArray[np.int32], Array]:
+    return store.counts, store.j, store.geometry
+
+
+# ------------------------------------------------- the module functions (transitional)
+# The old module-level interface, on one shared instance, for callers not yet
+# moved to instances (vdwsph.model and its friends before backends.create).
+# It shares one thread count across its callers, which is what instances
+# fix; it goes once nothing calls it.
+
+_shared = CythonBackend(default_threads())
+
+
+def set_threads(n: int) -> None:
+    """Threads of the shared instance (transitional; use ``CythonBackend(threads)``)."""
+    _shared.threads = n
+
+
+def get_threads() -> int:
+    """Threads of the shared instance (transitional)."""
+    return _shared.threads
+
+
+def release_workspace() -> None:
+    """Free the shared instance's work arrays of this Python thread (transitional)."""
+    _shared.release_workspace()
+
+
+def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
+    """CythonBackend.kernel (transitional)."""
+    return _shared.kernel(r, h, dim, kind)
+
+
+def neighbours(x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
+               ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """CythonBackend.neighbours on positional arguments (transitional)."""
+    return _shared.neighbours(chk.neighbour_inputs(x, box, periodic, cutoff, method))
+
+
+def densities(x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
+              offsets: NDArray[np.int64], nbrs: NDArray[np.int32], h: float, H: float,
+              long_range: bool, square_gradient: bool, store: PairStore | None = None,
+              kernel: int | str = 0) -> Densities:
+    """CythonBackend.densities on positional arguments (transitional)."""
+    return _shared.densities(chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H,
+                                                long_range, square_gradient, kernel), store)
+
+
+def gradients(x: Array, v: Array | None, m: Array, rho: Array, T: Array | None, box: Array,
+              periodic: NDArray[np.bool_], offsets: NDArray[np.int64],
+              nbrs: NDArray[np.int32], h: float, velocity: bool, temperature: bool,
+              kernel: int | str = 0) -> tuple[Array | None, Array | None]:
+    """CythonBackend.gradients on positional arguments (transitional)."""
+    return _shared.gradients(chk.gradient_inputs(x, v, m, rho, T, box, periodic, offsets, nbrs,
+                                                 h, velocity, temperature, kernel))
+
+
+def rates(x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None, p_short: Array,
+          tau_short: Array | None, p_long: Array | None, tau_long_root: Array | None,
+          heat_flux: Array | None, sound_speed: Array | None, box: Array,
+          periodic: NDArray[np.bool_], offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
+          h: float, H: float, av_alpha: float, av_beta: float, store: PairStore | None = None,
+          kernel: int | str = 0) -> tuple[Array, Array]:
+    """CythonBackend.rates on positional arguments (transitional)."""
+    return _shared.rates(chk.rate_inputs(x, v, m, rho, rho_long, p_short, tau_short, p_long,
+                                         tau_long_root, heat_flux, sound_speed, box, periodic,
+                                         offsets, nbrs, h, H, av_alpha, av_beta, kernel), store)
+
+
+def close_pairs(x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
+                offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float
+                ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+    """CythonBackend.close_pairs on positional arguments (transitional)."""
+    return _shared.close_pairs(chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs,
+                                                     distance))
