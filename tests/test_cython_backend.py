@@ -1,29 +1,44 @@
-"""The Cython backend against a direct evaluation of docs/engine.md.
+"""What is specific to the Cython backend; agreement over flags is tests/test_backend_contract.py.
 
-The reference here sums every pair of a small random system with dense
-(N, N) arrays: rho_i = m_i W(0) + sum_{j != i} m_j W(r_ij) and so on, each
-particle's sum taken whole rather than scattered from a half list.  The
-backend's half-list passes must agree with it to 1e-12 relative to the
-largest entry, in 2D and 3D, periodic and with a wall axis, for every
-combination of optional terms.  Neighbour lists must equal the brute-force
-pair set exactly, for both search methods and any thread count.
+- 2D systems run as 3D ones with a zero z column: the z parts of the results
+  are exact zeros and the 2D results agree with a direct dense evaluation;
+- the neighbour search's cell grids at their edge cases, and its list
+  buffers, which are reused only once no caller holds them;
+- the close-pair buffers, which grow;
+- threads and work arrays belong to an instance: two instances with
+  different thread counts, alternating or in two Python threads, give the
+  bits each gives alone, and each instance keeps its work arrays per
+  Python thread.
 """
 
 from __future__ import annotations
 
-import itertools
+import threading
 import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from vdwsph import kernels
-from vdwsph.backends import cython_backend as cy
+from vdwsph import _pairs, kernels
+from vdwsph.backends import _checks as chk
+from vdwsph.backends.cython_backend import CythonBackend
 
 GEOMETRIES = [(2, 0), (2, 1), (3, 0), (3, 1)]  # (dimension, number of wall axes)
 GEOMETRY_IDS = ["2d-periodic", "2d-wall", "3d-periodic", "3d-wall"]
 H_SHORT, H_LONG, SKIN = 1.1, 2.2, 0.25
+
+
+def _all_pairs_name() -> str:
+    """The all-pairs search's name ("verlet" before the rename to "all_pairs")."""
+    try:
+        chk.check_method("all_pairs")
+    except ValueError:
+        return "verlet"
+    return "all_pairs"
+
+
+METHODS = (_all_pairs_name(), "cells")
 
 
 @dataclass
@@ -184,42 +199,97 @@ def as_pairs(offsets: np.ndarray, nbrs: np.ndarray) -> np.ndarray:
     return np.column_stack([np.repeat(np.arange(offsets.size - 1), np.diff(offsets)), nbrs])
 
 
-# ---------------------------------------------------------------- helpers for the backend
+# ---------------------------------------------------------------- the passes on an instance
+
+ALL_ON = dict(alpha=0.7, beta=1.3)
 
 
-def listed(s: System, method: str = "cells"):
-    return cy.neighbours(s.x, s.box, s.periodic, H_LONG + SKIN, method)
+def listed(be: CythonBackend, s: System, method: str = "cells"):
+    return be.neighbours(chk.neighbour_inputs(s.x, s.box, s.periodic, H_LONG + SKIN, method))
 
 
-def backend_densities(s: System, lst, long_range=True, square_gradient=True):
-    return cy.densities(s.x, s.m, s.box, s.periodic, *lst, H_SHORT, H_LONG, long_range,
-                        square_gradient)
+def all_passes(be: CythonBackend, s: System, lst, long_range=True, square_gradient=True,
+               tensors=True, heat=True, alpha=0.7, beta=1.3):
+    """Every pair pass with the given terms; returns the outputs (None where not asked for)."""
+    d = be.densities(chk.density_inputs(s.x, s.m, s.box, s.periodic, *lst, H_SHORT, H_LONG,
+                                        long_range, square_gradient))
+    grads = be.gradients(chk.gradient_inputs(s.x, s.v, s.m, d.rho, s.T, s.box, s.periodic,
+                                             *lst, H_SHORT, True, True))
+    rates = be.rates(chk.rate_inputs(
+        s.x, s.v, s.m, d.rho, d.rho_long, s.p, s.tau if tensors else None,
+        s.p_long if long_range else None,
+        s.tau_long_root if tensors and long_range else None, s.J if heat else None,
+        s.c if alpha > 0 else None, s.box, s.periodic, *lst, H_SHORT, H_LONG, alpha, beta))
+    return (*d, *grads, *rates)
 
 
-def backend_rates(s: System, lst, rho, rho_long, tau, p_long, tau_long_root, J, c, alpha,
-                  beta):
-    return cy.rates(s.x, s.v, s.m, rho, rho_long, s.p, tau, p_long, tau_long_root, J, c, s.box,
-                    s.periodic, *lst, H_SHORT, H_LONG, alpha, beta)
+def same_bits(a, b) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        if x is None or y is None:
+            assert x is None and y is None
+        else:
+            assert x.shape == y.shape and x.tobytes() == y.tobytes()
 
 
-@pytest.fixture
-def two_threads():
-    before = cy.get_threads()
-    cy.set_threads(2)
-    yield
-    cy.set_threads(before)
+# ---------------------------------------------------------------- 2D as 3D
 
 
-# ---------------------------------------------------------------- kernel and neighbours
+@pytest.mark.parametrize("walls", [0, 1])
+def test_2d_results_agree_with_the_direct_sums(walls):
+    be = CythonBackend(threads=1)
+    s = make_system(2, walls)
+    lst = listed(be, s)
+    rho, rho_long, grad, lap = be.densities(chk.density_inputs(
+        s.x, s.m, s.box, s.periodic, *lst, H_SHORT, H_LONG, True, True))
+    for got, want in zip((rho, rho_long, grad, lap), reference_densities(s, True, True),
+                         strict=True):
+        agree(got, want)
+    grad_v, grad_T = be.gradients(chk.gradient_inputs(
+        s.x, s.v, s.m, rho, s.T, s.box, s.periodic, *lst, H_SHORT, True, True))
+    for got, want in zip((grad_v, grad_T), reference_gradients(s, rho, True, True),
+                         strict=True):
+        agree(got, want)
+    acc, dudt = be.rates(chk.rate_inputs(
+        s.x, s.v, s.m, rho, rho_long, s.p, s.tau, s.p_long, s.tau_long_root, s.J, s.c,
+        s.box, s.periodic, *lst, H_SHORT, H_LONG, 0.7, 1.3))
+    want = reference_rates(s, rho, rho_long, s.tau, s.p_long, s.tau_long_root, s.J, s.c,
+                           0.7, 1.3)
+    assert acc.shape == (s.n, 2) and grad_v.shape == (s.n, 2, 2) and grad.shape == (s.n, 2)
+    agree(acc, want[0])
+    agree(dudt, want[1])
 
 
-@pytest.mark.parametrize("dim", [1, 2, 3])
-def test_kernel_matches_numpy_kernels(dim):
-    h = 1.3
-    r = np.linspace(0.0, 1.3 * h, 101)
-    w, dwdr = cy.kernel(r, h, dim)
-    agree(w, kernels.lucy(r, h, dim))
-    agree(dwdr, kernels.lucy_dwdr(r, h, dim))
+def test_the_z_column_of_a_2d_system_stays_an_exact_zero():
+    """The loops run on three components; a 2D system's z parts come out as exact zeros."""
+    s = make_system(2, 1, n=120)
+    be = CythonBackend(threads=2)
+    offsets, nbrs = listed(be, s)
+    n = s.n
+    x3, v3 = np.zeros((n, 3)), np.zeros((n, 3))
+    x3[:, :2], v3[:, :2] = s.x, s.v
+    box3 = np.array([*s.box, 1.0])
+    per3 = np.array([*s.periodic, 0], dtype=np.int32)
+    rho, rho_long, grad, lap = np.empty(n), np.empty(n), np.full((n, 3), np.nan), np.empty(n)
+    _pairs.densities(x3, s.m, box3, per3, offsets, nbrs, H_SHORT, H_LONG, 2, True, True,
+                     rho, rho_long, grad, lap, 2)
+    grad_v, grad_T = np.full((n, 3, 3), np.nan), np.full((n, 3), np.nan)
+    _pairs.gradients(x3, v3, s.m, rho, s.T, box3, per3, offsets, nbrs, H_SHORT, 2, True, True,
+                     grad_v, grad_T, 2)
+    tau3, w3, J3 = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    tau3[:, :2, :2], w3[:, :2], J3[:, :2] = s.tau, s.tau_long_root, s.J
+    acc, dudt = np.full((n, 3), np.nan), np.empty(n)
+    _pairs.rates(x3, v3, s.m, rho, rho_long, s.p, tau3, s.p_long, w3, J3, s.c, box3, per3,
+                 offsets, nbrs, H_SHORT, H_LONG, 2, 0.7, 1.3, True, True, True, True, acc,
+                 dudt, 2)
+    for z in (grad[:, 2], grad_v[:, 2, :], grad_v[:, :, 2], grad_T[:, 2], acc[:, 2]):
+        assert np.all(z == 0.0)
+    got = all_passes(be, s, (offsets, nbrs))
+    same_bits(got[:4], (rho, rho_long, grad[:, :2], lap))
+    same_bits(got[4:], (grad_v[:, :2, :2], grad_T[:, :2], acc[:, :2], dudt))
+
+
+# ---------------------------------------------------------------- neighbours
 
 
 @pytest.mark.parametrize("threads", [1, 2])
@@ -229,15 +299,17 @@ def test_neighbour_lists_equal_the_brute_force_pairs(dim, walls, threads):
     expected = reference_pairs(s.x, s.box, s.periodic, H_LONG + SKIN)
     crossing = np.abs(s.x[expected[:, 0]] - s.x[expected[:, 1]]) > H_LONG + SKIN
     assert crossing[:, s.periodic].any() and not crossing[:, ~s.periodic].any()
-    before = cy.get_threads()
-    cy.set_threads(threads)
-    try:
-        lists = {method: listed(s, method) for method in ("verlet", "cells")}
-    finally:
-        cy.set_threads(before)
-    for method, (offsets, nbrs) in lists.items():
+    be = CythonBackend(threads)
+    for method in METHODS:
+        offsets, nbrs = listed(be, s, method)
         assert offsets.dtype == np.int64 and nbrs.dtype == np.int32
         np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
+
+
+def _search(x, box, periodic, cutoff):
+    be = CythonBackend(2)
+    for method in METHODS:
+        yield method, be.neighbours(chk.neighbour_inputs(x, box, periodic, cutoff, method))
 
 
 @pytest.mark.parametrize(
@@ -261,8 +333,7 @@ def test_cell_grids_with_few_cells_per_axis(lengths):
     x[40:50, 2] = 0.0
     x[50:60, 2] = box[2]
     expected = reference_pairs(x, box, periodic, cutoff)
-    for method in ("verlet", "cells"):
-        offsets, nbrs = cy.neighbours(x, box, periodic, cutoff, method)
+    for method, (offsets, nbrs) in _search(x, box, periodic, cutoff):
         np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
 
 
@@ -277,177 +348,138 @@ def test_particles_exactly_at_the_periodic_length():
             x[:20, a] = box[a]
             x[20:40, a] = box[a] * rng.uniform(0.97, 1.0, 20)
         expected = reference_pairs(x, box, periodic, 2.0)
-        for method in ("verlet", "cells"):
-            offsets, nbrs = cy.neighbours(x, box, periodic, 2.0, method)
+        for method, (offsets, nbrs) in _search(x, box, periodic, 2.0):
             np.testing.assert_array_equal(as_pairs(offsets, nbrs), expected, err_msg=method)
 
 
 def test_a_kept_list_is_never_overwritten_and_a_released_buffer_is_reused():
+    be = CythonBackend(1)
     s = make_system(3, 0, n=200)
-    kept = listed(s)
+    kept = listed(be, s)
     kept_copy = (kept[0].copy(), kept[1].copy())
     moved = make_system(3, 0, n=200, seed=1)
-    other = listed(moved)
+    other = listed(be, moved)
     assert not np.shares_memory(other[1], kept[1])
     np.testing.assert_array_equal(kept[1], kept_copy[1])
     buffer = weakref.ref(other[1].base)
     del other
-    again = listed(moved)
+    again = listed(be, moved)
     assert buffer() is not None and np.shares_memory(again[1], buffer())
+    # Another instance has buffers of its own.
+    assert not np.shares_memory(listed(CythonBackend(1), moved)[1], buffer())
 
 
-# ---------------------------------------------------------------- passes
-
-
-ON_OFF = list(itertools.product([False, True], repeat=2))
-
-
-@pytest.mark.parametrize(("long_range", "square_gradient"), ON_OFF)
-@pytest.mark.parametrize(("dim", "walls"), GEOMETRIES, ids=GEOMETRY_IDS)
-def test_densities_against_direct_sums(dim, walls, long_range, square_gradient):
-    s = make_system(dim, walls)
-    got = backend_densities(s, listed(s), long_range, square_gradient)
-    want = reference_densities(s, long_range, square_gradient)
-    for a, b in zip(got, want, strict=True):
-        agree(a, b)
-
-
-@pytest.mark.parametrize(("velocity", "temperature"), ON_OFF)
-@pytest.mark.parametrize(("dim", "walls"), GEOMETRIES, ids=GEOMETRY_IDS)
-def test_gradients_against_direct_sums(dim, walls, velocity, temperature):
-    s = make_system(dim, walls)
-    rho = reference_densities(s, False, False)[0]
-    got = cy.gradients(s.x, s.v if velocity else None, s.m, rho, s.T if temperature else None,
-                       s.box, s.periodic, *listed(s), H_SHORT, velocity, temperature)
-    want = reference_gradients(s, rho, velocity, temperature)
-    for a, b in zip(got, want, strict=True):
-        agree(a, b)
-
-
-VISCOSITY = {"no-av": (0.0, 0.0), "beta": (0.0, 1.3), "alpha+beta": (0.7, 1.3)}
-
-
-def rate_terms(s: System, tau: bool, long: str, heat: bool, viscosity: str) -> dict:
-    alpha, beta = VISCOSITY[viscosity]
-    return dict(
-        tau=s.tau if tau else None,
-        p_long=None if long == "none" else s.p_long,
-        tau_long_root=s.tau_long_root if long == "p+tau" else None,
-        J=s.J if heat else None,
-        c=s.c if alpha > 0 else None,
-        alpha=alpha, beta=beta,
-    )
-
-
-@pytest.mark.parametrize("viscosity", VISCOSITY)
-@pytest.mark.parametrize("heat", [False, True], ids=["no-heat", "heat"])
-@pytest.mark.parametrize("long", ["none", "p", "p+tau"])
-@pytest.mark.parametrize("tau", [False, True], ids=["no-tau", "tau"])
-@pytest.mark.parametrize(("dim", "walls"), GEOMETRIES, ids=GEOMETRY_IDS)
-def test_rates_against_direct_sums(dim, walls, tau, long, heat, viscosity):
-    s = make_system(dim, walls, n=60)
-    rho, rho_long = reference_densities(s, True, False)[:2]
-    terms = rate_terms(s, tau, long, heat, viscosity)
-    got = backend_rates(s, listed(s), rho, rho_long, **terms)
-    want = reference_rates(s, rho, rho_long, **terms)
-    for a, b in zip(got, want, strict=True):
-        agree(a, b)
-
-
-@pytest.mark.parametrize(("dim", "walls"), GEOMETRIES, ids=GEOMETRY_IDS)
-def test_rates_conserve_momentum_and_energy(dim, walls):
-    """sum_i m_i a_i = 0 and sum_i m_i (v_i.a_i + du_i/dt) = 0, to round-off of the terms."""
-    s = make_system(dim, walls, n=400)
-    lst = listed(s)
-    rho, rho_long = backend_densities(s, lst, True, False)[:2]
-    acc, dudt = backend_rates(s, lst, rho, rho_long, **rate_terms(s, True, "p+tau", True,
-                                                                 "alpha+beta"))
-    momentum = s.m[:, None] * acc
-    power = s.m * (np.einsum("ia,ia->i", s.v, acc) + dudt)
-    assert np.all(np.abs(momentum.sum(0)) <= 1e-12 * np.abs(momentum).sum(0))
-    assert abs(power.sum()) <= 1e-12 * np.abs(power).sum()
+# ---------------------------------------------------------------- close pairs
 
 
 def test_close_pairs_against_direct_search_and_beyond_the_first_capacity():
     s = make_system(3, 1, n=1500, density=3.0)
     distance = 1.0
-    lst = listed(s)
+    lst = listed(CythonBackend(1), s)
     dx, r = separations(s)
     approaching = np.einsum("ija,ija->ij", s.v[:, None, :] - s.v[None, :, :], dx) < 0
     want = np.column_stack(np.nonzero(np.triu((r < distance) & approaching, k=1)))
     assert len(want) > 2000  # more than the buffers first hold
-    before = cy.get_threads()
-    try:
-        for threads in (1, 2, 3):  # each thread takes a block of rows
-            cy.set_threads(threads)
-            got_i, got_j = cy.close_pairs(s.x, s.v, s.box, s.periodic, *lst, distance)
+    for threads in (1, 2, 3):  # each thread takes a block of rows
+        be = CythonBackend(threads)
+        for _ in range(2):  # the second call reuses the grown buffers
+            got_i, got_j = be.close_pairs(chk.close_pair_inputs(s.x, s.v, s.box, s.periodic,
+                                                                *lst, distance))
             assert got_i.dtype == np.int32 and got_j.dtype == np.int32
             np.testing.assert_array_equal(np.column_stack([got_i, got_j]), want)
-    finally:
-        cy.set_threads(before)
 
 
-# ---------------------------------------------------------------- threads
-
-
-def all_passes(s: System, lst):
-    dens = backend_densities(s, lst)
-    grads = cy.gradients(s.x, s.v, s.m, dens[0], s.T, s.box, s.periodic, *lst, H_SHORT, True,
-                         True)
-    rates = backend_rates(s, lst, dens[0], dens[1],
-                          **rate_terms(s, True, "p+tau", True, "alpha+beta"))
-    return (*dens, *grads, *rates)
+# ---------------------------------------------------------------- threads and work arrays
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_two_threads_repeat_bit_for_bit_and_agree_with_one(dim, two_threads):
+def test_two_threads_repeat_bit_for_bit_and_agree_with_one(dim):
     s = make_system(dim, 1, n=700)
-    lst = listed(s)
-    first, second = all_passes(s, lst), all_passes(s, lst)
-    for a, b in zip(first, second, strict=True):
-        np.testing.assert_array_equal(a, b)
-    cy.set_threads(1)
-    for a, b in zip(all_passes(s, lst), first, strict=True):
+    two, one = CythonBackend(2), CythonBackend(1)
+    lst = listed(one, s)
+    first = all_passes(two, s, lst)
+    same_bits(all_passes(two, s, lst), first)
+    for a, b in zip(all_passes(one, s, lst), first, strict=True):
         agree(a, b)
 
 
-def test_thread_count_is_checked():
-    before = cy.get_threads()
-    try:
-        cy.set_threads(3)
-        assert cy.get_threads() == 3
-        with pytest.raises(ValueError, match="at least 1"):
-            cy.set_threads(0)
-        with pytest.raises(TypeError, match="integer"):
-            cy.set_threads(1.5)
-        assert cy.get_threads() == 3
-    finally:
-        cy.set_threads(before)
+def test_two_instances_with_different_threads_alternating_give_their_solo_bits():
+    s = make_system(3, 1, n=2500)
+    lst = listed(CythonBackend(1), s)
+    solo = {t: all_passes(CythonBackend(t), s, lst) for t in (1, 2)}
+    one, two = CythonBackend(1), CythonBackend(2)
+    for _ in range(2):
+        same_bits(all_passes(one, s, lst), solo[1])
+        same_bits(all_passes(two, s, lst), solo[2])
+        # Fewer terms on one instance between the calls of the other: its work
+        # arrays take other shapes, the other's do not change.
+        all_passes(one, s, lst, long_range=False, square_gradient=False, tensors=False)
 
 
-# ---------------------------------------------------------------- bad input
+def test_two_instances_in_two_python_threads_give_their_solo_bits():
+    s = make_system(3, 1, n=2500)
+    lst = listed(CythonBackend(1), s)
+    backends = {1: CythonBackend(1), 2: CythonBackend(2)}
+    solo = {t: all_passes(CythonBackend(t), s, lst) for t in backends}
+    results: dict[int, list] = {t: [] for t in backends}
+    start = threading.Barrier(len(backends))
+
+    def work(t: int) -> None:
+        start.wait()
+        for _ in range(4):
+            results[t].append(all_passes(backends[t], s, lst))
+
+    runners = [threading.Thread(target=work, args=(t,)) for t in backends]
+    for r in runners:
+        r.start()
+    for r in runners:
+        r.join()
+    for t, runs in results.items():
+        assert len(runs) == 4
+        for got in runs:
+            same_bits(got, solo[t])
 
 
-def test_bad_input_is_rejected_with_clear_errors():
-    s = make_system(3, 1, n=50)
-    lst = listed(s)
-    short = s.box.copy()
-    short[1] = 2.0 * H_LONG - 0.1
-    with pytest.raises(ValueError, match=r"axis 1 \(y\)"):
-        cy.neighbours(s.x * short / s.box, short, s.periodic, H_LONG, "cells")
-    with pytest.raises(ValueError, match=r"axis 1 \(y\)"):
-        cy.densities(s.x, s.m, short, s.periodic, *lst, H_SHORT, H_LONG, True, False)
-    with pytest.raises(TypeError, match="float64"):
-        cy.neighbours(s.x.astype(np.float32), s.box, s.periodic, H_LONG, "verlet")
-    with pytest.raises(ValueError, match="method"):
-        cy.neighbours(s.x, s.box, s.periodic, H_LONG, "tree")
-    with pytest.raises(ValueError, match="nbrs holds indices outside"):
-        cy.densities(s.x, s.m, s.box, s.periodic, lst[0], lst[1] + s.n, H_SHORT, H_LONG,
-                     True, False)
-    rho, rho_long = backend_densities(s, lst, True, False)[:2]
-    with pytest.raises(ValueError, match="sound_speed"):
-        backend_rates(s, lst, rho, rho_long, **{**rate_terms(s, False, "p", False,
-                                                             "alpha+beta"), "c": None})
-    with pytest.raises(ValueError, match="shape"):
-        backend_rates(s, lst, rho, rho_long, **{**rate_terms(s, True, "p", False, "no-av"),
-                                                "tau": s.tau[:, :2, :2]})
+def test_one_instance_in_two_python_threads_keeps_a_set_of_work_arrays_per_thread():
+    s = make_system(3, 0, n=600)
+    be = CythonBackend(2)
+    lst = listed(be, s)
+    solo = all_passes(be, s, lst)
+    mine = dict(be._work.arrays)
+    assert mine  # the passes keep their arrays between calls
+    results, theirs = [], {}
+
+    def work() -> None:
+        for _ in range(3):
+            results.append(all_passes(be, s, lst))
+        theirs.update(be._work.arrays)
+
+    runners = [threading.Thread(target=work) for _ in range(2)]
+    for r in runners:
+        r.start()
+    for r in runners:
+        r.join()
+    for got in results:
+        same_bits(got, solo)
+    assert theirs and all(theirs[k][0] is not mine[k][0] for k in mine)
+    all_passes(be, s, lst)
+    assert all(be._work.arrays[k][0] is mine[k][0] for k in mine)  # reused by this thread
+    be.release_workspace()
+    assert not be._work.arrays
+
+
+def test_instances_do_not_share_work_arrays_and_hold_their_thread_counts():
+    a, b = CythonBackend(1), CythonBackend(3)
+    s = make_system(3, 0, n=300)
+    lst = listed(a, s)
+    all_passes(a, s, lst)
+    all_passes(b, s, lst)
+    assert a._work.arrays["acc"][0] is not b._work.arrays["acc"][0]
+    assert (a.threads, b.threads) == (1, 3)
+    b.threads = 2
+    assert (a.threads, b.threads) == (1, 2)
+    with pytest.raises(ValueError, match="at least 1"):
+        CythonBackend(0)
+    with pytest.raises(TypeError, match="integer"):
+        b.threads = 1.5
+    assert b.threads == 2
