@@ -214,6 +214,11 @@ class CythonBackend(CompiledParticlePasses, Backend):
         With a ``store`` (see :mod:`vdwsph.backends.pair_store`) the pairs found
         are kept in it for the rate pass at the same positions.
         """
+        return self._densities(a, store, (a.x, a.nbrs, a.h, a.H, a.uses_H))
+
+    def _densities(self, a: chk.DensityInputs, store: PairStore | None,
+                   filled_for: tuple) -> Densities:
+        """:meth:`densities`; a store filled is recorded as filled for ``filled_for``."""
         n, dim = a.n, a.dim
         fill = store is not None and store.begin_fill(n, a.offsets[-1])
         rho = np.empty(n)
@@ -231,7 +236,7 @@ class CythonBackend(CompiledParticlePasses, Backend):
                 kernel=a.kernel, work=self._work.arrays,
             )
             if fill:
-                store.record(a.x, a.nbrs, a.h, a.H, a.uses_H)
+                store.record(*filled_for)
         if grad is not None:
             grad = np.ascontiguousarray(grad[:, :dim])
         return Densities(rho, rho_long, grad, lap)
@@ -267,6 +272,11 @@ class CythonBackend(CompiledParticlePasses, Backend):
         list (and the same h and H) replaces the gathering of the listed pairs.
         """
         use = store is not None and store.holds(a.x, a.nbrs, a.h, a.H, a.long_range)
+        return self._rates(a, store if use else None)
+
+    def _rates(self, a: chk.RateInputs, store: PairStore | None) -> tuple[Array, Array]:
+        """:meth:`rates` reading the pairs from ``store`` if one is given."""
+        use = store is not None
         n, dim = a.n, a.dim
         acc = np.empty((n, 3))
         dudt = np.empty(n)
@@ -351,9 +361,13 @@ def densities(x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
               offsets: NDArray[np.int64], nbrs: NDArray[np.int32], h: float, H: float,
               long_range: bool, square_gradient: bool, store: PairStore | None = None,
               kernel: int | str = 0) -> Densities:
-    """CythonBackend.densities on positional arguments (transitional)."""
-    return _shared.densities(chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H,
-                                                long_range, square_gradient, kernel), store)
+    """CythonBackend.densities on positional arguments (transitional).
+
+    A store filled is recorded with the arguments as given (H as passed).
+    """
+    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range,
+                           square_gradient, kernel)
+    return _shared._densities(a, store, (x, nbrs, h, H, long_range or square_gradient))
 
 
 def gradients(x: Array, v: Array | None, m: Array, rho: Array, T: Array | None, box: Array,
@@ -372,9 +386,11 @@ def rates(x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None, p_sh
           h: float, H: float, av_alpha: float, av_beta: float, store: PairStore | None = None,
           kernel: int | str = 0) -> tuple[Array, Array]:
     """CythonBackend.rates on positional arguments (transitional)."""
-    return _shared.rates(chk.rate_inputs(x, v, m, rho, rho_long, p_short, tau_short, p_long,
-                                         tau_long_root, heat_flux, sound_speed, box, periodic,
-                                         offsets, nbrs, h, H, av_alpha, av_beta, kernel), store)
+    use = store is not None and store.holds(x, nbrs, h, H, p_long is not None)
+    a = chk.rate_inputs(x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root,
+                        heat_flux, sound_speed, box, periodic, offsets, nbrs, h, H, av_alpha,
+                        av_beta, kernel)
+    return _shared._rates(a, store if use else None)
 
 
 def close_pairs(x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
