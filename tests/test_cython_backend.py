@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
 import threading
 import weakref
 from dataclasses import dataclass
@@ -483,3 +485,14 @@ def test_instances_do_not_share_work_arrays_and_hold_their_thread_counts():
     with pytest.raises(TypeError, match="integer"):
         b.threads = 1.5
     assert b.threads == 2
+
+
+def test_a_copied_or_pickled_instance_has_the_threads_and_work_arrays_of_its_own():
+    be = CythonBackend(2)
+    s = make_system(3, 0, n=300)
+    lst = listed(be, s)
+    solo = all_passes(be, s, lst)
+    for other in (copy.deepcopy(be), pickle.loads(pickle.dumps(be))):
+        assert other.threads == 2 and not other._work.arrays
+        same_bits(all_passes(other, s, lst), solo)
+        assert other._work.arrays["acc"][0] is not be._work.arrays["acc"][0]

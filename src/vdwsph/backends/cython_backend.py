@@ -173,6 +173,14 @@ class CythonBackend(CompiledParticlePasses, Backend):
         """Free the work arrays of this instance kept for the calling Python thread."""
         self._work.__init__()
 
+    def __getstate__(self) -> dict:
+        """A copy or pickle carries the thread count, not the work arrays."""
+        return {"_threads": self._threads}
+
+    def __setstate__(self, state: dict) -> None:
+        self._threads = state["_threads"]
+        self._work = _Work()
+
     def _box3(self, box: Array, periodic: NDArray[np.bool_], z_length: float
               ) -> tuple[Array, NDArray[np.int32]]:
         """:func:`_make_box3`, kept for the last few boxes (a run passes the same box each call)."""
