@@ -26,9 +26,10 @@ from libc.stdint cimport int64_t
 import numpy as np
 
 from ._pair_physics cimport (
-    gradh_heat, gradh_monaghan_pi, gradh_pressure, gradient_factor, hpow,
-    kernel_constant as kernel_c, kernel_f as fpoly, kernel_lap as lappoly,
-    kernel_slope as slope, kernel_w as shape,
+    gradh_density, gradh_dwdh, gradh_gradient_pair, gradh_heat, gradh_laplacian, gradh_monaghan_pi,
+    gradh_pressure, gradh_temperature_gradient_pair, gradh_velocity_gradient_pair,
+    gradh_viscous_force, gradient_factor, hpow, kernel_constant as kernel_c,
+    kernel_lap as lappoly, kernel_slope as slope, kernel_w as shape,
 )
 
 
@@ -53,7 +54,7 @@ def sums(const double[:, ::1] x, const double[::1] m, const double[::1] box,
     """rho_i = sum_j m_j W(r_ij, h_i) and sum_j m_j dW(r_ij, h_i)/dh_i (self included),
     dW/dh = -(d W + r^2 F)/h."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
-    cdef double c = kernel_c(dim, kind), a = slope(kind), dx[3], r, q, w, ck, hh, f
+    cdef double c = kernel_c(dim, kind), a = slope(kind), dx[3], r, w, ck, hh, f = 0.0
     cdef int side
     with nogil:
         for i in range(n):
@@ -67,21 +68,17 @@ def sums(const double[:, ::1] x, const double[::1] m, const double[::1] box,
                 r = sqrt(sep(x, i, j, box, per, dim, dx))
                 for side in range(2):
                     hh = h[i] if side == 0 else h[j]
-                    q = r / hh
-                    if q >= 1.0:
+                    if r / hh >= 1.0:
                         continue
-                    ck = c / hpow(hh, dim)
-                    w = ck * shape(kind, q)
-                    if derivative:
-                        f = a * ck * fpoly(kind, q) / (hh * hh)
+                    w = gradh_density(r, hh, c, a, dim, kind, derivative, &f)
                     if side == 0:
                         rho[i] += m[j] * w
                         if derivative:
-                            drho[i] += m[j] * (-(dim * w + r * r * f) / hh)
+                            drho[i] += m[j] * gradh_dwdh(dim, w, r, f, hh)
                     else:
                         rho[j] += m[i] * w
                         if derivative:
-                            drho[j] += m[i] * (-(dim * w + r * r * f) / hh)
+                            drho[j] += m[i] * gradh_dwdh(dim, w, r, f, hh)
 
 
 def long_derivatives(const double[:, ::1] x, const double[::1] m, const double[::1] box,
@@ -91,7 +88,7 @@ def long_derivatives(const double[:, ::1] x, const double[::1] m, const double[:
     """grad rho_L and lap rho_L, each particle with its own H_i (self term in lap)."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
-    cdef double c = kernel_c(dim, kind), sl = slope(kind), dx[3], r, q, fi, fj, hh
+    cdef double c = kernel_c(dim, kind), sl = slope(kind), dx[3], r, fi, fj
     with nogil:
         for i in range(n):
             lap[i] = m[i] * sl * c / hpow(H[i], dim) * lappoly(kind, 0.0, dim - 1) / (H[i] * H[i])
@@ -103,17 +100,11 @@ def long_derivatives(const double[:, ::1] x, const double[::1] m, const double[:
                 r = sqrt(sep(x, i, j, box, per, dim, dx))
                 fi = gradient_factor(r, H[i], c, dim, kind)
                 fj = gradient_factor(r, H[j], c, dim, kind)
-                for a in range(dim):
-                    grad[i, a] += m[j] * fi * dx[a]
-                    grad[j, a] -= m[i] * fj * dx[a]
-                hh = H[i]
-                q = r / hh
-                if q < 1.0:
-                    lap[i] += m[j] * sl * c / hpow(hh, dim) * lappoly(kind, q, dim - 1) / (hh * hh)
-                hh = H[j]
-                q = r / hh
-                if q < 1.0:
-                    lap[j] += m[i] * sl * c / hpow(hh, dim) * lappoly(kind, q, dim - 1) / (hh * hh)
+                gradh_gradient_pair(dim, m[i], m[j], fi, fj, dx, &grad[i, 0], &grad[j, 0])
+                if r / H[i] < 1.0:
+                    lap[i] += gradh_laplacian(m[j], r, H[i], c, sl, dim, kind)
+                if r / H[j] < 1.0:
+                    lap[j] += gradh_laplacian(m[i], r, H[j], c, sl, dim, kind)
 
 
 def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
@@ -124,7 +115,7 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
     """grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i); grad_T_i = sum_j m_j/rho_j (T_j - T_i) g_i."""
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a, b
-    cdef double c = kernel_c(dim, kind), dx[3], r2, r, fi, fj, dT
+    cdef double c = kernel_c(dim, kind), dx[3], r2, r, fi, fj
     with nogil:
         for i in range(n):
             for a in range(dim):
@@ -143,15 +134,11 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
                 fi = gradient_factor(r, h[i], c, dim, kind)
                 fj = gradient_factor(r, h[j], c, dim, kind)
                 if velocity:
-                    for a in range(dim):
-                        for b in range(dim):
-                            grad_v[i, a, b] += m[j] * fi * dx[a] * (v[j, b] - v[i, b])
-                            grad_v[j, a, b] += m[i] * fj * dx[a] * (v[j, b] - v[i, b])
+                    gradh_velocity_gradient_pair(dim, m[i], m[j], fi, fj, dx, &v[i, 0], &v[j, 0],
+                                                 &grad_v[i, 0, 0], &grad_v[j, 0, 0])
                 if temperature:
-                    dT = T[j] - T[i]
-                    for a in range(dim):
-                        grad_T[i, a] += m[j] / rho[j] * dT * fi * dx[a]
-                        grad_T[j, a] += m[i] / rho[i] * dT * fj * dx[a]
+                    gradh_temperature_gradient_pair(dim, m[i], m[j], rho[i], rho[j], T[j] - T[i],
+                                                    fi, fj, dx, &grad_T[i, 0], &grad_T[j, 0])
         if velocity:
             for i in range(n):
                 for a in range(dim):
@@ -177,7 +164,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     """
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
-    cdef double c = kernel_c(dim, kind), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3]
+    cdef double c = kernel_c(dim, kind), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3], fv[3]
     cdef double r2, r, Fi, Fj, ei, ej, s, vdx, pi, f
     cdef bint av = alpha > 0 or beta > 0
     with nogil:
@@ -225,12 +212,10 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                             pi = gradh_monaghan_pi(vdx, r2, h[i], h[j], alpha, beta,
                                                    sound[i] + sound[j] if alpha > 0 else 0.0,
                                                    rho[i], rho[j])
-                            ei = 0.0
+                            ei = gradh_viscous_force(dim, pi, gi, gj, vij, fv)
                             for a in range(dim):
-                                f = pi * 0.5 * (gi[a] + gj[a])
-                                acc[i, a] -= m[j] * f
-                                acc[j, a] += m[i] * f
-                                ei += vij[a] * f
+                                acc[i, a] -= m[j] * fv[a]
+                                acc[j, a] += m[i] * fv[a]
                             dudt[i] += 0.5 * m[j] * ei
                             dudt[j] += 0.5 * m[i] * ei
                 if has_long and (r2 < H[i] * H[i] or r2 < H[j] * H[j]):

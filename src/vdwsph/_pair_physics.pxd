@@ -395,3 +395,69 @@ cdef inline double gradh_monaghan_pi(double vdx, double r2, double hi, double hj
         pi -= alpha * 0.5 * c_sum * mu
     pi /= 0.5 * (rho_i + rho_j)
     return pi
+
+
+cdef inline double gradh_density(double r, double hh, double c, double a, int dim, int kind,
+                                 bint derivative, double* F) noexcept nogil:
+    """W(r, hh) for r < hh and, with ``derivative``, F(r, hh) into ``F``; c = C_d, a the slope."""
+    cdef double q = r / hh, ck = c / hpow(hh, dim)
+    cdef double w = ck * kernel_w(kind, q)
+    if derivative:
+        F[0] = a * ck * kernel_f(kind, q) / (hh * hh)
+    return w
+
+
+cdef inline double gradh_dwdh(int dim, double w, double r, double F, double hh) noexcept nogil:
+    """dW/dh = -(d W + r^2 F)/h, from W and F at (r, h)."""
+    return -(dim * w + r * r * F) / hh
+
+
+cdef inline double gradh_laplacian(double mj, double r, double hh, double c, double a, int dim,
+                                   int kind) noexcept nogil:
+    """m_j lapW(r, hh) for r < hh; c = C_d, a the kernel's slope."""
+    cdef double q = r / hh
+    return mj * a * c / hpow(hh, dim) * kernel_lap(kind, q, dim - 1) / (hh * hh)
+
+
+cdef inline void gradh_gradient_pair(int dim, double mi, double mj, double fi, double fj,
+                                     const double* dx, double* grad_i,
+                                     double* grad_j) noexcept nogil:
+    """grad_i += m_j F(r, h_i) dx, grad_j -= m_i F(r, h_j) dx (a density gradient's pair)."""
+    cdef int a
+    for a in range(dim):
+        grad_i[a] += mj * fi * dx[a]
+        grad_j[a] -= mi * fj * dx[a]
+
+
+cdef inline void gradh_velocity_gradient_pair(int dim, double mi, double mj, double fi,
+                                              double fj, const double* dx, const double* vi,
+                                              const double* vj, double* sum_i,
+                                              double* sum_j) noexcept nogil:
+    """sum_i[a, b] += m_j F_i dx_a (v_j - v_i)_b and sum_j with m_i F_j (dim x dim, row-major)."""
+    cdef int a, b
+    for a in range(dim):
+        for b in range(dim):
+            sum_i[dim * a + b] += mj * fi * dx[a] * (vj[b] - vi[b])
+            sum_j[dim * a + b] += mi * fj * dx[a] * (vj[b] - vi[b])
+
+
+cdef inline void gradh_temperature_gradient_pair(int dim, double mi, double mj, double rho_i,
+                                                 double rho_j, double dT, double fi, double fj,
+                                                 const double* dx, double* grad_i,
+                                                 double* grad_j) noexcept nogil:
+    """grad_i += (m_j/rho_j) dT F_i dx and grad_j += (m_i/rho_i) dT F_j dx; dT = T_j - T_i."""
+    cdef int a
+    for a in range(dim):
+        grad_i[a] += mj / rho_j * dT * fi * dx[a]
+        grad_j[a] += mi / rho_i * dT * fj * dx[a]
+
+
+cdef inline double gradh_viscous_force(int dim, double pi, const double* gi, const double* gj,
+                                       const double* vij, double* f) noexcept nogil:
+    """f = Pi (g_i + g_j)/2 (the viscous force per m_i m_j); returns v_ij.f."""
+    cdef double e = 0.0
+    cdef int a
+    for a in range(dim):
+        f[a] = pi * 0.5 * (gi[a] + gj[a])
+        e += vij[a] * f[a]
+    return e
