@@ -14,6 +14,14 @@
 # Vectors have three components (a 2D system has exact zeros in z) in the
 # fixed-h passes and ``dim`` in the grad-h ones.
 #
+# Two formulas have a fixed-h and a grad-h form, each written once: Monaghan's
+# viscosity (monaghan_pi: one fraction with the pair's h; gradh_monaghan_pi:
+# hbar and the mean of both gradients) and Lucy's kernel, whose fixed-h
+# column loops apply C first (lucy_norm, lucy_w, lucy_f, lucy_lap) where the
+# grad-h passes multiply C_d / h^d by the shape (kernel_constant, kernel_w,
+# kernel_f, kernel_lap): the association differs, and with it the rounding,
+# so each keeps the one its results were made with.
+#
 # Kernel (Lucy's, kind 0; the Wendland C2, C4, C6 kernels are kinds 1, 2, 3,
 # the indices of vdwsph.kernels.KERNELS), q = r/h < 1, C = C_d / h^d:
 #
