@@ -31,5 +31,5 @@ install_subdir(
   'src/vdwsph',
   install_dir: py.get_install_dir(),
   exclude_files: ['meson.build', '_build.py.in', '_adaptive.pyx', '_advance.pyx', '_collide.pyx', '_eos.pyx', '_neighbours.pyx',
-                  '_pairs.pyx', '_geometry.pxd'],
+                  '_pairs.pyx', '_geometry.pxd', '_blocks.pxd', '_pair_physics.pxd'],
 )
