@@ -16,13 +16,12 @@ EOS, the boundaries and the hard collisions.
 
 from __future__ import annotations
 
-from types import ModuleType
-
 import numpy as np
 
-from vdwsph import adaptive, eos
+from vdwsph import adaptive, choices
 from vdwsph.adaptive_neighbours import AdaptiveNeighbourList
 from vdwsph.adaptive_passes import Geometry, passes_for
+from vdwsph.backends.base import Backend
 from vdwsph.fluid import Fluid
 from vdwsph.model import Array, Fields, Hook, Model, StabilityError, _eos_failure, _Local
 from vdwsph.state import State
@@ -55,12 +54,12 @@ class AdaptiveModel(Model):
         eta: float,
         h_min: float,
         h_max: float,
-        backend: str | ModuleType = "fortran",
+        backend: str | Backend = choices.DEFAULTS["backend"],
         neighbour_method: str = "cells",
         skin: float = 0.3,
         av_alpha: float = 0.0,
         av_beta: float = 0.0,
-        threads: int = 1,
+        threads: int | None = None,
         growth: float = 1.2,
         kernel: str = "lucy",
     ):
@@ -75,7 +74,7 @@ class AdaptiveModel(Model):
         self.eta_long = self.eta * self.ratio
         self.h_min, self.h_max = float(h_min), float(h_max)
         self.neighbours = AdaptiveNeighbourList(self.backend, self.support_max, skin, growth)
-        self.passes = passes_for(self.backend.__name__.rsplit(".", 1)[-1].split("_")[0])
+        self.passes = passes_for(self.backend)
         self._h: Array | None = None
         self._H: Array | None = None
         self.solve_iterations = 0
@@ -190,8 +189,7 @@ class AdaptiveModel(Model):
                  ) -> _Local:
         """EOS, gradients (own h_i) and pressure parts, as :meth:`Model._local`."""
         f, t = self.fluid, self.terms
-        e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v,
-                       threads=self.backend.get_threads())
+        e = self.backend.eos(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v)
         if e.bad >= 0:
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
         grad_v, grad_T = None, None
@@ -199,7 +197,7 @@ class AdaptiveModel(Model):
             grad_v, grad_T = self.passes.gradients(
                 g, state.v, state.m, rho, omega, e.temperature, h, t.velocity_gradient,
                 t.conduction, self.kernel_id)
-        p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
+        p_short, tau_short, p_long, tau_long_root = self.backend.pressure_parts(
             e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
             t.long_range)
         heat_flux = -f.conductivity * grad_T if grad_T is not None else None

@@ -15,14 +15,12 @@ follows sum_i R_i^d, not N R_max^d as a single-cutoff search would.
 
 from __future__ import annotations
 
-from types import ModuleType
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from vdwsph import _neighbours
 from vdwsph.backends._checks import trust_neighbour_list
+from vdwsph.backends.base import Backend
 
 __all__ = ["AdaptiveNeighbourList"]
 
@@ -33,13 +31,13 @@ class AdaptiveNeighbourList:
     """CSR half list (docs/engine.md) with per-particle cutoffs.
 
     Args:
-        backend: backend module (its thread count is used).
+        backend: backend instance (its max_displacement2 and thread count are used).
         support_max: largest kernel support any particle may have (length).
         skin: extra radius (length, >= 0).
         growth: room each particle's support has to grow before a rebuild (> 1).
     """
 
-    def __init__(self, backend: ModuleType, support_max: float, skin: float,
+    def __init__(self, backend: Backend, support_max: float, skin: float,
                  growth: float = 1.2):
         if support_max <= 0 or skin < 0 or growth < 1:
             raise ValueError(f"need support_max > 0, skin >= 0 and growth >= 1, got "
@@ -74,9 +72,9 @@ class AdaptiveNeighbourList:
             return True
         if support is not None and np.any(support > self.caps):
             return True
-        moved2 = _neighbours.max_displacement2(
+        moved2 = self.backend.max_displacement2(
             np.ascontiguousarray(x, dtype=np.float64), self._x_ref,
-            np.ascontiguousarray(box, dtype=np.float64), self.backend.get_threads())
+            np.ascontiguousarray(box, dtype=np.float64))
         return bool(moved2 > (0.5 * self.skin) ** 2)
 
     def update(self, x: Array, box: Array, periodic: NDArray[np.bool_],
@@ -98,7 +96,7 @@ class AdaptiveNeighbourList:
         caps = np.minimum(self.growth * np.asarray(support, dtype=np.float64), self.support_max)
         radius = caps + self.skin
         self.offsets, self.nbrs = trust_neighbour_list(
-            *per_particle_pairs(x, box, periodic, radius, self.backend.get_threads()))
+            *per_particle_pairs(x, box, periodic, radius, self.backend.threads))
         self.caps = caps
         self._x_ref = np.array(x, dtype=np.float64)
         self._box_key = _key(box, periodic)

@@ -8,6 +8,8 @@ the arguments of :mod:`vdwsph.adaptive`.  ``NumpyPasses`` is the reference;
 round-off (tests/test_adaptive_backends.py), and ``FortranPasses`` those of
 ``fortran/adaptive.f90`` (module ``adaptive`` of ``vdwsph._fortran``); the
 Fortran arrays are views of the C-ordered ones (x (N, d) is x(d, N)).
+A backend gives its own set (:func:`passes_for`, ``backend.variable_h_passes()``);
+the compiled modules are imported only when a compiled set runs.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import _adaptive, adaptive
+from vdwsph import adaptive
 
 __all__ = ["Geometry", "NumpyPasses", "CythonPasses", "FortranPasses", "PASSES", "passes_for"]
 
@@ -99,6 +101,12 @@ def _f64(a: Array | None, shape: tuple[int, ...]) -> Array:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def _cy():
+    from vdwsph import _adaptive
+
+    return _adaptive
+
+
 class CythonPasses:
     """The same passes in Cython loops (one thread)."""
 
@@ -108,7 +116,7 @@ class CythonPasses:
     def sums(g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
              ) -> tuple[Array, Array | None]:
         rho, drho = np.empty(g.n), np.empty(g.n)
-        _adaptive.sums(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, _f64(h, ()),
+        _cy().sums(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, _f64(h, ()),
                        g.dim, rho, drho, derivative, int(kernel))
         return rho, (drho if derivative else None)
 
@@ -116,7 +124,7 @@ class CythonPasses:
     def long_derivatives(g: Geometry, m: Array, H: Array, kernel: int = 0
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
-        _adaptive.long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
+        _cy().long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
                                    _f64(H, ()), g.dim, grad, lap, int(kernel))
         return grad, lap
 
@@ -129,7 +137,7 @@ class CythonPasses:
         n, d = g.n, g.dim
         grad_v = np.empty((n, d, d)) if velocity else np.zeros((1, 1, 1))
         grad_T = np.empty((n, d)) if temperature else np.zeros((1, 1))
-        _adaptive.gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
+        _cy().gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
                             _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
                             _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
                             g.offsets, g.nbrs, _f64(h, ()), d, velocity, temperature,
@@ -159,7 +167,7 @@ class CythonPasses:
         else:
             A_l, b_l = np.zeros(1), np.zeros((1, 1))
         acc, dudt = np.empty((n, d)), np.empty(n)
-        _adaptive.rates(
+        _cy().rates(
             g.x, _f64(v, ()), _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, d,
             _f64(rho, ()), _f64(omega, ()), _f64(h, ()), A_s, B_s, tau_short is not None,
             jq, heat_flux is not None, _f64(sound_speed, (1,)), float(av_alpha),
@@ -248,6 +256,18 @@ class FortranPasses:
 PASSES = {"numpy": NumpyPasses, "cython": CythonPasses, "fortran": FortranPasses}
 
 
-def passes_for(backend_name: str) -> type[NumpyPasses] | type[CythonPasses] | type[FortranPasses]:
-    """The pass set of a backend: ``"numpy"``, ``"cython"`` or ``"fortran"``."""
-    return PASSES[backend_name]
+PassSet = type[NumpyPasses] | type[CythonPasses] | type[FortranPasses]
+
+
+def passes_for(backend: object) -> PassSet:
+    """The variable-h pass set of a backend instance (or of a backend name).
+
+    An instance's ``variable_h_passes()`` decides when it has one; otherwise
+    the set named as the backend (``"numpy"``, ``"cython"`` or ``"fortran"``).
+    """
+    if isinstance(backend, str):
+        return PASSES[backend]
+    own = getattr(backend, "variable_h_passes", None)
+    if own is not None:
+        return own()
+    return PASSES[backend.name]

@@ -132,7 +132,7 @@ class Progress:
 
 def _describe(sim, scene, out_path: Path) -> str:
     m, t, st = sim.model, sim.model.terms, sim.state
-    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
+    backend = m.backend.name
     on = [name for name, flag in (
         ("repulsion (h)", True), ("cohesion (H)", t.long_range),
         ("square gradient M", t.square_gradient), ("shear viscosity", t.shear_viscosity),
@@ -150,7 +150,7 @@ def _describe(sim, scene, out_path: Path) -> str:
                          if sim.adaptive else "") + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
-        f"threads    {m.backend.get_threads()} ({_thread_source(sim)}), "
+        f"threads    {m.backend.threads} ({_thread_source(sim)}), "
         f"wait policy {wait_policy()}",
         f"output     {out_path}",
     ]

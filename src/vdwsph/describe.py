@@ -23,7 +23,7 @@ __all__ = ["model_scene"]
 def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
     """The scene text of ``sim``: its box, fluid, model and stages (see the module)."""
     st, m, f = sim.state, sim.model, sim.model.fluid
-    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
+    backend = m.backend.name
     lines = [
         "# The model of a run scripted with the Python API (vdwsph.output.attach_output):",
         "# its particles are frame 0 of this run file; the script drove the controls.",
@@ -56,7 +56,7 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         f'neighbours = "{m.neighbours.method}"',
         f"skin = {m.neighbours.skin!r}",
         f'backend = "{backend}"',
-        f"threads = {int(m.backend.get_threads())}",
+        f"threads = {int(m.backend.threads)}",
         f"hard_collision = {float(getattr(integrator, 'hard_collision', 0.0))!r}",
         f"av_alpha = {m.av_alpha!r}",
         f"av_beta = {m.av_beta!r}",

@@ -16,7 +16,9 @@ it is the safe choice for artificial viscosity and time-step limits.
 
 ``update`` runs the Cython loop; ``update_numpy`` is its reference.
 ``pressure_parts`` (reference ``pressure_parts_numpy``) adds the viscous and
-square-gradient parts of the pressures from the gradients.
+square-gradient parts of the pressures from the gradients.  A model calls
+them through its backend (``backend.eos``, ``backend.pressure_parts``): the
+NumPy backend runs the references, which import no compiled module.
 """
 
 from __future__ import annotations
@@ -25,8 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
-from vdwsph import _eos
 
 __all__ = ["EOSState", "update", "update_numpy", "pressure_parts", "pressure_parts_numpy"]
 
@@ -69,6 +69,8 @@ def update(
     threads: int = 1,
 ) -> EOSState:
     """Per-particle EOS update in Cython on ``threads`` threads, into new arrays."""
+    from vdwsph import _eos
+
     n = rho.shape[0]
     out = EOSState(np.empty(n), np.empty(n), np.empty(n), np.empty(n), -1)
     out.bad = _eos.update(
@@ -126,6 +128,8 @@ def pressure_parts(
     eta: float, eta_v: float, M: float, long_range: bool,
 ) -> Parts:
     """:func:`pressure_parts_numpy` in one Cython loop (arguments and results the same)."""
+    from vdwsph import _eos
+
     n = p_rep.shape[0]
     shear = grad_v is not None and eta != 0
     bulk = grad_v is not None and eta_v != 0

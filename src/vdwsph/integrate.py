@@ -4,7 +4,8 @@ Two second-order explicit schemes advance (x, v, u):
 
 - ``heun``: the improved Euler predictor-corrector the authors used
   (two rate evaluations per step);
-- ``verlet``: kick-drift-kick.  The rates at the new positions are evaluated
+- ``kick_drift_kick`` (formerly ``verlet``, still accepted with a warning):
+  velocity Verlet.  The rates at the new positions are evaluated
   with the velocity and energy predicted to the end of the step (the energy
   equation and viscosity depend on v), so the scheme stays second order; one
   evaluation per step when nothing modified the state in between.
@@ -13,13 +14,19 @@ Both take an optional ``hook`` that the model calls between the density pass
 and the EOS of an evaluation (Heun: the one at the start of the step;
 kick-drift-kick: the one at the predicted end of the step); the thermostat
 acts there, so it costs no extra evaluation.
+
+Every per-particle pass of a step (kicks and drift, boundaries, the check
+for non-finite rates, the bounces) runs through the model's backend
+instance, on its threads: the NumPy backend's run without compiled code.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from vdwsph import _advance, _collide
+from vdwsph import choices
+from vdwsph.backends import _checks as chk
+from vdwsph.backends.base import Backend
 from vdwsph.model import Fields, Hook, Model, StabilityError
 from vdwsph.state import State
 
@@ -28,16 +35,15 @@ __all__ = ["INTEGRATORS", "Integrator", "Heun", "KickDriftKick", "make_integrato
 
 
 def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray,
-                     threads: int = 1) -> int:
+                     backend: Backend) -> int:
     """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place.
 
-    One compiled pass on ``threads`` threads (reference:
-    :func:`apply_boundaries_numpy`, the same bits).  Returns the first flat
-    index i * dim + a of a coordinate that is then not finite or outside
-    [0, L] (a particle that escaped: see :func:`check_inside`), or -1.
+    The boundary pass of ``backend`` (reference: :func:`apply_boundaries_numpy`,
+    the same bits).  Returns the first flat index i * dim + a of a coordinate
+    that is then not finite or outside [0, L] (a particle that escaped: see
+    :func:`check_inside`), or -1.
     """
-    return _advance.boundaries(x, v, box, np.ascontiguousarray(periodic).view(np.uint8),
-                               threads)
+    return backend.boundaries(x, v, box, np.ascontiguousarray(periodic, dtype=bool))
 
 
 def apply_boundaries_numpy(x: np.ndarray, v: np.ndarray, box: np.ndarray,
@@ -72,18 +78,15 @@ def hard_collisions(state: State, model: Model, distance: float,
     nl = model.neighbours
     nl.update(state.x, state.box, state.periodic)
     offsets, nbrs = nl.sublist(distance)
-    i, j = model.backend.close_pairs(
+    be = model.backend
+    i, j = be.close_pairs(chk.close_pair_inputs(
         state.x, state.v, state.box, state.periodic, offsets, nbrs, distance
-    )
+    ))
     if len(i) == 0:
         return 0
-    applied = np.empty(len(i), np.int32)
-    d = np.empty((len(i), state.dim))
-    dp = np.empty_like(d)
-    count = _collide.bounce(state.x, state.v, state.m, state.box,
-                            state.periodic.astype(np.int32), i, j, applied, d, dp)
+    applied, d, dp = be.bounce(state.x, state.v, state.m, state.box, state.periodic, i, j)
     if log is not None:
-        for b in range(count):
+        for b in range(len(applied)):
             k = applied[b]
             log.append((int(i[k]), int(j[k]), state.x[i[k]].copy(), d[b].copy(), dp[b].copy()))
     return len(i)
@@ -134,9 +137,9 @@ def check_inside(state: State, first_outside: int) -> None:
     )
 
 
-def _check_finite(state: State, fields: Fields, threads: int = 1) -> None:
-    k = _advance.first_nonfinite(np.ascontiguousarray(fields.acc, dtype=np.float64),
-                                 np.ascontiguousarray(fields.dudt, dtype=np.float64), threads)
+def _check_finite(state: State, fields: Fields, backend: Backend) -> None:
+    k = backend.first_nonfinite(np.ascontiguousarray(fields.acc, dtype=np.float64),
+                                np.ascontiguousarray(fields.dudt, dtype=np.float64))
     if k < 0:
         return
     raise StabilityError(
@@ -167,9 +170,14 @@ class Integrator:
         self._last: tuple[Fields, np.ndarray, np.ndarray] | None = None
 
     @property
+    def backend(self) -> Backend:
+        """The backend instance that runs the per-particle passes: the model's."""
+        return self.model.backend
+
+    @property
     def threads(self) -> int:
         """Threads of the per-particle passes: those of the model's backend."""
-        return self.model.backend.get_threads()
+        return self.model.backend.threads
 
     def invalidate(self) -> None:
         """The state was modified from outside: cached rates are stale."""
@@ -193,7 +201,7 @@ class Integrator:
     def evaluate(self, state: State, hook: Hook | None = None) -> Fields:
         """Rates of ``state`` (``hook`` may modify u after the densities)."""
         fields = self.model.evaluate(state, hook)
-        _check_finite(state, fields, self.threads)
+        _check_finite(state, fields, self.backend)
         return fields
 
     def _start(self, state: State, hook: Hook | None) -> tuple[np.ndarray, np.ndarray]:
@@ -213,16 +221,16 @@ class Heun(Integrator):
 
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
         acc0, dudt0 = self._start(state, hook)
-        threads = self.threads
+        be = self.backend
         pred = State(state.x + dt * state.v, state.v + dt * acc0, state.u + dt * dudt0,
                      state.m, state.box, state.periodic, state.step, state.time)
-        check_inside(pred, apply_boundaries(pred.x, pred.v, pred.box, pred.periodic, threads))
+        check_inside(pred, apply_boundaries(pred.x, pred.v, pred.box, pred.periodic, be))
         f1 = self.evaluate(pred)
         # Corrector from the start state; positions move with the mean velocity.
         new = State(state.x + dt * state.v + (0.5 * dt * dt) * acc0,
                     state.v + 0.5 * dt * (acc0 + f1.acc), state.u + 0.5 * dt * (dudt0 + f1.dudt),
                     state.m, state.box, state.periodic, state.step, state.time)
-        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic, threads))
+        check_inside(new, apply_boundaries(new.x, new.v, new.box, new.periodic, be))
         state.x[:], state.v[:], state.u[:] = new.x, new.v, new.u
         self.collisions += hard_collisions(state, self.model, self.hard_collision,
                                            self.collision_log)
@@ -241,35 +249,34 @@ class KickDriftKick(Integrator):
     consistent with the state to the order of the scheme.
     """
 
-    name = "verlet"
+    name = "kick_drift_kick"
     hook_at_start = False
 
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
         acc0, dudt0 = (np.ascontiguousarray(a, dtype=np.float64)
                        for a in self._start(state, None))
         half = 0.5 * dt
-        threads = self.threads
+        be = self.backend
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.
-        # Compiled: v + dt/2 a and x + dt v in one pass (_advance), as in NumPy.
+        # v + dt/2 a, then x + dt v (the backend's drift_step, in one pass when compiled).
         new = State(np.empty_like(state.x), np.empty_like(state.v), np.empty_like(state.u),
                     state.m, state.box, state.periodic, state.step, state.time)
         pred = State(new.x, np.empty_like(new.v), np.empty_like(new.u), new.m,
                      new.box, new.periodic, new.step, new.time)
-        # Kick, drift, boundaries and the predictor kick in one compiled pass
-        # (_advance.drift_step: the bits of the four in turn).
-        escaped = _advance.drift_step(
+        # Kick, drift, boundaries and the predictor kick in one pass (the bits
+        # of the four in turn).
+        escaped = be.drift_step(
             state.x, state.v, state.u, acc0, dudt0, dt, new.box,
-            np.ascontiguousarray(new.periodic).view(np.uint8), new.x, new.v, new.u,
-            pred.v, pred.u, threads)
+            np.ascontiguousarray(new.periodic, dtype=bool), new.x, new.v, new.u,
+            pred.v, pred.u)
         check_inside(new, escaped)
         collisions = hard_collisions(new, self.model, self.hard_collision, self.collision_log)
         if collisions:  # bounces changed new.v: predict from the bounced velocities
-            _advance.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u, threads)
+            be.kick(new.v, new.u, acc0, dudt0, half, pred.v, pred.u)
         u_pred = pred.u.copy() if hook is not None else None
         f1 = self.evaluate(pred, hook)
         # state.x = new.x and the last kick, in one pass.
-        _advance.end_step(new.x, new.v, new.u, f1.acc, f1.dudt, half, state.x, state.v,
-                          state.u, threads)
+        be.end_step(new.x, new.v, new.u, f1.acc, f1.dudt, half, state.x, state.v, state.u)
         if u_pred is not None:
             state.u += pred.u - u_pred  # the thermostat's change of the predicted energy
         state.step += 1
@@ -279,11 +286,12 @@ class KickDriftKick(Integrator):
         self._last = (f1, new.x, state.box.copy())
 
 
-INTEGRATORS: dict[str, type[Integrator]] = {"heun": Heun, "verlet": KickDriftKick}
+INTEGRATORS: dict[str, type[Integrator]] = {
+    cls.name: cls for cls in (Heun, KickDriftKick)
+}
+assert tuple(INTEGRATORS) == choices.INTEGRATORS
 
 
 def make_integrator(name: str, model: Model, hard_collision: float = 0.0) -> Integrator:
-    """Integrator by name: ``"heun"`` or ``"verlet"``."""
-    if name not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {name!r}; choose one of {sorted(INTEGRATORS)}")
-    return INTEGRATORS[name](model, hard_collision)
+    """Integrator by name: ``"heun"`` or ``"kick_drift_kick"`` (old ``"verlet"`` with a warning)."""
+    return INTEGRATORS[choices.resolve("integrator", name)](model, hard_collision)

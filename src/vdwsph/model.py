@@ -6,7 +6,7 @@ One rate evaluation, for a state (x, v, u) in scaled units:
 2. ``densities``: short density rho (kernel h); long density rho_L (kernel H)
    when there is cohesion (a != 0 or M != 0); its gradient and Laplacian when
    M != 0;
-3. the per-particle EOS (Cython): T = (u + a rho_L)/c_v, repulsive pressure,
+3. the per-particle EOS (the backend's): T = (u + a rho_L)/c_v, repulsive pressure,
    cohesive pressure, signal speed;
 4. ``gradients``: the velocity gradient (when eta or eta_v != 0) and the
    temperature gradient (when lambda != 0), both with h;
@@ -27,12 +27,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import backends, eos, kernels
+from vdwsph import backends, choices, eos, kernels
+from vdwsph.backends import _checks as chk
+from vdwsph.backends.base import Backend
 from vdwsph.backends.pair_store import BYTES_PER_PAIR, PairStore
 from vdwsph.fluid import Fluid
 from vdwsph.neighbours import NeighbourList
@@ -145,11 +146,15 @@ class Model:
         fluid: material parameters (scaled units).
         h: short kernel support radius (repulsion, viscosity, heat).
         H: long kernel support radius (cohesion, square gradient); H >= h.
-        backend: backend name (``"fortran"``, ``"cython"`` or ``"numpy"``) or module.
-        neighbour_method: ``"verlet"`` (O(N^2), the paper's) or ``"cells"``.
+        backend: a backend name (``"fortran"``, ``"cython"`` or ``"numpy"``, see
+            :func:`vdwsph.backends.create`) or a backend instance, used as it is.
+        neighbour_method: ``"all_pairs"`` (O(N^2), the paper's) or ``"cells"``
+            (the old name ``"verlet"`` of ``"all_pairs"`` is accepted with a warning).
         skin: neighbour-list skin (scaled length).
         av_alpha, av_beta: Monaghan artificial viscosity coefficients (0 = off).
-        threads: OpenMP threads for the compiled backends.
+        threads: OpenMP threads of the backend made from a name (default
+            ``choices.DEFAULTS["threads"]``); given with an instance, it sets
+            that instance's count.
         pair_store_bytes: memory the density pass may use to keep its pairs for the
             rate pass (:mod:`vdwsph.backends.pair_store`, 36 bytes per listed pair);
             above it the rate pass gathers the listed pairs itself.  0 disables.
@@ -164,12 +169,12 @@ class Model:
         fluid: Fluid,
         h: float,
         H: float,
-        backend: str | ModuleType = "fortran",
-        neighbour_method: str = "verlet",
+        backend: str | Backend = choices.DEFAULTS["backend"],
+        neighbour_method: str = choices.DEFAULTS["neighbour_method"],
         skin: float = 0.3,
         av_alpha: float = 0.0,
         av_beta: float = 0.0,
-        threads: int = 1,
+        threads: int | None = None,
         pair_store_bytes: int = 32 * 2**20,
         kernel: str = "lucy",
     ):
@@ -185,8 +190,7 @@ class Model:
         self.H = float(H) if self.terms.long_range else float(h)
         self.av_alpha = float(av_alpha)
         self.av_beta = float(av_beta)
-        self.backend = backends.get(backend) if isinstance(backend, str) else backend
-        self.backend.set_threads(threads)
+        self.backend: Backend = _backend(backend, threads)
         self.threads_source = "explicit"
         """Where the thread count came from (vdwsph.threads.resolve_threads)."""
         self.neighbours = NeighbourList(self.backend, self.H, skin, neighbour_method)
@@ -216,21 +220,19 @@ class Model:
         geom = (box, per, nl.offsets, nl.nbrs)
         store = self._pair_store(state.n, nl.n_pairs)
 
-        rho, rho_l, grad_rl, lap_rl = be.densities(
-            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient, store=store,
-            kernel=self.kernel_id,
-        )
+        rho, rho_l, grad_rl, lap_rl = be.densities(chk.density_inputs(
+            x, m, *geom, self.h, self.H, t.long_range, t.square_gradient,
+            kernel=self.kernel_id), store=store)
         if rho_l is None:
             rho_l = rho
         if hook is not None:
             hook(state, rho, rho_l)
         local = self._local(state, rho, rho_l, grad_rl, lap_rl)
-        acc, dudt = be.rates(
+        acc, dudt = be.rates(chk.rate_inputs(
             x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
-            *geom, self.h, self.H, self.av_alpha, self.av_beta, store=store,
-            kernel=self.kernel_id,
-        )
+            *geom, self.h, self.H, self.av_alpha, self.av_beta, kernel=self.kernel_id,
+        ), store=store)
         self.evaluations += 1
         self.limits, self.limit_particles = self._limits(local.eos.sound_speed, v, rho)
         return local.fields(acc, dudt)
@@ -265,20 +267,20 @@ class Model:
                lap_rl: Array | None) -> _Local:
         """EOS, gradients and pressure tensors from the densities (steps 3-5 above)."""
         f, t = self.fluid, self.terms
-        e = eos.update(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v,
-                       threads=self.backend.get_threads())
+        be = self.backend
+        e = be.eos(rho, rho_l, state.u, f.a, f.b, f.k_b, f.c_v)
         if e.bad >= 0:
             raise StabilityError(_eos_failure(state, rho, e, f), (e.bad,))
 
         grad_v, grad_T = None, None
         if t.velocity_gradient or t.conduction:
             short = self.neighbours.sublist(self.h)  # the h pairs: a small part of the H list
-            grad_v, grad_T = self.backend.gradients(
+            grad_v, grad_T = be.gradients(chk.gradient_inputs(
                 state.x, state.v, state.m, rho, e.temperature, state.box, state.periodic,
                 *short, self.h, t.velocity_gradient, t.conduction, kernel=self.kernel_id,
-            )
+            ))
 
-        p_short, tau_short, p_long, tau_long_root = eos.pressure_parts(
+        p_short, tau_short, p_long, tau_long_root = be.pressure_parts(
             e.p_rep, e.p_coh, rho_l, grad_v, grad_rl, lap_rl, f.eta, f.eta_v, f.M,
             t.long_range,
         )
@@ -290,10 +292,10 @@ class Model:
         """Summation density that enters T: rho_L with H (rho with h without cohesion)."""
         nl = self.neighbours
         nl.update(state.x, state.box, state.periodic)
-        rho, rho_l, _, _ = self.backend.densities(
+        rho, rho_l, _, _ = self.backend.densities(chk.density_inputs(
             state.x, state.m, state.box, state.periodic, nl.offsets, nl.nbrs, self.h, self.H,
             self.terms.long_range, False, kernel=self.kernel_id,
-        )
+        ))
         return rho if rho_l is None else rho_l
 
     def temperature(self, state: State, rho_long: Array) -> Array:
@@ -374,6 +376,18 @@ class Model:
                 limits["conductive"] = 0.125 * float(h2rho[thin]) * f.c_v / f.conductivity
                 where["conductive"] = thin
         return limits, where
+
+
+def _backend(backend: str | Backend, threads: int | None) -> Backend:
+    """The model's backend instance: made from a name, or the instance given."""
+    if isinstance(backend, Backend):
+        if threads is not None:
+            backend.threads = threads
+        return backend
+    if not isinstance(backend, str):
+        raise TypeError(f"backend must be a name ({', '.join(backends.NAMES)}) or a "
+                        f"vdwsph.backends.Backend instance, got {backend!r}")
+    return backends.create(backend, choices.DEFAULTS["threads"] if threads is None else threads)
 
 
 def _eos_failure(state: State, rho: Array, e: eos.EOSState, f: Fluid) -> str:

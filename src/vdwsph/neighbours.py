@@ -9,32 +9,32 @@ when the list is rebuilt does not change any result.
 
 from __future__ import annotations
 
-from types import ModuleType
-
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import _neighbours
-from vdwsph.backends._checks import trust_neighbour_list
+from vdwsph import choices
+from vdwsph.backends._checks import neighbour_inputs, trust_neighbour_list
+from vdwsph.backends.base import Backend
 
 __all__ = ["NeighbourList"]
 
-METHODS = ("verlet", "cells")
+METHODS = choices.NEIGHBOUR_METHODS
 
 
 class NeighbourList:
     """CSR half neighbour list (see docs/engine.md) kept up to date for a backend.
 
     Args:
-        backend: a backend module from :mod:`vdwsph.backends`.
+        backend: a backend instance (:func:`vdwsph.backends.create`).
         cutoff: longest kernel support radius (scaled length).
         skin: extra radius kept in the list (scaled length, >= 0).
-        method: ``"verlet"`` (all pairs, O(N^2)) or ``"cells"`` (cell list, O(N)).
+        method: ``"all_pairs"`` (O(N^2)) or ``"cells"`` (cell list, O(N)); the old
+            name ``"verlet"`` of ``"all_pairs"`` is accepted with a DeprecationWarning.
     """
 
-    def __init__(self, backend: ModuleType, cutoff: float, skin: float, method: str = "verlet"):
-        if method not in METHODS:
-            raise ValueError(f"unknown neighbour method {method!r}; choose one of {METHODS}")
+    def __init__(self, backend: Backend, cutoff: float, skin: float,
+                 method: str = choices.DEFAULTS["neighbour_method"]):
+        method = choices.resolve("neighbour_method", method, "neighbour list")
         if cutoff <= 0 or skin < 0:
             raise ValueError(f"need cutoff > 0 and skin >= 0, got cutoff={cutoff}, skin={skin}")
         self.backend = backend
@@ -69,9 +69,9 @@ class NeighbourList:
         if _box_key(box, self._periodic_ref if periodic is None else periodic) != self._box_key:
             return True
         # Displacements are measured unwrapped: a periodic wrap shows as a jump of L.
-        moved2 = _neighbours.max_displacement2(
+        moved2 = self.backend.max_displacement2(
             np.ascontiguousarray(x, dtype=np.float64), self._x_ref,
-            np.ascontiguousarray(box, dtype=np.float64), self.backend.get_threads(),
+            np.ascontiguousarray(box, dtype=np.float64),
         )
         return bool(moved2 > (0.5 * self.skin) ** 2)
 
@@ -82,7 +82,8 @@ class NeighbourList:
         if not self.needs_rebuild(x, box, periodic):
             return False
         self.offsets, self.nbrs = trust_neighbour_list(
-            *self.backend.neighbours(x, box, periodic, self.radius, self.method)
+            *self.backend.neighbours(neighbour_inputs(x, box, periodic, self.radius,
+                                                      self.method))
         )
         self._x_ref = x.copy()
         self._box_ref = box.copy()
@@ -106,9 +107,9 @@ class NeighbourList:
             return self.offsets, self.nbrs
         key = (radius, self.builds)
         if key not in self._sublists:
-            offsets, nbrs = trust_neighbour_list(*self.backend.neighbours(
+            offsets, nbrs = trust_neighbour_list(*self.backend.neighbours(neighbour_inputs(
                 self._x_ref, self._box_ref, self._periodic_ref, radius + self.skin, "cells"
-            ))
+            )))
             self._sublists = {k: v for k, v in self._sublists.items() if k[1] == self.builds}
             self._sublists[key] = (offsets, nbrs)
         return self._sublists[key]

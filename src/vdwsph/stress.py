@@ -32,6 +32,8 @@ a disordered liquid clusters at the hard-collision distance (Lucy's kernel is
 not positive definite in 2D and 3D), and the bounces then carry a sizeable
 part of the pressure.
 
+The pair formulas are the NumPy backend's own (:mod:`vdwsph.backends.pair_physics`).
+
 Scaled units: pressure in energy/length^d (4438 Pa in 3D), force in
 mass length/time^2, lengths 2.81 nm.
 """
@@ -43,7 +45,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import kernels
+from vdwsph import eos
+from vdwsph.backends import pair_physics as pp
+from vdwsph.backends.numpy_backend import _Pairs
 from vdwsph.model import Fields, Model
 from vdwsph.state import State
 
@@ -116,58 +120,21 @@ class Impulses:
         return np.einsum("pa,pb->ab", self.dx, self.dp) / self.duration
 
 
-def _grad_factor(r: Array, support: float, dim: int, kernel: int = 0) -> Array:
-    """(dW/dr)/r, so that grad_i W(r_ij) = factor * r_ij; zero outside the support."""
-    if kernel != 0:
-        return kernels.grad_factor(r, support, dim, kernel)
-    q = r / support
-    c = kernels.normalisation(support, dim)
-    return np.where(q < 1.0, -12.0 * c * (1.0 - q) ** 2 / support**2, 0.0)
-
-
 def _listed_pairs(state: State, model: Model) -> tuple[Index, Index, Array, Array]:
     """All pairs of the model's neighbour list (brought up to date) with r_ij and |r_ij|."""
     nl = model.neighbours
     nl.update(state.x, state.box, state.periodic)
-    i = np.repeat(np.arange(state.n, dtype=np.int64), np.diff(nl.offsets))
-    j = nl.nbrs.astype(np.int64)
-    dx = state.x[i] - state.x[j]
-    for a in np.flatnonzero(state.periodic):
-        dx[:, a] -= state.box[a] * np.rint(dx[:, a] / state.box[a])
-    return i, j, dx, np.sqrt(np.einsum("pa,pa->p", dx, dx))
+    p = _Pairs.listed(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
+    return p.i, p.j, p.dx, p.r
 
 
-def _tensor_force(i: Index, j: Index, g: Array, rho: Array, p: Array,
-                  tau: Array | None) -> Array:
-    """(p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2) . g per pair."""
-    s = p / rho**2
-    f = (s[i] + s[j])[:, None] * g
-    if tau is not None:
-        b = tau / (rho**2)[:, None, None]
-        f += np.einsum("pab,pb->pa", b[i] + b[j], g)
-    return f
-
-
-def _short_tau(fields: Fields, model: Model, dim: int) -> Array | None:
+def _short_tau(fields: Fields, model: Model) -> Array | None:
     """-2 eta (grad v)^os, recomputed from the velocity gradient as the model does."""
     if not model.terms.shear_viscosity or fields.grad_v is None:
         return None
-    gv = fields.grad_v
-    div = np.trace(gv, axis1=1, axis2=2)
-    sym = 0.5 * (gv + gv.transpose(0, 2, 1))
-    sym[:, range(dim), range(dim)] -= div[:, None] / dim
-    return -2.0 * model.fluid.eta * sym
-
-
-def _monaghan(i: Index, j: Index, dx: Array, r: Array, v: Array, rho: Array,
-              c: Array, h: float, alpha: float, beta: float) -> Array:
-    """Monaghan's Pi_ij per pair, as in the backends (zero for receding pairs)."""
-    vdx = np.einsum("pa,pa->p", v[i] - v[j], dx)
-    mu = np.where(vdx < 0.0, h * vdx / (r**2 + 0.01 * h * h), 0.0)
-    pi = beta * mu**2
-    if alpha > 0:
-        pi -= alpha * 0.5 * (c[i] + c[j]) * mu
-    return pi / (0.5 * (rho[i] + rho[j]))
+    f = model.fluid
+    return eos.pressure_parts_numpy(fields.p_rep, None, fields.rho, fields.grad_v, None, None,
+                                    f.eta, 0.0, 0.0, False)[1]
 
 
 def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
@@ -177,7 +144,7 @@ def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
     H (within h for the short terms); ``pair_accelerations`` of the result
     reproduces ``fields.acc`` to round-off.
     """
-    dim, m = state.dim, state.m
+    dim, m, kid = state.dim, state.m, model.kernel_id
     i, j, dx, r = _listed_pairs(state, model)
     keep = r < model.H
     i, j, dx, r = i[keep], j[keep], dx[keep], r[keep]
@@ -185,23 +152,22 @@ def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
 
     short = r < model.h
     si, sj, sdx, sr = i[short], j[short], dx[short], r[short]
-    g = _grad_factor(sr, model.h, dim, model.kernel_id)[:, None] * sdx
+    g = pp.gradient_term(sr, sdx, model.h, dim, kid)
     p_short = fields.p_rep if fields.p_short is None else fields.p_short
-    fs = _tensor_force(si, sj, g, fields.rho, p_short, _short_tau(fields, model, dim))
+    fs = pp.pressure_force(si, sj, g, fields.rho, p_short, _short_tau(fields, model))
     if model.terms.artificial_viscosity:
-        pi = _monaghan(si, sj, sdx, sr, state.v, fields.rho, fields.sound_speed, model.h,
-                       model.av_alpha, model.av_beta)
+        pi = pp.monaghan(si, sj, sdx, sr, state.v[si] - state.v[sj], model.h, fields.rho,
+                         fields.sound_speed, model.av_alpha, model.av_beta)
         fs += pi[:, None] * g
     f[short] = fs
 
     if model.terms.long_range:
-        g = _grad_factor(r, model.H, dim, model.kernel_id)[:, None] * dx
+        g = pp.gradient_term(r, dx, model.H, dim, kid)
         p_long = fields.p_coh if fields.p_long is None else fields.p_long
-        tau_long = None
+        f += pp.pressure_force(i, j, g, fields.rho_long, p_long)
         if model.terms.square_gradient:
-            gr = fields.grad_rho_long
-            tau_long = model.fluid.M * gr[:, :, None] * gr[:, None, :]
-        f += _tensor_force(i, j, g, fields.rho_long, p_long, tau_long)
+            root = np.sqrt(model.fluid.M) * fields.grad_rho_long
+            f += pp.root_tensor_force(i, j, g, fields.rho_long, root)
     force = -(m[i] * m[j])[:, None] * f
     return PairForces(i, j, dx, force, state.n)
 

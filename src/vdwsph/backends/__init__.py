@@ -1,36 +1,59 @@
-"""Interchangeable compute backends for the neighbour search and pair passes.
+"""Interchangeable compute backends: objects that run every pass of a step.
 
-Every backend module exposes the same functions (see ``docs/engine.md``):
-``set_threads``, ``get_threads``, ``release_workspace``, ``kernel``,
-``neighbours``, ``densities``, ``gradients``, ``rates`` and ``close_pairs``.
-``numpy`` is the readable reference; ``fortran`` (f2py) and ``cython`` are
-the fast ones.
+A backend is an instance of a :class:`~vdwsph.backends.base.Backend` class
+holding its thread count and its work arrays (docs/engine.md); make one
+with :func:`create`.  ``numpy`` is the readable reference and needs no
+compiled code; ``fortran`` (f2py) and ``cython`` are the fast ones.  Two
+instances, of one kind or two, with different thread counts, live side by
+side in one process and in threads of one process.
 """
 
 from __future__ import annotations
 
 import importlib
-from types import ModuleType
 
-__all__ = ["NAMES", "available", "get"]
+from vdwsph import choices
+from vdwsph.backends.base import Backend, Densities
 
-NAMES: tuple[str, ...] = ("numpy", "fortran", "cython")
+__all__ = ["NAMES", "Backend", "Densities", "available", "create"]
 
-_MODULES = {
-    "numpy": "vdwsph.backends.numpy_backend",
-    "fortran": "vdwsph.backends.fortran_backend",
-    "cython": "vdwsph.backends.cython_backend",
+NAMES: tuple[str, ...] = choices.BACKENDS
+
+# Where each backend's class lives: (module, class name).
+_CLASSES = {
+    "numpy": ("vdwsph.backends.numpy_backend", "NumpyBackend"),
+    "fortran": ("vdwsph.backends.fortran_backend", "FortranBackend"),
+    "cython": ("vdwsph.backends.cython_backend", "CythonBackend"),
 }
 
 
-def get(name: str) -> ModuleType:
-    """The backend module called ``name``; ``ValueError`` for an unknown or missing one."""
-    if name not in _MODULES:
+def _backend_class(name: str) -> type[Backend]:
+    """The class of backend ``name``; ``ValueError`` for an unknown or missing one."""
+    if name not in _CLASSES:
         raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(NAMES)}")
+    module_name, class_name = _CLASSES[name]
     try:
-        return importlib.import_module(_MODULES[name])
+        module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ValueError(f"backend {name!r} is not importable in this install: {exc}") from exc
+    cls = getattr(module, class_name, None)
+    if cls is None:  # a backend module still written as functions (see _legacy)
+        from vdwsph.backends import _legacy
+
+        cls = _legacy.adapter_class(name, module)
+    return cls
+
+
+def create(name: str | Backend, threads: int = choices.DEFAULTS["threads"]) -> Backend:
+    """A new instance of backend ``name`` running on ``threads`` threads.
+
+    ``name`` is one of :data:`NAMES`; an instance given instead is returned
+    as it is (its own thread count kept).  ``ValueError`` for an unknown name
+    or a backend this install cannot import.
+    """
+    if isinstance(name, Backend):
+        return name
+    return _backend_class(name)(threads)
 
 
 def available() -> list[str]:
@@ -38,7 +61,7 @@ def available() -> list[str]:
     names = []
     for name in NAMES:
         try:
-            get(name)
+            _backend_class(name)
         except ValueError:
             continue
         names.append(name)

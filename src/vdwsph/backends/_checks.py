@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import kernels
+from vdwsph import choices, kernels
 
 __all__ = [
     "METHODS",
@@ -49,7 +49,7 @@ __all__ = [
     "close_pair_inputs",
 ]
 
-METHODS: tuple[str, ...] = ("verlet", "cells")
+METHODS: tuple[str, ...] = choices.NEIGHBOUR_METHODS
 _AXES = "xyz"
 
 Shape = tuple[int | None, ...]
@@ -253,10 +253,10 @@ def check_neighbour_list(
 
 
 def check_method(method: str) -> str:
-    """The neighbour method, ``"verlet"`` or ``"cells"``."""
-    if method not in METHODS:
-        raise ValueError(f"unknown neighbour method {method!r}; choose one of {', '.join(METHODS)}")
-    return method
+    """The neighbour method, ``"all_pairs"`` or ``"cells"`` (old ``"verlet"`` with a warning)."""
+    if method in METHODS:
+        return method
+    return choices.resolve("neighbour_method", method)
 
 
 def check_threads(n: int) -> int:
@@ -338,7 +338,7 @@ def neighbour_inputs(
 ) -> NeighbourInputs:
     """Positions inside the box, a known method, and a box that fits ``cutoff``."""
     x, n, dim = positions(x)
-    check_method(method)
+    method = check_method(method)
     box, periodic = check_box(box, periodic, cutoff, dim)
     check_inside(x, box)
     return NeighbourInputs(x, n, dim, box, periodic, float(cutoff), method)

@@ -1,16 +1,19 @@
 """NumPy backend: the readable reference of the SPH engine (docs/engine.md).
 
-Every pass expands the CSR half list into pair index arrays ``i < j``,
-computes the minimum-image separations ``dx = x_i - x_j`` once, keeps the
-pairs inside the support of the kernel in use, and scatters each pair's
-contribution to both particles with ``np.bincount``.  Vectorised over pairs,
+:class:`NumpyBackend` implements every pass of
+:class:`vdwsph.backends.base.Backend` in NumPy alone, so ``backend =
+"numpy"`` runs a whole scene without importing compiled code.  Every pair
+pass expands the CSR half list into pair index arrays ``i < j``, computes
+the minimum-image separations ``dx = x_i - x_j`` once, keeps the pairs
+inside the support of the kernel in use, evaluates what each pair
+contributes with the functions of :mod:`vdwsph.backends.pair_physics` and
+scatters it to both particles with ``np.bincount``.  Vectorised over pairs,
 it suits a few hundred to a few thousand particles; the compiled backends
-are tested against it.
+are tested against it (tests/test_backend_contract.py).
 
 Scaled units throughout: length 2.81 nm, mass 1.247e-23 kg, temperature
 562 K, time 1 ns.  Kernels are those of :mod:`vdwsph.kernels`: every pass
-takes ``kernel``, an id of :data:`vdwsph.kernels.KERNELS` (0, Lucy's quartic,
-by default) or a name.
+reads the kernel id of its inputs (0, Lucy's quartic, by default).
 """
 
 from __future__ import annotations
@@ -21,63 +24,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import kernels
+from vdwsph import eos, kernels
 from vdwsph.backends import _checks as chk
+from vdwsph.backends import pair_physics as pp
+from vdwsph.backends.base import Backend, Densities
+from vdwsph.backends.pair_store import PairStore
 
-__all__ = [
-    "set_threads",
-    "get_threads",
-    "release_workspace",
-    "kernel",
-    "neighbours",
-    "densities",
-    "gradients",
-    "rates",
-    "close_pairs",
-]
+__all__ = ["NumpyBackend"]
 
 Array = NDArray[np.float64]
 
 # Pairs examined at once by the all-pairs search: bounds its memory to
 # about _BLOCK * d * 8 bytes (24 MB in 3D) whatever N is.
 _BLOCK = 1 << 20
-
-
-def set_threads(n: int) -> None:
-    """Accepted for interface compatibility; NumPy runs its pair passes on one thread."""
-    chk.check_threads(n)
-
-
-def get_threads() -> int:
-    """Always 1."""
-    return 1
-
-
-def release_workspace() -> None:
-    """Accepted for interface compatibility; the NumPy passes keep no work arrays."""
-
-
-def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
-    """Kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``.
-
-    ``kind`` is a kernel id or name (:data:`vdwsph.kernels.KERNELS`; 0 = Lucy).
-    """
-    r = chk.as_f64("r", r, (None,))
-    kid = chk.kernel_id(kind)
-    if kid == 0:
-        return kernels.lucy(r, h, dim), kernels.lucy_dwdr(r, h, dim)
-    return kernels.value(r, h, dim, kid), kernels.dwdr(r, h, dim, kid)
-
-
-def _grad_factor(r: Array, h: float, dim: int, kid: int = 0) -> Array:
-    """F(r, h) = (dW/dr) / r (-12 C_d (1 - q)^2 / h^2 for Lucy), finite at r = 0, 0 for q >= 1.
-
-    ``grad_i W(r_ij, h) = F(r_ij, h) dx_ij`` then needs no division by r.
-    """
-    if kid != 0:
-        return kernels.grad_factor(r, h, dim, kid)
-    q = r / h
-    return np.where(q < 1.0, -12.0 * kernels.normalisation(h, dim) * (1.0 - q) ** 2 / h**2, 0.0)
 
 
 # ---------------------------------------------------------------- geometry
@@ -136,22 +95,6 @@ def _scatter(n: int, p: _Pairs, to_i: Array, to_j: Array) -> Array:
 
 
 # ---------------------------------------------------------------- neighbours
-
-
-def neighbours(
-    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half neighbour list of all pairs with minimum-image r_ij < cutoff.
-
-    Returns ``(offsets, nbrs)``: row i, ``nbrs[offsets[i]:offsets[i + 1]]``,
-    holds every j > i in ascending order.  ``method`` is ``"verlet"`` (all
-    pairs, O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give
-    identical arrays.  The test is ``r_ij^2 < cutoff^2``.
-    """
-    a = chk.neighbour_inputs(x, box, periodic, cutoff, method)
-    search = _all_pairs if a.method == "verlet" else _cell_pairs
-    i, j = search(a.x, a.box, a.periodic, a.cutoff)
-    return _csr(i, j, a.n)
 
 
 def _all_pairs(
@@ -241,215 +184,268 @@ def _csr(
     return offsets, j[order].astype(np.int32)
 
 
-# ---------------------------------------------------------------- passes
+# ---------------------------------------------------------------- the backend
 
 
-def densities(
-    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, long_range: bool, square_gradient: bool,
-    store: object | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array | None, Array | None, Array | None]:
-    """Summation densities (mass/length^d) and, on request, the long density's derivatives.
+def _escaped(x: Array, box: Array) -> int:
+    """First flat index i * dim + a of a coordinate not finite or outside [0, L], or -1."""
+    bad = ~(np.isfinite(x) & (x >= 0.0) & (x <= box))
+    return int(np.argmax(bad.ravel())) if bad.any() else -1
 
-    ``store`` (a :class:`~vdwsph.backends.pair_store.PairStore`) is accepted and
-    ignored: the reference computes every pass from the list.  ``kernel``: the
-    kernel id or name of both scales (0 = Lucy).
 
-    Returns ``(rho, rho_long, grad_rho_long, lap_rho_long)``:
+class NumpyBackend(Backend):
+    """Every pass in NumPy: the reference the compiled backends are tested against.
 
-        rho_i           = m_i W(0, h) + sum_j m_j W(r_ij, h)
-        rho_long_i      = m_i W(0, H) + sum_j m_j W(r_ij, H)       if long_range
-        grad_rho_long_i = sum_j m_j F(r_ij, H) dx_ij               if square_gradient
-        lap_rho_long_i  = m_i lapW(0, H) + sum_j m_j lapW(r_ij, H) if square_gradient
-
-    ``lap_rho_long`` is the exact Laplacian of the summation density field
-    at x_i, hence the self term.  Outputs not asked for are ``None``.
+    ``threads`` is kept (and reported) like any backend's, but the passes run
+    on one thread; the instance keeps no work arrays.
     """
-    a = chk.density_inputs(x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient)
-    n, dim, m, h, H = a.n, a.dim, a.m, a.h, a.H
-    kid = chk.kernel_id(kernel)
 
-    listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
-    short = listed.within(h)
-    w = kernels.value(short.r, h, dim, kid)
-    rho = m * kernels.value(0.0, h, dim, kid) + _scatter(n, short, m[short.j] * w, m[short.i] * w)
+    name = "numpy"
+    compiled = False
 
-    rho_long = grad_rho_long = lap_rho_long = None
-    if a.uses_H:
-        long = listed.within(H)
-        mi, mj = m[long.i], m[long.j]
-        if a.long_range:
-            w = kernels.value(long.r, H, dim, kid)
-            rho_long = m * kernels.value(0.0, H, dim, kid) + _scatter(n, long, mj * w, mi * w)
-        if a.square_gradient:
-            g = _grad_factor(long.r, H, dim, kid)[:, None] * long.dx
-            # grad_j W_ji = -grad_i W_ij
-            grad_rho_long = _scatter(n, long, mj[:, None] * g, -mi[:, None] * g)
-            lap = kernels.laplacian(long.r, H, dim, kid)
-            lap_rho_long = m * kernels.laplacian(0.0, H, dim, kid) + _scatter(
-                n, long, mj * lap, mi * lap
-            )
-    return rho, rho_long, grad_rho_long, lap_rho_long
+    # ------------------------------------------------------------ pair passes
 
+    def kernel(self, r: ArrayLike, h: float, dim: int, kind: int | str = 0
+               ) -> tuple[Array, Array]:
+        """Kernel W(r, h) (1/length^d) and dW/dr (1/length^(d+1)) for separations ``r``.
 
-def gradients(
-    x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
-) -> tuple[Array | None, Array | None]:
-    """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
+        ``kind`` is a kernel id or name (:data:`vdwsph.kernels.KERNELS`; 0 = Lucy).
+        """
+        r = chk.as_f64("r", r, (None,))
+        kid = chk.kernel_id(kind)
+        if kid == 0:
+            return kernels.lucy(r, h, dim), kernels.lucy_dwdr(r, h, dim)
+        return kernels.value(r, h, dim, kid), kernels.dwdr(r, h, dim, kid)
 
-    ``kernel``: the kernel id or name (0 = Lucy).
+    def neighbours(self, a: chk.NeighbourInputs
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+        """CSR half neighbour list of all pairs with minimum-image r_ij < ``a.cutoff``.
 
-    Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
+        Returns ``(offsets, nbrs)``: row i, ``nbrs[offsets[i]:offsets[i + 1]]``,
+        holds every j > i in ascending order.  ``a.method`` is ``"all_pairs"``
+        (O(N^2)) or ``"cells"`` (cell-linked list, O(N)); both give identical
+        arrays.  The test is ``r_ij^2 < cutoff^2``.
+        """
+        search = _cell_pairs if a.method == "cells" else _all_pairs
+        i, j = search(a.x, a.box, a.periodic, a.cutoff)
+        return _csr(i, j, a.n)
 
-        grad_v_i[a, b] = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     if velocity
-        grad_T_i[a]    = sum_j (m_j/rho_j) (T_j - T_i) g_a         if temperature
+    def max_displacement2(self, x: Array, x_ref: Array, box: Array) -> float:
+        """max_i |x_i - x_ref_i|^2, each component to its nearest image (a wrap is no move)."""
+        if x.shape[0] == 0:
+            return 0.0
+        d = x - x_ref
+        d -= box * np.rint(d / box)
+        s = np.einsum("pa,pa->p", d, d)
+        return float(np.nan) if np.isnan(s).any() else float(s.max())
 
-    Both summands are even under i <-> j.  Outputs not asked for are ``None``;
-    ``v`` resp. ``T`` may then be ``None``.
-    """
-    a = chk.gradient_inputs(
-        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature
-    )
-    n, v, m, rho, T = a.n, a.v, a.m, a.rho, a.T
+    def densities(self, a: chk.DensityInputs, store: PairStore | None = None) -> Densities:
+        """Summation densities (mass/length^d) and, on request, the long density's derivatives.
 
-    grad_v = grad_T = None
-    if not (a.velocity or a.temperature):
+        ``store`` is accepted and ignored: the reference computes every pass
+        from the list.
+
+            rho_i           = m_i W(0, h) + sum_j m_j W(r_ij, h)
+            rho_long_i      = m_i W(0, H) + sum_j m_j W(r_ij, H)       if long_range
+            grad_rho_long_i = sum_j m_j F(r_ij, H) dx_ij               if square_gradient
+            lap_rho_long_i  = m_i lapW(0, H) + sum_j m_j lapW(r_ij, H) if square_gradient
+
+        ``lap_rho_long`` is the exact Laplacian of the summation density field
+        at x_i, hence the self term.  Outputs not asked for are ``None``.
+        """
+        n, dim, m, h, H, kid = a.n, a.dim, a.m, a.h, a.H, a.kernel
+        listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
+        short = listed.within(h)
+        w = pp.density_term(short.r, h, dim, kid)
+        rho = m * pp.density_term(0.0, h, dim, kid) + _scatter(
+            n, short, m[short.j] * w, m[short.i] * w)
+
+        rho_long = grad_rho_long = lap_rho_long = None
+        if a.uses_H:
+            long = listed.within(H)
+            mi, mj = m[long.i], m[long.j]
+            if a.long_range:
+                w = pp.density_term(long.r, H, dim, kid)
+                rho_long = m * pp.density_term(0.0, H, dim, kid) + _scatter(
+                    n, long, mj * w, mi * w)
+            if a.square_gradient:
+                g = pp.gradient_term(long.r, long.dx, H, dim, kid)
+                # grad_j W_ji = -grad_i W_ij
+                grad_rho_long = _scatter(n, long, mj[:, None] * g, -mi[:, None] * g)
+                lap = pp.laplacian_term(long.r, H, dim, kid)
+                lap_rho_long = m * pp.laplacian_term(0.0, H, dim, kid) + _scatter(
+                    n, long, mj * lap, mi * lap)
+        return Densities(rho, rho_long, grad_rho_long, lap_rho_long)
+
+    def gradients(self, a: chk.GradientInputs) -> tuple[Array | None, Array | None]:
+        """SPH velocity gradient (1/time) and temperature gradient (temperature/length), kernel h.
+
+        Returns ``(grad_v, grad_T)``, with g = F(r_ij, h) dx_ij = grad_i W_ij:
+
+            grad_v_i[a, b] = (1/rho_i) sum_j m_j g_a (v_j - v_i)_b     if velocity
+            grad_T_i[a]    = sum_j (m_j/rho_j) (T_j - T_i) g_a         if temperature
+
+        Both summands are even under i <-> j.  Outputs not asked for are ``None``.
+        """
+        n, v, m, rho, T = a.n, a.v, a.m, a.rho, a.T
+        grad_v = grad_T = None
+        if not (a.velocity or a.temperature):
+            return grad_v, grad_T
+        p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs).within(a.h)
+        g = pp.gradient_term(p.r, p.dx, a.h, a.dim, a.kernel)
+        if a.velocity:
+            outer = pp.velocity_gradient_term(g, v[p.j] - v[p.i])
+            summed = _scatter(n, p, m[p.j, None, None] * outer, m[p.i, None, None] * outer)
+            grad_v = summed / rho[:, None, None]
+        if a.temperature:
+            dTg = pp.temperature_gradient_term(g, T[p.j] - T[p.i])
+            grad_T = _scatter(
+                n, p, (m[p.j] / rho[p.j])[:, None] * dTg, (m[p.i] / rho[p.i])[:, None] * dTg)
         return grad_v, grad_T
-    p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs).within(a.h)
-    g = _grad_factor(p.r, a.h, a.dim, chk.kernel_id(kernel))[:, None] * p.dx
-    if a.velocity:
-        outer = g[:, :, None] * (v[p.j] - v[p.i])[:, None, :]
-        summed = _scatter(n, p, m[p.j, None, None] * outer, m[p.i, None, None] * outer)
-        grad_v = summed / rho[:, None, None]
-    if a.temperature:
-        dTg = (T[p.j] - T[p.i])[:, None] * g
-        grad_T = _scatter(
-            n, p, (m[p.j] / rho[p.j])[:, None] * dTg, (m[p.i] / rho[p.i])[:, None] * dTg
-        )
-    return grad_v, grad_T
+
+    def rates(self, a: chk.RateInputs, store: PairStore | None = None
+              ) -> tuple[Array, Array]:
+        """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
+
+        ``store`` is accepted and ignored, as in :meth:`densities`.
+
+        Pressures (energy/length^d) are a scalar part ``p`` times the unit
+        tensor plus an optional tensor part ``tau`` (``None`` = zero).  The
+        short scale (kernel h, densities ``rho``) always runs and carries the
+        heat flux and Monaghan's artificial viscosity (on when ``av_alpha`` or
+        ``av_beta`` > 0); the long scale (kernel H, densities ``rho_long``)
+        runs when ``p_long`` is given.  The long tensor part is rank one:
+        ``tau_long_root`` (N, d) holds w with tau_long = w w^T.  Per pair, with
+        g = F(r, h) dx and v_ij = v_i - v_j (formulas in
+        :mod:`vdwsph.backends.pair_physics`):
+
+            f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
+            acc_i -= m_j f,   acc_j += m_i f
+            dudt_i += m_j e,  dudt_j += m_i e,   e = v_ij.f / 2
+            s = (J_i/rho_i^2 + J_j/rho_j^2).g:   dudt_i -= m_j s,  dudt_j += m_i s
+
+        Every pair term is antisymmetric, so total momentum and
+        sum_i m_i (v_i^2/2 + u_i) are conserved by the sums.
+        """
+        n, dim, v, m, rho, h, kid = a.n, a.dim, a.v, a.m, a.rho, a.h, a.kernel
+        listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
+        acc = np.zeros((n, dim))
+        dudt = np.zeros(n)
+
+        short = listed.within(h)
+        g = pp.gradient_term(short.r, short.dx, h, dim, kid)
+        vij = v[short.i] - v[short.j]
+        f = pp.pressure_force(short.i, short.j, g, rho, a.p_short, a.tau_short)
+        if a.av_alpha > 0 or a.av_beta > 0:
+            f += pp.monaghan(short.i, short.j, short.dx, short.r, vij, h, rho, a.sound_speed,
+                             a.av_alpha, a.av_beta)[:, None] * g
+        _add_pair_work(acc, dudt, short, m, f, vij)
+        if a.heat_flux is not None:
+            s = pp.heat(short.i, short.j, g, rho, a.heat_flux)
+            dudt -= np.bincount(short.i, m[short.j] * s, n)
+            dudt += np.bincount(short.j, m[short.i] * s, n)
+
+        if a.long_range:
+            long = listed.within(a.H)
+            g = pp.gradient_term(long.r, long.dx, a.H, dim, kid)
+            f = pp.pressure_force(long.i, long.j, g, a.rho_long, a.p_long)
+            if a.tau_long_root is not None:
+                f += pp.root_tensor_force(long.i, long.j, g, a.rho_long, a.tau_long_root)
+            _add_pair_work(acc, dudt, long, m, f, v[long.i] - v[long.j])
+        return acc, dudt
+
+    def close_pairs(self, a: chk.ClosePairInputs
+                    ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
+        """Listed pairs closer than ``a.distance`` (r^2 < d^2) and approaching (v_ij.dx < 0).
+
+        Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
+        """
+        p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
+        approaching = np.einsum("pa,pa->p", a.v[p.i] - a.v[p.j], p.dx) < 0.0
+        hit = (np.einsum("pa,pa->p", p.dx, p.dx) < a.distance * a.distance) & approaching
+        return p.i[hit].astype(np.int32), p.j[hit].astype(np.int32)
+
+    # ------------------------------------------------------ per-particle passes
+
+    def eos(self, rho: Array, rho_long: Array, u: Array, a: float, b: float, k_b: float,
+            c_v: float) -> eos.EOSState:
+        """Temperature, pressures and signal speed (:func:`vdwsph.eos.update_numpy`)."""
+        return eos.update_numpy(rho, rho_long, u, a, b, k_b, c_v)
+
+    def pressure_parts(self, p_rep: Array, p_coh: Array | None, rho_long: Array,
+                       grad_v: Array | None, grad_long: Array | None,
+                       lap_long: Array | None, eta: float, eta_v: float, M: float,
+                       long_range: bool
+                       ) -> tuple[Array, Array | None, Array | None, Array | None]:
+        """Scalar and tensor parts of both pressures (:func:`vdwsph.eos.pressure_parts_numpy`)."""
+        return eos.pressure_parts_numpy(p_rep, p_coh, rho_long, grad_v, grad_long, lap_long,
+                                        eta, eta_v, M, long_range)
+
+    def boundaries(self, x: Array, v: Array, box: Array, periodic: NDArray[np.bool_]) -> int:
+        """Wrap periodic axes into [0, L), reflect at walls, in place; first escape or -1.
+
+        :func:`vdwsph.integrate.apply_boundaries_numpy`, then the search for a
+        coordinate that is not finite or outside [0, L] (flat index i * dim + a).
+        """
+        from vdwsph.integrate import apply_boundaries_numpy
+
+        apply_boundaries_numpy(x, v, box, periodic)
+        return _escaped(x, box)
+
+    def first_nonfinite(self, acc: Array, dudt: Array) -> int:
+        """First particle whose acc (N, d) or dudt (N,) is not finite, or -1."""
+        bad = ~(np.isfinite(acc).all(axis=1) & np.isfinite(dudt))
+        return int(np.argmax(bad)) if bad.any() else -1
+
+    def drift_step(self, x: Array, v: Array, u: Array, acc: Array, dudt: Array, dt: float,
+                   box: Array, periodic: NDArray[np.bool_], x_new: Array, v_new: Array,
+                   u_new: Array, v_pred: Array, u_pred: Array) -> int:
+        """Half kick, drift, boundaries and the predictor kick, in turn.
+
+        v_new = v + dt/2 acc, x_new = x + dt v_new, u_new = u + dt/2 dudt; the
+        boundaries on (x_new, v_new); v_pred = v_new + dt/2 acc, u_pred =
+        u_new + dt/2 dudt (the operations of vdwsph._advance.drift_step).
+        Returns the first escape, as :meth:`boundaries`.
+        """
+        half = 0.5 * dt
+        np.add(v, half * acc, out=v_new)
+        np.add(x, dt * v_new, out=x_new)
+        np.add(u, half * dudt, out=u_new)
+        escaped = self.boundaries(x_new, v_new, box, periodic)
+        self.kick(v_new, u_new, acc, dudt, half, v_pred, u_pred)
+        return escaped
+
+    def kick(self, v: Array, u: Array, acc: Array, dudt: Array, dt: float,
+             v_out: Array, u_out: Array) -> None:
+        """v_out = v + dt acc, u_out = u + dt dudt (``dt`` is the kick's own, e.g. half a step)."""
+        np.add(v, dt * acc, out=v_out)
+        np.add(u, dt * dudt, out=u_out)
+
+    def end_step(self, x_new: Array, v_new: Array, u_new: Array, acc: Array, dudt: Array,
+                 half: float, x: Array, v: Array, u: Array) -> None:
+        """x = x_new, v = v_new + half acc, u = u_new + half dudt, into the given arrays."""
+        x[...] = x_new
+        self.kick(v_new, u_new, acc, dudt, half, v, u)
+
+    def bounce(self, x: Array, v: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
+               i: NDArray[np.int32], j: NDArray[np.int32]
+               ) -> tuple[NDArray[np.int32], Array, Array]:
+        """Elastic bounce of pairs (i[k], j[k]) in order (:func:`vdwsph.integrate.bounce_numpy`)."""
+        from vdwsph.integrate import bounce_numpy
+
+        return bounce_numpy(x, v, m, box, np.asarray(periodic, dtype=bool), i, j)
+
+    def variable_h_passes(self):
+        """The variable-h pass set of this backend (:class:`vdwsph.adaptive_passes.NumpyPasses`)."""
+        from vdwsph.adaptive_passes import NumpyPasses
+
+        return NumpyPasses
 
 
-def rates(
-    x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None,
-    tau_long_root: Array | None,
-    heat_flux: Array | None, sound_speed: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, av_alpha: float, av_beta: float,
-    store: object | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array]:
-    """Acceleration (length/time^2) and du/dt (energy/(mass time)) from the pair sums.
-
-    ``store`` is accepted and ignored, as in :func:`densities`; ``kernel`` as there.
-
-    Pressures (energy/length^d) are a scalar part ``p`` times the unit tensor
-    plus an optional tensor part ``tau`` (``None`` = zero, no tensor work).
-    The short scale (kernel h, densities ``rho``) always runs and carries the
-    heat flux ``heat_flux`` (energy/(length^(d-1) time)) and Monaghan's
-    artificial viscosity (on when ``av_alpha`` or ``av_beta`` > 0;
-    ``av_alpha`` needs ``sound_speed``); the long scale (kernel H, densities
-    ``rho_long``) runs when ``p_long`` is given (``tau_long_root`` without it
-    is an error).  The long tensor part is rank one, as the square-gradient
-    term's M grad rho_long grad rho_long is: ``tau_long_root`` (N, d) holds w
-    with tau_long = w w^T (``None`` = zero).  Per pair, with g = F(r, h) dx
-    and v_ij = v_i - v_j:
-
-        f = (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g [+ Pi g]
-        acc_i -= m_j f,   acc_j += m_i f
-        dudt_i += m_j e,  dudt_j += m_i e,   e = v_ij.f / 2
-        s = (J_i/rho_i^2 + J_j/rho_j^2).g:   dudt_i -= m_j s,  dudt_j += m_i s
-
-    where (B.g)_a = sum_b B[a, b] g_b.  Pi (only for approaching pairs) is
-    (-av_alpha cbar mu + av_beta mu^2)/rhobar, mu = h v_ij.dx/(r^2 + 0.01 h^2),
-    with the mean signal speed cbar of ``sound_speed`` and the mean density
-    rhobar.  Every pair term is antisymmetric, so total momentum and
-    sum_i m_i (v_i^2/2 + u_i) are conserved by the sums.
-    """
-    a = chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux, sound_speed,
-        box, periodic, offsets, nbrs, h, H, av_alpha, av_beta,
-    )
-    n, dim, v, m, rho, h = a.n, a.dim, a.v, a.m, a.rho, a.h
-    kid = chk.kernel_id(kernel)
-
-    listed = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
-    acc = np.zeros((n, dim))
-    dudt = np.zeros(n)
-
-    short = listed.within(h)
-    g = _grad_factor(short.r, h, dim, kid)[:, None] * short.dx
-    vij = v[short.i] - v[short.j]
-    f = _pressure_force(short, g, rho, a.p_short, a.tau_short)
-    if a.av_alpha > 0 or a.av_beta > 0:
-        f += _monaghan(short, g, vij, h, rho, a.sound_speed, a.av_alpha, a.av_beta)[:, None] * g
-    _add_pair_work(acc, dudt, short, m, f, vij)
-    if a.heat_flux is not None:
-        jq = a.heat_flux / rho[:, None] ** 2
-        s = np.einsum("pa,pa->p", jq[short.i] + jq[short.j], g)
-        dudt -= np.bincount(short.i, m[short.j] * s, n)
-        dudt += np.bincount(short.j, m[short.i] * s, n)
-
-    if a.long_range:
-        long = listed.within(a.H)
-        g = _grad_factor(long.r, a.H, dim, kid)[:, None] * long.dx
-        w = a.tau_long_root
-        tau_long = None if w is None else w[:, :, None] * w[:, None, :]
-        f = _pressure_force(long, g, a.rho_long, a.p_long, tau_long)
-        _add_pair_work(acc, dudt, long, m, f, v[long.i] - v[long.j])
-    return acc, dudt
-
-
-def _pressure_force(
-    p: _Pairs, g: Array, rho: Array, pressure: Array, tau: Array | None
-) -> Array:
-    """Per pair (p_i/rho_i^2 + p_j/rho_j^2) g + (tau_i/rho_i^2 + tau_j/rho_j^2).g."""
-    a = pressure / rho**2
-    f = (a[p.i] + a[p.j])[:, None] * g
-    if tau is not None:
-        b = tau / (rho**2)[:, None, None]
-        f += np.einsum("pab,pb->pa", b[p.i] + b[p.j], g)
-    return f
-
-
-def _monaghan(
-    p: _Pairs, g: Array, vij: Array, h: float, rho: Array, c: Array | None,
-    alpha: float, beta: float,
-) -> Array:
-    """Monaghan's viscous pressure Pi per pair (zero for receding pairs)."""
-    vdx = np.einsum("pa,pa->p", vij, p.dx)
-    mu = np.where(vdx < 0.0, h * vdx / (p.r**2 + 0.01 * h * h), 0.0)
-    pi = beta * mu**2
-    if alpha > 0:
-        pi -= alpha * 0.5 * (c[p.i] + c[p.j]) * mu
-    return pi / (0.5 * (rho[p.i] + rho[p.j]))
-
-
-def _add_pair_work(
-    acc: Array, dudt: Array, p: _Pairs, m: Array, f: Array, vij: Array
-) -> None:
+def _add_pair_work(acc: Array, dudt: Array, p: _Pairs, m: Array, f: Array, vij: Array) -> None:
     """acc_i -= m_j f, acc_j += m_i f; dudt_i += m_j e, dudt_j += m_i e with e = v_ij.f / 2."""
     n = acc.shape[0]
     mi, mj = m[p.i], m[p.j]
     acc += _scatter(n, p, -mj[:, None] * f, mi[:, None] * f)
-    e = 0.5 * np.einsum("pa,pa->p", vij, f)
+    e = pp.pair_work(vij, f)
     dudt += _scatter(n, p, mj * e, mi * e)
-
-
-def close_pairs(
-    x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
-) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """Listed pairs closer than ``distance`` (r^2 < distance^2) and approaching (v_ij.dx < 0).
-
-    Returns ``(i, j)`` int32 arrays in list order (ascending i, then j).
-    """
-    a = chk.close_pair_inputs(x, v, box, periodic, offsets, nbrs, distance)
-    p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs)
-    approaching = np.einsum("pa,pa->p", a.v[p.i] - a.v[p.j], p.dx) < 0.0
-    hit = (np.einsum("pa,pa->p", p.dx, p.dx) < a.distance * a.distance) & approaching
-    return p.i[hit].astype(np.int32), p.j[hit].astype(np.int32)
