@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import positional
 
 from vdwsph import adaptive, kernels
 from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.adaptive_neighbours import AdaptiveNeighbourList, per_particle_pairs
-from vdwsph.backends import numpy_backend as ref
 from vdwsph.fluid import water
 from vdwsph.initial import lattice_positions
 from vdwsph.model import Model
 from vdwsph.simulation import Simulation
 from vdwsph.state import State
+
+ref = positional("numpy")
 
 
 def contrast_config(dim: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -34,7 +36,7 @@ def contrast_config(dim: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np
 
 def all_pairs(x: np.ndarray, box: np.ndarray, periodic: np.ndarray):
     offsets, nbrs = ref.neighbours(x, box, periodic, 0.49 * float(box.min()) if periodic.any()
-                                   else float(np.ptp(x, axis=0).max()) * 2.0, "verlet")
+                                   else float(np.ptp(x, axis=0).max()) * 2.0, "all_pairs")
     return adaptive.listed_pairs(x, box, periodic, offsets, nbrs)
 
 
@@ -62,7 +64,7 @@ def test_uniform_lattice_gives_the_fixed_h_density(dim: int, kernel: str) -> Non
     np.testing.assert_allclose(s.h, eta * (m / s.rho) ** (1 / dim), rtol=1e-12)
     # with 13 (2D) and 17 (3D) neighbours a Wendland C2 lattice sum was 2% and 8.5% off
     assert abs(s.h[0] / (eta * spacing) - 1) < 0.01
-    offsets, nbrs = ref.neighbours(x, box, per, float(s.h[0]) + 0.1, "verlet")
+    offsets, nbrs = ref.neighbours(x, box, per, float(s.h[0]) + 0.1, "all_pairs")
     rho_fixed = ref.densities(x, m, box, per, offsets, nbrs, float(s.h[0]), None, False, False,
                               kernel=kid)[0]
     np.testing.assert_allclose(s.rho, rho_fixed, rtol=1e-12)
@@ -198,7 +200,7 @@ def test_equal_h_and_unit_omega_give_the_fixed_h_forces() -> None:
     x, m, box = contrast_config(3, seed=4)
     n, per = len(m), np.zeros(3, bool)
     rng = np.random.default_rng(2)
-    offsets, nbrs = ref.neighbours(x, box, per, 4.0, "verlet")
+    offsets, nbrs = ref.neighbours(x, box, per, 4.0, "all_pairs")
     p = adaptive.listed_pairs(x, box, per, offsets, nbrs)
     rho, rho_l, grad_l, _ = ref.densities(x, m, box, per, offsets, nbrs, 2.0, 4.0, True, True)
     v = rng.normal(0, 1, (n, 3))
@@ -221,7 +223,7 @@ def test_per_particle_list_holds_exactly_the_pairs_within_the_larger_radius() ->
     per = np.array([True, False, True])
     radius = rng.uniform(0.5, 4.0, n)
     offsets, nbrs = per_particle_pairs(x, box, per, radius)
-    o_all, n_all = ref.neighbours(x, box, per, 4.4, "verlet")
+    o_all, n_all = ref.neighbours(x, box, per, 4.4, "all_pairs")
     p = adaptive.listed_pairs(x, box, per, o_all, n_all)
     want = p.r < np.maximum(radius[p.i], radius[p.j])
     np.testing.assert_array_equal(nbrs, n_all[want])
@@ -229,11 +231,11 @@ def test_per_particle_list_holds_exactly_the_pairs_within_the_larger_radius() ->
 
 
 def test_list_rebuilds_when_a_support_outgrows_its_row() -> None:
-    from vdwsph.backends import get
+    from vdwsph.backends import create
     rng = np.random.default_rng(1)
     x = rng.uniform(0, 10, (50, 2))
     box, per = np.full(2, 10.0), np.ones(2, bool)
-    nl = AdaptiveNeighbourList(get("numpy"), 4.0, 0.2)
+    nl = AdaptiveNeighbourList(create("numpy"), 4.0, 0.2)
     support = np.full(50, 1.0)
     assert nl.update(x, box, per, support)
     assert not nl.update(x, box, per, support * 1.1)
@@ -290,7 +292,7 @@ def test_run_with_density_contrast_conserves_momentum_and_energy_as_dt_squared()
     for dt in (4e-5, 2e-5):
         st = _two_phase_state()
         model = AdaptiveModel(fluid, 1.0, 2.0, 2.0, 0.5, 3.6, backend="numpy", skin=0.3)
-        sim = Simulation(st, model, dt=dt, integrator="verlet", hard_collision=0.0)
+        sim = Simulation(st, model, dt=dt, integrator="kick_drift_kick", hard_collision=0.0)
         e0 = _total_energy(st)
         p0 = st.m @ st.v
         sim.run(int(round(4e-4 / dt)))
@@ -334,7 +336,7 @@ def test_energy_drift_is_no_worse_than_fixed_h_at_the_smallest_h() -> None:
 
     def drift(model) -> tuple[float, Simulation]:
         st = state()
-        sim = Simulation(st, model, dt=4e-5, integrator="verlet", hard_collision=0.0)
+        sim = Simulation(st, model, dt=4e-5, integrator="kick_drift_kick", hard_collision=0.0)
         e0 = _total_energy(st)
         sim.run(10)
         return abs(_total_energy(st) - e0) / abs(e0), sim

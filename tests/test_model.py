@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
+from conftest import Positional
 
-from vdwsph import backends
+from vdwsph import backends, choices
 from vdwsph.fluid import water
 from vdwsph.model import Model, Terms
 from vdwsph.state import State
@@ -23,7 +26,7 @@ def test_gradients_on_the_short_sublist_equal_the_full_list(name: str) -> None:
     state = random_state()
     model = Model(water(), 2.0, 4.0, backend=name, skin=0.3)
     fields = model.evaluate(state)
-    nl, be = model.neighbours, model.backend
+    nl, be = model.neighbours, Positional(model.backend)
     grad_v, grad_T = be.gradients(state.x, state.v, state.m, fields.rho, fields.temperature,
                                   state.box, state.periodic, nl.offsets, nl.nbrs, 2.0, True, True)
     assert nl.sublist(2.0)[1].size < 0.3 * nl.nbrs.size
@@ -55,7 +58,7 @@ def test_lists_the_model_built_are_read_only_and_copies_are_checked(name: str) -
     state = random_state()
     model = Model(water(), 2.0, 4.0, backend=name, skin=0.3)
     model.evaluate(state)
-    nl, be = model.neighbours, model.backend
+    nl, be = model.neighbours, Positional(model.backend)
     for offsets, nbrs in ((nl.offsets, nl.nbrs), nl.sublist(2.0)):
         assert not offsets.flags.writeable and not nbrs.flags.writeable
         with pytest.raises(ValueError):
@@ -70,3 +73,31 @@ def test_lists_the_model_built_are_read_only_and_copies_are_checked(name: str) -
     with pytest.raises(ValueError, match="offsets must rise"):
         be.densities(state.x, state.m, state.box, state.periodic, bad_offsets, nl.nbrs,
                      2.0, 4.0, True, False)
+
+
+def test_the_backend_is_an_instance_made_from_a_name_or_given() -> None:
+    model = Model(water(), 2.0, 4.0, backend="numpy")
+    assert model.backend.name == "numpy" and model.backend.threads == choices.DEFAULTS["threads"]
+    assert model.neighbours.method == choices.DEFAULTS["neighbour_method"]
+    mine = backends.create("numpy", threads=1)
+    shared = Model(water(), 2.0, 4.0, backend=mine)
+    assert shared.backend is mine and mine.threads == 1
+    Model(water(), 2.0, 4.0, backend=mine, threads=3)
+    assert mine.threads == 3  # a count given with an instance is that instance's
+    other = Model(water(), 2.0, 4.0, backend="numpy", threads=1)
+    assert other.backend is not model.backend and model.backend.threads == 2
+    with pytest.raises(TypeError, match="backend must be"):
+        Model(water(), 2.0, 4.0, backend=3)
+    with pytest.raises(ValueError, match="unknown backend"):
+        Model(water(), 2.0, 4.0, backend="fortan")
+
+
+def test_the_old_name_of_the_all_pairs_search_warns_and_works() -> None:
+    with pytest.warns(DeprecationWarning, match="'all_pairs'"):
+        model = Model(water(), 2.0, 4.0, backend="numpy", neighbour_method="verlet")
+    assert model.neighbours.method == "all_pairs"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Model(water(), 2.0, 4.0, backend="numpy", neighbour_method="cells")
+    with pytest.raises(ValueError, match="unknown neighbour method"):
+        Model(water(), 2.0, 4.0, backend="numpy", neighbour_method="tree")

@@ -1,4 +1,5 @@
-"""Physics of the pair passes, for every backend.
+"""Physics of the pair passes, for every backend (the contract, test_backend_contract.py,
+checks each pass against the dense reference; here, what the formulas must obey).
 
 - A perfect periodic lattice has uniform density and feels no force.
 - The pair sums conserve momentum and total energy for arbitrary inputs,
@@ -192,9 +193,15 @@ TERMS = {
 }
 
 
+# Each set of terms on one geometry (the contract tests every geometry against
+# the dense reference; the conservation laws are properties of the formulas).
+TERM_GEOMETRY = {"pressures": (2, 1), "tensors": (3, 0), "heat": (3, 1), "viscosity": (2, 1),
+                 "all": (3, 1)}
+
+
 @pytest.mark.parametrize("terms", TERMS)
-@pytest.mark.parametrize(("dim", "walls"), [(2, 1), (3, 0), (3, 1)])
-def test_pair_sums_conserve_momentum_and_energy(backend, make_config, dim, walls, terms):
+def test_pair_sums_conserve_momentum_and_energy(backend, make_config, terms):
+    dim, walls = TERM_GEOMETRY[terms]
     cfg = make_config(dim, walls, seed=11).listed(backend)
     rho, rho_long = cfg.densities(backend, True, False)[:2]
     acc, dudt = cfg.rates(backend, rho, rho_long, **TERMS[terms])
@@ -339,7 +346,7 @@ def test_close_pairs_by_hand(backend):
     ]
     x = np.array([p for p, _ in particles])
     v = np.array([u for _, u in particles])
-    offsets, nbrs = backend.neighbours(x, box, periodic, 1.0, "verlet")
+    offsets, nbrs = backend.neighbours(x, box, periodic, 1.0, "all_pairs")
     i, j = backend.close_pairs(x, v, box, periodic, offsets, nbrs, 0.6)
     assert i.dtype == np.int32 and j.dtype == np.int32
     assert list(zip(i.tolist(), j.tolist(), strict=True)) == [(0, 1), (0, 14), (4, 5), (10, 11)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import positional
 
 from vdwsph import backends
 from vdwsph.backends.pair_store import PairStore
@@ -30,13 +31,7 @@ def random_system(dim: int, walls: int, seed: int = 0, n: int = 120):
 @pytest.mark.parametrize("long", ["none", "p", "p+tau"])
 @pytest.mark.parametrize("threads", [1, 2])
 def test_rates_from_the_store_are_the_same_bits(backend, dim, walls, long, threads):
-    be = backends.get(backend)
-    before = be.get_threads()
-    be.set_threads(threads)
-    try:
-        _check_store(be, dim, walls, long)
-    finally:
-        be.set_threads(before)
+    _check_store(positional(backend, threads), dim, walls, long)
 
 
 def _check_store(be, dim: int, walls: int, long: str) -> None:
@@ -51,7 +46,7 @@ def _check_store(be, dim: int, walls: int, long: str) -> None:
                         store=store)
     for a, b in zip(plain, kept, strict=True):
         assert (a is None and b is None) or a.tobytes() == b.tobytes()
-    assert store.holds(x, nbrs, H_SHORT, H_LONG, long_range)
+    assert store.holds(x, nbrs, H_SHORT, H_LONG if long_range else H_SHORT, long_range)
     rho, rho_long = plain[0], plain[1]
     args = (x, s["v"], s["m"], rho, rho_long, s["p"], s["tau"],
             s["p_long"] if long_range else None, s["tau_long_root"] if sg else None, s["J"], s["c"],
@@ -70,7 +65,7 @@ def _check_store(be, dim: int, walls: int, long: str) -> None:
 
 @pytest.mark.parametrize("backend", COMPILED)
 def test_a_store_from_other_positions_or_supports_is_not_used(backend):
-    be = backends.get(backend)
+    be = positional(backend)
     s = random_system(3, 0, seed=4)
     x, box, per = s["x"], s["box"], s["periodic"]
     offsets, nbrs = be.neighbours(x, box, per, H_LONG + SKIN, "cells")

@@ -1,4 +1,4 @@
-"""The per-particle passes of a step on several threads: the same bits as on one.
+"""The compiled per-particle passes of a step on several threads: the same bits as on one.
 
 Kicks, boundaries, the finite check and the rebuild test split the particles
 into one block per thread above a few thousand particles (vdwsph/_blocks.pxd).
@@ -12,8 +12,16 @@ import math
 import numpy as np
 import pytest
 
-from vdwsph import _advance, _neighbours
+from vdwsph import backends
 from vdwsph.integrate import apply_boundaries, apply_boundaries_numpy
+
+_advance = pytest.importorskip("vdwsph._advance")
+_neighbours = pytest.importorskip("vdwsph._neighbours")
+
+
+def compiled(threads: int):
+    """A compiled backend on ``threads`` threads: its per-particle passes are these loops."""
+    return backends.create([b for b in backends.available() if b != "numpy"][0], threads)
 
 N = 5000  # above the size where the passes go parallel
 THREADS = [2, 3]
@@ -52,15 +60,15 @@ def test_boundaries_match_the_reference_and_find_the_first_escape(system, thread
     want_x, want_v = x.copy(), v.copy()
     apply_boundaries_numpy(want_x, want_v, box, periodic)
     got_x, got_v = x.copy(), v.copy()
-    assert apply_boundaries(got_x, got_v, box, periodic, threads) == -1
+    assert apply_boundaries(got_x, got_v, box, periodic, compiled(threads)) == -1
     np.testing.assert_array_equal(got_x, want_x)
     np.testing.assert_array_equal(got_v, want_v)
     # A wall coordinate mirrored still outside the box is an escape: the
     # first in index order, whichever block it falls in.
     x[N - 3, 1] = 3.5 * box[1]
-    assert apply_boundaries(x.copy(), v.copy(), box, periodic, threads) == (N - 3) * 3 + 1
+    assert apply_boundaries(x.copy(), v.copy(), box, periodic, compiled(threads)) == (N - 3) * 3 + 1
     x[7, 1] = -2.5 * box[1]
-    assert apply_boundaries(x.copy(), v.copy(), box, periodic, threads) == 7 * 3 + 1
+    assert apply_boundaries(x.copy(), v.copy(), box, periodic, compiled(threads)) == 7 * 3 + 1
     assert apply_boundaries(x.copy(), v.copy(), box, periodic) == 7 * 3 + 1
 
 

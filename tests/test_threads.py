@@ -78,7 +78,7 @@ def test_model_from_scene_takes_the_environment_over_the_scene(monkeypatch) -> N
     scene = parse_scene(TINY_SCENE.format(backend=fast, integrator="heun"), "t.toml")
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     model = model_from_scene(scene)
-    assert model.backend.get_threads() == 1 and model.threads_source == "OMP_NUM_THREADS"
+    assert model.backend.threads == 1 and model.threads_source == "OMP_NUM_THREADS"
     monkeypatch.delenv("OMP_NUM_THREADS")
     model = model_from_scene(scene, threads=1)
     assert model.threads_source == "explicit"

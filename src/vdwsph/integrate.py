@@ -35,14 +35,18 @@ __all__ = ["INTEGRATORS", "Integrator", "Heun", "KickDriftKick", "make_integrato
 
 
 def apply_boundaries(x: np.ndarray, v: np.ndarray, box: np.ndarray, periodic: np.ndarray,
-                     backend: Backend) -> int:
+                     backend: Backend | None = None) -> int:
     """Wrap periodic axes into [0, L); reflect positions and velocities at walls, in place.
 
-    The boundary pass of ``backend`` (reference: :func:`apply_boundaries_numpy`,
-    the same bits).  Returns the first flat index i * dim + a of a coordinate
-    that is then not finite or outside [0, L] (a particle that escaped: see
-    :func:`check_inside`), or -1.
+    The boundary pass of ``backend`` (the NumPy reference's without one; every
+    backend gives the bits of :func:`apply_boundaries_numpy`).  Returns the
+    first flat index i * dim + a of a coordinate that is then not finite or
+    outside [0, L] (a particle that escaped: see :func:`check_inside`), or -1.
     """
+    if backend is None:
+        from vdwsph.backends.numpy_backend import NumpyBackend
+
+        backend = NumpyBackend()
     return backend.boundaries(x, v, box, np.ascontiguousarray(periodic, dtype=bool))
 
 
