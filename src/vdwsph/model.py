@@ -380,14 +380,16 @@ class Model:
 
 def _backend(backend: str | Backend, threads: int | None) -> Backend:
     """The model's backend instance: made from a name, or the instance given."""
-    if isinstance(backend, Backend):
-        if threads is not None:
-            backend.threads = threads
-        return backend
-    if not isinstance(backend, str):
+    if isinstance(backend, str):
+        return backends.create(backend,
+                               choices.DEFAULTS["threads"] if threads is None else threads)
+    # An instance, or an object with its methods (a wrapper that times the passes).
+    if not (isinstance(backend, Backend) or hasattr(backend, "rates")):
         raise TypeError(f"backend must be a name ({', '.join(backends.NAMES)}) or a "
                         f"vdwsph.backends.Backend instance, got {backend!r}")
-    return backends.create(backend, choices.DEFAULTS["threads"] if threads is None else threads)
+    if threads is not None:
+        backend.threads = threads
+    return backend
 
 
 def _eos_failure(state: State, rho: Array, e: eos.EOSState, f: Fluid) -> str:
