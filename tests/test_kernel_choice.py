@@ -134,53 +134,15 @@ def test_kernel_ids_and_errors():
 # ---------------------------------------------------------------- backends
 
 
-@pytest.mark.parametrize("dim", DIMS)
-@pytest.mark.parametrize("name", ALL)
-def test_backend_kernel_function_matches_reference(backend, assert_agree, name, dim):
-    h = 1.3
-    r = np.concatenate([[0.0, h], np.linspace(0.0, 1.2 * h, 97)])
-    w, dwdr = backend.kernel(r, h, dim, name)
-    assert_agree(w, kernels.value(r, h, dim, name), rtol=1e-14)
-    assert_agree(dwdr, kernels.dwdr(r, h, dim, name), rtol=1e-14)
+# Every pass of every backend with each kernel, against the dense reference:
+# tests/test_backend_contract.py (the kernel is one of its pairwise factors).
 
 
-@pytest.mark.parametrize("name", WENDLAND)
-@pytest.mark.parametrize(("dim", "walls"), [(2, 0), (3, 0), (3, 1)],
-                         ids=["2d-periodic", "3d-periodic", "3d-walls"])
-def test_compiled_passes_match_numpy_for_each_kernel(compiled, reference, make_config,
-                                                     assert_agree, name, dim, walls):
-    cfg = make_config(dim, walls).listed(reference)
-    kid = kernels.kernel_id(name)
-
-    def dens(be):
-        return be.densities(cfg.x, cfg.m, cfg.box, cfg.periodic, cfg.offsets, cfg.nbrs,
-                            cfg.h, cfg.H, True, True, kernel=kid)
-
-    want = dens(reference)
-    for a, b in zip(dens(compiled), want, strict=True):
-        assert_agree(a, b)
-    rho, rho_long = want[:2]
-    lucy = reference.densities(cfg.x, cfg.m, cfg.box, cfg.periodic, cfg.offsets, cfg.nbrs,
-                               cfg.h, cfg.H, True, True)
-    assert np.abs(lucy[0] - rho).max() > 1e-3 * rho.max()  # the kernel made a difference
-
-    def grads(be):
-        return be.gradients(cfg.x, cfg.v, cfg.m, rho, cfg.T, cfg.box, cfg.periodic,
-                            cfg.offsets, cfg.nbrs, cfg.h, True, True, kernel=kid)
-
-    for a, b in zip(grads(compiled), grads(reference), strict=True):
-        assert_agree(a, b)
-
-    def rates(be, store=None):
-        args = cfg.rate_inputs(rho, rho_long)
-        return be.rates(*(args[k] for k in (
-            "x", "v", "m", "rho", "rho_long", "p_short", "tau_short", "p_long", "tau_long_root",
-            "heat_flux", "sound_speed", "box", "periodic", "offsets", "nbrs", "h", "H",
-            "av_alpha", "av_beta")), store=store, kernel=kid)
-
-    want = rates(reference)
-    for a, b in zip(rates(compiled), want, strict=True):
-        assert_agree(a, b)
+def test_the_kernel_makes_a_difference(reference, make_config):
+    cfg = make_config(3, 0).listed(reference)
+    rho = {name: cfg.densities(reference, kernel=name)[0] for name in ALL}
+    for name in WENDLAND:
+        assert np.abs(rho["lucy"] - rho[name]).max() > 1e-3 * rho["lucy"].max()
 
 
 @pytest.mark.parametrize("name", WENDLAND)
