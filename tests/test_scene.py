@@ -64,7 +64,7 @@ def test_defaults_are_the_papers_3d_scene():
     scene = parse()
     n = scene.numerics
     assert (n.h, n.H, n.dt, n.integrator, n.neighbours, n.skin) == (2, 4, 1e-4, "heun",
-                                                                     "verlet", 0.3)
+                                                                     "all_pairs", 0.3)
     assert (n.backend, n.threads, n.hard_collision, n.av_alpha, n.av_beta) == ("fortran", 2,
                                                                                0.6, 0, 0)
     assert scene.domain.box == (10.0,) * 3 and scene.domain.periodic == (True,) * 3
@@ -231,9 +231,9 @@ def test_wrong_type_names_the_expected_type(override, key, expected):
         (["numerics.cfl=1.5"], "numerics.cfl", "(0, 1]"),
         (["numerics.hard_collision=2"], "numerics.hard_collision", "below h"),
         (["numerics.av_beta=-1"], "numerics.av_beta", "negative"),
-        (["numerics.backend='cuda'"], "numerics.backend", "'fortran', 'cython', 'numpy'"),
-        (["numerics.integrator='euler'"], "numerics.integrator", "'heun', 'verlet'"),
-        (["numerics.neighbours='tree'"], "numerics.neighbours", "'verlet', 'cells'"),
+        (["numerics.backend='cuda'"], "numerics.backend", "'numpy', 'fortran', 'cython'"),
+        (["numerics.integrator='euler'"], "numerics.integrator", "'heun', 'kick_drift_kick'"),
+        (["numerics.neighbours='tree'"], "numerics.neighbours", "'all_pairs', 'cells'"),
         (["particles.init='cloud'"], "particles.init", "'lattice'"),
         (["particles.mass=0"], "particles.mass", "positive"),
         (["particles.count=0"], "particles.count", "at least 1"),

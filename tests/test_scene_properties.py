@@ -44,7 +44,10 @@ KEYS = {
     ("numerics", "h"): st.one_of(st.floats(0.5, 1.5), anything),
     ("numerics", "H"): st.one_of(st.floats(1.0, 2.5), anything),
     ("numerics", "dt"): st.one_of(st.floats(1e-6, 1e-3), anything),
-    ("numerics", "integrator"): st.one_of(st.sampled_from(["heun", "verlet"]), anything),
+    ("numerics", "integrator"): st.one_of(
+        st.sampled_from(["heun", "kick_drift_kick", "verlet"]), anything),
+    ("numerics", "neighbours"): st.one_of(
+        st.sampled_from(["all_pairs", "cells", "verlet"]), anything),
     ("numerics", "backend"): st.one_of(st.sampled_from(["numpy", "cython"]), anything),
     ("numerics", "threads"): st.one_of(st.integers(1, 2), anything),
     ("output", "frame_every"): st.one_of(st.integers(0, 5), anything),

@@ -30,7 +30,8 @@ import time
 import warnings
 from pathlib import Path
 
-from vdwsph import backends
+from vdwsph import choices, terms
+from vdwsph.describe import backend_name, backend_threads, current_name
 from vdwsph.model import StabilityError
 from vdwsph.scene import SceneError, bundled_scenes, load_scene
 from vdwsph.threads import wait_policy
@@ -65,7 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scene", nargs="?", help="scene file (TOML) or the name of a bundled scene")
     p.add_argument("-o", "--output", help="run file to write (default: the scene's output.file)")
-    p.add_argument("--backend", choices=backends.NAMES, help="compute backend (default: scene's)")
+    p.add_argument("--backend", choices=choices.BACKENDS,
+                   help="compute backend (default: the scene's)")
     p.add_argument("--threads", type=int,
                    help="OpenMP threads; wins over OMP_NUM_THREADS, which wins over the "
                    "scene's numerics.threads (a default, lowered to the usable cores)")
@@ -131,26 +133,23 @@ class Progress:
 
 
 def _describe(sim, scene, out_path: Path) -> str:
-    m, t, st = sim.model, sim.model.terms, sim.state
-    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
-    on = [name for name, flag in (
-        ("repulsion (h)", True), ("cohesion (H)", t.long_range),
-        ("square gradient M", t.square_gradient), ("shear viscosity", t.shear_viscosity),
-        ("bulk viscosity", t.bulk_viscosity), ("heat conduction", t.conduction),
-        ("artificial viscosity", t.artificial_viscosity)) if flag]
+    m, st = sim.model, sim.state
+    on = terms.computed(terms.values(scene.fluid, scene.numerics))
+    integrator = current_name("integrator", sim.integrator.name)
+    method = current_name("neighbour_method", m.neighbours.method)
     lines = [
         f"scene      {scene.source}",
         f"particles  {st.n} in {st.dim}D, box {st.box.tolist()}, periodic {st.periodic.tolist()}",
         f"fluid      {_fluid_text(scene.fluid)}",
         f"terms      {', '.join(on)}",
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
-        f"{_adaptive(sim)}, {sim.integrator.name} integrator, "
-        f"{m.neighbours.method} neighbour list, backend {backend}",
+        f"{_adaptive(sim)}, {integrator} integrator, "
+        f"{method} neighbour list, backend {backend_name(m.backend)}",
         "protocol   " + (f"(in steps of {sim.dt_reference:g} of simulated time) "
                          if sim.adaptive else "") + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
-        f"threads    {m.backend.get_threads()} ({_thread_source(sim)}), "
+        f"threads    {backend_threads(m.backend)} ({_thread_source(sim)}), "
         f"wait policy {wait_policy()}",
         f"output     {out_path}",
     ]
@@ -412,14 +411,13 @@ def run_main(argv: list[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     if args.repair:
         return _repair(args.repair)
-    shown = warnings.showwarning
-    warnings.showwarning = _show_warning
-    try:
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        # an old spelling in a scene (numerics.integrator = "verlet") is shown, not a traceback
+        warnings.simplefilter("default", DeprecationWarning)
         stop = _StopCheck()
         with _Signals(stop):
             return _run(args, stop)
-    finally:
-        warnings.showwarning = shown
 
 
 def _run(args, stop: _StopCheck) -> int:

@@ -13,17 +13,37 @@ the time the file was opened, usually 0).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+from vdwsph import choices, terms
 from vdwsph.scene import toml_value
 from vdwsph.simulation import Simulation
 
-__all__ = ["model_scene"]
+__all__ = ["model_scene", "backend_name", "backend_threads", "current_name"]
+
+
+def backend_name(backend: Any) -> str:
+    """The name of a backend (``"fortran"``): of an instance, or of a backend module."""
+    name = getattr(backend, "name", "")
+    if isinstance(name, str) and name:
+        return name
+    return backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
+
+
+def backend_threads(backend: Any) -> int:
+    """The thread count of a backend instance (``.threads``) or module (``get_threads()``)."""
+    threads = getattr(backend, "threads", None)
+    return int(threads) if isinstance(threads, int) else int(backend.get_threads())
+
+
+def current_name(kind: str, name: str) -> str:
+    """The current spelling of choice ``name`` (an old one renamed, without a warning)."""
+    return choices.RENAMED.get(kind, {}).get(name, name)
 
 
 def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
     """The scene text of ``sim``: its box, fluid, model and stages (see the module)."""
     st, m, f = sim.state, sim.model, sim.model.fluid
-    backend = m.backend.__name__.rsplit(".", 1)[-1].removesuffix("_backend")
     lines = [
         "# The model of a run scripted with the Python API (vdwsph.output.attach_output):",
         "# its particles are frame 0 of this run file; the script drove the controls.",
@@ -36,9 +56,10 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         "[fluid]",
         'preset = "custom"',
     ]
-    for key in ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"):
-        lines.append(f"{key} = {float(getattr(f, key))!r}")
+    for key in terms.term_keys("fluid"):
+        lines.append(f"{key.name} = {float(getattr(f, key.name))!r}")
     integrator = sim.integrator
+    method = getattr(m.neighbours, "method", choices.DEFAULTS["neighbour_method"])
     lines += [
         "",
         "[particles]",
@@ -52,15 +73,19 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         f"dt = {sim.dt!r}",
         f"adaptive_dt = {toml_value(bool(sim.adaptive))}",
         f"cfl = {sim.dt_safety!r}",
-        f'integrator = "{integrator.name}"',
-        f'neighbours = "{m.neighbours.method}"',
+        f'integrator = "{current_name("integrator", integrator.name)}"',
+        f'neighbours = "{current_name("neighbour_method", method)}"',
         f"skin = {m.neighbours.skin!r}",
-        f'backend = "{backend}"',
-        f"threads = {int(m.backend.get_threads())}",
+        f'backend = "{backend_name(m.backend)}"',
+        f"threads = {backend_threads(m.backend)}",
         f"hard_collision = {float(getattr(integrator, 'hard_collision', 0.0))!r}",
         f"av_alpha = {m.av_alpha!r}",
         f"av_beta = {m.av_beta!r}",
+        f'kernel = "{m.kernel}"',
     ]
+    if hasattr(m, "h_min"):  # an AdaptiveModel: variable smoothing length
+        lines += ['smoothing = "adaptive"', f"eta = {m.eta!r}", f"h_min = {m.h_min!r}",
+                  f"h_max = {m.h_max!r}"]
     stages = [(s.name, s.end - s.start) for s in sim.stages] or [("scripted", st.step)]
     for name, steps in stages:
         lines += ["", "[[stage]]", f"name = {toml_value(name)}", f"steps = {steps}",

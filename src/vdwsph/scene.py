@@ -18,165 +18,10 @@ raises :class:`SceneError`, whose message starts with the source file name and
 the dotted key, e.g. ``quench.toml: numerics.dtt: unknown key; did you mean 'dt'?``
 (stages are numbered from 1: ``stage.2.steps``).
 
-``[domain]``
+The keys of each table follow (generated from their declarations: those of
+``[fluid]`` and ``[numerics]`` in :mod:`vdwsph.terms`, with the physics terms
+they belong to).
 
-    dimension       2 or 3.                                            default 3
-    box             box lengths: one number (square or cube) or a list of
-                    `dimension` numbers, each > 0.                     default 10
-    boundary        "periodic" or "wall": one string for all axes, or a list
-                    with one per axis.                                 default "periodic"
-                    Every periodic length must stay >= 2 (H + skin) throughout
-                    the protocol (box_scale included): the neighbour search
-                    needs it.
-
-``[fluid]``
-
-    preset          "water" (the SI parameters of water converted to scaled
-                    units), "water-paper" (the paper's rounded scaled set) or
-                    "custom" (no preset: a, b, k_b, M, eta, eta_v and
-                    conductivity must all be given).               default "water"
-    a, b, k_b, M, c_v, eta, eta_v, conductivity
-                    scaled values replacing the preset's: cohesion a, excluded
-                    volume b, gas constant per mass k_b, square-gradient
-                    coefficient M, specific heat c_v (default: equal to k_b),
-                    shear and bulk viscosity eta and eta_v, thermal
-                    conductivity.  All >= 0; k_b and c_v > 0.
-
-``[fluid.si]``      the same keys in SI units: a in J m^3 kg^-2, b in m^3 kg^-1,
-                    k_b and c_v in J kg^-1 K^-1, M in J m^5 kg^-2, eta and
-                    eta_v in Pa s, conductivity in W m^-1 K^-1.  A key may
-                    appear in [fluid] or in [fluid.si], not in both.
-
-``[particles]``
-
-    init            how the particles are placed:               default "lattice"
-                    "lattice": a simple cubic (square) lattice filling the box,
-                        with a seeded uniform jitter of +-jitter on each
-                        coordinate (a perfect lattice never phase-separates);
-                    "random": uniform positions at least min_separation apart;
-                    "slab": a liquid lattice at liquid_density in a slab of
-                        width slab_width normal to `axis`, centred in the box,
-                        and a vapour lattice at vapour_density elsewhere;
-                    "file": positions, velocities and energies from frame
-                        `frame` of an earlier run file.
-    mass            particle mass, > 0 (not with "file").              default 0.4
-    temperature     initial temperature, > 0 (not with "file"); default: the
-                    first stage's (starting) temperature.  Sets the specific
-                    energy u = c_v T - a rho (see vdwsph.initial for rho).
-    seed            seed of the random generator (any integer >= 0).     default 1
-    count           number of particles ("lattice", "random").  For a lattice
-                    it must fill the box: n_x n_y (n_z) with n_i proportional
-                    to the box lengths (a perfect square or cube for a
-                    square or cubic box).  Give count or spacing, not both.
-    spacing         lattice spacing ("lattice"); each axis holds
-                    round(L / spacing) sites, evenly spread.     default 1 (if no count)
-    jitter          half-width of the uniform position jitter ("lattice",
-                    "slab"), >= 0 and below half the smallest lattice
-                    spacing; not with glass.                           default 0.1
-    glass           ("lattice", "slab") true: instead of the jittered lattice,
-                    seeded random positions relaxed to a uniform disordered
-                    "glass" by a damped density-equalising repulsion, each
-                    phase in its own region with the lattice's particle count
-                    (vdwsph.glass; docs/kernels.md).  Periodic boxes only.
-                                                                   default false
-    min_separation  smallest distance between two random particles
-                    ("random"), >= 0.           default: numerics.hard_collision
-    liquid_density, vapour_density
-                    densities of the slab phases ("slab"), 0 < vapour < liquid
-                    < 1/b; default: the binodal at the initial temperature.
-    slab_width      width of the liquid slab ("slab"), 0 < width < box length
-                    along the axis.        default: half the box along the axis
-    axis            slab normal ("slab"): "x", "y" or "z".  default: the longest
-                    box axis (the last of equally long ones)
-    file            run file to start from ("file"; required).
-    frame           frame of that file, negative from the end ("file"). default -1
-
-    Lattice spacings must exceed the hard-collision distance, the initial
-    densities must keep rho b < 1, and the mass must let the liquid at the
-    coldest stage temperature form with particles further apart than the
-    hard-collision distance, (m / rho_liquid)^(1/d) > hard_collision.
-
-``[numerics]``
-
-    h               short smoothing length (kernel support), > 0.        default 2
-    H               long smoothing length (cohesion), > h.               default 4
-    dt              time step, > 0 (the first step when adaptive).     default 1e-4
-    adaptive_dt     choose each step from the stability limits of the last
-                    evaluation; the stages then last steps x dt in time (dt is
-                    the reference step) and frames, log and checkpoints come
-                    every that many reference steps of time (docs/time_step.md).
-                                                                   default false
-    cfl             fraction (0, 1] of the smallest stability limit used as
-                    the adaptive step (the limits already contain the usual
-                    Courant factors).                                    default 1
-    dt_max          largest adaptive step, >= dt; inf = no bound.    default inf
-    integrator      "heun" (improved Euler, predictor-corrector) or "verlet"
-                    (kick-drift-kick).                              default "heun"
-    neighbours      "verlet" (all-pairs Verlet list) or "cells" (cell list).
-                                                                 default "verlet"
-    skin            Verlet skin added to H, >= 0.                      default 0.3
-    backend         "fortran", "cython" or "numpy".              default "fortran"
-    threads         threads of the compiled passes, >= 1.                default 2
-    hard_collision  elastic collision distance, 0 <= d < h; 0 disables.
-                                                                       default 0.6
-    av_alpha, av_beta
-                    Monaghan artificial viscosity coefficients, >= 0.    default 0
-    kernel          smoothing kernel of both scales (support h resp. H):
-                    "lucy" (the paper's quartic), "wendland_c2", "wendland_c4"
-                    or "wendland_c6" (no pairing instability; see
-                    docs/kernels.md).                                default "lucy"
-    smoothing       "fixed" (h and H the same for every particle) or "adaptive"
-                    (variable smoothing length, grad-h SPH, docs/variable_h.md:
-                    h_i = eta (m_i / rho_i)^(1/d), H_i = h_i-like with eta H / h).
-                                                                  default "fixed"
-    eta             ("adaptive") h_i = eta (m_i/rho_i)^(1/d), > 0; about
-                    (4 pi / 3) eta^3 neighbours in 3D, pi eta^2 in 2D.  default 2
-    h_min, h_max    ("adaptive") clamps of h_i, hard_collision < h_min <= h_max;
-                    H_i is clamped to them times H / h.      default h_min = h / 2,
-                    h_max = the largest the box allows, (L/2 - skin) h / H with L
-                    the shortest periodic length of the run (8 h without one)
-
-``[[stage]]``       (one table per stage, run in order; at least one)
-
-    name            unique label.                         default "stage-<number>"
-    steps           number of time steps, >= 0 (required).
-    thermostat      "rescale": every step the thermal part of u is scaled so
-                        that the mean temperature equals the target;
-                    "relax": the mean temperature relaxes towards the target
-                        with time constant tau;
-                    "none": no thermostat (then no temperature).    default "none"
-    temperature     target: a number (constant) or [start, end] (linear ramp
-                    over the stage); > 0; required with a thermostat.
-    tau             relaxation time, > 0 (required with "relax", only there).
-    box_scale       box length factor reached at the end of the stage,
-                    relative to the box at its start, applied as a linear ramp;
-                    > 0, 1 = no change (> 1 expands).                    default 1
-
-``[output]``
-
-    file            run file (HDF5).             default: <scene name>.h5 ("run.h5")
-    frame_every     steps between frames, >= 0; 0 = none.              default 100
-    log_every       steps between observable log entries, >= 0.         default 10
-    checkpoint_every  steps between checkpoints, >= 0; 0 = none.      default 1000
-    checkpoint_file   checkpoint file.        default: <file stem>.checkpoint.h5
-    fields          per-particle fields of a frame: "position", "density" and
-                    "temperature" (always), "velocity", "internal_energy".
-                                                          default: all five
-    float32         fields stored in single precision (list), or true for all.
-                    The checkpoint stays exact float64.           default []
-    field_every     inline table: steps between frames holding "velocity" or
-                    "internal_energy", a multiple of frame_every; e.g.
-                    { velocity = 1000 }.          default: in every frame
-    compression     "none", "gzip" (with compression_level) or "lzf", with
-                    the shuffle filter.                      default "none"
-    compression_level  gzip level 0-9.                              default 4
-    chunk_particles particles per HDF5 chunk of a frame field, >= 0; 0 = the
-                    whole frame.             default 65536 with compression, else 0
-                    (docs/output.md: sizes and write times of each choice)
-
-Overrides (``load_scene(path, overrides=["numerics.dt=2e-4", "stage.2.steps=100"])``)
-set one key each before validation; the value is read as a TOML value, and a
-bare word that is not valid TOML is taken as a string (``numerics.backend=numpy``).
 """
 
 from __future__ import annotations
@@ -187,13 +32,15 @@ import json
 import math
 import os
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
 
+from vdwsph import choices, terms
 from vdwsph.fluid import WATER_SI, Fluid, water, water_paper
+from vdwsph.terms import Key
 
 __all__ = [
     "SceneError",
@@ -282,6 +129,8 @@ class Numerics:
     eta: float | None = None
     h_min: float | None = None
     h_max: float | None = None
+    extra: Mapping[str, Any] = dataclass_field(default_factory=dict)
+    """Values of keys of terms declared in :mod:`vdwsph.terms` without a field here."""
 
     @property
     def adaptive(self) -> bool:
@@ -375,30 +224,165 @@ class Scene:
 
 
 # ------------------------------------------------------------------ schema
+# The keys of [fluid] and [numerics] are declared in vdwsph.terms (with the
+# physics terms they belong to); the other tables' keys here.  The tables of
+# accepted keys, the defaults the parser applies and the key reference of the
+# module docstring are all built from these declarations.
 
-_TABLES: dict[str, tuple[str, ...]] = {
-    "domain": ("dimension", "box", "boundary"),
-    "fluid": ("preset", "a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity", "si"),
-    "fluid.si": ("a", "b", "k_b", "M", "c_v", "eta", "eta_v", "conductivity"),
-    "particles": (
-        "init", "count", "spacing", "mass", "temperature", "seed", "jitter", "min_separation",
-        "file", "frame", "liquid_density", "vapour_density", "slab_width", "axis", "glass",
-    ),
-    "numerics": (
-        "h", "H", "dt", "adaptive_dt", "cfl", "dt_max", "integrator", "neighbours", "skin",
-        "backend", "threads", "hard_collision", "av_alpha", "av_beta", "kernel", "smoothing",
-        "eta", "h_min", "h_max",
-    ),
-    "stage": ("name", "steps", "thermostat", "temperature", "tau", "box_scale"),
-    "output": ("file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file",
-               "fields", "float32", "field_every", "compression", "compression_level",
-               "chunk_particles"),
-}
+_INITS = ("lattice", "random", "slab", "file")
+_BOUNDARIES = ("periodic", "wall")
+_THERMOSTATS = ("rescale", "relax", "none")
+
+_DOMAIN_KEYS = (
+    Key("domain", "dimension", "integer", "2 or 3.", default=3),
+    Key("domain", "box", "value",
+        "box lengths: one number (square or cube) or a list of `dimension` numbers, "
+        "each > 0.", default=10.0),
+    Key("domain", "boundary", "value",
+        '"periodic" or "wall": one string for all axes, or a list with one per axis.',
+        default="periodic", choices=_BOUNDARIES),
+)
+_DOMAIN_NOTE = """\
+    Every periodic length must stay >= 2 (H + skin) throughout the protocol
+    (box_scale included): the neighbour search needs it."""
+
+_PARTICLE_KEYS = (
+    Key("particles", "init", "choice",
+        "how the particles are placed:\n"
+        '"lattice": a simple cubic (square) lattice filling the box, with a seeded '
+        "uniform jitter of +-jitter on each coordinate (a perfect lattice never "
+        "phase-separates);\n"
+        '"random": uniform positions at least min_separation apart;\n'
+        '"slab": a liquid lattice at liquid_density in a slab of width slab_width normal '
+        "to `axis`, centred in the box, and a vapour lattice at vapour_density "
+        "elsewhere;\n"
+        '"file": positions, velocities and energies from frame `frame` of an earlier '
+        "run file.", default="lattice", choices=_INITS),
+    Key("particles", "count", "integer",
+        'number of particles ("lattice", "random").  For a lattice it must fill the box: '
+        "n_x n_y (n_z) with n_i proportional to the box lengths (a perfect square or cube "
+        "for a square or cubic box).  Give count or spacing, not both.", minimum=1),
+    Key("particles", "spacing", "number",
+        'lattice spacing ("lattice"); each axis holds round(L / spacing) sites, evenly '
+        "spread.", minimum=0.0, exclusive=True, default_doc="1 (if no count)"),
+    Key("particles", "mass", "number", 'particle mass, > 0 (not with "file").',
+        default=0.4, minimum=0.0, exclusive=True),
+    Key("particles", "temperature", "number",
+        'initial temperature, > 0 (not with "file").  Sets the specific energy '
+        "u = c_v T - a rho (see vdwsph.initial for rho).", minimum=0.0, exclusive=True,
+        default_doc="the first stage's (starting) temperature"),
+    Key("particles", "seed", "integer", "seed of the random generator (any integer >= 0).",
+        default=1, minimum=0),
+    Key("particles", "jitter", "number",
+        'half-width of the uniform position jitter ("lattice", "slab"), >= 0 and below '
+        "half the smallest lattice spacing; not with glass.", default=0.1, minimum=0.0),
+    Key("particles", "min_separation", "number",
+        'smallest distance between two random particles ("random"), >= 0.',
+        minimum=0.0, default_doc="numerics.hard_collision"),
+    Key("particles", "file", "string", 'run file to start from ("file"; required).'),
+    Key("particles", "frame", "integer",
+        'frame of that file, negative from the end ("file").', default=-1),
+    Key("particles", "liquid_density", "number",
+        'density of the liquid slab ("slab"), vapour_density < liquid_density < 1/b.',
+        minimum=0.0, exclusive=True,
+        default_doc="the binodal at the initial temperature"),
+    Key("particles", "vapour_density", "number",
+        'density of the vapour around the slab ("slab"), 0 < vapour_density < '
+        "liquid_density.", minimum=0.0, exclusive=True,
+        default_doc="the binodal at the initial temperature"),
+    Key("particles", "slab_width", "number",
+        'width of the liquid slab ("slab"), 0 < width < box length along the axis.',
+        minimum=0.0, exclusive=True, default_doc="half the box along the axis"),
+    Key("particles", "axis", "choice", 'slab normal ("slab"): "x", "y" or "z".',
+        choices=("x", "y", "z"),
+        default_doc="the longest axis (the last of equally long ones)"),
+    Key("particles", "glass", "boolean",
+        '("lattice", "slab") true: instead of the jittered lattice, seeded random '
+        'positions relaxed to a uniform disordered "glass" by a damped density-equalising '
+        "repulsion, each phase in its own region with the lattice's particle count "
+        "(vdwsph.glass; docs/kernels.md).  Periodic boxes only.", default=False),
+)
+_PARTICLES_NOTE = """\
+    Lattice spacings must exceed the hard-collision distance, the initial
+    densities must keep rho b < 1, and the mass must let the liquid at the
+    coldest stage temperature form with particles further apart than the
+    hard-collision distance, (m / rho_liquid)^(1/d) > hard_collision."""
+
+_STAGE_KEYS = (
+    Key("stage", "name", "string", "unique label.", default_doc='"stage-<number>"'),
+    Key("stage", "steps", "integer", "number of time steps, >= 0 (required).", minimum=0),
+    Key("stage", "thermostat", "choice",
+        '"rescale": every step the thermal part of u is scaled so that the mean '
+        "temperature equals the target;\n"
+        '"relax": the mean temperature relaxes towards the target with time constant '
+        "tau;\n"
+        '"none": no thermostat (then no temperature).', default="none",
+        choices=_THERMOSTATS),
+    Key("stage", "temperature", "value",
+        "target: a number (constant) or [start, end] (linear ramp over the stage); > 0; "
+        "required with a thermostat."),
+    Key("stage", "tau", "number", 'relaxation time, > 0 (required with "relax", only there).',
+        minimum=0.0, exclusive=True),
+    Key("stage", "box_scale", "number",
+        "box length factor reached at the end of the stage, relative to the box at its "
+        "start, applied as a linear ramp; > 0, 1 = no change (> 1 expands).", default=1.0,
+        minimum=0.0, exclusive=True),
+)
+
+_OUTPUT_KEYS = (
+    Key("output", "file", "string", "run file (HDF5).",
+        default_doc='<scene name>.h5 ("run.h5")'),
+    Key("output", "frame_every", "integer", "steps between frames, >= 0; 0 = none.",
+        default=100, minimum=0),
+    Key("output", "log_every", "integer", "steps between observable log entries, >= 0.",
+        default=10, minimum=0),
+    Key("output", "checkpoint_every", "integer", "steps between checkpoints, >= 0; 0 = none.",
+        default=1000, minimum=0),
+    Key("output", "checkpoint_file", "string", "checkpoint file.",
+        default_doc="<file stem>.checkpoint.h5"),
+    Key("output", "fields", "value",
+        'per-particle fields of a frame: "position", "density" and "temperature" '
+        '(always), "velocity", "internal_energy".', default_doc="all five"),
+    Key("output", "float32", "value",
+        "fields stored in single precision (list), or true for all.  The checkpoint "
+        "stays exact float64.", default_doc="[]"),
+    Key("output", "field_every", "value",
+        'inline table: steps between frames holding "velocity" or "internal_energy", a '
+        "multiple of frame_every; e.g. { velocity = 1000 }.",
+        default_doc="in every frame"),
+    Key("output", "compression", "choice",
+        '"none", "gzip" (with compression_level) or "lzf", with the shuffle filter.',
+        default="none", choices=("none", "gzip", "lzf")),
+    Key("output", "compression_level", "integer", "gzip level 0-9.", default=4, minimum=0,
+        maximum=9, range_text="must be 0-9"),
+    Key("output", "chunk_particles", "integer",
+        "particles per HDF5 chunk of a frame field, >= 0; 0 = the whole frame "
+        "(docs/output.md: sizes and write times of each choice).",
+        minimum=0, default_doc="65536 with compression, else 0"),
+)
+
+
+def _keys() -> dict[str, tuple[Key, ...]]:
+    """Every table's declared keys: [fluid] and [numerics] from vdwsph.terms, the rest here."""
+    return {
+        "domain": _DOMAIN_KEYS,
+        "fluid": terms.keys("fluid"),
+        "fluid.si": terms.keys("fluid.si"),
+        "particles": _PARTICLE_KEYS,
+        "numerics": terms.keys("numerics"),
+        "stage": _STAGE_KEYS,
+        "output": _OUTPUT_KEYS,
+    }
+
+
+def _tables() -> dict[str, tuple[str, ...]]:
+    """The key names each table accepts ([fluid] also holds the table [fluid.si])."""
+    return {table: tuple(k.name for k in declared) + (("si",) if table == "fluid" else ())
+            for table, declared in _keys().items()}
+
+
 _TOP = ("domain", "fluid", "particles", "numerics", "stage", "output")
 
-_FLUID_KEYS = _TABLES["fluid.si"]
-_PRESETS = ("water", "water-paper", "custom")
-_INITS = ("lattice", "random", "slab", "file")
 _INIT_KEYS = {
     "lattice": {"count", "spacing", "mass", "temperature", "seed", "jitter", "glass"},
     "random": {"count", "mass", "temperature", "seed", "min_separation"},
@@ -406,13 +390,6 @@ _INIT_KEYS = {
              "slab_width", "axis", "glass"},
     "file": {"file", "frame"},
 }
-_BOUNDARIES = ("periodic", "wall")
-_INTEGRATORS = ("heun", "verlet")
-_SMOOTHING = ("fixed", "adaptive")
-_NEIGHBOURS = ("verlet", "cells")
-_BACKENDS = ("fortran", "cython", "numpy")
-_KERNELS = ("lucy", "wendland_c2", "wendland_c4", "wendland_c6")  # vdwsph.kernels.KERNELS
-_THERMOSTATS = ("rescale", "relax", "none")
 _AXES = "xyz"
 
 # Random sequential packing of discs/spheres jams near 0.547 (2D) and 0.38 (3D);
@@ -439,23 +416,34 @@ def _describe(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 
 
+_DECLARED = object()  # "the declared default" of _Table.get
+
+
 def _suggest(key: str, valid: Iterable[str]) -> str:
     close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else f"; valid keys: {', '.join(valid)}"
 
 
 class _Table:
-    """Typed access to one raw TOML table, reporting errors with the dotted key."""
+    """Typed access to one raw TOML table, reporting errors with the dotted key.
 
-    def __init__(self, raw: Any, path: str, source: str, allowed: Sequence[str]) -> None:
+    ``allowed`` is the table's declared keys (:class:`vdwsph.terms.Key`), or
+    plain names (a table of names without declarations); ``extra`` names
+    accepted besides (the sub-table ``si`` of ``[fluid]``).
+    """
+
+    def __init__(self, raw: Any, path: str, source: str,
+                 allowed: Sequence[Key] | Sequence[str], extra: Sequence[str] = ()) -> None:
         self.source, self.path = source, path
+        self.keys = {k.name: k for k in allowed if isinstance(k, Key)}
+        names = [k.name if isinstance(k, Key) else k for k in allowed] + list(extra)
         if raw is None:
             raw = {}
         if not isinstance(raw, dict):
             raise self.error("", f"expected a table, got {_describe(raw)}")
         for key in raw:
-            if key not in allowed:
-                raise self.error(key, "unknown key" + _suggest(key, allowed))
+            if key not in names:
+                raise self.error(key, "unknown key" + _suggest(key, names))
         self.raw = raw
 
     def error(self, key: str, message: str) -> SceneError:
@@ -507,17 +495,34 @@ class _Table:
                              + ", ".join(repr(o) for o in options))
         return value
 
-    def positive(self, key: str, default: float | None = None) -> float | None:
-        value = self.number(key, default)
-        if value is not None and value <= 0:
-            raise self.error(key, f"must be positive, got {value}")
+    def get(self, name: str, default: Any = _DECLARED) -> Any:
+        """The value of declared key ``name``, checked against its kind and bounds.
+
+        A key left out takes ``default``, or without it the declared default.
+        """
+        key = self.keys[name]
+        if default is _DECLARED:
+            default = key.default
+        read = {"number": self.number, "integer": self.integer, "boolean": self.boolean,
+                "string": self.string}
+        if key.kind == "choice":
+            value = self.choice(name, key.choices, default)
+        else:
+            value = read[key.kind](name, default)
+        if value is not None and key.kind in ("number", "integer"):
+            problem = key.bound_error(value)
+            if problem:
+                raise self.error(name, problem)
         return value
 
-    def non_negative(self, key: str, default: float | None = None) -> float | None:
-        value = self.number(key, default)
-        if value is not None and value < 0:
-            raise self.error(key, f"must not be negative, got {value}")
-        return value
+    def renamed(self, name: str, kind: str) -> str:
+        """A choice of :mod:`vdwsph.choices` whose old spellings still work (with a warning)."""
+        value = self.string(name, self.keys[name].default)
+        try:
+            return choices.resolve(kind, value, where=f"{self.source}: {self.path}.{name}")
+        except ValueError:
+            raise self.error(name, f"unknown value {value!r}; choose one of "
+                             + ", ".join(repr(o) for o in self.keys[name].choices)) from None
 
     def count(self, key: str, minimum: int, default: int | None = None) -> int | None:
         value = self.integer(key, default)
@@ -530,10 +535,10 @@ class _Table:
 
 
 def _domain(t: _Table) -> Domain:
-    dim = t.integer("dimension", 3)
+    dim = t.get("dimension")
     if dim not in (2, 3):
         raise t.error("dimension", f"must be 2 or 3, got {dim}")
-    raw_box = t.raw.get("box", 10.0)
+    raw_box = t.raw.get("box", t.keys["box"].default)
     if isinstance(raw_box, list):
         if len(raw_box) != dim:
             raise t.error("box", f"needs {dim} lengths for dimension {dim}, got {len(raw_box)}")
@@ -550,7 +555,7 @@ def _domain(t: _Table) -> Domain:
     for k, length in enumerate(box):
         if not (math.isfinite(length) and length > 0):
             raise t.error("box", f"length along {_AXES[k]} must be positive, got {length}")
-    raw_bnd = t.raw.get("boundary", "periodic")
+    raw_bnd = t.raw.get("boundary", t.keys["boundary"].default)
     if isinstance(raw_bnd, list):
         if len(raw_bnd) != dim:
             raise t.error("boundary", f"needs {dim} entries for dimension {dim}, "
@@ -574,27 +579,33 @@ def _si_to_scaled(si: dict[str, float]) -> dict[str, float]:
 
 
 def _fluid(t: _Table) -> Fluid:
-    preset = t.choice("preset", _PRESETS, "water")
-    si_table = _Table(t.raw.get("si"), f"{t.path}.si", t.source, _TABLES["fluid.si"])
+    preset = t.get("preset")
+    si_keys = _keys()["fluid.si"]
+    si_table = _Table(t.raw.get("si"), f"{t.path}.si", t.source, si_keys)
+    coefficients = terms.term_keys("fluid")
+    fluid_fields = {f.name for f in fields(Fluid)}
     values: dict[str, float] = {}
     for table in (t, si_table):
-        for key in _FLUID_KEYS:
-            value = table.non_negative(key)
-            if value is None:
+        for key in coefficients:
+            if not table.has(key.name):
                 continue
-            if key in ("k_b", "c_v") and value == 0:
-                raise table.error(key, "must be positive, got 0.0")
-            if table is si_table and key in values:
-                raise table.error(key, f"also given as fluid.{key}; give each parameter once")
-            values[key] = value
+            if key.name not in fluid_fields:
+                raise table.error(key.name, "is declared in vdwsph.terms but vdwsph.fluid.Fluid "
+                                  "has no field for it")
+            value = table.get(key.name)
+            if table is si_table and key.name in values:
+                raise table.error(key.name, f"also given as fluid.{key.name}; give each "
+                                  "parameter once")
+            values[key.name] = value
     si = {k: v for k, v in values.items() if si_table.has(k)}
     values.update(_si_to_scaled(si) if si else {})
     if preset == "custom":
-        missing = [k for k in _FLUID_KEYS if k != "c_v" and k not in values]
+        needed = [k.name for k in coefficients if k.name != "c_v"]
+        missing = [k for k in needed if k not in values]
         if missing:
             raise t.error("preset", "'custom' needs every parameter except c_v; missing "
                           + ", ".join(missing))
-        base = Fluid(**{k: values[k] for k in _FLUID_KEYS if k != "c_v"})
+        base = Fluid(**{k: values[k] for k in needed})
     else:
         base = water() if preset == "water" else water_paper()
     # c_v follows k_b unless given (Fluid.replace resets it from None).
@@ -606,61 +617,49 @@ def _fluid(t: _Table) -> Fluid:
         raise t.error("", str(exc)) from None
 
 
+_ADAPTIVE_KEYS = ("eta", "h_min", "h_max")
+
+
 def _numerics(t: _Table) -> Numerics:
-    h = t.positive("h", 2.0)
-    H = t.positive("H", 4.0)
-    assert h is not None and H is not None
+    h, H = t.get("h"), t.get("H")
     if h >= H:
         raise t.error("H", f"the long smoothing length must exceed h = {h}, got H = {H}")
-    dt = t.positive("dt", 1e-4)
-    cfl = t.positive("cfl", 1.0)
-    assert dt is not None and cfl is not None
-    if cfl > 1:
-        raise t.error("cfl", f"must be in (0, 1] (a fraction of the stability limit), got {cfl}")
-    if t.has("dt_max") and t.raw["dt_max"] == math.inf:
-        dt_max = math.inf
-    else:
-        dt_max = t.positive("dt_max", math.inf)
-    assert dt_max is not None
+    dt = t.get("dt")
+    cfl = t.get("cfl")
+    dt_max = math.inf if t.raw.get("dt_max") == math.inf else t.get("dt_max")
     if dt_max < dt:
         raise t.error("dt_max", f"must be at least dt = {dt} (the first step), got {dt_max}")
-    skin = t.non_negative("skin", 0.3)
-    threads = t.count("threads", 1, 2)
-    hard = t.non_negative("hard_collision", 0.6)
-    assert skin is not None and threads is not None and hard is not None
+    hard = t.get("hard_collision")
     if hard >= h:
         raise t.error("hard_collision", f"must be below h = {h}, got {hard}")
-    smoothing = t.choice("smoothing", _SMOOTHING, "fixed")
+    smoothing = t.get("smoothing")
     eta = h_min = h_max = None
     if smoothing == "adaptive":
-        eta = t.positive("eta", 2.0)
-        h_min = t.positive("h_min", 0.5 * h)
-        h_max = t.positive("h_max")
-        assert h_min is not None
+        eta = t.get("eta")
+        h_min = t.get("h_min", 0.5 * h)
+        h_max = t.get("h_max")
         if hard >= h_min:
             raise t.error("h_min", f"must exceed the hard-collision distance {hard}, got {h_min}")
         if h_max is not None and h_max < h_min:
             raise t.error("h_max", f"must be at least h_min = {h_min}, got {h_max}")
     else:
-        for key in ("eta", "h_min", "h_max"):
+        for key in _ADAPTIVE_KEYS:
             if t.has(key):
                 raise t.error(key, 'only used with smoothing = "adaptive"')
-    return Numerics(
-        h=h, H=H, dt=dt,
-        adaptive_dt=t.boolean("adaptive_dt", False),
-        cfl=cfl,
-        dt_max=dt_max,
-        integrator=t.choice("integrator", _INTEGRATORS, "heun"),
-        neighbours=t.choice("neighbours", _NEIGHBOURS, "verlet"),
-        skin=skin,
-        backend=t.choice("backend", _BACKENDS, "fortran"),
-        threads=threads,
-        hard_collision=hard,
-        av_alpha=t.non_negative("av_alpha", 0.0) or 0.0,
-        av_beta=t.non_negative("av_beta", 0.0) or 0.0,
-        kernel=t.choice("kernel", _KERNELS, "lucy"),
-        smoothing=smoothing, eta=eta, h_min=h_min, h_max=h_max,
-    )
+    given = dict(h=h, H=H, dt=dt, cfl=cfl, dt_max=dt_max, hard_collision=hard,
+                 smoothing=smoothing, eta=eta, h_min=h_min, h_max=h_max,
+                 integrator=t.renamed("integrator", "integrator"),
+                 neighbours=t.renamed("neighbours", "neighbour_method"))
+    own = {f.name for f in fields(Numerics)} - {"extra"}
+    extra = {}
+    for key in _keys()["numerics"]:
+        if key.name in given:
+            continue
+        if key.name in own:
+            given[key.name] = t.get(key.name)
+        else:  # a key of a term that has no field of its own
+            extra[key.name] = t.get(key.name)
+    return Numerics(**given, extra=extra)
 
 
 def _default_h_max(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...]) -> Numerics:
@@ -683,13 +682,11 @@ def _default_h_max(domain: Domain, numerics: Numerics, stages: tuple[Stage, ...]
 
 
 def _stage(t: _Table, number: int) -> Stage:
-    name = t.string("name", f"stage-{number}")
-    assert name is not None
+    name = t.get("name", f"stage-{number}")
     if not t.has("steps"):
         raise t.error("steps", "required: the number of time steps of the stage")
-    steps = t.count("steps", 0)
-    assert steps is not None
-    thermostat = t.choice("thermostat", _THERMOSTATS, "none")
+    steps = t.get("steps")
+    thermostat = t.get("thermostat")
     temperature: float | tuple[float, float] | None = None
     if thermostat == "none":
         if t.has("temperature"):
@@ -719,11 +716,10 @@ def _stage(t: _Table, number: int) -> Stage:
     if thermostat == "relax":
         if not t.has("tau"):
             raise t.error("tau", "required with thermostat 'relax': the relaxation time")
-        tau = t.positive("tau")
+        tau = t.get("tau")
     elif t.has("tau"):
         raise t.error("tau", "only used with thermostat 'relax'")
-    box_scale = t.positive("box_scale", 1.0)
-    assert box_scale is not None
+    box_scale = t.get("box_scale")
     return Stage(name, steps, thermostat, temperature, tau, box_scale)
 
 
@@ -737,7 +733,7 @@ def _stages(raw: Any, source: str) -> tuple[Stage, ...]:
         raise SceneError(f"{source}: stage: at least one [[stage]] table is required")
     stages = []
     for k, item in enumerate(raw, start=1):
-        stages.append(_stage(_Table(item, f"stage.{k}", source, _TABLES["stage"]), k))
+        stages.append(_stage(_Table(item, f"stage.{k}", source, _keys()["stage"]), k))
     seen: dict[str, int] = {}
     for k, stage in enumerate(stages, start=1):
         if stage.name in seen:
@@ -749,16 +745,13 @@ def _stages(raw: Any, source: str) -> tuple[Stage, ...]:
 
 def _output(t: _Table) -> Output:
     stem = Path(t.source).stem if t.source != "<string>" else "run"
-    file = t.string("file", f"{stem}.h5")
-    assert file is not None
+    file = t.get("file", f"{stem}.h5")
     if not file:
         raise t.error("file", "must not be empty")
-    checkpoint = t.string("checkpoint_file", f"{Path(file).with_suffix('')}.checkpoint.h5")
-    assert checkpoint is not None
+    checkpoint = t.get("checkpoint_file", f"{Path(file).with_suffix('')}.checkpoint.h5")
     if not checkpoint or Path(checkpoint) == Path(file):
         raise t.error("checkpoint_file", "must be a file other than output.file")
-    every = {k: t.count(k, 0, d) for k, d in
-             (("frame_every", 100), ("log_every", 10), ("checkpoint_every", 1000))}
+    every = {k: t.get(k) for k in ("frame_every", "log_every", "checkpoint_every")}
     fields = _names(t, "fields", FRAME_FIELDS, FRAME_FIELDS)
     missing = [f for f in _REQUIRED_FIELDS if f not in fields]
     if missing:
@@ -785,13 +778,9 @@ def _output(t: _Table) -> Output:
             raise sub.error(name, f"{name!r} is not among output.fields")
         if value != frame_every:
             field_every[name] = value
-    compression = t.choice("compression", ("none", "gzip", "lzf"), "none")
-    level = t.count("compression_level", 0, 4)
-    assert level is not None
-    if level > 9:
-        raise t.error("compression_level", f"must be 0-9, got {level}")
-    chunk = t.count("chunk_particles", 0, 65536 if compression != "none" else 0)
-    assert chunk is not None
+    compression = t.get("compression")
+    level = t.get("compression_level")
+    chunk = t.get("chunk_particles", 65536 if compression != "none" else 0)
     return Output(file, every["frame_every"], every["log_every"], every["checkpoint_every"],
                   checkpoint, fields, float32, field_every, compression, level, chunk)
 
@@ -822,30 +811,27 @@ def _particles(
 ) -> Particles:
     from vdwsph import initial
 
-    init = t.choice("init", _INITS, "lattice")
+    init = t.get("init")
     for key in t.raw:
         if key != "init" and key not in _INIT_KEYS[init]:
             users = [i for i in _INITS if key in _INIT_KEYS[i]]
             raise t.error(key, f"not used with init = {init!r} (only with "
                           + " or ".join(repr(u) for u in users) + ")")
-    seed = t.count("seed", 0, 1)
-    assert seed is not None
+    seed = t.get("seed")
     if init == "file":
-        file = t.string("file")
+        file = t.get("file")
         if not file:
             raise t.error("file", "required with init = 'file': the run file to start from")
-        frame = t.integer("frame", -1)
+        frame = t.get("frame")
         return Particles(init, None, None, None, None, seed, None, None, file, frame,
                          None, None, None, None)
 
-    mass = t.positive("mass", 0.4)
-    assert mass is not None
+    mass = t.get("mass")
     first = stages[0].temperature_start
     if not t.has("temperature") and first is None:
         raise t.error("temperature", "required: the first stage has no thermostat "
                       "temperature to start from")
-    temperature = t.positive("temperature", first)
-    assert temperature is not None
+    temperature = t.get("temperature", first)
     volume = math.prod(domain.box)
     b = fluid.b
     count = spacing = jitter = min_sep = rho_l = rho_v = width = axis = None
@@ -853,8 +839,8 @@ def _particles(
     if init == "lattice":
         if t.has("count") and t.has("spacing"):
             raise t.error("spacing", "give count or spacing, not both")
-        count = t.count("count", 1)
-        spacing = t.positive("spacing", None if count is not None else 1.0)
+        count = t.get("count")
+        spacing = t.get("spacing", None if count is not None else 1.0)
         try:
             shape = initial.lattice_shape(domain.box, count=count, spacing=spacing)
         except ValueError as exc:
@@ -870,10 +856,8 @@ def _particles(
     elif init == "random":
         if not t.has("count"):
             raise t.error("count", "required with init = 'random'")
-        count = t.count("count", 1)
-        assert count is not None
-        min_sep = t.non_negative("min_separation", numerics.hard_collision)
-        assert min_sep is not None
+        count = t.get("count")
+        min_sep = t.get("min_separation", numerics.hard_collision)
         d = domain.dimension
         ball = math.pi * (min_sep / 2) ** 2 if d == 2 else 4 / 3 * math.pi * (min_sep / 2) ** 3
         packing = count * ball / volume
@@ -887,13 +871,12 @@ def _particles(
                              _AXES[_longest_axis(domain.box)])
         axis = _AXES.index(axis_name)
         length = domain.box[axis]
-        width = t.positive("slab_width", length / 2)
-        assert width is not None
+        width = t.get("slab_width", length / 2)
         if width >= length:
             raise t.error("slab_width", f"must be below the box length {length} along "
                           f"{axis_name}, got {width}")
-        rho_l = t.positive("liquid_density")
-        rho_v = t.positive("vapour_density")
+        rho_l = t.get("liquid_density")
+        rho_v = t.get("vapour_density")
         if rho_l is None or rho_v is None:
             try:
                 binodal = _binodal(fluid, temperature)
@@ -917,7 +900,7 @@ def _particles(
 
     glass = False
     if init in ("lattice", "slab"):
-        glass = t.boolean("glass", False)
+        glass = t.get("glass")
         if glass:
             if t.has("jitter"):
                 raise t.error("jitter", "has no effect with glass = true (a glass starts from "
@@ -937,8 +920,7 @@ def _longest_axis(box: Sequence[float]) -> int:
 
 
 def _jitter(t: _Table, spacing: float) -> float:
-    jitter = t.non_negative("jitter", 0.1)
-    assert jitter is not None
+    jitter = t.get("jitter")
     if jitter >= spacing / 2:
         raise t.error("jitter", f"must be below half the lattice spacing ({spacing / 2:.4g}) so "
                       f"that jittered neighbours cannot meet, got {jitter}")
@@ -1058,14 +1040,14 @@ def _apply_override(raw: dict[str, Any], override: str, source: str) -> None:
         if not 1 <= index <= n:
             raise SceneError(f"{source}: stage.{index}: no such stage in override "
                              f"{override!r} (the scene has {n})")
-        table, key, allowed = stages[index - 1], parts[2], _TABLES["stage"]
+        table, key, allowed = stages[index - 1], parts[2], _tables()["stage"]
         if not isinstance(table, dict):
             raise SceneError(f"{source}: stage.{index}: is not a table, cannot apply "
                              f"{override!r}")
         dotted = f"stage.{index}.{key}"
     else:
         table_path = ".".join(parts[:-1])
-        if table_path not in _TABLES or table_path == "stage":
+        if table_path not in _tables() or table_path == "stage":
             raise SceneError(f"{source}: {path_text.strip()}: no such key in override "
                              f"{override!r}; keys are table.key, e.g. numerics.dt")
         table = raw
@@ -1073,7 +1055,7 @@ def _apply_override(raw: dict[str, Any], override: str, source: str) -> None:
             table = table.setdefault(part, {})
             if not isinstance(table, dict):
                 raise SceneError(f"{source}: {part}: is not a table, cannot apply {override!r}")
-        key, allowed, dotted = parts[-1], _TABLES[table_path], path_text.strip()
+        key, allowed, dotted = parts[-1], _tables()[table_path], path_text.strip()
     if key not in allowed or key == "si":
         raise SceneError(f"{source}: {dotted}: unknown key in override {override!r}"
                          + _suggest(key, [k for k in allowed if k != "si"]))
@@ -1096,8 +1078,11 @@ def parse_scene(text: str, source: str = "<string>", overrides: Iterable[str] = 
         if key not in _TOP:
             raise SceneError(f"{source}: {key}: unknown table" + _suggest(key, _TOP))
 
+    declared = _keys()
+
     def table(name: str) -> _Table:
-        return _Table(raw.get(name), name, source, _TABLES[name])
+        return _Table(raw.get(name), name, source, declared[name],
+                      extra=("si",) if name == "fluid" else ())
 
     domain = _domain(table("domain"))
     fluid = _fluid(table("fluid"))
@@ -1179,7 +1164,7 @@ def _to_toml(scene: Scene) -> str:
     out += _lines((f.name, getattr(scene.fluid, f.name)) for f in fields(scene.fluid))
     p = scene.particles
     out += ["", "[particles]"]
-    keys = ["init"] + [k for k in _TABLES["particles"] if k in _INIT_KEYS[p.init]]
+    keys = ["init"] + [k for k in _tables()["particles"] if k in _INIT_KEYS[p.init]]
     values = {f.name: getattr(p, f.name) for f in fields(p)}
     if p.init == "lattice" and p.spacing is not None:
         values["count"] = None
@@ -1188,10 +1173,57 @@ def _to_toml(scene: Scene) -> str:
         values["axis"] = _AXES[p.axis] if p.axis is not None else None
     out += _lines((k, values[k]) for k in keys)
     out += ["", "[numerics]"]
-    out += _lines((f.name, getattr(scene.numerics, f.name)) for f in fields(scene.numerics))
+    out += _lines((f.name, getattr(scene.numerics, f.name)) for f in fields(scene.numerics)
+                  if f.name != "extra")
+    out += _lines(scene.numerics.extra.items())
     for stage in scene.stages:
         out += ["", "[[stage]]"]
         out += _lines((f.name, getattr(stage, f.name)) for f in fields(stage))
     out += ["", "[output]"]
     out += _lines((f.name, getattr(scene.output, f.name)) for f in fields(scene.output))
     return "\n".join(out) + "\n"
+
+
+# ------------------------------------------------------------------ the key reference
+
+_SECTIONS = (
+    ("domain", "``[domain]``", "", _DOMAIN_NOTE),
+    ("fluid", "``[fluid]``", "", ""),
+    ("fluid.si", "``[fluid.si]``",
+     "    The fluid's coefficients in SI units instead of scaled ones.  A key may\n"
+     "    appear in [fluid] or in [fluid.si], not in both.", ""),
+    ("particles", "``[particles]``", "", _PARTICLES_NOTE),
+    ("numerics", "``[numerics]``", "", ""),
+    ("stage", "``[[stage]]``", "    (one table per stage, run in order; at least one)", ""),
+    ("output", "``[output]``", "", ""),
+)
+
+_OVERRIDES_DOC = """\
+Overrides (``load_scene(path, overrides=["numerics.dt=2e-4", "stage.2.steps=100"])``)
+set one key each before validation; the value is read as a TOML value, and a
+bare word that is not valid TOML is taken as a string (``numerics.backend=numpy``).
+"""
+
+
+def key_reference() -> str:
+    """The reference of every table and key, as in this module's docstring.
+
+    Built from the key declarations (:mod:`vdwsph.terms` for ``[fluid]`` and
+    ``[numerics]``), so a key declared there is documented here.
+    """
+    declared = _keys()
+    parts = []
+    for table, title, intro, note in _SECTIONS:
+        block = [title, ""]
+        if intro:
+            block += [intro, ""]
+        block.append(terms.render_keys(declared[table], si=table == "fluid.si"))
+        if note:
+            block += ["", note]
+        parts.append("\n".join(block))
+    parts.append("Physics terms (vdwsph.terms): a term is computed when its switch is on.\n\n"
+                 + terms.render_terms())
+    return "\n\n".join(parts) + "\n"
+
+
+__doc__ = f"{__doc__}\n{key_reference()}\n{_OVERRIDES_DOC}"
