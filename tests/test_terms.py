@@ -110,12 +110,17 @@ def test_simulation_defaults_agree_with_the_scene():
     assert sim["integrator"].default == choices.DEFAULTS["integrator"]
 
 
-@pytest.mark.xfail(reason="Model's defaults (threads=1, neighbour_method='verlet') are "
-                   "core's to align with vdwsph.choices (issue 17)", strict=False)
+@pytest.mark.xfail(reason="Model's defaults (threads=1, neighbour_method='verlet' on main) "
+                   "are aligned with vdwsph.choices by the backend-object change (issue 17)",
+                   strict=False)
 def test_model_defaults_agree_with_the_scene():
-    model = inspect.signature(Model).parameters
-    assert model["threads"].default == choices.DEFAULTS["threads"]
-    assert model["neighbour_method"].default == choices.DEFAULTS["neighbour_method"]
+    from vdwsph.describe import backend_threads, current_name
+
+    model = Model(water(), 1.0, 2.0, backend="numpy")
+    assert backend_threads(model.backend) == choices.DEFAULTS["threads"]
+    assert model.neighbours.method == choices.DEFAULTS["neighbour_method"]
+    assert current_name("neighbour_method", model.neighbours.method) == \
+        parse_scene(BASE).numerics.neighbours
 
 
 def test_a_key_out_of_its_declared_bounds_is_named():

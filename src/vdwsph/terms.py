@@ -500,3 +500,4 @@ def render_terms(terms: Sequence[Term] | None = None, indent: int = 4) -> str:
             lines += textwrap.wrap(text, _WIDTH, initial_indent=" " * (indent + 4),
                                    subsequent_indent=" " * (indent + 8))
     return "\n".join(lines)
+
