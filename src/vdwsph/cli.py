@@ -222,9 +222,8 @@ def _fluid_text(fluid) -> str:
     """The fluid's parameters and critical point, readable (scaled units)."""
     from vdwsph import thermo
 
-    text = (f"a = {fluid.a:g}, b = {fluid.b:g}, k_b = {fluid.k_b:g}, c_v = {fluid.c_v:g}, "
-            f"M = {fluid.M:g}, eta = {fluid.eta:g}, eta_v = {fluid.eta_v:g}, "
-            f"lambda = {fluid.conductivity:g} (scaled units)")
+    text = ", ".join(f"{key.name} = {getattr(fluid, key.name):g}"
+                     for key in terms.term_keys("fluid")) + " (scaled units)"
     try:
         T_c, rho_c, p_c = thermo.critical_point(fluid)
         text += f"\n           critical point T_c = {T_c:.4g}, rho_c = {rho_c:.4g}, p_c = {p_c:.4g}"
