@@ -85,6 +85,22 @@ def test_dry_run_describes_the_work_and_writes_nothing(tmp_path: Path) -> None:
     assert not (tmp_path / "tiny.h5").exists()
 
 
+def test_old_names_run_with_a_warning_line_and_no_traceback(tmp_path: Path) -> None:
+    scene = write_scene(tmp_path, **{"threads = 1": 'threads = 1\nneighbours = "verlet"'})
+    result = sph_run(str(scene), "--dry-run", "--set", "numerics.integrator=verlet",
+                     cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    warned = [line for line in result.stderr.splitlines() if "is now called" in line]
+    assert len(warned) == 2 and all(w.startswith("sph-run: warning: ") for w in warned)
+    assert "kick_drift_kick integrator, all_pairs neighbour list" in result.stdout
+    bad = sph_run(str(scene), "--dry-run", "--set", "numerics.integrator=leapfrog",
+                  cwd=tmp_path)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "numerics.integrator: unknown value 'leapfrog'" in bad.stderr
+    assert "'heun', 'kick_drift_kick'" in bad.stderr
+
+
 def test_unstable_run_exits_3_and_keeps_what_was_written(tmp_path: Path) -> None:
     # Far too large a time step for the resolved sound speed: refused at the start.
     scene = write_scene(tmp_path, **{"dt = 1e-4": "dt = 0.02"})
