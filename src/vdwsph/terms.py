@@ -356,8 +356,8 @@ NUMERICS_KEYS: tuple[Key, ...] = (
     Key("numerics", "skin", "number", "Verlet-list skin added to H, >= 0.", default=0.3,
         minimum=0.0),
     Key("numerics", "backend", "choice",
-        "the backend of the passes: " + ", ".join(f'"{b}"' for b in choices.BACKENDS)
-        + " (pure NumPy, the readable reference).",
+        "the backend of every pass: " + ", ".join(f'"{b}"' for b in choices.BACKENDS)
+        + '; "numpy" is pure NumPy, the readable reference, the others compiled.',
         default=choices.DEFAULTS["backend"], choices=choices.BACKENDS),
     Key("numerics", "threads", "integer",
         "threads of the compiled passes, >= 1 (a default: OMP_NUM_THREADS and sph-run "
@@ -394,7 +394,7 @@ def keys(table: str, terms: Sequence[Term] | None = None) -> tuple[Key, ...]:
     return own + term_keys(table, terms)
 
 
-def values(fluid: Any, numerics: Any | Mapping[str, Any] = (),
+def values(fluid: Any, numerics: Any | Mapping[str, Any] | None = None,
            terms: Sequence[Term] | None = None) -> dict[str, Any]:
     """The values of the terms' keys by dotted name, read from a fluid and numerics.
 
@@ -404,6 +404,7 @@ def values(fluid: Any, numerics: Any | Mapping[str, Any] = (),
     it takes its declared default).
     """
     out: dict[str, Any] = {}
+    numerics = {} if numerics is None else numerics
     for term in TERMS if terms is None else terms:
         for key in term.keys:
             source = fluid if key.table == "fluid" else numerics
@@ -425,7 +426,7 @@ def active(values: Mapping[str, Any], terms: Sequence[Term] | None = None) -> di
     return {t.name: bool(t.switch(values)) for t in (TERMS if terms is None else terms)}
 
 
-def flags(fluid: Any, numerics: Any | Mapping[str, Any] = (),
+def flags(fluid: Any, numerics: Any | Mapping[str, Any] | None = None,
           terms: Sequence[Term] | None = None) -> dict[str, bool]:
     """The flags of :class:`vdwsph.model.Terms`: ``Terms(**flags(fluid, numerics))``.
 
