@@ -186,6 +186,10 @@ def test_the_dry_run_lists_exactly_the_computed_terms(tmp_path, overrides, expec
     status, out, err = dry_run(tiny(), tmp_path, *sets)
     assert status == 0, err
     assert terms_line(out) == expected
+    line = next(x for x in out.splitlines() if x.startswith("passes "))
+    listed = line.removeprefix("passes").split("(")[0].replace(",", " ").split()
+    needed = {p for t in terms.TERMS if t.label in expected for p in t.passes}
+    assert listed == [p for p in terms.PASSES if p in needed]
     s = parse_scene(tiny(), overrides=overrides)
     from vdwsph.runner import model_from_scene
 

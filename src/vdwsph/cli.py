@@ -134,7 +134,8 @@ class Progress:
 
 def _describe(sim, scene, out_path: Path) -> str:
     m, st = sim.model, sim.state
-    on = terms.computed(terms.values(scene.fluid, scene.numerics))
+    values = terms.values(scene.fluid, scene.numerics)
+    on, passes = terms.computed(values), terms.passes(values)
     integrator = current_name("integrator", sim.integrator.name)
     method = current_name("neighbour_method", m.neighbours.method)
     lines = [
@@ -142,6 +143,8 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"particles  {st.n} in {st.dim}D, box {st.box.tolist()}, periodic {st.periodic.tolist()}",
         f"fluid      {_fluid_text(scene.fluid)}",
         f"terms      {', '.join(on)}",
+        f"passes     {', '.join(passes)} (besides the neighbour list and the per-particle "
+        "passes)",
         f"numerics   h = {m.h}, H = {m.H}, dt = {sim.dt:g}"
         f"{_adaptive(sim)}, {integrator} integrator, "
         f"{method} neighbour list, backend {backend_name(m.backend)}",

@@ -46,6 +46,7 @@ __all__ = [
     "active",
     "flags",
     "computed",
+    "passes",
     "render_keys",
     "render_terms",
 ]
@@ -443,6 +444,14 @@ def computed(values: Mapping[str, Any], terms: Sequence[Term] | None = None) -> 
     chosen = TERMS if terms is None else terms
     on = active(values, chosen)
     return [t.label for t in chosen if on[t.name]]
+
+
+def passes(values: Mapping[str, Any], terms: Sequence[Term] | None = None) -> list[str]:
+    """The backend passes the terms that are on need, in the order of :data:`PASSES`."""
+    chosen = TERMS if terms is None else terms
+    on = active(values, chosen)
+    needed = {p for t in chosen if on[t.name] for p in t.passes}
+    return [p for p in PASSES if p in needed]
 
 
 # ------------------------------------------------------------------ documentation
