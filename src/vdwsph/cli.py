@@ -416,7 +416,7 @@ def run_main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         # an old spelling in a scene (numerics.integrator = "verlet") is shown, not a traceback
-        warnings.simplefilter("default", DeprecationWarning)
+        warnings.filterwarnings("default", category=DeprecationWarning, module=r"vdwsph\.")
         stop = _StopCheck()
         with _Signals(stop):
             return _run(args, stop)
