@@ -205,6 +205,38 @@ class Integrator:
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
         raise NotImplementedError
 
+    def state_dict(self) -> dict:
+        """What a checkpoint needs to continue this integrator with the same numbers: its
+        name, the collision count and the cached rates (acc, dudt) when it has them.
+
+        The arrays are the cached ones (not copies); :meth:`load_state` takes the dict back.
+        """
+        d: dict = {"name": self.name, "collisions": int(self.collisions)}
+        if self.rates is not None:
+            d["rates_acc"], d["rates_dudt"] = self.rates
+        return d
+
+    def load_state(self, d: dict) -> None:
+        """Continue from :meth:`state_dict` (as read back from a checkpoint).
+
+        Raises ``ValueError`` for the state of another integrator (its rates would not be
+        this one's).  The fields of the last evaluation are not kept: the next query
+        evaluates them.
+        """
+        from vdwsph.choices import RENAMED
+
+        renamed = RENAMED.get("integrator", {})
+        name = d.get("name")
+        if name is not None and renamed.get(name, name) != renamed.get(self.name, self.name):
+            raise ValueError(f"the checkpoint holds the state of the {name!r} integrator, "
+                             f"not of {self.name!r}")
+        self.collisions = int(d.get("collisions", 0))
+        if "rates_acc" in d:
+            self.rates = (np.asarray(d["rates_acc"]), np.asarray(d["rates_dudt"]))
+        else:
+            self.rates = None
+        self._last = None
+
 
 class Heun(Integrator):
     """Improved Euler: y* = y + dt f(y); y' = y + dt/2 (f(y) + f(y*))."""

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 from vdwsph.io import RunWriter, save_checkpoint, write_xdmf
 from vdwsph.io.safety import remove_leftovers
 from vdwsph.model import StabilityError
-from vdwsph.simulation import OBSERVABLE_NAMES, Simulation
+from vdwsph.simulation import OBSERVABLE_NAMES, Simulation, Trigger, every_trigger
 
 if TYPE_CHECKING:
     from vdwsph.scene import Output
@@ -57,13 +57,9 @@ def frame_options(spec: Output | None, frame_every: int) -> dict[str, Any]:
 
 
 def checkpoint_extra(sim: Simulation) -> dict[str, Any]:
-    """Controller values a resumed run needs to continue with the same numbers."""
-    extra: dict[str, Any] = {"dt": sim.dt, "collisions": sim.integrator.collisions}
-    if sim.adaptive:
-        extra["dt_chosen"] = int(sim.dt_chosen)
-    if sim.integrator.rates is not None:
-        extra["rates_acc"], extra["rates_dudt"] = sim.integrator.rates
-    return extra
+    """Controller values a resumed run needs to continue with the same numbers:
+    :meth:`Simulation.state_dict <vdwsph.simulation.Simulation.state_dict>`."""
+    return sim.state_dict()
 
 
 @dataclass
@@ -80,6 +76,11 @@ class FrameWriter:
     every: int
     last_step: int = -1
     at_stage_ends: bool = True
+
+    @property
+    def trigger(self) -> Trigger:
+        """Every ``every`` steps, and at stage ends with ``at_stage_ends``."""
+        return every_trigger(self.every, self.at_stage_ends)
 
     def __call__(self, sim: Simulation, full: bool = False) -> None:
         f = sim.fields()
@@ -98,6 +99,11 @@ class LogWriter:
     every: int
     last_step: int = -1
     at_stage_ends: bool = True
+
+    @property
+    def trigger(self) -> Trigger:
+        """Every ``every`` steps, and at stage ends with ``at_stage_ends``."""
+        return every_trigger(self.every, self.at_stage_ends)
 
     def __call__(self, sim: Simulation) -> None:
         self.run.log(sim.state.step, sim.state.time, sim.observables())
@@ -119,12 +125,17 @@ class CheckpointWriter:
     run: RunWriter | None = None
     last_step: int = -1
 
+    @property
+    def trigger(self) -> Trigger:
+        """Every ``every`` steps."""
+        return every_trigger(self.every)
+
     def __call__(self, sim: Simulation) -> None:
         run_id, run_file = "", None
         if self.run is not None:
             self.run.flush()
             run_id, run_file = self.run.run_id, self.run.path
-        save_checkpoint(self.path, sim.state, checkpoint_extra(sim), self.scene_text,
+        save_checkpoint(self.path, sim.state, sim.state_dict(), self.scene_text,
                         run_id=run_id, run_file=run_file)
         self.last_step = sim.state.step
 
@@ -231,7 +242,8 @@ def attach_output(
         except BaseException:
             run.close()
             raise
-    sim.writers.extend(out.writers)
+    for writer in out.writers:
+        sim.operations.add(writer)
 
     def save_last_good(sim: Simulation, err: StabilityError) -> None:
         # The state is the last good one: keep it as a frame and a checkpoint, and

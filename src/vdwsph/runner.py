@@ -32,7 +32,7 @@ from vdwsph.io.checkpoint import Checkpoint, previous_path, read_checkpoint
 from vdwsph.io.safety import CheckpointError
 from vdwsph.model import Model
 from vdwsph.scene import Scene, SceneError, parse_scene
-from vdwsph.simulation import Simulation, Stage
+from vdwsph.simulation import BoxUpdater, Simulation, Stage
 from vdwsph.state import State
 from vdwsph.threads import resolve_threads
 
@@ -88,7 +88,8 @@ def _protocol(sim: Simulation, scene: Scene, initial_box: np.ndarray) -> None:
         factors.append(factors[-1] * stage.box_scale)
         start = end
     if any(f != 1.0 for f in factors):
-        sim.box = BoxRescale(initial_box, Piecewise(tuple(knots), tuple(factors)))
+        sim.operations.add(BoxUpdater(BoxRescale(initial_box,
+                                                 Piecewise(tuple(knots), tuple(factors)))))
 
 
 def simulation_from_scene(
@@ -188,13 +189,8 @@ def resume(
     :func:`check_extension` accepts.
     """
     ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else read_checkpoint(checkpoint)
-    state, extra = ckpt.state, ckpt.extra
     if scene is None:
         scene = parse_scene(ckpt.scene_text, source=str(ckpt.path))
-    sim = simulation_from_scene(scene, backend, threads, state=state)
-    sim.dt = float(extra.get("dt", sim.dt))
-    sim.dt_chosen = bool(extra.get("dt_chosen", state.step > 0))
-    sim.integrator.collisions = int(extra.get("collisions", 0))
-    if "rates_acc" in extra:
-        sim.integrator.rates = (np.asarray(extra["rates_acc"]), np.asarray(extra["rates_dudt"]))
+    sim = simulation_from_scene(scene, backend, threads, state=ckpt.state)
+    sim.load_state(ckpt.extra)
     return sim, scene

@@ -1,4 +1,4 @@
-"""Simulation: a state, a model, an integrator and the controls and writers of a run.
+"""Simulation: a state, a model, an integrator and the operations of a run.
 
 In the style of HOOMD-blue: build a :class:`Simulation` (from a scene with
 :func:`vdwsph.runner.simulation_from_scene`, or from a state and a model),
@@ -13,19 +13,45 @@ follow variants, so a quench is declared::
     sim.thermostat = RescaleThermostat(fluid, Steps((0, 50), (1.5, 0.5)))
     sim.run(3050)
 
-Writers are callables fired every ``every`` steps (after the step); a writer
-with a true ``at_stage_ends`` attribute also fires at the last step of every
-stage of the protocol, so the end of each stage is kept whatever ``every`` is.
+What acts on a run besides the integrator is an *operation* in
+``sim.operations`` (HOOMD-blue's ``Simulation.operations``): *updaters*
+change the state at a named hook point of the step (:data:`HOOKS`), *writers*
+record it after the step; each fires on a *trigger* (:class:`Periodic`,
+:class:`At`, :class:`StageEnds`, :class:`Always`, or any callable of the step
+number, combined with ``|``, ``&`` and ``~``)::
+
+    sim.operations.add(Writer(lambda sim: print(sim.state.step), Periodic(100)))
+    sim.operations.add(Updater(my_push, At([500]), hook="before_step"))
+
+The scene's protocol is made of the same parts: its box schedule is an
+updater (:class:`BoxUpdater`), the run file's frames, log and checkpoints
+are writers (:mod:`vdwsph.output`).  The thermostat of the protocol is the
+current stage's (``sim.stages``), or without stages ``sim.thermostat``;
+setting ``sim.thermostat`` on a simulation with stages is an error
+(:class:`SettingConflict`), as it would be ignored.  docs/scripting.md
+has worked examples.
+
+Triggers count in protocol positions (:attr:`Simulation.position`): steps
+with a fixed dt, reference steps of the scene's dt when adaptive.  An object
+in ``sim.writers`` without a ``trigger`` but with an ``every`` attribute (and
+optionally a true ``at_stage_ends``) fires every ``every`` steps and at the
+last step of every stage, as writers always have.
+
+:meth:`Simulation.state_dict` and :meth:`Simulation.load_state` hold what a
+checkpoint needs besides the particles (the next dt, the integrator's own
+state from :meth:`vdwsph.integrate.Integrator.state_dict`, the guard's
+count): a resumed run continues with the same numbers.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import time as _time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +60,9 @@ from vdwsph.integrate import Integrator, make_integrator
 from vdwsph.model import Fields, Model, StabilityError
 from vdwsph.state import State
 
-__all__ = ["Simulation", "Writer", "Stage", "observables", "TimeStepWarning",
+__all__ = ["Simulation", "Writer", "Updater", "BoxUpdater", "Operations", "Stage",
+           "Trigger", "Periodic", "At", "StageEnds", "Always", "Never", "OnStep",
+           "as_trigger", "HOOKS", "SettingConflict", "observables", "TimeStepWarning",
            "GUARD_RATIO", "GUARD_STEPS", "GUARD_SUSTAINED"]
 
 GUARD_RATIO = math.inf
@@ -49,17 +77,314 @@ GUARD_SUSTAINED = 1.5
 (the limits carry Courant factors: short of it, a run may go on with a warning)."""
 _EPS = 1e-9  # reference steps: positions closer than this to a boundary are on it
 
+HOOKS = ("before_step", "after_densities", "after_step", "stage_end")
+"""The hook points of a step where updaters act, in the order they come:
+
+- ``before_step``: before the step (after the previous step's writers), called
+  ``action(sim)``; the box schedule acts here;
+- ``after_densities``: inside the step's evaluation, between the density pass
+  and the EOS (the one at the start of a Heun step, the one at the predicted end
+  of a kick-drift-kick step), called ``action(state, rho, rho_long)`` with the
+  state being evaluated; the thermostat acts here, at no extra evaluation;
+- ``after_step``: after the step, before the writers, called ``action(sim)``;
+- ``stage_end``: after the last step of a stage of the protocol, after the
+  ``after_step`` updaters and before the writers, called ``action(sim)``.
+
+An updater at ``before_step``, ``after_step`` or ``stage_end`` returns False
+when it left the state alone; anything else (``None`` too) tells the
+simulation that the state may have changed, and the cached rates and
+neighbour list are dropped (one more evaluation and list build).
+"""
+
+
+class SettingConflict(ValueError):
+    """A setting of a script that the simulation would ignore: two settings conflict."""
+
+
+# -- triggers --------------------------------------------------------------
+class Trigger:
+    """When an operation fires.
+
+    A trigger is asked about one step: ``trigger(sim, before, after)`` is
+    whether the step that took the run from protocol position ``before`` to
+    ``after`` (:attr:`Simulation.position`: steps with a fixed dt, reference
+    steps when adaptive) fires it.  Writers and the updaters after a step ask
+    about the step just taken; updaters before a step (and in its evaluation)
+    ask about the step that led to the current position, so that
+    ``Periodic(10)`` acts before steps 0, 10, 20, ... are taken, as
+    HOOMD-blue's updaters do.  Combine triggers with ``|``, ``&`` and ``~``.
+    """
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        raise NotImplementedError
+
+    def __or__(self, other: Any) -> Trigger:
+        return _Or(self, as_trigger(other))
+
+    def __and__(self, other: Any) -> Trigger:
+        return _And(self, as_trigger(other))
+
+    def __invert__(self) -> Trigger:
+        return _Not(self)
+
+
+@dataclass(frozen=True)
+class Periodic(Trigger):
+    """Every ``every`` steps, at positions ``phase + k * every``.
+
+    Adaptive, the step that reaches or crosses such a position fires it.
+    """
+
+    every: int
+    phase: int = 0
+
+    def __post_init__(self) -> None:
+        if int(self.every) != self.every or self.every < 1:
+            raise ValueError(f"Periodic: every must be a positive whole number of steps, "
+                             f"got {self.every!r} (use Never() for an operation that never "
+                             "fires)")
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        every, phase = self.every, self.phase
+        return (after + _EPS - phase) // every > (before + _EPS - phase) // every
+
+
+@dataclass(frozen=True, init=False)
+class At(Trigger):
+    """At the given steps (adaptive: the step that reaches or crosses each)."""
+
+    steps: tuple[float, ...]
+
+    def __init__(self, steps: Iterable[float] | float):
+        values = (steps,) if isinstance(steps, int | float) else tuple(steps)
+        object.__setattr__(self, "steps", tuple(sorted(values)))
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        k = bisect.bisect_right(self.steps, before + _EPS)
+        return k < len(self.steps) and self.steps[k] <= after + _EPS
+
+
+@dataclass(frozen=True)
+class StageEnds(Trigger):
+    """At the last step of every stage of the protocol (``sim.stages``)."""
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return any(abs(after - stage.end) < _EPS for stage in sim.stages)
+
+
+@dataclass(frozen=True)
+class Always(Trigger):
+    """At every step."""
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class Never(Trigger):
+    """At no step (an operation kept but switched off)."""
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class OnStep(Trigger):
+    """Whenever ``predicate(step)`` is true, with ``step`` the state's step count
+    (after the step for writers, before it for updaters that act before it)."""
+
+    predicate: Callable[[int], bool]
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return bool(self.predicate(sim.state.step))
+
+
+@dataclass(frozen=True)
+class _Or(Trigger):
+    a: Trigger
+    b: Trigger
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return self.a(sim, before, after) or self.b(sim, before, after)
+
+
+@dataclass(frozen=True)
+class _And(Trigger):
+    a: Trigger
+    b: Trigger
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return self.a(sim, before, after) and self.b(sim, before, after)
+
+
+@dataclass(frozen=True)
+class _Not(Trigger):
+    a: Trigger
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        return not self.a(sim, before, after)
+
+
+def as_trigger(value: Any) -> Trigger:
+    """A trigger from a trigger, a number of steps (:class:`Periodic`), ``None``
+    (:class:`Always`) or a callable of the step number (:class:`OnStep`)."""
+    if isinstance(value, Trigger):
+        return value
+    if value is None:
+        return Always()
+    if isinstance(value, bool):
+        return Always() if value else Never()
+    if isinstance(value, int | np.integer):
+        return Periodic(int(value))
+    if callable(value):
+        return OnStep(value)
+    raise TypeError(f"not a trigger: {value!r} (use Periodic, At, StageEnds, Always, a number "
+                    "of steps or a callable of the step)")
+
+
+def every_trigger(every: int, at_stage_ends: bool = False) -> Trigger:
+    """The trigger of a writer fired every ``every`` steps (none if ``every <= 0``), and
+    with ``at_stage_ends`` at the last step of every stage too."""
+    trigger: Trigger = Periodic(int(every)) if every > 0 else Never()
+    return trigger | StageEnds() if at_stage_ends else trigger
+
+
+def _fires(op: Any, sim: Simulation, before: float, after: float) -> bool:
+    """Whether operation ``op`` fires for the step (before, after]."""
+    trigger = getattr(op, "trigger", None)
+    if trigger is not None:
+        return trigger(sim, before, after)
+    # A writer of the first API: ``every`` steps, and stage ends if it asks.
+    every = getattr(op, "every", 0)
+    if every > 0 and (after + _EPS) // every > (before + _EPS) // every:
+        return True
+    return bool(getattr(op, "at_stage_ends", False)) and StageEnds()(sim, before, after)
+
+
+# -- operations ------------------------------------------------------------
+class Updater:
+    """``action`` at hook point ``hook`` (:data:`HOOKS`) of every step ``trigger`` fires on.
+
+    ``name`` (optional) finds it again in :class:`Operations` and keys its state
+    in a checkpoint when the action has ``state_dict``/``load_state`` methods.
+    """
+
+    def __init__(self, action: Callable[..., Any], trigger: Any = None,
+                 hook: str = "before_step", name: str = ""):
+        if hook not in HOOKS:
+            raise ValueError(f"unknown hook point {hook!r}; choose one of {', '.join(HOOKS)}")
+        if not callable(action):
+            raise TypeError(f"an updater's action must be callable, got {action!r}")
+        self.action = action
+        self.trigger = as_trigger(trigger)
+        self.hook = hook
+        self.name = name
+
+    def __call__(self, *args: Any) -> Any:
+        return self.action(*args)
+
+    def __repr__(self) -> str:
+        label = f"{self.name!r}, " if self.name else ""
+        return f"Updater({label}{self.action!r}, {self.trigger!r}, hook={self.hook!r})"
+
+
+class BoxUpdater(Updater):
+    """The box schedule (:class:`~vdwsph.controls.BoxRescale`) as an updater before every
+    step; an adaptive run follows it in simulated time."""
+
+    def __init__(self, box: BoxRescale, name: str = "box"):
+        super().__init__(self._apply, Always(), "before_step", name)
+        self.box = box
+
+    def _apply(self, sim: Simulation) -> bool:
+        self.box.clock = sim._clock if sim.adaptive else None
+        return self.box(sim.state)
+
+    def __repr__(self) -> str:
+        return f"BoxUpdater({self.box!r})"
+
+
+class Writer:
+    """``action(sim)`` after every step ``trigger`` fires on (the state is not to be changed:
+    use an :class:`Updater` at ``after_step`` for that)."""
+
+    def __init__(self, action: Callable[[Simulation], Any], trigger: Any = None, name: str = ""):
+        if not callable(action):
+            raise TypeError(f"a writer's action must be callable, got {action!r}")
+        self.action = action
+        self.trigger = as_trigger(trigger)
+        self.name = name
+
+    def __call__(self, sim: Simulation) -> None:
+        self.action(sim)
+
+    def __repr__(self) -> str:
+        label = f"{self.name!r}, " if self.name else ""
+        return f"Writer({label}{self.action!r}, {self.trigger!r})"
+
+
+class Operations:
+    """The updaters and writers of a simulation, each fired on its trigger.
+
+    ``updaters`` and ``writers`` are plain lists (in the order operations fire);
+    :meth:`add` puts an operation in the right one.
+    """
+
+    def __init__(self) -> None:
+        self.updaters: list[Updater] = []
+        self.writers: list[Any] = []
+
+    def add(self, op: Any) -> Any:
+        """Add an :class:`Updater` or a writer (a :class:`Writer`, or any callable of the
+        simulation with a ``trigger`` or ``every`` attribute); returns it."""
+        if isinstance(op, Updater):
+            self.updaters.append(op)
+        elif isinstance(op, Writer) or (callable(op) and (
+                hasattr(op, "trigger") or hasattr(op, "every"))):
+            self.writers.append(op)
+        else:
+            raise TypeError(
+                f"cannot add {op!r} as an operation: wrap a callable in Updater(action, "
+                "trigger, hook=...) or Writer(action, trigger)")
+        return op
+
+    def remove(self, op: Any) -> None:
+        """Remove an operation added before."""
+        for ops in (self.updaters, self.writers):
+            if any(o is op for o in ops):
+                ops[:] = [o for o in ops if o is not op]
+                return
+        raise ValueError(f"{op!r} is not an operation of this simulation")
+
+    def find(self, name: str) -> Any | None:
+        """The first operation named ``name``, or None."""
+        return next((op for op in self if getattr(op, "name", "") == name), None)
+
+    def __iter__(self) -> Iterator[Any]:
+        yield from self.updaters
+        yield from self.writers
+
+    def __len__(self) -> int:
+        return len(self.updaters) + len(self.writers)
+
+    def __contains__(self, op: object) -> bool:
+        return any(o is op for o in self)
+
+    def at(self, hook: str) -> list[Updater]:
+        """The updaters at hook point ``hook``, in order."""
+        return [u for u in self.updaters if u.hook == hook]
+
+
+def _chain(hooks: list[Callable[[State, np.ndarray, np.ndarray], Any]]
+           ) -> Callable[[State, np.ndarray, np.ndarray], None]:
+    def hook(state: State, rho: np.ndarray, rho_long: np.ndarray) -> None:
+        for h in hooks:
+            h(state, rho, rho_long)
+    return hook
+
 
 class TimeStepWarning(UserWarning):
     """A fixed time step crossed a stability limit during the run."""
-
-
-class Writer(Protocol):
-    """Anything called with the simulation every ``every`` steps."""
-
-    every: int
-
-    def __call__(self, sim: Simulation) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -122,6 +447,12 @@ class Simulation:
     callbacks), and a dt above :data:`GUARD_SUSTAINED` times a limit for more
     than :data:`GUARD_STEPS` steps in a row (or above ``guard_ratio`` times one,
     if a script sets it) stops the run with a StabilityError (docs/time_step.md).
+
+    ``operations`` holds the updaters and writers (see the module's text);
+    ``writers`` is ``operations.writers`` and ``box`` the schedule of the
+    :class:`BoxUpdater` named ``"box"``.  ``thermostat`` acts in a run without
+    stages; with stages each stage's own thermostat acts, and setting
+    ``thermostat`` raises :class:`SettingConflict`.
     """
 
     def __init__(
@@ -159,14 +490,88 @@ class Simulation:
         self.guard_sustained = GUARD_SUSTAINED
         self._above = 0  # steps in a row with a fixed dt above a limit
         self.integrator: Integrator = make_integrator(integrator, model, hard_collision)
-        self.thermostat: Thermostat | None = None
-        self.box: BoxRescale | None = None
+        self.operations = Operations()
+        """Updaters and writers, each on its trigger."""
+        self._thermostat: Thermostat | None = None
         self.stages: list[Stage] = []
-        self.writers: list[Writer] = []
+        self._previous: float | None = None  # position at the start of the last step
         self.on_failure: list[Callable[[Simulation, StabilityError], None]] = []
         self._fields: Fields | None = None
         self._fields_step = -1
         self.wall_time = 0.0
+
+    # -- settings --------------------------------------------------------------
+    @property
+    def writers(self) -> list[Any]:
+        """The writers, ``operations.writers`` (a list: append to it, or use
+        :meth:`Operations.add`)."""
+        return self.operations.writers
+
+    @writers.setter
+    def writers(self, writers: Iterable[Any]) -> None:
+        self.operations.writers[:] = list(writers)
+
+    @property
+    def thermostat(self) -> Thermostat | None:
+        """The thermostat of a run without stages (``None``: none).
+
+        With stages the protocol's stages choose it: setting one then raises
+        :class:`SettingConflict` (it would be ignored), and so does a run whose
+        stages were added after a thermostat was set.
+        """
+        return self._thermostat
+
+    @thermostat.setter
+    def thermostat(self, thermostat: Thermostat | None) -> None:
+        if thermostat is not None and self.stages:
+            raise SettingConflict(self._thermostat_conflict(thermostat))
+        self._thermostat = thermostat
+
+    def _thermostat_conflict(self, thermostat: Thermostat) -> str:
+        names = ", ".join(
+            f"{s.name} ({'no thermostat' if s.thermostat is None else type(s.thermostat).__name__})"
+            for s in self.stages)
+        return (
+            f"sim.thermostat was set to {type(thermostat).__name__}, but this simulation runs "
+            f"a protocol of {len(self.stages)} stage(s) ({names}) and each stage's own "
+            "thermostat acts in its steps, so the one set would be ignored. Change a stage's "
+            "thermostat (sim.stages[k] = dataclasses.replace(sim.stages[k], thermostat=...)), "
+            "or clear sim.stages to run without a protocol, or add it as an updater acting in "
+            "addition to the stages': sim.operations.add(Updater(thermostat, "
+            "hook=\"after_densities\"))"
+        )
+
+    def check_settings(self) -> None:
+        """Raise :class:`SettingConflict` if something set would be ignored by :meth:`run`."""
+        if self._thermostat is not None and self.stages:
+            raise SettingConflict(self._thermostat_conflict(self._thermostat))
+
+    @property
+    def box(self) -> BoxRescale | None:
+        """The box schedule: that of the :class:`BoxUpdater` named ``"box"``, if any."""
+        op = self.operations.find("box")
+        return op.box if isinstance(op, BoxUpdater) else None
+
+    @box.setter
+    def box(self, box: BoxRescale | None) -> None:
+        ups = self.operations.updaters
+        k = next((k for k, op in enumerate(ups) if isinstance(op, BoxUpdater)
+                  and op.name == "box"), None)
+        if box is None:
+            if k is not None:
+                del ups[k]
+        elif k is not None:
+            ups[k] = BoxUpdater(box)
+        else:
+            # Before the updaters a script added: the box changes first, as it always did.
+            ups.insert(0, BoxUpdater(box))
+
+    def invalidate(self) -> None:
+        """The state was changed from outside the step: drop the cached rates, fields
+        and neighbour list (the next step evaluates them afresh)."""
+        self.model.neighbours.invalidate()
+        self.integrator.invalidate()
+        self._fields = None
 
     # -- state queries -----------------------------------------------------
     def fields(self) -> Fields:
@@ -292,11 +697,12 @@ class Simulation:
             warnings.warn(message, TimeStepWarning, stacklevel=4)
 
     def run(self, n_steps: int) -> None:
-        """Advance ``n_steps`` steps, firing writers; StabilityError stops the run.
+        """Advance ``n_steps`` steps, firing the operations; StabilityError stops the run.
 
         On a stability failure the state is left at the last good step, every
         ``on_failure`` callback runs (the output writers save a last frame and
-        checkpoint there), and the error is raised again.
+        checkpoint there), and the error is raised again.  A conflict of
+        settings (:meth:`check_settings`) raises :class:`SettingConflict` first.
         """
         if n_steps < 0:
             raise ValueError(f"number of steps must be >= 0, got {n_steps}")
@@ -304,43 +710,43 @@ class Simulation:
 
     def _run(self, n_steps: int | None, until: float | None) -> None:
         """``n_steps`` steps, or (adaptive) steps until the protocol position ``until``."""
-        state = self.state
+        self.check_settings()
         t_start = _time.perf_counter()
-        ends = {stage.end for stage in self.stages}
         try:
-            if not self.adaptive:
-                if n_steps:
-                    self.check_time_step(self.dt)
-                for _ in range(n_steps or 0):
-                    self._one_step()
-                    at_end = state.step in ends
-                    for writer in self.writers:
-                        if (writer.every > 0 and state.step % writer.every == 0) or (
-                            at_end and getattr(writer, "at_stage_ends", False)
-                        ):
-                            writer(self)
-                return
+            if not self.adaptive and n_steps:
+                self.check_time_step(self.dt)
             done = 0
-            while True:
-                before = self.position + _EPS
-                if n_steps is not None and done >= n_steps:
+            while n_steps is None or done < n_steps:
+                before = self.position
+                if until is not None and before + _EPS >= until:
                     break
-                if until is not None and before >= until:
-                    break
-                self._one_step()
+                self._one_step(before)
                 done += 1
-                after = self.position + _EPS
-                at_end = any(abs(self.position - end) < _EPS for end in ends)
-                for writer in self.writers:
-                    if (writer.every > 0 and (after // writer.every) > (before // writer.every)
-                            ) or (at_end and getattr(writer, "at_stage_ends", False)):
-                        writer(self)
+                self._after_operations(before, self.position)
         except StabilityError as err:
             for callback in self.on_failure:
                 callback(self, err)
             raise
         finally:
             self.wall_time += _time.perf_counter() - t_start
+
+    def _after_operations(self, before: float, after: float) -> None:
+        """The updaters after the step, those of a stage's end, then the writers."""
+        ops = self.operations
+        if ops.updaters:
+            at_end = None
+            for op in list(ops.updaters):
+                if op.hook == "after_step" or op.hook == "stage_end":
+                    if op.hook == "stage_end":
+                        if at_end is None:
+                            at_end = StageEnds()(self, before, after)
+                        if not at_end:
+                            continue
+                    if op.trigger(self, before, after) and op(self) is not False:
+                        self.invalidate()
+        for writer in list(ops.writers):
+            if _fires(writer, self, before, after):
+                writer(self)
 
     def run_protocol(self) -> None:
         """Run the rest of the protocol of stages."""
@@ -356,37 +762,94 @@ class Simulation:
                 return float(stage.end)
         return None
 
-    def _one_step(self) -> None:
+    def _one_step(self, position: float) -> None:
         state = self.state
+        start = position
         clock = self._clock if self.adaptive else None
-        if self.box is not None:
-            self.box.clock = clock
-            if self.box(state):
-                self.model.neighbours.invalidate()
-                self.integrator.invalidate()
+        # Updaters before the step and in its evaluation ask about the step that led here.
+        last = (self._previous if self._previous is not None else position - 1, position)
+        hooks: list[Callable[[State, np.ndarray, np.ndarray], Any]] = []
+        for op in list(self.operations.updaters):
+            if op.hook == "before_step":
+                if op.trigger(self, *last) and op(self) is not False:
+                    # Fields a writer evaluated before the change are stale too (the rates
+                    # must not depend on whether a frame was written at this step).
+                    self.invalidate()
+            elif op.hook == "after_densities" and op.trigger(self, *last):
+                hooks.append(op.action)
         dt = self.next_dt()
         boundary = None
         if self.adaptive:
-            position = self.position
             boundary = self._boundary_after(position)
             if boundary is not None and (boundary - position) * self.dt_reference <= dt:
                 dt = (boundary - position) * self.dt_reference  # land on the stage's end
             else:
                 boundary = None
             position += _EPS
-        else:
-            position = state.step
         thermostat = self._thermostat_for(position)
         if thermostat is not None:
-            thermostat.dt = dt
-            thermostat.clock = clock
+            hooks.insert(0, thermostat)
+        for h in hooks:
+            if isinstance(h, Thermostat):
+                h.dt = dt
+                h.clock = clock
+        hook = None if not hooks else hooks[0] if len(hooks) == 1 else _chain(hooks)
         fresh = self._fields is not None and self._fields_step == state.step
         if fresh and self.integrator.rates is None and (
-            thermostat is None or not self.integrator.hook_at_start
+            hook is None or not self.integrator.hook_at_start
         ):
             self.integrator.rates = (self._fields.acc, self._fields.dudt)
-        self.integrator.step(state, dt, thermostat)
+        self.integrator.step(state, dt, hook)
         if boundary is not None:
             state.time = boundary * self.dt_reference
+        self._previous = start
         self._fields = None
         self._after_step()
+
+    # -- checkpoints -----------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """What a checkpoint holds besides the particles, so that a resumed run continues
+        with the same numbers: the next dt, the integrator's own state
+        (:meth:`Integrator.state_dict`), the guard's count, where the last step started,
+        and the state of every named operation that has a ``state_dict`` method."""
+        d: dict[str, Any] = {"dt": self.dt, "integrator": self.integrator.state_dict(),
+                             "guard_steps_above": self._above}
+        if self.adaptive:
+            d["dt_chosen"] = int(self.dt_chosen)
+        if self._previous is not None:
+            d["previous_position"] = float(self._previous)
+        ops = {}
+        for op in self.operations:
+            target = getattr(op, "action", op)
+            name = getattr(op, "name", "")
+            if name and callable(getattr(target, "state_dict", None)):
+                ops[name] = target.state_dict()
+        if ops:
+            d["operations"] = ops
+        return d
+
+    def load_state(self, d: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict` (read back from a checkpoint).
+
+        Checkpoints written before integrators kept their own state hold
+        ``collisions``, ``rates_acc`` and ``rates_dudt`` at the top level: they
+        are read as well.
+        """
+        self.dt = float(d.get("dt", self.dt))
+        self.dt_chosen = bool(d.get("dt_chosen", self.state.step > 0))
+        integrator = d.get("integrator")
+        if integrator is None:
+            integrator = {k: d[k] for k in ("collisions", "rates_acc", "rates_dudt") if k in d}
+        self.integrator.load_state(integrator)
+        self._above = int(d.get("guard_steps_above", 0))
+        previous = d.get("previous_position")
+        self._previous = None if previous is None else float(previous)
+        for name, value in d.get("operations", {}).items():
+            op = self.operations.find(name)
+            target = getattr(op, "action", op)
+            if op is None or not callable(getattr(target, "load_state", None)):
+                raise SettingConflict(
+                    f"the checkpoint holds the state of operation {name!r}, which this "
+                    "simulation does not have (add it before loading the checkpoint)")
+            target.load_state(value)
+        self._fields = None
