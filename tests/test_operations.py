@@ -347,3 +347,14 @@ def test_writers_that_evaluate_fields_leave_a_box_scaled_run_alone(integrator) -
     quiet.run_protocol()
     written.run_protocol()
     assert bits(quiet) == bits(written)
+
+
+def test_an_operation_that_would_never_fire_is_an_error() -> None:
+    sim = simulation_from_scene(tiny())
+    sim.writers.append(lambda s: None)  # no trigger, no ``every``
+    with pytest.raises(SettingConflict, match="neither a trigger nor an 'every'"):
+        sim.run(1)
+    sim.writers.clear()
+    sim.operations.updaters.append(lambda s: None)
+    with pytest.raises(SettingConflict, match="is not an Updater"):
+        sim.run(1)

@@ -545,6 +545,18 @@ class Simulation:
         """Raise :class:`SettingConflict` if something set would be ignored by :meth:`run`."""
         if self._thermostat is not None and self.stages:
             raise SettingConflict(self._thermostat_conflict(self._thermostat))
+        for op in self.operations.updaters:
+            if not isinstance(op, Updater):
+                raise SettingConflict(
+                    f"{op!r} in sim.operations.updaters is not an Updater: it has no hook "
+                    "point or trigger and would never act; add it as "
+                    "sim.operations.add(Updater(action, trigger, hook=...))")
+        for op in self.operations.writers:
+            if getattr(op, "trigger", None) is None and not hasattr(op, "every"):
+                raise SettingConflict(
+                    f"{op!r} in sim.writers has neither a trigger nor an 'every' attribute: "
+                    "it would never be called; add it as "
+                    "sim.operations.add(Writer(action, trigger))")
 
     @property
     def box(self) -> BoxRescale | None:
