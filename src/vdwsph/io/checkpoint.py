@@ -5,7 +5,10 @@ A checkpoint is a small HDF5 file::
     /state/x, v, u, m, box, periodic     the State arrays, exact float64 (periodic bool)
     /state attrs step, time
     /state/extra/<name>                  State.extra arrays
-    /extra/...                           the caller's dict (controller values), see below
+    /extra/...                           the caller's dict (controller values), see below:
+                                         a run's is Simulation.state_dict() (dt, the
+                                         integrator's own state under /extra/integrator,
+                                         the named operations' under /extra/operations)
     /scene                               the scene text
     attrs format, vdwsph_version, run_id, run_file
 
