@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scenes_for_tests import TINY_SCENE
 
-from vdwsph import backends
+from vdwsph import backends, integrate
 from vdwsph.controls import RescaleThermostat
 from vdwsph.io.checkpoint import read_checkpoint, save_checkpoint
 from vdwsph.output import attach_output
@@ -33,7 +33,8 @@ from vdwsph.simulation import (
 )
 
 FAST = "fortran" if "fortran" in backends.available() else "numpy"
-KDK = "verlet"  # the kick-drift-kick integrator's scene name (old spelling still accepted)
+# The kick-drift-kick integrator's name (its old spelling "verlet" is still accepted).
+KDK = "kick_drift_kick" if "kick_drift_kick" in getattr(integrate, "INTEGRATORS", {}) else "verlet"
 
 
 def tiny(integrator: str = "heun", backend: str = FAST, **replace: str):
@@ -105,10 +106,15 @@ def test_writers_fire_beside_the_run_file_and_an_old_style_writer(tmp_path: Path
 
     old = Old()
     sim.writers.append(old)
+    last = Writer(Recorder(), StageEnds())
+    sim.operations += last
     sim.run_protocol()
     out.close()
     assert mine.action.steps == [5, 10]
     assert old.steps == [4, 6, 8, 12]
+    assert last.action.steps == [6, 12] and sim.operations.writers[-1] is last
+    sim.operations.remove(last)
+    assert last not in sim.operations
     assert out.frames.last_step == 12 and out.checkpoint.last_step == 12
     assert sim.writers is sim.operations.writers
 
@@ -273,7 +279,7 @@ def test_integrator_state_round_trips_through_a_checkpoint(tmp_path, integrator)
             assert a.tobytes() == b.tobytes()
     else:
         assert other.integrator.rates is None
-    wrong = simulation_from_scene(tiny("verlet" if integrator == "heun" else "heun"))
+    wrong = simulation_from_scene(tiny(KDK if integrator == "heun" else "heun"))
     with pytest.raises(ValueError, match="integrator"):
         wrong.integrator.load_state(back["integrator"])
 

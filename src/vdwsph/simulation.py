@@ -348,6 +348,11 @@ class Operations:
                 "trigger, hook=...) or Writer(action, trigger)")
         return op
 
+    def __iadd__(self, op: Any) -> Operations:
+        """``sim.operations += op`` is :meth:`add`."""
+        self.add(op)
+        return self
+
     def remove(self, op: Any) -> None:
         """Remove an operation added before."""
         for ops in (self.updaters, self.writers):
