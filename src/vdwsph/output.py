@@ -80,7 +80,7 @@ class FrameWriter:
     @property
     def trigger(self) -> Trigger:
         """Every ``every`` steps, and at stage ends with ``at_stage_ends``."""
-        return every_trigger(self.every, self.at_stage_ends)
+        return every_trigger(self.every, bool(self.at_stage_ends))
 
     def __call__(self, sim: Simulation, full: bool = False) -> None:
         f = sim.fields()
@@ -103,7 +103,7 @@ class LogWriter:
     @property
     def trigger(self) -> Trigger:
         """Every ``every`` steps, and at stage ends with ``at_stage_ends``."""
-        return every_trigger(self.every, self.at_stage_ends)
+        return every_trigger(self.every, bool(self.at_stage_ends))
 
     def __call__(self, sim: Simulation) -> None:
         self.run.log(sim.state.step, sim.state.time, sim.observables())

@@ -46,6 +46,7 @@ count): a resumed run continues with the same numbers.
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 import time as _time
 import warnings
@@ -169,7 +170,10 @@ class StageEnds(Trigger):
     """At the last step of every stage of the protocol (``sim.stages``)."""
 
     def __call__(self, sim: Simulation, before: float, after: float) -> bool:
-        return any(abs(after - stage.end) < _EPS for stage in sim.stages)
+        for stage in sim.stages:
+            if abs(after - stage.end) < _EPS:
+                return True
+        return False
 
 
 @dataclass(frozen=True)
@@ -242,11 +246,36 @@ def as_trigger(value: Any) -> Trigger:
                     "of steps or a callable of the step)")
 
 
+@dataclass(frozen=True)
+class _Every(Trigger):
+    """``Periodic(every) | StageEnds()`` (or either alone) in one call: the writers of a run
+    file ask it after every step."""
+
+    every: int
+    at_stage_ends: bool
+
+    def __call__(self, sim: Simulation, before: float, after: float) -> bool:
+        every = self.every
+        if every > 0 and (after + _EPS) // every > (before + _EPS) // every:
+            return True
+        if self.at_stage_ends:
+            for stage in sim.stages:
+                if abs(after - stage.end) < _EPS:
+                    return True
+        return False
+
+    def __repr__(self) -> str:
+        parts = ([f"Periodic({self.every})"] if self.every > 0 else []) + (
+            ["StageEnds()"] if self.at_stage_ends else [])
+        return " | ".join(parts) or "Never()"
+
+
+@functools.lru_cache(maxsize=256)
 def every_trigger(every: int, at_stage_ends: bool = False) -> Trigger:
     """The trigger of a writer fired every ``every`` steps (none if ``every <= 0``), and
-    with ``at_stage_ends`` at the last step of every stage too."""
-    trigger: Trigger = Periodic(int(every)) if every > 0 else Never()
-    return trigger | StageEnds() if at_stage_ends else trigger
+    with ``at_stage_ends`` at the last step of every stage too: ``Periodic(every) |
+    StageEnds()`` (one shared object per pair of values: triggers are immutable)."""
+    return _Every(every, bool(at_stage_ends))
 
 
 def _fires(op: Any, sim: Simulation, before: float, after: float) -> bool:
@@ -255,10 +284,8 @@ def _fires(op: Any, sim: Simulation, before: float, after: float) -> bool:
     if trigger is not None:
         return trigger(sim, before, after)
     # A writer of the first API: ``every`` steps, and stage ends if it asks.
-    every = getattr(op, "every", 0)
-    if every > 0 and (after + _EPS) // every > (before + _EPS) // every:
-        return True
-    return bool(getattr(op, "at_stage_ends", False)) and StageEnds()(sim, before, after)
+    return every_trigger(getattr(op, "every", 0), bool(getattr(op, "at_stage_ends", False)))(
+        sim, before, after)
 
 
 # -- operations ------------------------------------------------------------
