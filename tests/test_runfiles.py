@@ -223,8 +223,10 @@ def start_long_run(tmp_path: Path, name: str = "run.h5") -> subprocess.Popen[str
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     deadline = time.monotonic() + 120
+    # The frame of step 6 is written just before its checkpoint: wait for both.
+    ckpt = (tmp_path / name).with_suffix(".checkpoint.h5")
     while time.monotonic() < deadline:
-        if (tmp_path / name).exists() and lock_path(tmp_path / name).exists():
+        if (tmp_path / name).exists() and lock_path(tmp_path / name).exists() and ckpt.exists():
             try:
                 with RunFile(tmp_path / name) as run:
                     if run.n_frames >= 4:
