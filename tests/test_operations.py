@@ -312,12 +312,19 @@ class Counter:
         self.count = d["count"]
 
 
-@pytest.mark.parametrize("scene", [tiny(KDK), tiny("heun"), tiny(KDK, **ADAPTIVE)],
-                         ids=["kdk", "heun", "adaptive"])
+BOX = {'thermostat = "rescale"\ntemperature = 0.5\n': 'thermostat = "none"\nbox_scale = 1.2\n'}
+
+
+@pytest.mark.parametrize("scene", [tiny(KDK), tiny("heun"), tiny(KDK, **ADAPTIVE),
+                                   tiny(KDK, **BOX), tiny("heun", **BOX)],
+                         ids=["kdk", "heun", "adaptive", "kdk-box", "heun-box"])
 def test_resume_from_a_checkpoint_gives_the_same_bits(tmp_path, scene) -> None:
     straight = simulation_from_scene(scene)
     straight_counter = straight.operations.add(Updater(Counter(), name="counter"))
+    # With the same writers as the interrupted run: their evaluations must not matter.
+    out = attach_output(straight, tmp_path / "straight.h5", scene.to_toml(), 3, 2, 6)
     straight.run_protocol()
+    out.close()
 
     first = simulation_from_scene(scene)
     first.operations.add(Updater(Counter(), name="counter"))
