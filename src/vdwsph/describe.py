@@ -13,9 +13,9 @@ the time the file was opened, usually 0).
 from __future__ import annotations
 
 from pathlib import Path
-from vdwsph.backends.base import Backend
 
 from vdwsph import choices, terms
+from vdwsph.backends.base import Backend
 from vdwsph.scene import toml_value
 from vdwsph.simulation import Simulation
 
