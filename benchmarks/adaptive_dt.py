@@ -74,7 +74,7 @@ def _run(seed: int, quench: int, adaptive: bool, out: Path) -> dict:
 
 def _limits_cost(side: int, repeats: int) -> tuple[int, float, float]:
     """(N, one evaluation, the limits' reduction), best of ``repeats`` (seconds)."""
-    model = make_model(paper_fluid(), "fortran", method="verlet", threads=THREADS)
+    model = make_model(paper_fluid(), "fortran", method="all_pairs", threads=THREADS)
     state = set_temperature(lattice_state(side, 0.4, mass=0.4), model, 1.5)
     fields = model.evaluate(state)
     evals, limits = [], []

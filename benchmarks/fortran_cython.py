@@ -38,7 +38,7 @@ DT = 1e-4
 
 
 def _prepare(be_name: str, state, threads: int):
-    tb = TimedBackend(backends.get(be_name), keep_args=True)
+    tb = TimedBackend(backends.create(be_name, threads=threads), keep_args=True)
     model = make_model(paper_fluid(), tb, threads=threads)
     model.evaluate(state)
     integrator = make_integrator("heun", model, hard_collision=0.6)
@@ -74,7 +74,7 @@ def run(ctx: Context) -> Result:
     records = []
     for density, n_side in cfg["systems"]:
         state = lattice_state(n_side, density)
-        first = make_model(paper_fluid(), backends.get(names[0]))
+        first = make_model(paper_fluid(), names[0])
         set_temperature(state, first, TEMPERATURE)
         del first
         for threads in cfg["threads"]:
@@ -87,7 +87,6 @@ def run(ctx: Context) -> Result:
             for pname in PASS_NAMES:
                 t = {}
                 for b in names:
-                    prepared[b][0].module.set_threads(threads)
                     t[b] = measure(timers[b][pname], ctx.repeats, budget=25.0)
                 rate = {b: listed / t[b].best / threads / 1e6 if pname != "step" else None
                         for b in names}

@@ -1,4 +1,4 @@
-"""Neighbour search: the O(N^2) all-pairs ("verlet") build against the cell list, and the skin.
+"""Neighbour search: the O(N^2) all-pairs build against the cell list, and the skin.
 
 Part 1 times one list build (radius H + skin = 4.3, mean density 0.4 =
 one particle per unit volume) with both methods, both compiled backends,
@@ -23,18 +23,19 @@ from benchmarks.record import Context, Result, save_figure
 from benchmarks.systems import lattice_state, paper_scene
 from benchmarks.timing import TimedBackend, measure
 from vdwsph import backends, simulation_from_scene
+from vdwsph.backends import _checks as chk
 
 NAME = "neighbours"
 TITLE = "Neighbour search: all pairs against cells; cost of the skin"
 
 SIZES = {
     "smoke": {"sides": [10], "threads": [1],
-              "skin_cases": [("N=1000 verlet", ["stage.1.steps=2"], [0.0, 0.3], 4)]},
+              "skin_cases": [("N=1000 all_pairs", ["stage.1.steps=2"], [0.0, 0.3], 4)]},
     "quick": {"sides": [9, 12, 13, 16, 20], "threads": [1, 2],
-              "skin_cases": [("N=1000 verlet", [], [0.0, 0.1, 0.3, 0.6, 1.0], 60)]},
+              "skin_cases": [("N=1000 all_pairs", [], [0.0, 0.1, 0.3, 0.6, 1.0], 60)]},
     "full": {"sides": [9, 10, 12, 13, 14, 16, 20, 25, 30], "threads": [1, 2],
              "skin_cases": [
-                 ("N=1000 verlet", [], [0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0], 300),
+                 ("N=1000 all_pairs", [], [0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0], 300),
                  ("N=8000 cells", ["domain.box=20", "particles.count=8000",
                                    'numerics.neighbours="cells"'],
                   [0.0, 0.1, 0.3, 0.6, 1.0, 1.5], 100)]},
@@ -45,7 +46,7 @@ SKIN_THREADS = 2
 
 
 def _crossover(sizes: list[int], ratio: list[float]) -> float | str | None:
-    """N beyond which the cell list stays faster (verlet/cells > 1), log-log interpolated.
+    """N beyond which the cell list stays faster (all_pairs/cells > 1), log-log interpolated.
 
     None when the cell list is not faster at the largest size; "<= N0" when
     it is faster at every size from the smallest, N0.
@@ -64,25 +65,26 @@ def _crossover(sizes: list[int], ratio: list[float]) -> float | str | None:
 
 def _builds(ctx: Context, res: Result, cfg: dict, names: list[str]) -> list[dict]:
     table = res.table("One list build (radius 4.3), ms: min of repeats (median)", [
-        "N", "backend", "threads", "verlet ms", "verlet median", "cells ms", "cells median",
-        "verlet/cells", "pairs"])
+        "N", "backend", "threads", "all_pairs ms", "all_pairs median", "cells ms",
+        "cells median", "all_pairs/cells", "pairs"])
     records = []
     for n_side in cfg["sides"]:
         state = lattice_state(n_side, 0.4)
         for name in names:
-            be = backends.get(name)
             for threads in cfg["threads"]:
-                be.set_threads(threads)
-                t = {m: measure(lambda m=m, be=be, s=state: be.neighbours(
-                    s.x, s.box, s.periodic, RADIUS, m), ctx.repeats, budget=15.0)
-                     for m in ("verlet", "cells")}
-                pairs = len(be.neighbours(state.x, state.box, state.periodic, RADIUS, "cells")[1])
-                ratio = t["verlet"].best / t["cells"].best
-                table.add(state.n, name, threads, 1e3 * t["verlet"].best,
-                          1e3 * t["verlet"].median, 1e3 * t["cells"].best,
+                be = backends.create(name, threads=threads)
+                # A build as the model's list makes it: the checked inputs, then the search.
+                t = {m: measure(lambda m=m, be=be, s=state: be.neighbours(chk.neighbour_inputs(
+                    s.x, s.box, s.periodic, RADIUS, m)), ctx.repeats, budget=15.0)
+                     for m in ("all_pairs", "cells")}
+                pairs = len(be.neighbours(chk.neighbour_inputs(
+                    state.x, state.box, state.periodic, RADIUS, "cells"))[1])
+                ratio = t["all_pairs"].best / t["cells"].best
+                table.add(state.n, name, threads, 1e3 * t["all_pairs"].best,
+                          1e3 * t["all_pairs"].median, 1e3 * t["cells"].best,
                           1e3 * t["cells"].median, ratio, pairs)
                 records.append({"n": state.n, "backend": name, "threads": threads,
-                                "verlet": t["verlet"].best, "cells": t["cells"].best,
+                                "all_pairs": t["all_pairs"].best, "cells": t["cells"].best,
                                 "ratio": ratio})
         ctx.log(f"{NAME}: builds at N = {state.n} done")
     cross = res.table("Where the cell list becomes faster", ["backend", "threads", "crossover N"])
@@ -92,7 +94,7 @@ def _builds(ctx: Context, res: Result, cfg: dict, names: list[str]) -> list[dict
                          if r["backend"] == name and r["threads"] == threads)
             n_cross = _crossover([s[0] for s in sel], [s[1] for s in sel])
             cross.add(name, threads, n_cross)
-            res.headline[f"verlet/cells crossover N, {name}, {threads} thread(s)"] = n_cross
+            res.headline[f"all_pairs/cells crossover N, {name}, {threads} thread(s)"] = n_cross
     return records
 
 
@@ -157,10 +159,10 @@ def _plot_builds(ctx: Context, records: list[dict]) -> str:
     def draw(ax):
         for k, (name, threads) in enumerate(sorted({(r["backend"], r["threads"])
                                                     for r in records})):
-            sel = sorted((r["n"], r["verlet"], r["cells"]) for r in records
+            sel = sorted((r["n"], r["all_pairs"], r["cells"]) for r in records
                          if r["backend"] == name and r["threads"] == threads)
             n, tv, tc = (np.array(c) for c in zip(*sel, strict=True))
-            ax.loglog(n, 1e3 * tv, "o-", color=f"C{k}", label=f"verlet {name} {threads}T")
+            ax.loglog(n, 1e3 * tv, "o-", color=f"C{k}", label=f"all_pairs {name} {threads}T")
             ax.loglog(n, 1e3 * tc, "s--", color=f"C{k}", label=f"cells {name} {threads}T")
         ax.set_xlabel("particles N")
         ax.set_ylabel("one build, ms")

@@ -67,7 +67,7 @@ mass = 0.4
 jitter = 0.1
 [numerics]
 neighbours = "cells"
-integrator = "verlet"
+integrator = "kick_drift_kick"
 threads = 2
 [[stage]]
 steps = {steps}

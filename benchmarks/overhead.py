@@ -21,8 +21,8 @@ DT = 1e-4
 
 
 def _tiny_costs(be_name: str, repeats: int) -> dict[str, float]:
-    tb = TimedBackend(backends.get(be_name), keep_args=True)
-    model = make_model(paper_fluid(), tb, method="verlet", threads=1)
+    tb = TimedBackend(backends.create(be_name, threads=1), keep_args=True)
+    model = make_model(paper_fluid(), tb, method="all_pairs", threads=1)
     state = set_temperature(lattice_state(2, 0.4 / 125.0), model, 1.5)  # 8 particles, box 10
     model.evaluate(state)
     out = {p: measure(tb.replay(p), repeats).best for p in ("densities", "gradients", "rates")}
@@ -33,8 +33,8 @@ def _tiny_costs(be_name: str, repeats: int) -> dict[str, float]:
 
 
 def _split(be_name: str, threads: int, repeats: int) -> dict[str, float]:
-    tb = TimedBackend(backends.get(be_name))
-    model = make_model(paper_fluid(), tb, method="verlet", threads=threads)
+    tb = TimedBackend(backends.create(be_name, threads=threads))
+    model = make_model(paper_fluid(), tb, method="all_pairs", threads=threads)
     state = set_temperature(lattice_state(10, 0.4), model, 1.5)
     model.evaluate(state)
     tb.reset()
@@ -55,7 +55,7 @@ def run(ctx: Context) -> Result:
         tiny.add(name, *[1e6 * c[k] for k in ("densities", "gradients", "rates",
                                                "Model.evaluate", "Heun step")])
         res.headline[f"{name}: Model.evaluate fixed cost, us"] = 1e6 * c["Model.evaluate"]
-    split = res.table("One evaluation of the paper's scene (1000 particles, verlet list)",
+    split = res.table("One evaluation of the paper's scene (1000 particles, all-pairs list)",
                       ["backend", "threads", "evaluation ms (min)", "in backend passes ms",
                        "outside the passes ms", "outside, fraction"])
     for name in [n for n in names if n != "numpy"]:

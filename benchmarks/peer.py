@@ -67,9 +67,10 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
           repeats: int, budget_s: float = 0.0) -> dict[int, dict]:
     """Time blocks of ``steps`` steps at each thread count, the counts taking turns.
 
-    Each thread count runs its own copy of the system; the blocks alternate
-    between them, so a slow spell of the (shared) machine falls on all of
-    them alike, and the ratio of their best blocks is the thread speed-up.
+    Each thread count runs its own copy of the system on its own backend
+    instance (holding that count); the blocks alternate between them, so a
+    slow spell of the (shared) machine falls on all of them alike, and the
+    ratio of their best blocks is the thread speed-up.
     At least ``repeats`` blocks each, and more (up to MAX_BLOCKS) while the
     blocks so far took less than ``budget_s``: a short case gets as many
     chances at a quiet spell of the second core as a long one.
@@ -81,15 +82,14 @@ def _ours(be_name: str, state0, h: float, thread_counts: list[int], steps: int,
                            av_alpha=ALPHA)
         state = state0.copy()
         state.u[:] = fluid.c_v * TEMPERATURE
-        integrator = make_integrator("verlet", model, hard_collision=0.0)
+        integrator = make_integrator("kick_drift_kick", model, hard_collision=0.0)
         integrator.step(state, DT)
         runs[threads] = (model, state, integrator, model.neighbours.builds, [])
     start = time.perf_counter()
     blocks = 0
     while blocks < repeats or (time.perf_counter() - start < budget_s and blocks < MAX_BLOCKS):
         blocks += 1
-        for threads, (model, state, integrator, _, samples) in runs.items():
-            model.backend.set_threads(threads)
+        for _, state, integrator, _, samples in runs.values():
             t0 = time.perf_counter()
             run_steps(integrator, state, DT, steps)
             samples.append((time.perf_counter() - t0) / steps)
@@ -114,7 +114,7 @@ def run(ctx: Context) -> Result:
     lmp = lammps_executable() if cfg["lammps"] else None
     res = Result(NAME, TITLE, parameters={
         "dt": DT, "skin": SKIN, "av_alpha": ALPHA, "av_beta": 0.0, "mass": 0.4,
-        "number_density": 1.0, "temperature": TEMPERATURE, "integrator": "verlet",
+        "number_density": 1.0, "temperature": TEMPERATURE, "integrator": "kick_drift_kick",
         "method": "cells", "lammps": lammps_version(lmp) if lmp else None,
         "reference_ns_per_pair": REFERENCE_NS, "target_ns_per_pair": TARGET_NS,
         "target_two_thread_speedup": TARGET_SPEEDUP, **cfg})

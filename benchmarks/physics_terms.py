@@ -31,8 +31,8 @@ NAME = "terms"
 TITLE = "Cost of each physics term"
 
 SIZES = {
-    "smoke": {"side": 10, "method": "verlet"},
-    "quick": {"side": 10, "method": "verlet"},
+    "smoke": {"side": 10, "method": "all_pairs"},
+    "quick": {"side": 10, "method": "all_pairs"},
     "full": {"side": 20, "method": "cells"},
 }
 BACKEND = "fortran"
@@ -68,7 +68,7 @@ def run(ctx: Context) -> Result:
     runs = []
     for label, changes, alpha, beta in variants():
         fluid = paper_fluid(**changes)
-        tb = TimedBackend(backends.get(BACKEND))
+        tb = TimedBackend(backends.create(BACKEND, threads=THREADS))
         model = make_model(fluid, tb, method=cfg["method"], threads=THREADS,
                            av_alpha=alpha, av_beta=beta)
         state = set_temperature(state0.copy(), model, 1.5)

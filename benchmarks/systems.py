@@ -63,7 +63,13 @@ def make_model(
     fluid: Fluid, backend: object, h: float = 2.0, H: float = 4.0, method: str = "cells",
     skin: float = 0.3, threads: int = 1, av_alpha: float = 0.0, av_beta: float = 0.0,
 ) -> Model:
-    """A :class:`Model` with the given numerics (``backend`` a name or a module-like object)."""
+    """A :class:`Model` with the given numerics and ``threads``.
+
+    ``backend``: a name (the model makes its own instance), a backend
+    instance, or an object with the backend's methods (a
+    :class:`~benchmarks.timing.TimedBackend`); an instance's thread count is
+    set to ``threads``.
+    """
     return Model(fluid, h, H, backend=backend, neighbour_method=method, skin=skin,
                  av_alpha=av_alpha, av_beta=av_beta, threads=threads)
 

@@ -107,7 +107,7 @@ def run(ctx: Context) -> Result:
     for mass in cfg["masses"]:
         n_side = round(10.0 * (0.4 / mass) ** (1.0 / 3.0))
         for temperature in cfg["temperatures"]:
-            model = make_model(paper_fluid(), BACKEND, method="verlet", threads=THREADS)
+            model = make_model(paper_fluid(), BACKEND, method="all_pairs", threads=THREADS)
             state = set_temperature(lattice_state(n_side, 0.4, mass=mass), model, temperature)
             limits = model.stable_time_step(state, model.evaluate(state))
             cause, estimate = min(limits.items(), key=lambda kv: kv[1])

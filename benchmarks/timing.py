@@ -13,8 +13,9 @@ import statistics
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from types import ModuleType
 from typing import Any
+
+from vdwsph.backends.base import Backend
 
 __all__ = ["Timing", "measure", "TimedBackend", "PASSES", "peak_rss_bytes"]
 
@@ -66,24 +67,46 @@ def measure(
 
 
 class TimedBackend:
-    """A backend module whose pass functions add their wall time and calls to counters.
+    """A backend instance whose pass methods add their wall time and calls to counters.
 
-    Give it to :class:`vdwsph.model.Model` in place of the module: the model
-    only calls the module's functions.  With ``keep_args`` the arguments of
-    the last call of each pass are kept, so that a pass can be replayed
-    exactly as the model called it.
+    Give it to :class:`vdwsph.model.Model` in place of the instance
+    (``Model(..., backend=TimedBackend(backends.create("fortran", threads=2)))``):
+    the model only calls the backend's methods.  Everything else, the thread
+    count included, is the wrapped instance's: ``tb.threads = 2`` sets the
+    instance's count.  With ``keep_args`` the arguments of the last call of
+    each pass are kept, so that a pass can be replayed exactly as the model
+    called it.
     """
 
-    def __init__(self, module: ModuleType, keep_args: bool = False):
-        self.module = module
+    def __init__(self, backend: Backend, keep_args: bool = False):
+        self.backend = backend
         self.keep_args = keep_args
         self.seconds = dict.fromkeys(PASSES, 0.0)
         self.calls = dict.fromkeys(PASSES, 0)
         self.last_args: dict[str, tuple[tuple, dict]] = {}
         self._wrapped: dict[str, Callable] = {}
 
+    def __repr__(self) -> str:
+        return f"TimedBackend({self.backend!r})"
+
+    @property
+    def name(self) -> str:
+        """The wrapped backend's name."""
+        return self.backend.name
+
+    @property
+    def threads(self) -> int:
+        """Threads of the wrapped instance; settable."""
+        return self.backend.threads
+
+    @threads.setter
+    def threads(self, n: int) -> None:
+        self.backend.threads = n
+
     def __getattr__(self, name: str) -> Any:
-        target = getattr(self.module, name)
+        if name.startswith("__") or name in ("backend", "_wrapped"):
+            raise AttributeError(name)  # not set yet (copy, pickle): no recursion
+        target = getattr(self.backend, name)
         if name not in PASSES:
             return target
         if name not in self._wrapped:
@@ -108,7 +131,7 @@ class TimedBackend:
     def replay(self, name: str) -> Callable[[], Any]:
         """A call of the raw pass ``name`` with the arguments it last received."""
         args, kwargs = self.last_args[name]
-        fn = getattr(self.module, name)
+        fn = getattr(self.backend, name)
         return lambda: fn(*args, **kwargs)
 
     @property

@@ -24,6 +24,7 @@ from benchmarks.systems import (
 )
 from benchmarks.timing import TimedBackend, measure
 from vdwsph import backends
+from vdwsph.backends import _checks as chk
 
 
 def test_smoke_suite_writes_json_tables_and_summary(tmp_path: Path) -> None:
@@ -82,8 +83,8 @@ def test_measure_calls_the_function_as_documented() -> None:
 
 def test_timed_backend_replays_the_model_calls_exactly() -> None:
     name = backends.available()[-1]
-    tb = TimedBackend(backends.get(name), keep_args=True)
-    model = make_model(paper_fluid(), tb, method="verlet")
+    tb = TimedBackend(backends.create(name, threads=1), keep_args=True)
+    model = make_model(paper_fluid(), tb, method="all_pairs")
     state = set_temperature(lattice_state(10, 0.4), model, 1.5)
     fields = model.evaluate(state)
     assert tb.calls["densities"] == 2 and tb.calls["rates"] == 1  # long_density + evaluate
@@ -93,10 +94,23 @@ def test_timed_backend_replays_the_model_calls_exactly() -> None:
     assert tb.calls["rates"] == 1  # a replay calls the raw backend, not the counter
 
 
+def test_timed_backend_wraps_an_instance_and_its_thread_count() -> None:
+    be = backends.create("numpy", threads=1)
+    tb = TimedBackend(be)
+    model = make_model(paper_fluid(), tb, method="all_pairs", threads=2)
+    assert model.backend is tb and tb.name == be.name == "numpy"
+    assert be.threads == tb.threads == 2  # the model set the wrapped instance's count
+    tb.threads = 1
+    assert be.threads == 1
+    model.evaluate(set_temperature(lattice_state(10, 0.4), model, 1.5))
+    assert tb.calls["neighbours"] == 1 and tb.seconds["rates"] > 0.0
+
+
 def test_pairs_within_counts_like_all_pairs() -> None:
     state = lattice_state(10, 0.4)
-    be = backends.get("numpy")
-    offsets, nbrs = be.neighbours(state.x, state.box, state.periodic, 4.3, "verlet")
+    be = backends.create("numpy")
+    offsets, nbrs = be.neighbours(chk.neighbour_inputs(state.x, state.box, state.periodic, 4.3,
+                                                       "all_pairs"))
     d = state.x[:, None, :] - state.x[None, :, :]
     d -= state.box * np.rint(d / state.box)
     r2 = np.einsum("ijk,ijk->ij", d, d)

@@ -33,6 +33,7 @@ from validation.waves import (
     mode_amplitude,
 )
 from vdwsph import Fluid, kernels, lattice, water
+from vdwsph.backends import _checks as chk
 
 GAMMA = 1.4
 
@@ -189,9 +190,9 @@ def _displaced_lattice_response(fluid: Fluid, spacing: float, n: int, rho: float
 
     def densities(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         be = model.backend
-        nl = be.neighbours(x, state.box, state.periodic, 4.3, "cells")
-        rho_s, rho_l, _, _ = be.densities(x, state.m, state.box, state.periodic, *nl, 2.0, 4.0,
-                                          True, False)
+        nl = be.neighbours(chk.neighbour_inputs(x, state.box, state.periodic, 4.3, "cells"))
+        rho_s, rho_l, _, _ = be.densities(chk.density_inputs(
+            x, state.m, state.box, state.periodic, *nl, 2.0, 4.0, True, False))
         return rho_s, rho_l
 
     rho_s0, rho_l0 = densities(x0)

@@ -172,8 +172,8 @@ def scene_text(
     if temperature is not None:
         lines.append(f"temperature = {temperature!r}")
     lines += [
-        "[numerics]", f"h = {h!r}", f"H = {H!r}", f"dt = {dt!r}", 'integrator = "verlet"',
-        'neighbours = "verlet"', f'backend = "{BACKEND}"', f"threads = {threads}",
+        "[numerics]", f"h = {h!r}", f"H = {H!r}", f"dt = {dt!r}", 'integrator = "kick_drift_kick"',
+        'neighbours = "all_pairs"', f'backend = "{BACKEND}"', f"threads = {threads}",
         f"hard_collision = {hard_collision!r}",
     ]
     for name, steps, target in stages:
@@ -704,7 +704,7 @@ def envelope(ctx: Context, cfg: dict) -> list[dict]:
     for mass in cfg["masses"]:
         n_side = max(round(10.0 * (0.4 / mass) ** (1.0 / 3.0)), 4)
         for T in cfg["temperatures"]:
-            model = make_model(paper_fluid(), BACKEND, method="verlet", threads=1)
+            model = make_model(paper_fluid(), BACKEND, method="all_pairs", threads=1)
             state = lattice_state(n_side, 0.4, mass=mass)
             rho_long = model.long_density(state)
             state.u[:] = model.internal_energy(np.full(state.n, T), rho_long)
@@ -721,7 +721,7 @@ def extremes(ctx: Context) -> CaseResult:
     """The matrix of extreme runs, their checks, the refusals and the stable envelope."""
     cfg = ctx.pick(SIZES)
     result = CaseResult(NAME, TITLE, parameters={"backend": BACKEND, "threads": 1,
-                                                 "integrator": "verlet", **{
+                                                 "integrator": "kick_drift_kick", **{
                                                      k: v for k, v in cfg.items()
                                                      if k != "envelope"}})
     outcomes = []

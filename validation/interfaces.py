@@ -397,7 +397,7 @@ def interface(ctx: Context) -> CaseResult:
                   "window_steps": r.window_steps, "threads": r.setup.threads,
                   "checks": sorted(r.checks)} for r in runs],
         "backend": "cython", "neighbours": "cells", "thermostat": "rescale",
-        "integrator": "verlet",
+        "integrator": "kick_drift_kick",
     }
     check_lattice_virial(result, 2, 0.2, 24)
     check_lattice_virial(result, 3, 0.4, 12)

@@ -97,7 +97,7 @@ H = {self.H}
 skin = {self.skin}
 kernel = "{self.kernel}"
 dt = 1e-4
-integrator = "verlet"
+integrator = "kick_drift_kick"
 hard_collision = {self.hard}
 threads = {self.threads}
 [[stage]]

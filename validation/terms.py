@@ -139,7 +139,7 @@ class ModeRecorder:
 def run_modes(state: State, model: Model, dt: float, steps: int,
               project: Projector) -> tuple[Array, Array]:
     """Run ``steps`` kick-drift-kick steps recording ``project`` at every step."""
-    sim = Simulation(state, model, dt=dt, integrator="verlet", hard_collision=0.0)
+    sim = Simulation(state, model, dt=dt, integrator="kick_drift_kick", hard_collision=0.0)
     rec = ModeRecorder(project)
     rec(sim)
     sim.writers.append(rec)
@@ -268,7 +268,7 @@ def sound(ctx: Context) -> CaseResult:
     result.figures.append(save_figure(ctx.out, "sound_dispersion",
                                       lambda ax: _draw_dispersion(ax, runs)))
     result.parameters = {"fluid": "water, eta = eta_v = lambda = 0", "h": 2.0, "H": 4.0,
-                         "backend": BACKEND, "integrator": "verlet"}
+                         "backend": BACKEND, "integrator": "kick_drift_kick"}
     result.notes.append(
         "The lattice dispersion relation is the SPH scheme linearised on the perfect lattice "
         "(lattice sums of the kernels, validation/waves.py); the continuum one replaces the "
@@ -604,7 +604,7 @@ def shear(ctx: Context) -> CaseResult:
                                       lambda ax: _draw_decays(ax, runs, "velocity mode / A")))
     result.parameters = {"eta": SHEAR_ETA, "rho": DIFFUSION_DENSITY,
                          "fluid": "a = b = M = 0, k_b = 1e-4 c_v (negligible pressure)",
-                         "h": 2.0, "backend": BACKEND, "integrator": "verlet"}
+                         "h": 2.0, "backend": BACKEND, "integrator": "kick_drift_kick"}
     result.headline.update({f"{r.setup.label}: rate / nu k^2": r.fits[0].rate / r.plain[0]
                             for r in runs})
     shifts = [r.extra["rigidity shift"] for r in runs if "rigidity shift" in r.extra]
@@ -663,7 +663,7 @@ def heat(ctx: Context) -> CaseResult:
     result.parameters = {"conductivity": CONDUCTIVITY, "c_v": fluid.c_v, "k_b": fluid.k_b,
                          "rho": DIFFUSION_DENSITY, "T0": DIFFUSION_TEMPERATURE,
                          "dT": runs[0].setup.amplitude, "h": 2.0, "backend": BACKEND,
-                         "integrator": "verlet"}
+                         "integrator": "kick_drift_kick"}
     result.headline.update({f"{r.setup.label}: rate / (lambda k^2 / rho c_v)":
                             r.fits[0].rate / r.plain[0] for r in runs})
     result.notes.append(
@@ -847,7 +847,7 @@ def run_sod(setup: SodSetup, threads: int) -> SodRun:
     dt, _ = stable_dt(state, model, setup.dt_fraction)
     steps = int(math.ceil(SOD_TIME / dt))
     dt = SOD_TIME / steps
-    sim = Simulation(state, model, dt=dt, integrator="verlet", hard_collision=0.0)
+    sim = Simulation(state, model, dt=dt, integrator="kick_drift_kick", hard_collision=0.0)
     sim.run(steps)
     f = sim.fields()
     return SodRun(setup, state.x[:, 0].copy(), f.rho.copy(), state.v[:, 0].copy(),
@@ -894,7 +894,7 @@ def sod(ctx: Context) -> CaseResult:
         "gamma": GAMMA, "k_b": SOD_FLUID.k_b, "c_v": SOD_FLUID.c_v, "t": SOD_TIME,
         "box": f"{SOD_LENGTH} x 17 dense spacings, periodic", "av_alpha": AV_ALPHA,
         "av_beta": AV_BETA, "h / dilute spacing": SOD_KAPPA, "backend": BACKEND,
-        "integrator": "verlet",
+        "integrator": "kick_drift_kick",
     }
     result.notes.append(
         "Sod's states (rho, p) = (1, 1) | (0.125, 0.1) in a periodic box of length 2: the "
