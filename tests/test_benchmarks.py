@@ -103,7 +103,7 @@ def test_timed_backend_wraps_an_instance_and_its_thread_count() -> None:
     tb.threads = 1
     assert be.threads == 1
     model.evaluate(set_temperature(lattice_state(10, 0.4), model, 1.5))
-    assert tb.calls["neighbours"] == 1 and tb.seconds["rates"] > 0.0
+    assert tb.calls["neighbours"] >= 1 and tb.calls["rates"] == 1 and tb.seconds["rates"] > 0
 
 
 def test_pairs_within_counts_like_all_pairs() -> None:
