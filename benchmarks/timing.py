@@ -73,9 +73,10 @@ class TimedBackend:
     (``Model(..., backend=TimedBackend(backends.create("fortran", threads=2)))``):
     the model only calls the backend's methods.  Everything else, the thread
     count included, is the wrapped instance's: ``tb.threads = 2`` sets the
-    instance's count.  With ``keep_args`` the arguments of the last call of
-    each pass are kept, so that a pass can be replayed exactly as the model
-    called it.
+    instance's count; its methods are looked up once, so that a call through
+    the wrapper costs what a call of the instance does.  With ``keep_args``
+    the arguments of the last call of each pass are kept, so that a pass can
+    be replayed exactly as the model called it.
     """
 
     def __init__(self, backend: Backend, keep_args: bool = False):
@@ -108,6 +109,8 @@ class TimedBackend:
             raise AttributeError(name)  # not set yet (copy, pickle): no recursion
         target = getattr(self.backend, name)
         if name not in PASSES:
+            if callable(target):  # a method: found directly from now on
+                self.__dict__[name] = target
             return target
         if name not in self._wrapped:
             def timed(*args: Any, **kwargs: Any) -> Any:
@@ -120,6 +123,7 @@ class TimedBackend:
                 return out
 
             self._wrapped[name] = timed
+            self.__dict__[name] = timed
         return self._wrapped[name]
 
     def reset(self) -> None:
