@@ -136,3 +136,31 @@ def test_crossover_takes_the_last_upward_crossing() -> None:
     # faster, slower, faster again: the cell list stays faster only beyond the second crossing
     n = _crossover([1000, 2000, 4000, 8000], [0.5, 1.5, 0.8, 3.2])
     assert 4000 < n < 8000
+
+
+# Modules that may still spell the old names: result_hashes.py and ab_speed.py run
+# against installs older than the renaming; accuracy.py's sweep settings name the
+# integrator as its stored sweep results do.
+OLD_NAMES_ALLOWED = {"result_hashes.py", "ab_speed.py", "accuracy.py"}
+
+
+def test_benchmarks_and_validation_use_the_new_names() -> None:
+    """No string of the benchmarks or validation spells "verlet" (now all_pairs and
+    kick_drift_kick), in Python or in the scene text they write."""
+    import io
+    import tokenize
+
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted([*root.glob("benchmarks/*.py"), *root.glob("validation/*.py")]):
+        if path.name in OLD_NAMES_ALLOWED:
+            continue
+        tokens = tokenize.generate_tokens(io.StringIO(path.read_text()).readline)
+        found += [f"{path.relative_to(root)}:{t.start[0]}" for t in tokens
+                  if t.type == tokenize.STRING and _spells_verlet(t.string)]
+    assert not found, found
+
+
+def _spells_verlet(literal: str) -> bool:
+    """A string literal that is "verlet" or holds it quoted (scene text)."""
+    return literal.strip("'\"") == "verlet" or '"verlet"' in literal.replace("'", '"')
