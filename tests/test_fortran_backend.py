@@ -311,42 +311,6 @@ def test_two_instances_in_two_python_threads_give_their_solo_bits() -> None:
     assert not failures, failures
 
 
-# ---------------------------------------------------------------- former interface
-
-
-def test_module_functions_run_on_their_own_instance() -> None:
-    s = System(3, n=300)
-    before = fb.get_threads()
-    try:
-        fb.set_threads(2)
-        assert fb.get_threads() == 2
-        got = [*fb.densities(s.x, s.m, s.box, s.periodic, s.offsets, s.nbrs, H_SHORT, H_LONG,
-                             True, True),
-               *fb.gradients(s.x, s.v, s.m, s.rho, s.T, s.box, s.periodic, s.offsets, s.nbrs,
-                             H_SHORT, True, True),
-               *fb.rates(*s.rate_args()),
-               *fb.close_pairs(s.x, s.v, s.box, s.periodic, s.offsets, s.nbrs, 1.2)]
-        same_bits(got, all_outputs(FortranBackend(2), s))
-        with pytest.raises(ValueError, match="at least 1"):
-            fb.set_threads(0)
-        fb.release_workspace()
-    finally:
-        fb.set_threads(before)
-
-
-def test_module_functions_check_their_arguments() -> None:
-    s = System(3, n=50)
-    with pytest.raises(ValueError, match=r"axis 0 \(x\)"):
-        fb.neighbours(s.x, np.array([8.0, 10.0, 11.0]), s.periodic, CUTOFF, "cells")
-    with pytest.raises(TypeError, match="float64"):
-        fb.densities(s.x.astype(np.float32), s.m, s.box, s.periodic, s.offsets, s.nbrs,
-                     H_SHORT, H_LONG, False, False)
-    with pytest.raises(ValueError, match="sound_speed"):
-        fb.rates(*s.rate_args()[:10], None, *s.rate_args()[11:17], 0.5, 0.0)
-    with pytest.raises(ValueError, match="kernel distances"):
-        fb.kernel(np.array([-0.1, 0.2]), 2.0, 3)
-
-
 # ---------------------------------------------------------------- f2py errors
 
 

@@ -9,6 +9,7 @@ import pytest
 from scenes_for_tests import TINY_SCENE
 
 from vdwsph import backends
+from vdwsph.backends._checks import close_pair_inputs
 from vdwsph.controls import Ramp, RelaxationThermostat, RescaleThermostat, mean_temperature
 from vdwsph.fluid import water
 from vdwsph.integrate import apply_boundaries, apply_boundaries_numpy
@@ -262,8 +263,8 @@ def test_close_list_holds_every_close_pair_until_the_next_rebuild() -> None:
     for _ in range(5):  # moves below half the skin keep both lists valid
         x = (x + rng.uniform(-0.02, 0.02, x.shape)) % box  # at most 0.17 in all
         assert not nl.update(x, box, per)
-        full = be.close_pairs(x, v, box, per, nl.offsets, nl.nbrs, 0.6)
-        short = be.close_pairs(x, v, box, per, *nl.sublist(0.6), 0.6)
+        full = be.close_pairs(close_pair_inputs(x, v, box, per, nl.offsets, nl.nbrs, 0.6))
+        short = be.close_pairs(close_pair_inputs(x, v, box, per, *nl.sublist(0.6), 0.6))
         assert len(full[0]) > 0
         for a, b in zip(full, short, strict=True):
             np.testing.assert_array_equal(a, b)

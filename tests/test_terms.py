@@ -13,6 +13,7 @@ from scenes_for_tests import TINY_SCENE
 
 from vdwsph import choices, scene, terms
 from vdwsph.fluid import water, water_paper
+from vdwsph.integrate import make_integrator
 from vdwsph.model import Model, Terms
 from vdwsph.scene import SceneError, parse_scene
 from vdwsph.simulation import Simulation
@@ -110,9 +111,6 @@ def test_simulation_defaults_agree_with_the_scene():
     assert sim["integrator"].default == choices.DEFAULTS["integrator"]
 
 
-@pytest.mark.xfail(reason="Model's defaults (threads=1, neighbour_method='verlet' on main) "
-                   "are aligned with vdwsph.choices by the backend-object change (issue 17)",
-                   strict=False)
 def test_model_defaults_agree_with_the_scene():
     from vdwsph.describe import backend_threads, current_name
 
@@ -121,6 +119,15 @@ def test_model_defaults_agree_with_the_scene():
     assert model.neighbours.method == choices.DEFAULTS["neighbour_method"]
     assert current_name("neighbour_method", model.neighbours.method) == \
         parse_scene(BASE).numerics.neighbours
+    integrator = inspect.signature(make_integrator).parameters
+    assert integrator["hard_collision"].default == choices.DEFAULTS["hard_collision"]
+
+
+def test_model_and_scene_both_need_h_below_H():
+    with pytest.raises(SceneError, match=r"numerics\.H: .*must exceed h"):
+        parse_scene(BASE, overrides=["numerics.h=2.0", "numerics.H=2.0"])
+    with pytest.raises(ValueError, match="H must exceed h"):
+        Model(water(), 2.0, 2.0, backend="numpy")
 
 
 def test_a_key_out_of_its_declared_bounds_is_named():

@@ -62,8 +62,9 @@ def resolve(kind: str, name: str, where: str = "") -> str:
         return name
     new = RENAMED.get(kind, {}).get(name)
     if new is not None:
-        warnings.warn(f"{prefix}{kind} {name!r} is now called {new!r}; the old name will "
-                      "be removed in a later release", DeprecationWarning, stacklevel=3)
+        what = kind.replace("_", " ")
+        warnings.warn(f"{prefix}{what} {name!r} is now called {new!r}; the old name will be "
+                      "removed in a later release", DeprecationWarning, stacklevel=3)
         return new
     raise ValueError(f"{prefix}unknown {kind.replace('_', ' ')} {name!r}; choose one of "
                      f"{', '.join(choices)}")

@@ -164,7 +164,8 @@ class Integrator:
     name = ""
     hook_at_start = True  # the hook (thermostat) acts in the start-of-step evaluation
 
-    def __init__(self, model: Model, hard_collision: float = 0.0):
+    def __init__(self, model: Model,
+                 hard_collision: float = choices.DEFAULTS["hard_collision"]):
         self.model = model
         self.hard_collision = float(hard_collision)
         self.rates: tuple[np.ndarray, np.ndarray] | None = None
@@ -328,6 +329,7 @@ INTEGRATORS: dict[str, type[Integrator]] = {
 assert tuple(INTEGRATORS) == choices.INTEGRATORS
 
 
-def make_integrator(name: str, model: Model, hard_collision: float = 0.0) -> Integrator:
+def make_integrator(name: str, model: Model,
+                    hard_collision: float = choices.DEFAULTS["hard_collision"]) -> Integrator:
     """Integrator by name: ``"heun"`` or ``"kick_drift_kick"`` (old ``"verlet"`` with a warning)."""
     return INTEGRATORS[choices.resolve("integrator", name)](model, hard_collision)

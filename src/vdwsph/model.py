@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vdwsph import backends, choices, eos, kernels
+from vdwsph import backends, choices, eos, kernels, terms
 from vdwsph.backends import _checks as chk
 from vdwsph.backends.base import Backend
 from vdwsph.backends.pair_store import BYTES_PER_PAIR, PairStore
@@ -66,15 +66,8 @@ class Terms:
 
     @classmethod
     def for_fluid(cls, fluid: Fluid, av_alpha: float = 0.0, av_beta: float = 0.0) -> Terms:
-        """The terms a fluid (and optional Monaghan viscosity) needs."""
-        return cls(
-            long_range=fluid.a != 0 or fluid.M != 0,
-            square_gradient=fluid.M != 0,
-            shear_viscosity=fluid.eta != 0,
-            bulk_viscosity=fluid.eta_v != 0,
-            conduction=fluid.conductivity != 0,
-            artificial_viscosity=av_alpha > 0 or av_beta > 0,
-        )
+        """The terms a fluid (and optional Monaghan viscosity) needs (vdwsph.terms.flags)."""
+        return cls(**terms.flags(fluid, {"av_alpha": av_alpha, "av_beta": av_beta}))
 
     @property
     def velocity_gradient(self) -> bool:
@@ -184,8 +177,8 @@ class Model:
         self.kernel_id = kernels.kernel_id(kernel)
         self.fluid = fluid
         self.terms = Terms.for_fluid(fluid, av_alpha, av_beta)
-        if self.terms.long_range and H < h:
-            raise ValueError(f"H must be at least h, got h = {h}, H = {H}")
+        if self.terms.long_range and H <= h:
+            raise ValueError(f"the long smoothing length H must exceed h, got h = {h}, H = {H}")
         self.h = float(h)
         self.H = float(H) if self.terms.long_range else float(h)
         self.av_alpha = float(av_alpha)

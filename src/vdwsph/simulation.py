@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from vdwsph import choices
 from vdwsph.controls import BoxRescale, Thermostat, mean_temperature
 from vdwsph.integrate import Integrator, make_integrator
 from vdwsph.model import Fields, Model, StabilityError
@@ -492,8 +493,8 @@ class Simulation:
         state: State,
         model: Model,
         dt: float = 1e-4,
-        integrator: str = "heun",
-        hard_collision: float = 0.6,
+        integrator: str = choices.DEFAULTS["integrator"],
+        hard_collision: float = choices.DEFAULTS["hard_collision"],
         adaptive: bool = False,
         dt_safety: float = 1.0,
         dt_max: float = math.inf,

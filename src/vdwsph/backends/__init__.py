@@ -36,12 +36,7 @@ def _backend_class(name: str) -> type[Backend]:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise ValueError(f"backend {name!r} is not importable in this install: {exc}") from exc
-    cls = getattr(module, class_name, None)
-    if cls is None:  # a backend module still written as functions (see _legacy)
-        from vdwsph.backends import _legacy
-
-        cls = _legacy.adapter_class(name, module)
-    return cls
+    return getattr(module, class_name)
 
 
 def create(name: str | Backend, threads: int = choices.DEFAULTS["threads"]) -> Backend:

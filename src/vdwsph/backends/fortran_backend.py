@@ -33,18 +33,7 @@ from vdwsph.backends.base import Backend, Densities
 from vdwsph.backends.pair_store import PairStore
 from vdwsph.backends.particle_passes import CompiledParticlePasses
 
-__all__ = [
-    "FortranBackend",
-    "set_threads",
-    "get_threads",
-    "release_workspace",
-    "kernel",
-    "neighbours",
-    "densities",
-    "gradients",
-    "rates",
-    "close_pairs",
-]
+__all__ = ["FortranBackend"]
 
 Array = NDArray[np.float64]
 
@@ -333,85 +322,3 @@ class FortranBackend(CompiledParticlePasses, Backend):
             if count <= cap:
                 return pi[:count], pj[:count]
             self._close_capacity = int(_HEADROOM * count) + 1
-
-
-# ------------------------------------------------------------------
-# The module functions of the backend modules' former interface (positional
-# arguments, checked here, on one instance of this module).  They keep the
-# callers that still take a backend module (vdwsph.Model until it holds a
-# backend instance) working; new code makes its own FortranBackend.
-
-_default = FortranBackend()
-
-
-def set_threads(n: int) -> None:
-    """Threads of the module functions' instance (>= 1)."""
-    _default.threads = n
-
-
-def get_threads() -> int:
-    """Threads of the module functions' instance."""
-    return _default.threads
-
-
-def release_workspace() -> None:
-    """Free the module functions' instance's work arrays."""
-    _default.release_workspace()
-
-
-def kernel(r: ArrayLike, h: float, dim: int, kind: int | str = 0) -> tuple[Array, Array]:
-    """Kernel W and dW/dr, as numpy_backend.kernel (docs/engine.md)."""
-    return _default.kernel(r, h, dim, kind)
-
-
-def neighbours(
-    x: Array, box: Array, periodic: NDArray[np.bool_], cutoff: float, method: str
-) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """CSR half list of pairs within ``cutoff``, as numpy_backend.neighbours (docs/engine.md)."""
-    return _default.neighbours(chk.neighbour_inputs(x, box, periodic, cutoff, method))
-
-
-def densities(
-    x: Array, m: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, long_range: bool, square_gradient: bool,
-    store: PairStore | None = None, kernel: int | str = 0,
-) -> Densities:
-    """Densities and long-density derivatives, as numpy_backend.densities (docs/engine.md)."""
-    return _default.densities(chk.density_inputs(
-        x, m, box, periodic, offsets, nbrs, h, H, long_range, square_gradient, kernel), store)
-
-
-def gradients(
-    x: Array, v: Array | None, m: Array, rho: Array, T: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, velocity: bool, temperature: bool, kernel: int | str = 0,
-) -> tuple[Array | None, Array | None]:
-    """Velocity and temperature gradients, as numpy_backend.gradients (docs/engine.md)."""
-    return _default.gradients(chk.gradient_inputs(
-        x, v, m, rho, T, box, periodic, offsets, nbrs, h, velocity, temperature, kernel))
-
-
-def rates(
-    x: Array, v: Array, m: Array, rho: Array, rho_long: Array | None,
-    p_short: Array, tau_short: Array | None, p_long: Array | None, tau_long_root: Array | None,
-    heat_flux: Array | None, sound_speed: Array | None,
-    box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32],
-    h: float, H: float, av_alpha: float, av_beta: float,
-    store: PairStore | None = None, kernel: int | str = 0,
-) -> tuple[Array, Array]:
-    """Acceleration and du/dt from the pair sums, as numpy_backend.rates (docs/engine.md)."""
-    return _default.rates(chk.rate_inputs(
-        x, v, m, rho, rho_long, p_short, tau_short, p_long, tau_long_root, heat_flux,
-        sound_speed, box, periodic, offsets, nbrs, h, H, av_alpha, av_beta, kernel), store)
-
-
-def close_pairs(
-    x: Array, v: Array, box: Array, periodic: NDArray[np.bool_],
-    offsets: NDArray[np.int64], nbrs: NDArray[np.int32], distance: float,
-) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
-    """Close approaching pairs, as numpy_backend.close_pairs (docs/engine.md)."""
-    return _default.close_pairs(chk.close_pair_inputs(
-        x, v, box, periodic, offsets, nbrs, distance))
