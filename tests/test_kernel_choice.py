@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from vdwsph import kernels
+from vdwsph import kernels, lattice
 from vdwsph.model import Model
 from vdwsph.scene import SceneError, parse_scene
 
@@ -166,17 +166,12 @@ def test_rates_from_the_pair_store_match_for_each_kernel(compiled, make_config, 
         assert_agree(a, b)
 
 
-def _lattice(counts, spacing):
-    axes = [(np.arange(c) + 0.5) * spacing for c in counts]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(counts))
-
-
 @pytest.mark.parametrize("name", WENDLAND)
 @pytest.mark.parametrize(("dim", "side"), [(2, 12), (3, 7)])
 def test_perfect_lattice_is_uniform_and_force_free(backend, name, dim, side):
     h, H, mass = 1.6, 3.2, 0.4
     kid = kernels.kernel_id(name)
-    x = _lattice([side] * dim, 1.0)
+    x = lattice.sites([side] * dim, 1.0)
     n = x.shape[0]
     box = np.full(dim, float(side))
     periodic = np.ones(dim, dtype=bool)

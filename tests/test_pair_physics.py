@@ -22,29 +22,21 @@ import itertools
 
 import numpy as np
 import pytest
-from scipy.integrate import quad
-from scipy.special import j0
 
 from vdwsph import kernels
+from vdwsph import lattice as lattice_states
 
 # ---------------------------------------------------------------- helpers
 
 
 def lattice(counts, spacing):
     """Simple cubic (square in 2D) lattice points (k + 1/2) * spacing, k < counts per axis."""
-    axes = [(np.arange(c) + 0.5) * spacing for c in counts]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(counts))
+    return lattice_states.sites(counts, spacing)
 
 
 def smoothing_factor(k, H, dim):
     """Fourier transform w(k) of Lucy's kernel: smoothing multiplies a mode exp(ikx) by it."""
-    if dim == 2:
-        def integrand(r):
-            return float(kernels.lucy(r, H, 2)) * j0(k * r) * 2.0 * np.pi * r
-    else:
-        def integrand(r):
-            return float(kernels.lucy(r, H, 3)) * np.sinc(k * r / np.pi) * 4.0 * np.pi * r * r
-    return quad(integrand, 0.0, H, epsabs=1e-15, epsrel=1e-13)[0]
+    return kernels.fourier_transform(k, H, dim)
 
 
 def sine_density(backend, dim, ratio, modes_per_h, eps=0.2, rho0=1.0):
