@@ -221,8 +221,8 @@ def test_wrong_type_names_the_expected_type(override, key, expected):
 @pytest.mark.parametrize(
     "overrides, key, reason",
     [
-        (["numerics.h=4"], "numerics.H", "must exceed h"),
-        (["numerics.h=5", "numerics.H=5"], "numerics.H", "must exceed h"),
+        (["numerics.h=5"], "numerics.H", "must be at least h"),
+        (["numerics.h=5", "numerics.H=4.9"], "numerics.H", "must be at least h"),
         (["numerics.h=0"], "numerics.h", "positive"),
         (["numerics.dt=0"], "numerics.dt", "positive"),
         (["numerics.dt=-1e-4"], "numerics.dt", "positive"),

@@ -123,11 +123,14 @@ def test_model_defaults_agree_with_the_scene():
     assert integrator["hard_collision"].default == choices.DEFAULTS["hard_collision"]
 
 
-def test_model_and_scene_both_need_h_below_H():
-    with pytest.raises(SceneError, match=r"numerics\.H: .*must exceed h"):
-        parse_scene(BASE, overrides=["numerics.h=2.0", "numerics.H=2.0"])
-    with pytest.raises(ValueError, match="H must exceed h"):
-        Model(water(), 2.0, 2.0, backend="numpy")
+def test_model_and_scene_take_the_same_smoothing_lengths():
+    """H = h (one scale) is accepted by both, H < h refused by both."""
+    assert parse_scene(BASE, overrides=["numerics.h=2.0", "numerics.H=2.0"]).numerics.H == 2.0
+    assert Model(water(), 2.0, 2.0, backend="numpy").H == 2.0
+    with pytest.raises(SceneError, match=r"numerics\.H: .*must be at least h"):
+        parse_scene(BASE, overrides=["numerics.h=2.0", "numerics.H=1.5"])
+    with pytest.raises(ValueError, match="H must be at least h"):
+        Model(water(), 2.0, 1.5, backend="numpy")
 
 
 def test_a_key_out_of_its_declared_bounds_is_named():

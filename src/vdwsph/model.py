@@ -177,8 +177,9 @@ class Model:
         self.kernel_id = kernels.kernel_id(kernel)
         self.fluid = fluid
         self.terms = Terms.for_fluid(fluid, av_alpha, av_beta)
-        if self.terms.long_range and H <= h:
-            raise ValueError(f"the long smoothing length H must exceed h, got h = {h}, H = {H}")
+        if self.terms.long_range and H < h:
+            raise ValueError(f"the long smoothing length H must be at least h, got h = {h}, "
+                             f"H = {H}")
         self.h = float(h)
         self.H = float(H) if self.terms.long_range else float(h)
         self.av_alpha = float(av_alpha)

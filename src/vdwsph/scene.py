@@ -622,8 +622,8 @@ _ADAPTIVE_KEYS = ("eta", "h_min", "h_max")
 
 def _numerics(t: _Table) -> Numerics:
     h, H = t.get("h"), t.get("H")
-    if h >= H:
-        raise t.error("H", f"the long smoothing length must exceed h = {h}, got H = {H}")
+    if H < h:
+        raise t.error("H", f"the long smoothing length must be at least h = {h}, got H = {H}")
     dt = t.get("dt")
     cfl = t.get("cfl")
     dt_max = math.inf if t.raw.get("dt_max") == math.inf else t.get("dt_max")

@@ -328,7 +328,7 @@ _SMOOTHING_H_DOC = "short smoothing length (kernel support), > 0."
 NUMERICS_KEYS: tuple[Key, ...] = (
     Key("numerics", "h", "number", _SMOOTHING_H_DOC, default=2.0, minimum=0.0,
         exclusive=True),
-    Key("numerics", "H", "number", "long smoothing length (cohesion), > h.", default=4.0,
+    Key("numerics", "H", "number", "long smoothing length (cohesion), >= h.", default=4.0,
         minimum=0.0, exclusive=True),
     Key("numerics", "dt", "number", "time step, > 0 (the first step when adaptive).",
         default=1e-4, minimum=0.0, exclusive=True),
