@@ -167,6 +167,52 @@ def test_members_are_the_product_of_axes_crossed_with_member_tables(scene_file: 
         make_sweep(scene_file, axes={"particles.seed": [1, 1]})
 
 
+def test_a_fixed_dt_above_the_initial_limits_is_refused_before_running(
+        tmp_path: Path, scene_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vdwsph.sweep.stability import check_limits, initial_limits
+
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(
+        '[sweep]\nscene = "tiny.toml"\n'
+        '[[member]]\n"particles.seed" = 1\n'
+        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 0.02\n'  # 130 x conductive
+        '[[member]]\n"particles.seed" = 3\n"numerics.dt" = 0.02\n'
+        '"numerics.adaptive_dt" = true\n',  # adaptive: its steps follow the limits
+        encoding="utf-8")
+    sweep = load_sweep(sweep_file)
+    limits = initial_limits(sweep)
+    assert [m.refused for m in limits] == [False, True, False]
+    assert limits[1].cause == "conductive" and limits[1].ratio > 100
+    assert limits[2].adaptive and limits[2].first_step < limits[2].limit * 1.000001
+    # The dry run lists every member's limits, then refuses member 2 by its key.
+    assert sweep_main([str(sweep_file), "--dry-run", "--workers", "1"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.count("    limits cfl") == 3
+    assert "ABOVE: refused" in captured.out and "adaptive, first step" in captured.out
+    err = captured.err
+    assert "member 2: numerics.dt: 0.02 is above the conductive stability limit" in err
+    assert "member 1" not in err and "member 3" not in err and "Traceback" not in err
+    # Running it is refused the same way, before any folder or cluster exists.
+    out = tmp_path / "out"
+    assert sweep_main([str(sweep_file), "-o", str(out), "-q", "--workers", "1"]) == 2
+    assert "member 2: numerics.dt" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(SweepError, match="member 2: numerics.dt"):
+        run_sweep(sweep, out, progress=None)
+    with pytest.raises(SweepError) as info:
+        check_limits(sweep)
+    assert len(info.value.errors) == 1
+    # Without the refused member the sweep passes (and its dry run exits 0).
+    good = make_sweep(scene_file, members=[{"particles.seed": 1},
+                                           {"particles.seed": 3, "numerics.dt": 0.02,
+                                            "numerics.adaptive_dt": True}])
+    assert [m.refused for m in check_limits(good)] == [False, False]
+    sweep_file.write_text('[sweep]\nscene = "tiny.toml"\n[axes]\n"particles.seed" = [1]\n',
+                          encoding="utf-8")
+    assert sweep_main([str(sweep_file), "--dry-run"]) == 0
+    assert "dt 0.0001 = 0.6" in capsys.readouterr().out
+
+
 # ------------------------------------------------------------------ local cluster
 
 
@@ -246,7 +292,9 @@ def test_failures_are_recorded_and_exit_4(tmp_path: Path, scene_file: Path,
     sweep_file.write_text(
         '[sweep]\nscene = "tiny.toml"\n'
         '[[member]]\n"particles.seed" = 1\n'
-        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 0.02\n'  # trips the guard
+        # Within the initial limits, it trips the stability guard once heated (step 12).
+        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 1.4e-4\n'
+        '"particles.temperature" = 0.5\n"stage.1.temperature" = 100.0\n'
         '[[member]]\n"particles.seed" = 3\n"stage.2.steps" = 40000\n',  # its worker is killed
         encoding="utf-8")
     sweep = load_sweep(sweep_file)

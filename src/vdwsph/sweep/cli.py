@@ -1,7 +1,9 @@
 """``sph-sweep``: run many scenes at once on Dask, collect their phase analyses, plot them.
 
 Exit status: 0 when every member succeeded (or for --dry-run, --collect,
---plot), 2 for an invalid sweep file or command line or an unreachable
+--plot), 2 for an invalid sweep file or command line, a member whose fixed dt
+is above the stability limits of its initial state (checked before anything
+runs, and by --dry-run; :mod:`vdwsph.sweep.stability`) or an unreachable
 scheduler, 4 when some members failed (they are listed), 130 when
 interrupted (finished members are kept; run the sweep again to continue).
 """
@@ -68,31 +70,54 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _dry_run(sweep: Sweep, workers: int) -> None:
-    """The members, the terms of the first one, and a time estimate of each."""
+def _dry_run(sweep: Sweep, workers: int) -> int:
+    """The members, the terms of the first one, each one's initial stability limits
+    against its dt, and a time estimate; 2 when a member's fixed dt is above its
+    limits (or its initial state cannot be evaluated), else 0."""
     from vdwsph.cli import _describe
     from vdwsph.runner import simulation_from_scene
+    from vdwsph.sweep.stability import check_limits, member_limits
 
     print(f"sweep      {sweep.name} ({sweep.source}): {len(sweep.members)} members, "
           f"{sweep.threads} thread(s) each, backend {sweep.backend}")
     print(f"base scene {sweep.base_source}" + (f"; for all: {' '.join(sweep.common)}"
                                                if sweep.common else ""))
     total = 0.0
+    found = []
     for i, member in enumerate(sweep.members):
         sim = simulation_from_scene(member.scene, sweep.backend, sweep.threads)
         if i == 0:
             print(_describe(sim, member.scene, Path("members") / member.key / "run.h5"))
-        sim.fields()
-        t0 = time.perf_counter()
-        sim.integrator.evaluate(sim.state)
-        per_eval = time.perf_counter() - t0
-        steps = sim.total_steps
-        seconds = per_eval * steps * (2 if sim.integrator.name == "heun" else 1)
-        total += seconds
-        print(f"{member.label()}: {member.key}, {sim.state.n} particles, {steps} steps, "
-              f"about {seconds:.1f} s")
+        limits = member_limits(member, sim)
+        found.append(limits)
+        estimate = ""
+        if not limits.error:
+            t0 = time.perf_counter()
+            sim.integrator.evaluate(sim.state)
+            per_eval = time.perf_counter() - t0
+            steps = sim.total_steps
+            if sim.adaptive:  # steps at the initial limit (more as it falls)
+                steps = int(steps * sim.dt_reference / max(limits.first_step, 1e-300)) + 1
+            seconds = per_eval * steps * (2 if sim.integrator.name == "heun" else 1)
+            total += seconds
+            estimate = f", about {seconds:.1f} s"
+        print(f"{member.label()}: {member.key}, {sim.state.n} particles, "
+              f"{sim.total_steps} steps{estimate}")
+        print(f"    {limits.summary()}")
     print(f"estimate   {total:.1f} s of member time; about {total / max(workers, 1):.1f} s "
           f"on {workers} worker(s) of {sweep.threads} thread(s)")
+    try:
+        check_limits(sweep, found=found)
+    except SweepError as exc:
+        _print_errors(exc)
+        return 2
+    return 0
+
+
+def _print_errors(exc: SweepError) -> None:
+    print(f"sph-sweep: {len(exc.errors)} error(s) in the sweep:", file=sys.stderr)
+    for line in exc.errors:
+        print(f"  {line}", file=sys.stderr)
 
 
 def _terminate(signum: int, frame: object) -> None:
@@ -136,14 +161,11 @@ def main(argv: list[str] | None = None) -> int:
         sweep = load_sweep(args.sweep, quick=args.quick, threads=args.threads,
                            backend=args.backend)
     except SweepError as exc:
-        print(f"sph-sweep: {len(exc.errors)} error(s) in the sweep:", file=sys.stderr)
-        for line in exc.errors:
-            print(f"  {line}", file=sys.stderr)
+        _print_errors(exc)
         return 2
     workers = args.workers or max(1, (os.cpu_count() or 1) // sweep.threads)
     if args.dry_run:
-        _dry_run(sweep, workers)
-        return 0
+        return _dry_run(sweep, workers)
     from vdwsph.sweep.execute import ConnectError, run_sweep
 
     out = Path(args.output or sweep.name)
@@ -156,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
                         timeout=args.timeout, progress=None if args.quiet else sys.stderr)
     except ConnectError as exc:
         print(f"sph-sweep: {exc}", file=sys.stderr)
+        return 2
+    except SweepError as exc:  # a member's dt above its initial stability limits
+        _print_errors(exc)
         return 2
     except KeyboardInterrupt:
         print(f"\nsph-sweep: interrupted; finished members are kept in {out}; run the "

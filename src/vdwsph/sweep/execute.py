@@ -311,6 +311,7 @@ def run_sweep(
     timeout: float = 5.0,
     progress: TextIO | None = sys.stderr,
     on_submit: Callable[[Any], None] | None = None,
+    check: bool = True,
 ) -> SweepRun:
     """Run every unfinished member of ``sweep`` in the folder ``out`` on Dask.
 
@@ -318,7 +319,10 @@ def run_sweep(
     resume from it, the rest run fresh.  Returns a :class:`SweepRun` whose
     ``table`` (a pandas DataFrame, one row per member) is also written as
     ``results.parquet`` / ``results.csv`` with the seed groups in ``groups.*``.
-    Raises :class:`ConnectError` when the scheduler cannot be reached.
+    Raises :class:`ConnectError` when the scheduler cannot be reached, and
+    (``check``) :class:`~vdwsph.sweep.spec.SweepError` before anything runs when
+    a member to run has a fixed dt above the stability limits of its initial
+    state (:func:`vdwsph.sweep.stability.check_limits`).
     """
     from distributed import as_completed
 
@@ -331,6 +335,10 @@ def run_sweep(
         (skipped if done is not None and done.get("status") == "ok" else todo).append(
             (member, folder))
     result = SweepRun(out, None, skipped=[m.index for m, _ in skipped])
+    if todo and check:
+        from vdwsph.sweep.stability import check_limits
+
+        check_limits(sweep, [m for m, _ in todo])
     if todo:
         client, cluster = connect(scheduler, scheduler_file, workers, sweep.threads, timeout)
         result.startup_s = time.perf_counter() - t_start
