@@ -97,7 +97,8 @@ def _dry_run(sweep: Sweep, workers: int) -> int:
             per_eval = time.perf_counter() - t0
             steps = sim.total_steps
             if sim.adaptive:  # steps at the initial limit (more as it falls)
-                steps = int(steps * sim.dt_reference / max(limits.first_step, 1e-300)) + 1
+                step = min(sim.dt_safety * limits.limit, sim.dt_max)
+                steps = int(steps * sim.dt_reference / step) + 1
             seconds = per_eval * steps * (2 if sim.integrator.name == "heun" else 1)
             total += seconds
             estimate = f", about {seconds:.1f} s"

@@ -113,10 +113,13 @@ def _steps(run_file: Path) -> int:
 
 
 def _run_logged(run_main: Callable[[list[str]], int], argv: list[str], mode: str,
-                log_file: Path) -> tuple[int, float, str]:
-    """(exit status, wall seconds, stderr) of ``run_main(argv)``; its output appended to
-    ``log_file``.  An exception is a status -1 with its traceback in the log."""
+                log_file: Path) -> tuple[int, float, str, float]:
+    """(exit status, wall seconds, stderr, CPU seconds) of ``run_main(argv)``; its output
+    appended to ``log_file``.  An exception is a status -1 with its traceback in the log.
+    The CPU seconds are the worker process's (all its threads) over the run: a member's
+    cost that does not depend on what else the machine runs."""
     out, err = io.StringIO(), io.StringIO()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -127,10 +130,11 @@ def _run_logged(run_main: Callable[[list[str]], int], argv: list[str], mode: str
         status = -1
         err.write(f"sph-run: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     with open(log_file, "a", encoding="utf-8") as log:
         log.write(f"--- {mode} run: sph-run {' '.join(argv)}\n{out.getvalue()}{err.getvalue()}"
                   f"--- exit status {status} after {wall:.2f} s\n")
-    return status, wall, err.getvalue()
+    return status, wall, err.getvalue(), cpu
 
 
 def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
@@ -157,13 +161,14 @@ def run_member(folder: str, threads: int, backend: str) -> dict[str, Any]:
             for name in _STALE[:-1]:
                 (path / name).unlink(missing_ok=True)
             argv = [str(path / SCENE_FILE), "-o", str(path / RUN_FILE), *common]
-        status, wall, err = _run_logged(run_main, argv, mode, path / LOG_FILE)
+        status, wall, err, cpu = _run_logged(run_main, argv, mode, path / LOG_FILE)
         if mode == "resumed" and status == 2:  # an unreadable checkpoint: start afresh
             mode = "fresh"
             continue
         break
     record: dict[str, Any] = {"status": "ok" if status == 0 else "failed",
                               "exit_status": status, "mode": mode, "wall_s": wall,
+                              "cpu_s": cpu,
                               "message": "" if status == 0 else _message(err, status),
                               "worker": f"{socket.gethostname()}:{os.getpid()}",
                               "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}

@@ -19,6 +19,7 @@ scaled, 562 K; times in wall seconds):
     mode                   "fresh" or "resumed" (the last run)
     wall_s, steps          wall time of the last run; steps of the protocol (of a
                            stopped member: up to its last frame)
+    cpu_s                  CPU time of the last run (the worker process, all threads)
     frame_step             step of the analysed (last) frame
     dim, n, T_target, rho_mean, T_mean
                            dimension, particles, the last stage's target
@@ -81,7 +82,7 @@ ACCURACY_COLUMNS = ("rho_l", "rho_l_peak", "rho_v", "liquid_mass_fraction")
 _RESULT_NUMBERS = ("rho_v", "rho_l", "rho_v_peak", "rho_l_peak", "slab_rho_v", "slab_rho_l",
                    "liquid_mass_fraction",
                    "liquid_volume_fraction", "rho_v_dev", "rho_l_dev", "T_mean", "wall_s",
-                   "steps")
+                   "cpu_s", "steps")
 
 
 def read_json(path: str | os.PathLike[str]) -> dict[str, Any] | None:
@@ -213,7 +214,8 @@ def member_row(folder: str | os.PathLike[str], analyse: bool = True) -> dict[str
         return row
     row.update(status=result.get("status", "failed"), exit_status=result.get("exit_status"),
                message=result.get("message", ""), mode=result.get("mode", ""),
-               wall_s=result.get("wall_s", _nan()), steps=result.get("steps", -1))
+               wall_s=result.get("wall_s", _nan()), cpu_s=result.get("cpu_s", _nan()),
+               steps=result.get("steps", -1))
     if row["status"] == "ok":
         if analyse:
             row.update(analysis_columns(folder / "run.h5", info.get("T_target")))
