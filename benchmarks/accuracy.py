@@ -1,294 +1,366 @@
-"""Speed against accuracy: time step, integrator, skin, h and H, and N.
+"""Speed against accuracy, with error bars: the bundled ``speed_accuracy`` sweep over seeds.
 
-Two problems, each run with one setting changed at a time from the paper's
-(Heun, dt = 1e-4, skin 0.3, h = 2, H = 4, N = 1000 at mean density 0.4):
+The paper's quench (1000 particles, mass 0.4, h = 2, H = 4, 0.005 ns hot at
+T = 1.5, a 0.3 ns quench to T = 0.5) with one numerical setting changed at a
+time -- the fixed time step from 5e-5 to the largest the engine starts
+(6.25e-4, below the conductive limit 6.56e-4 of the initial state),
+``adaptive_dt`` at the limit and at half of it (``dt_max`` 3e-3, the largest
+step stable without the engine's guard), Heun's integrator -- every setting
+over the same simulated time and four seeds (a quench is chaotic: one run's
+histogram peak is one sample).  The sweep (src/vdwsph/sweeps/speed_accuracy.toml)
+runs through :mod:`vdwsph.sweep` on a local cluster of one worker process of one
+thread, so that the members' times are not disturbed by each other.
 
-1. Energy conservation: no thermostat, no viscosity, no hard collisions
-   (the water model with eta = eta_v = 0, cohesion, M and conduction on),
-   from a jittered lattice at T = 1.5 for a fixed simulated time.  Error:
-   the largest |E(t) - E(0)| over the run relative to the initial thermal
-   energy sum m c_v T; for the same discretisation (dt, integrator, skin)
-   also the RMS particle displacement from a reference run at half the
-   smallest dt.
-2. The paper's quench (examples/quench.toml; equilibration and quench over
-   the same simulated times as the scene, possibly shortened).  Error: the
-   liquid density (the peak of the particle density histogram above the
-   critical density, and its 95th percentile) against the binodal liquid
-   density of ``thermo.binodal`` at T = 0.5, and the distance of the final
-   density histogram from that of a reference run at dt = 5e-5.  Spinodal
-   decomposition is chaotic: runs that differ in round-off separate
-   differently, so only distributions are compared.
+Errors, each with its seed scatter (the standard error of the mean over the
+seeds; for a difference of two settings both standard errors in quadrature):
 
-Wall time is that of the whole run (fortran backend, 2 threads).  A run
-that trips the stability guard is reported as unstable.
+- the liquid density (the peak of the liquid particles' density histogram of
+  the last frame) against the binodal liquid density of ``thermo.binodal`` at
+  the target temperature;
+- the difference of each setting's seed mean from the reference setting's
+  (dt = 5e-5): the liquid peak, the liquid median, the vapour median and the
+  liquid mass fraction.
+
+A setting is "as accurate" as the reference only when its liquid peak differs
+from the reference's by at most that scatter and every one of its members ran
+to the end.  Speed: the baseline setting (the paper's fixed dt = 1e-4,
+kick-drift-kick) over the setting, by the members' mean wall time and by their
+mean CPU time (the CPU time is the robust one on a shared machine).
+
+The sweep folders are kept (a second run skips finished members, resumes
+stopped ones) under ``$VDWSPH_ACCURACY_SWEEPS`` (default: a ``vdwsph-accuracy``
+folder in the temporary directory); the smoke level runs a two-setting sweep of
+a few steps in a temporary folder.  Besides ``accuracy.json`` the benchmark
+writes ``accuracy.md`` (its tables, with the machine) and ``accuracy.png``.
 """
 
 from __future__ import annotations
 
-import time
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from benchmarks.record import Context, Result
-from benchmarks.systems import (
-    lattice_state,
-    make_model,
-    paper_fluid,
-    paper_scene,
-    set_temperature,
-    total_energy,
-)
-from vdwsph import StabilityError, simulation_from_scene, thermo
-from vdwsph.integrate import make_integrator
+from benchmarks.record import Context, Result, Table, markdown_table
 
 NAME = "accuracy"
-TITLE = "Speed against accuracy"
-BACKEND = "fortran"
-THREADS = 2
-BASE = {"integrator": "heun", "dt": 1e-4, "skin": 0.3, "h": 2.0, "H": 4.0, "side": 10}
+TITLE = "Speed against accuracy, with seed scatter (the speed_accuracy sweep)"
+SWEEP = "speed_accuracy"
+WORKERS = 1
+BASELINE = {"numerics.dt": 1e-4, "numerics.adaptive_dt": False, "numerics.integrator": "verlet"}
+"""The setting speeds are compared with: the paper's fixed step and integrator."""
+VERDICT = "rho_l_peak"
+"""The result whose difference from the reference decides "as accurate"."""
+COMPARED = (("rho_l_peak", "liquid peak"), ("rho_l", "liquid median"),
+            ("rho_v", "vapour median"), ("liquid_mass_fraction", "liquid fraction"))
 
 SIZES = {
-    "smoke": {"t_energy": 5e-4, "energy_dts": [1e-4], "energy_extra": [],
-              "equilibrate_steps": 2, "quench_steps": 4,
-              "quench": [("heun", 1e-4, {}), ("verlet", 1e-4, {})]},
-    "quick": {"t_energy": 5e-3, "energy_dts": [2e-4, 1e-4],
-              "energy_extra": [{"skin": 0.6}, {"h": 1.5, "H": 3.0}],
-              "equilibrate_steps": 50, "quench_steps": 200,
-              "quench": [("heun", 1e-4, {}), ("heun", 2e-4, {}), ("verlet", 2e-4, {})]},
-    "full": {"t_energy": 2e-2, "energy_dts": [4e-4, 2e-4, 1e-4, 5e-5],
-             "energy_extra": [{"skin": 0.1}, {"skin": 0.6}, {"h": 1.5, "H": 3.0},
-                              {"h": 2.0, "H": 4.5}, {"side": 20}],
-             "equilibrate_steps": 50, "quench_steps": 3000,
-             "quench": [("heun", 1e-4, {}), ("heun", 2e-4, {}), ("verlet", 1e-4, {}),
-                        ("verlet", 2e-4, {}), ("heun", 1e-4, {"h": 1.5, "H": 3.0}),
-                        ("heun", 2e-4, {"side": 20})]},
+    "smoke": {"quick": None},
+    "quick": {"quick": True},
+    "full": {"quick": False},
 }
-REFERENCE_QUENCH_DT = 5e-5
-BIN = 0.02
 
 
-def _label(s: dict) -> str:
-    parts = [f"{s['integrator']} dt={s['dt']:g}"]
-    parts += [f"{k}={s[k]:g}" for k in ("skin", "h", "H") if s[k] != BASE[k]]
-    if s["side"] != BASE["side"]:
-        parts.append(f"N={s['side'] ** 3}")
-    return ", ".join(parts)
+def _smoke_sweep():
+    """Two settings of a few steps, two seeds: only the machinery."""
+    from vdwsph.sweep import make_sweep
+
+    members = []
+    for dt, hot, quench in ((5e-5, 2, 4), (1e-4, 1, 2)):
+        members.append({"numerics.integrator": "verlet", "numerics.dt": dt,
+                        "numerics.adaptive_dt": False, "numerics.cfl": 1.0,
+                        "stage.1.steps": hot, "stage.2.steps": quench,
+                        "output.frame_every": hot + quench,
+                        "output.checkpoint_every": hot + quench})
+    return make_sweep("quench", axes={"particles.seed": [1, 2]}, members=members,
+                      name="speed_accuracy_smoke", threads=1,
+                      reference={"numerics.dt": 5e-5})
 
 
-def _minimum_image_rms(a: np.ndarray, b: np.ndarray, box: np.ndarray) -> float:
-    d = a - b
-    d -= box * np.rint(d / box)
-    return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+def _folder(level: str) -> Path:
+    root = os.environ.get("VDWSPH_ACCURACY_SWEEPS")
+    base = Path(root) if root else Path(tempfile.gettempdir()) / "vdwsph-accuracy"
+    return base / (SWEEP if level == "full" else f"{SWEEP}_{level}")
 
 
-# ------------------------------------------------------------------ energy
+def _matches(row: Any, values: dict[str, Any]) -> bool:
+    for k, v in values.items():
+        got = row.get(k)
+        if got is None or (isinstance(got, float) and math.isnan(got)):
+            return False
+        if isinstance(v, float):
+            if not math.isclose(float(got), v, rel_tol=1e-12):
+                return False
+        elif got != v:
+            return False
+    return True
 
 
-def _energy_run(s: dict, t_end: float) -> dict:
-    fluid = paper_fluid(eta=0.0, eta_v=0.0)
-    method = "verlet" if s["side"] <= 10 else "cells"
-    model = make_model(fluid, BACKEND, h=s["h"], H=s["H"], method=method, skin=s["skin"],
-                       threads=THREADS)
-    state = set_temperature(lattice_state(s["side"], 0.4), model, 1.5)
-    thermal = float(fluid.c_v * 1.5 * state.m.sum())
-    integrator = make_integrator(s["integrator"], model, hard_collision=0.0)
-    n = round(t_end / s["dt"])
-    e0 = total_energy(state)
-    drift, stable = 0.0, True
-    t0 = time.perf_counter()
-    try:
-        for _ in range(n):
-            integrator.step(state, s["dt"])
-            drift = max(drift, abs(total_energy(state) - e0))
-    except StabilityError:
-        stable = False
-    wall = time.perf_counter() - t0
-    return {"label": _label(s), "settings": s, "steps": n, "wall": wall, "stable": stable,
-            "drift": drift / thermal if stable else None, "x": state.x.copy(),
-            "box": state.box.copy()}
+def _is_true(value: Any) -> bool:
+    return isinstance(value, bool | np.bool_) and bool(value)
 
 
-def _energy(ctx: Context, res: Result, cfg: dict) -> list[dict]:
-    settings = [{**BASE, "integrator": i, "dt": dt}
-                for i in ("heun", "verlet") for dt in cfg["energy_dts"]]
-    settings += [{**BASE, **extra} for extra in cfg["energy_extra"]]
-    ref_settings = {**BASE, "dt": min(cfg["energy_dts"]) / 2}
-    ref = _energy_run(ref_settings, cfg["t_energy"])
-    runs = []
-    for s in settings:
-        r = _energy_run(s, cfg["t_energy"])
-        same_model = all(s[k] == BASE[k] for k in ("h", "H", "side"))
-        r["rms"] = (_minimum_image_rms(r["x"], ref["x"], r["box"])
-                    if same_model and r["stable"] and ref["stable"] else None)
-        runs.append(r)
-        ctx.log(f"{NAME}: energy {r['label']}: drift {r['drift']}, {r['wall']:.1f} s")
-    table = res.table(
-        f"Energy conservation over t = {cfg['t_energy']:g} (no thermostat, no viscosity)",
-        ["setting", "steps", "stable", "wall s", "max |dE| / thermal energy",
-         "RMS displacement from reference"])
-    for r in runs:
-        table.add(r["label"], r["steps"], r["stable"], r["wall"], r["drift"], r["rms"])
-    table.add(f"reference: {ref['label']}", ref["steps"], ref["stable"], ref["wall"],
-              ref["drift"], 0.0)
-    return runs
+def _label(row: Any) -> str:
+    integ = row.get("numerics.integrator", "verlet")
+    name = "Heun" if integ == "heun" else "KDK"
+    if _is_true(row.get("numerics.adaptive_dt")):
+        cfl = row.get("numerics.cfl", 1.0)
+        return f"{name}, adaptive dt at {cfl:g} x the limit"
+    return f"{name}, fixed dt = {float(row['numerics.dt']):g}"
 
 
-# ------------------------------------------------------------------ quench
+def _pm(mean: float, se: float, digits: int = 4) -> str:
+    if mean is None or not np.isfinite(mean):
+        return "-"
+    if se is None or not np.isfinite(se):
+        return f"{mean:.{digits}g}"
+    return f"{mean:.{digits}g} ± {se:.2g}"
 
 
-def _histogram(rho: np.ndarray, top: float) -> np.ndarray:
-    counts, _ = np.histogram(rho, bins=np.arange(0.0, top + BIN, BIN))
-    return counts / max(len(rho), 1)
+def _ratio(a: float, sa: float, b: float, sb: float) -> tuple[float, float]:
+    """a / b and its standard error from those of a and b."""
+    if not (np.isfinite(a) and np.isfinite(b)) or b == 0:
+        return float("nan"), float("nan")
+    r = a / b
+    rel = math.hypot(sa / a if np.isfinite(sa) and a else 0.0,
+                     sb / b if np.isfinite(sb) and b else 0.0)
+    return r, abs(r) * rel
 
 
-def _liquid_peak(rho: np.ndarray, rho_c: float, top: float) -> float | None:
-    dense = rho[rho > rho_c]
-    if dense.size == 0:
-        return None
-    edges = np.arange(rho_c, top + BIN, BIN)
-    counts, _ = np.histogram(dense, bins=edges)
-    k = int(np.argmax(counts))
-    return float(0.5 * (edges[k] + edges[k + 1]))
+def _first_failure(df: Any, group: Any, axes: list[str]) -> str:
+    part = df
+    for k in axes:
+        if k in df.columns and k in group.index:
+            part = part[part[k].astype(str) == str(group[k])]
+    failed = part[part["status"] == "failed"]
+    if failed.empty:
+        return ""
+    msg = str(failed.iloc[0]["message"])
+    return msg[:240] + ("..." if len(msg) > 240 else "")
 
 
-def _quench_run(integrator: str, dt: float, extra: dict, hot: int, steps: int) -> dict:
-    s = {**BASE, "integrator": integrator, "dt": dt, **extra}
-    scale = 1e-4 / dt
-    overrides = [f"numerics.dt={dt}", "numerics.adaptive_dt=false",  # dt itself is measured
-                 f'numerics.integrator="{integrator}"', f"stage.1.steps={round(hot * scale)}",
-                 f"stage.2.steps={round(steps * scale)}",
-                 f"numerics.h={s['h']}", f"numerics.H={s['H']}", f"numerics.skin={s['skin']}"]
-    if s["side"] != BASE["side"]:
-        overrides += [f"domain.box={float(s['side'])}", f"particles.count={s['side'] ** 3}",
-                      'numerics.neighbours="cells"']
-    sim = simulation_from_scene(paper_scene(overrides), backend=BACKEND, threads=THREADS)
-    t0 = time.perf_counter()
-    stable = True
-    try:
-        sim.run_protocol()
-    except StabilityError:
-        stable = False
-    wall = time.perf_counter() - t0
-    return {"label": _label(s), "settings": s, "steps": sim.total_steps, "wall": wall,
-            "stable": stable, "rho": sim.fields().rho.copy() if stable else None}
+def _run_sweep(ctx: Context, cfg: dict):
+    from vdwsph.sweep import load_sweep, run_sweep
 
-
-def _quench(ctx: Context, res: Result, cfg: dict) -> list[dict]:
-    fluid = paper_fluid()
-    rho_liquid = float(thermo.binodal(fluid, 0.5)[1])
-    rho_c, top = 1.0 / (3.0 * fluid.b), 1.0 / fluid.b
-    steps = (cfg["equilibrate_steps"], cfg["quench_steps"])
-    ref = _quench_run("heun", REFERENCE_QUENCH_DT, {}, *steps)
-    runs = [_quench_run(i, dt, extra, *steps) for i, dt, extra in cfg["quench"]]
-    for r in [ref, *runs]:
-        rho = r["rho"]
-        r["peak"] = _liquid_peak(rho, rho_c, top) if rho is not None else None
-        r["q95"] = float(np.quantile(rho, 0.95)) if rho is not None else None
-        r["max"] = float(rho.max()) if rho is not None else None
-        ctx.log(f"{NAME}: quench {r['label']}: peak {r['peak']}, {r['wall']:.1f} s")
-    for r in runs:
-        ok = r["rho"] is not None and ref["rho"] is not None
-        r["hist_distance"] = (float(np.abs(_histogram(r["rho"], top)
-                                           - _histogram(ref["rho"], top)).sum())
-                              if ok else None)
-        r["peak_vs_ref"] = (abs(r["peak"] - ref["peak"])
-                            if ok and r["peak"] is not None and ref["peak"] is not None
-                            else None)
-    table = res.table(
-        f"The paper's quench ({cfg['quench_steps']} quench steps at dt = 1e-4 equivalent); "
-        f"binodal liquid density {rho_liquid:.4f} at T = 0.5",
-        ["setting", "steps", "stable", "wall s", "liquid peak", "95th percentile", "max",
-         "|peak - binodal|", "|peak - reference peak|", "histogram L1 distance"])
-    for r in [ref, *runs]:
-        is_ref = r is ref
-        table.add(("reference: " if is_ref else "") + r["label"], r["steps"], r["stable"],
-                  r["wall"], r["peak"], r["q95"], r["max"],
-                  abs(r["peak"] - rho_liquid) if r["peak"] is not None else None,
-                  0.0 if is_ref else r["peak_vs_ref"], 0.0 if is_ref else r["hist_distance"])
-    res.parameters["binodal_liquid_density"] = rho_liquid
-    return [ref, *runs]
-
-
-# ------------------------------------------------------------------ verdict
-
-
-def _pareto(points: list[tuple[float, float]]) -> list[bool]:
-    """Whether each (cost, error) point is not dominated by another."""
-    return [not any(c2 <= c and e2 <= e and (c2, e2) != (c, e) for c2, e2 in points)
-            for c, e in points]
-
-
-def _recommend(res: Result, energy: list[dict], quench: list[dict]) -> None:
-    drift = {(r["settings"]["integrator"], r["settings"]["dt"]): r["drift"] for r in energy
-             if r["stable"] and r["settings"]["side"] == BASE["side"]}
-    candidates = sorted((r for r in quench[1:] if r["stable"]), key=lambda r: r["wall"])
-
-    def first(ok) -> str:
-        for r in candidates:
-            if ok(r):
-                return r["label"]
-        return "reference: " + quench[0]["label"]
-
-    def close(r, tol) -> bool:
-        return r["hist_distance"] is not None and r["hist_distance"] <= tol
-
-    def drift_ok(r, tol) -> bool:
-        d = drift.get((r["settings"]["integrator"], r["settings"]["dt"]))
-        return d is not None and d <= tol
-
-    table = res.table("Recommended settings (measured; criteria in the notes)",
-                      ["use", "setting"])
-    table.add("fast look", first(lambda r: close(r, 0.5)))
-    table.add("default", first(lambda r: close(r, 0.25) and drift_ok(r, 1e-3)))
-    table.add("accurate", first(lambda r: close(r, 0.1) and drift_ok(r, 1e-4)))
-    res.notes.append(
-        "Recommendation criteria: the cheapest stable quench setting whose final density "
-        "histogram is within an L1 distance of 0.5 (fast look), 0.25 with an energy drift "
-        "<= 1e-3 of the thermal energy in the conservation test (default), 0.1 with a drift "
-        "<= 1e-4 (accurate) of the reference run; otherwise the reference setting.")
-    for row in table.rows:
-        res.headline[f"recommended for {row[0]}"] = row[1]
+    if cfg["quick"] is None:
+        tmp = tempfile.TemporaryDirectory(prefix="vdwsph-accuracy-smoke-")
+        sweep, folder = _smoke_sweep(), Path(tmp.name) / "sweep"
+    else:
+        tmp = None
+        sweep, folder = load_sweep(SWEEP, quick=cfg["quick"]), _folder(ctx.level)
+    ctx.log(f"{NAME}: sweep {sweep.name}, {len(sweep.members)} members in {folder} "
+            f"({WORKERS} worker of {sweep.threads} thread)")
+    run = run_sweep(sweep, folder, workers=WORKERS, progress=None)
+    return sweep, folder, run, tmp
 
 
 def run(ctx: Context) -> Result:
+    from vdwsph import thermo
+    from vdwsph.sweep.results import against_reference, seed_groups
+
     cfg = ctx.pick(SIZES)
-    res = Result(NAME, TITLE, parameters={"backend": BACKEND, "threads": THREADS,
-                                          "baseline": BASE,
-                                          "reference_quench_dt": REFERENCE_QUENCH_DT, **cfg})
-    energy = _energy(ctx, res, cfg)
-    quench = _quench(ctx, res, cfg)
-    _recommend(res, energy, quench)
-    res.figures.append(_plot(ctx, energy, quench))
-    for r in energy + quench:
-        r.pop("x", None)
-        r.pop("rho", None)
-    return res
+    sweep, folder, sweep_run, tmp = _run_sweep(ctx, cfg)
+    try:
+        df = sweep_run.table
+        axes = [a for a in sweep.axes if a in df.columns]
+        groups = seed_groups(df, axes, sweep.seed_key)
+        acc = against_reference(groups, sweep.reference, columns=[c for c, _ in COMPARED])
+        fluid = sweep.members[0].scene.fluid
+        T = float(groups["T_target"].iloc[0])
+        rho_binodal = float(thermo.binodal(fluid, T)[1])
+        base = [i for i in range(len(acc)) if _matches(acc.iloc[i], BASELINE)]
+        b = acc.iloc[base[0]] if base else acc[acc["reference"]].iloc[0]
+        res = Result(NAME, TITLE, parameters={
+            "sweep": sweep.name, "sweep_file": sweep.source, "sweep_folder": str(folder),
+            "members": len(sweep.members), "seeds": sorted({m.values.get(sweep.seed_key)
+                                                            for m in sweep.members}),
+            "workers": WORKERS, "threads_per_member": sweep.threads,
+            "backend": sweep.backend, "reference": sweep.reference, "baseline": BASELINE,
+            "verdict_column": VERDICT, "T_target": T, "binodal_liquid_density": rho_binodal,
+        })
+        rows = _settings_table(res, acc, df, axes, b, rho_binodal)
+        _members_table(res, df, axes)
+        _headline(res, rows, rho_binodal, T)
+        res.notes += [
+            "Every ± is the seed scatter: the standard error of the mean over the seeds; "
+            "for a difference from the reference, both standard errors in quadrature. A "
+            "setting is 'as accurate' only when its liquid-peak difference from the "
+            "reference is within that scatter and all its members ran to the end.",
+            "Speed: the baseline (KDK, fixed dt = 1e-4, the paper's setting) over the "
+            "setting, by mean wall time and by mean CPU time of its members (one worker "
+            "process of one thread, so members do not compete; the CPU time does not "
+            "depend on what else the machine runs, the wall time does).",
+            "Fixed steps stop at 6.25e-4: a fixed dt above the conductive limit of the "
+            "initial state (6.56e-4) is refused before the sweep runs; a run whose dt "
+            "stays above 1.5 x the falling limit for 100 steps is stopped by the engine's "
+            "guard (a failed member). Without the guard runs of mass 0.4 stay finite up to "
+            "dt = 3.5e-3 (the timestep benchmark); the adaptive runs' dt_max = 3e-3 never "
+            "binds.",
+        ]
+        res.figures.append(_plot(ctx, rows, rho_binodal, T))
+        _write_markdown(ctx, res)
+        return res
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
 
 
-def _plot(ctx: Context, energy: list[dict], quench: list[dict]) -> str:
+def _settings_table(res: Result, acc: Any, df: Any, axes: list[str], b: Any,
+                    rho_binodal: float) -> list[dict[str, Any]]:
+    table = res.table(
+        "Settings against the reference (dt = 5e-5) and the binodal; ± = seed scatter",
+        ["setting", "seeds ok / failed", "liquid peak", "peak - binodal",
+         "peak - reference", "as accurate", "liquid median - reference",
+         "vapour - reference", "liquid fraction - reference", "speed (wall)",
+         "speed (CPU)", "CPU s per member", "failure"])
+    rows = []
+    order = sorted(range(len(acc)), key=lambda i: (
+        not bool(acc.iloc[i]["reference"]),
+        str(acc.iloc[i].get("numerics.integrator")) == "heun",
+        _is_true(acc.iloc[i].get("numerics.adaptive_dt")),
+        float(acc.iloc[i]["numerics.dt"]) if "numerics.dt" in acc.columns else 0.0,
+        -float(acc.iloc[i].get("numerics.cfl", 1.0) or 1.0)))
+    for i in order:
+        g = acc.iloc[i]
+        r: dict[str, Any] = {"label": _label(g), "reference": bool(g["reference"]),
+                             "count": int(g["count"]), "failed": int(g["failed"]),
+                             "dt": float(g["numerics.dt"]),
+                             "adaptive": _is_true(g.get("numerics.adaptive_dt"))}
+        r["peak"], r["peak_se"] = g.get("rho_l_peak_mean", np.nan), g.get("rho_l_peak_stderr",
+                                                                           np.nan)
+        r["peak_binodal"] = r["peak"] - rho_binodal
+        for col, _ in COMPARED:
+            r[f"{col}_diff"] = g.get(f"{col}_diff", np.nan)
+            r[f"{col}_scatter"] = g.get(f"{col}_scatter", np.nan)
+        within = bool(g.get(f"{VERDICT}_as_accurate", False))
+        r["as_accurate"] = within and r["failed"] == 0 and r["count"] > 0
+        r["speed_wall"], r["speed_wall_se"] = _ratio(b["wall_s_mean"], b["wall_s_stderr"],
+                                                     g["wall_s_mean"], g["wall_s_stderr"])
+        cpu = "cpu_s_mean" in acc.columns
+        r["speed_cpu"], r["speed_cpu_se"] = (
+            _ratio(b["cpu_s_mean"], b["cpu_s_stderr"], g["cpu_s_mean"], g["cpu_s_stderr"])
+            if cpu else (np.nan, np.nan))
+        r["cpu_s"], r["cpu_s_se"] = ((g["cpu_s_mean"], g["cpu_s_stderr"]) if cpu
+                                     else (np.nan, np.nan))
+        r["failure"] = _first_failure(df, g, axes) if r["failed"] else ""
+        rows.append(r)
+        verdict = ("reference" if r["reference"] else
+                   "yes" if r["as_accurate"] else "no")
+        table.add(("reference: " if r["reference"] else "") + r["label"],
+                  f"{r['count']} / {r['failed']}", _pm(r["peak"], r["peak_se"]),
+                  _pm(r["peak_binodal"], r["peak_se"], 3),
+                  "0" if r["reference"] else _pm(r["rho_l_peak_diff"],
+                                                 r["rho_l_peak_scatter"], 3),
+                  verdict,
+                  *("0" if r["reference"] else _pm(r[f"{c}_diff"], r[f"{c}_scatter"], 3)
+                    for c, _ in COMPARED[1:]),
+                  _pm(r["speed_wall"], r["speed_wall_se"], 3),
+                  _pm(r["speed_cpu"], r["speed_cpu_se"], 3),
+                  _pm(r["cpu_s"], r["cpu_s_se"], 3), r["failure"] or "-")
+    return rows
+
+
+def _members_table(res: Result, df: Any, axes: list[str]) -> Table:
+    table = res.table("Every member (last frame)",
+                      ["member", "setting", "seed", "status", "steps", "wall s", "CPU s",
+                       "liquid peak", "liquid median", "vapour median", "liquid fraction",
+                       "shape"])
+
+    def num(row: Any, col: str) -> float | None:
+        v = row.get(col)
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            return None
+        return v if math.isfinite(v) else None
+
+    for _, m in df.iterrows():
+        table.add(int(m["member"]), _label(m), m.get("particles.seed"), m["status"],
+                  m.get("steps"), num(m, "wall_s"), num(m, "cpu_s"), num(m, "rho_l_peak"),
+                  num(m, "rho_l"), num(m, "rho_v"), num(m, "liquid_mass_fraction"),
+                  m.get("shape") if isinstance(m.get("shape"), str) else None)
+    return table
+
+
+def _headline(res: Result, rows: list[dict[str, Any]], rho_binodal: float, T: float) -> None:
+    ref = next(r for r in rows if r["reference"])
+    res.headline[f"reference liquid peak (binodal {rho_binodal:.4f} at T = {T:g})"] = _pm(
+        ref["peak"], ref["peak_se"])
+    good = [r for r in rows if r["as_accurate"] and not r["reference"]]
+    key = "speed_cpu" if any(np.isfinite(r["speed_cpu"]) for r in rows) else "speed_wall"
+    if good:
+        best = max(good, key=lambda r: r[key] if np.isfinite(r[key]) else -1.0)
+        res.headline["fastest setting as accurate as the reference"] = (
+            f"{best['label']} ({_pm(best[key], best[key + '_se'], 3)} x the baseline's "
+            f"speed by {'CPU' if key == 'speed_cpu' else 'wall'} time)")
+    else:
+        res.headline["fastest setting as accurate as the reference"] = "none"
+    res.headline["as accurate"] = ", ".join(r["label"] for r in good) or "none"
+    res.headline["not as accurate"] = ", ".join(
+        r["label"] for r in rows if not r["as_accurate"] and not r["reference"]
+        and r["failed"] == 0) or "none"
+    res.headline["stopped by the stability guard (some seeds)"] = ", ".join(
+        r["label"] for r in rows if r["failed"]) or "none"
+
+
+def _write_markdown(ctx: Context, res: Result) -> Path:
+    from benchmarks.machine import machine_info
+
+    m = machine_info()
+    lines = [f"# {res.title}", "",
+             f"Machine: {m.get('cpu_model')}, {m.get('usable_cores')} usable cores, load "
+             f"average {m.get('load_average_1min_at_start')} when written; "
+             f"{m.get('platform')}; vdwsph {m.get('vdwsph')}; {m.get('date_utc')}.", "",
+             f"Sweep `{res.parameters['sweep']}` ({res.parameters['members']} members, seeds "
+             f"{res.parameters['seeds']}, {res.parameters['workers']} worker of "
+             f"{res.parameters['threads_per_member']} thread, backend "
+             f"{res.parameters['backend']}); reference {res.parameters['reference']}, speed "
+             f"baseline {res.parameters['baseline']}.", ""]
+    lines += [f"- {k}: {v}" for k, v in res.headline.items()] + [""]
+    for t in res.tables:
+        lines += [f"**{t.title}**", "", markdown_table(t), ""]
+    lines += [f"> {n}" + "\n" for n in res.notes]
+    lines += [f"![{f}]({f})" for f in res.figures] + [""]
+    path = ctx.out / f"{NAME}.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+def _plot(ctx: Context, rows: list[dict[str, Any]], rho_binodal: float, T: float) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for ax, runs, key, ylabel in (
-        (a, energy, "drift", "max |dE| / thermal energy"),
-        (b, quench[1:], "hist_distance", "density histogram L1 distance from reference"),
-    ):
-        pts = [(r["wall"], r[key], r["label"]) for r in runs if r.get(key) is not None]
-        if not pts:
-            continue
-        front = _pareto([(c, e) for c, e, _ in pts])
-        for (c, e, label), on in zip(pts, front, strict=True):
-            ax.plot(c, max(e, 1e-16), "o", color="C3" if on else "C0")
-            ax.annotate(label, (c, max(e, 1e-16)), fontsize=6)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("wall time, s")
-        ax.set_ylabel(ylabel)
-    a.set_title("energy conservation (red: Pareto front)", fontsize=9)
-    b.set_title("paper's quench (red: Pareto front)", fontsize=9)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
+    for i, r in enumerate(rows):
+        cost = r["cpu_s"] if np.isfinite(r["cpu_s"]) else np.nan
+        color = "k" if r["reference"] else "C2" if r["as_accurate"] else "C3"
+        marker = "s" if r["adaptive"] else "^" if "Heun" in r["label"] else "o"
+        if np.isfinite(r["peak"]) and np.isfinite(cost):
+            a.errorbar(cost, r["peak"], yerr=r["peak_se"] if np.isfinite(r["peak_se"]) else None,
+                       fmt=marker, color=color, capsize=3)
+            a.annotate(r["label"].replace("KDK, ", ""), (cost, r["peak"]), fontsize=6,
+                       xytext=(3, 3), textcoords="offset points")
+        d, s = r["rho_l_peak_diff"], r["rho_l_peak_scatter"]
+        if not r["reference"] and np.isfinite(d):
+            b.errorbar(i, d, yerr=s if np.isfinite(s) else None, fmt=marker, color=color,
+                       capsize=3)
+    a.axhline(rho_binodal, color="0.4", lw=1, ls="--", label=f"binodal, T = {T:g}")
+    a.set_xscale("log")
+    a.set_xlabel("CPU time per member, s (mean over seeds)")
+    a.set_ylabel("liquid peak density (mean ± seed s.e.)")
+    a.legend(fontsize=7)
+    a.set_title("answer against cost (green: as accurate as the reference)", fontsize=9)
+    b.axhline(0.0, color="k", lw=1)
+    b.set_xticks(range(len(rows)))
+    b.set_xticklabels([r["label"].replace("KDK, ", "").replace("adaptive dt at", "adapt.")
+                       for r in rows], rotation=60, ha="right", fontsize=6)
+    b.set_ylabel("liquid peak - reference (± seed scatter)")
+    b.set_title("difference from dt = 5e-5 with its seed scatter", fontsize=9)
     fig.tight_layout()
     fig.savefig(ctx.out / f"{NAME}.png", dpi=110)
     plt.close(fig)
