@@ -35,6 +35,14 @@ scaled, 562 K; times in wall seconds):
                            for a slab: the tanh fit of the grid density profile
                            across it (:func:`vdwsph.analysis.fit_slab`), whose
                            vapour value is not held up by a particle's own kernel
+    bulk_rho_l, bulk_rho_l_err, bulk_rho_v, bulk_rho_v_err, bulk_frames, bulk_vapour_n
+                           for a slab: mass per volume of its core (the inner
+                           third) and of the far vapour (the outer half of the
+                           vapour on each side), averaged over the frames of the
+                           run's second half, with the standard error over those
+                           frames, their number and the mean number of particles
+                           in the far vapour (:func:`slab_bulk_densities`; the
+                           coexistence validation's measure)
     rho_v_binodal, rho_l_binodal, rho_v_dev, rho_v_dev_se, rho_l_dev, rho_l_dev_se
                            the binodal at T_mean and relative deviations
     lever_fraction, lever_shape
@@ -62,6 +70,7 @@ __all__ = [
     "SWEEP_FILE",
     "analysis_columns",
     "lever_shape",
+    "slab_bulk_densities",
     "member_row",
     "collect",
     "seed_groups",
@@ -80,6 +89,7 @@ GROUPS = "groups"
 ACCURACY_COLUMNS = ("rho_l", "rho_l_peak", "rho_v", "liquid_mass_fraction")
 """Result columns compared with the reference group by :func:`against_reference`."""
 _RESULT_NUMBERS = ("rho_v", "rho_l", "rho_v_peak", "rho_l_peak", "slab_rho_v", "slab_rho_l",
+                   "bulk_rho_v", "bulk_rho_l",
                    "liquid_mass_fraction",
                    "liquid_volume_fraction", "rho_v_dev", "rho_l_dev", "T_mean", "wall_s",
                    "cpu_s", "steps")
@@ -146,9 +156,12 @@ def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -
     """Phase analysis of the last frame of ``run_file`` as flat table columns."""
     from vdwsph import thermo
     from vdwsph.analysis import analyse_run
+    from vdwsph.io import RunFile
     from vdwsph.scene import parse_scene
 
     a = analyse_run(run_file)
+    with RunFile(run_file) as run:
+        fluid_of_run = parse_scene(run.scene_text, source=str(run_file)).fluid
     s = a.split
     row: dict[str, Any] = {
         "frame_step": a.step, "dim": a.dim, "n": a.n, "T_mean": a.mean_temperature,
@@ -170,16 +183,21 @@ def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -
     row["slab_rho_v_err"] = f.rho_v_err if f else _nan()
     row["slab_rho_l"] = f.rho_l if f else _nan()
     row["slab_rho_l_err"] = f.rho_l_err if f else _nan()
+    bulk = None
+    if f is not None and fluid_of_run.a > 0 and fluid_of_run.b > 0:
+        try:
+            bulk = slab_bulk_densities(run_file, f, thermo.critical_point(fluid_of_run)[1])
+        except (KeyError, ValueError):
+            bulk = None
+    row.update(bulk or {"bulk_rho_l": _nan(), "bulk_rho_l_err": _nan(), "bulk_rho_v": _nan(),
+                        "bulk_rho_v_err": _nan(), "bulk_frames": 0, "bulk_vapour_n": _nan()})
     c = a.comparison
     row["rho_v_binodal"] = c.rho_v_theory if c else _nan()
     row["rho_l_binodal"] = c.rho_l_theory if c else _nan()
     for phase, col in (("vapour", "rho_v"), ("liquid", "rho_l")):
         dev, se = c.deviation(phase) if c else (_nan(), _nan())
         row[f"{col}_dev"], row[f"{col}_dev_se"] = dev, se
-    from vdwsph.io import RunFile
-
-    with RunFile(run_file) as run:
-        fluid = parse_scene(run.scene_text, source=str(run_file)).fluid
+    fluid = fluid_of_run
     phi = _nan()
     if T_target is not None and fluid.a > 0 and fluid.b > 0:
         if T_target < thermo.critical_point(fluid)[0]:
@@ -189,6 +207,73 @@ def analysis_columns(run_file: str | os.PathLike[str], T_target: float | None) -
     row["lever_shape"] = lever_shape(phi, a.dim)
     row["notes"] = "; ".join(a.notes)
     return row
+
+
+def slab_bulk_densities(run_file: str | os.PathLike[str], fit: Any, rho_c: float,
+                        share: float = 0.5, taper: float = 1.0) -> dict[str, float]:
+    """Mass per volume of a slab's core and far vapour, averaged over frames.
+
+    ``fit`` (:class:`vdwsph.analysis.SlabFit` of the last frame) gives the axis
+    and the slab's thickness t = z2 - z1 (mod the box length L).  In each frame
+    of the last ``share`` of the run the slab's centre is the circular mean of
+    the positions along the axis weighted by rho - ``rho_c`` (liquid-like
+    particles only); the core is within t / 6 of it, the far vapour farther than
+    t / 2 + (L - t) / 4 (the outer half of the vapour on each side), as the
+    coexistence validation measures them (validation/slabs.py).  The mass in
+    each region over its volume is averaged over the frames; the error is the
+    standard error over the frames (consecutive frames are correlated: a lower
+    bound).  The regions' edges are ramped
+    linearly over +-``taper`` (as the validation's), so that a whole layer of
+    particles at an edge is not counted all in or all out.
+    """
+    from vdwsph.io import RunFile
+
+    nan = float("nan")
+    out = {"bulk_rho_l": nan, "bulk_rho_l_err": nan, "bulk_rho_v": nan, "bulk_rho_v_err": nan,
+           "bulk_frames": 0, "bulk_vapour_n": nan}
+    axis = int(fit.axis)
+    with RunFile(run_file) as run:
+        steps = np.asarray(run.steps)
+        if steps.size == 0:
+            return out
+        mass = np.asarray(run.mass, dtype=np.float64)
+        first = (1.0 - share) * float(steps[-1])
+        liquid, vapour, counts = [], [], []
+        for k in range(run.n_frames):
+            if steps[k] < first:
+                continue
+            frame = run.frame(k)
+            box = np.asarray(frame["box"], dtype=np.float64).reshape(-1)
+            length = float(box[axis])
+            area = float(np.prod(box)) / length
+            thickness = (fit.z2 - fit.z1) % length
+            z = np.asarray(frame["position"], dtype=np.float64)[:, axis]
+            weight = np.clip(np.asarray(frame["density"], dtype=np.float64) - rho_c, 0.0, None)
+            if weight.sum() <= 0.0 or not 0.0 < thickness < length:
+                continue
+            angle = 2.0 * np.pi * z / length
+            centre = (np.angle(np.sum(weight * np.exp(1j * angle))) / (2.0 * np.pi)
+                      * length) % length
+            d = np.abs((z - centre + 0.5 * length) % length - 0.5 * length)
+            core = max(taper, thickness / 6.0)
+            far = 0.5 * thickness + 0.25 * (length - thickness)
+            # Linear ramps over +-taper: whole layers of particles at a region's
+            # edge are neither all in nor all out.  Each window integrates to
+            # the region's nominal volume.
+            inner = np.clip((core + taper - d) / (2.0 * taper), 0.0, 1.0)
+            outer = np.clip((d - far + taper) / (2.0 * taper), 0.0, 1.0)
+            liquid.append(float(mass @ inner) / (area * 2.0 * core))
+            vapour.append(float(mass @ outer) / (area * (length - 2.0 * far)))
+            counts.append(int((d > far).sum()))
+    if not liquid:
+        return out
+    n = len(liquid)
+    out.update(bulk_rho_l=float(np.mean(liquid)), bulk_rho_v=float(np.mean(vapour)),
+               bulk_frames=n, bulk_vapour_n=float(np.mean(counts)))
+    if n > 1:
+        out["bulk_rho_l_err"] = float(np.std(liquid, ddof=1) / math.sqrt(n))
+        out["bulk_rho_v_err"] = float(np.std(vapour, ddof=1) / math.sqrt(n))
+    return out
 
 
 def _axis_value(value: Any) -> Any:
