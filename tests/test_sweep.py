@@ -67,6 +67,7 @@ checkpoint_every = 40
 
 AXES = {"particles.seed": [1, 2], "stage.2.temperature": [0.5, 0.7]}
 RESULT_COLUMNS = ["member", "key", "particles.seed", "stage.2.temperature", "status", "steps",
+                  "wall_s", "cpu_s",
                   "n", "T_mean", "rho_mean", "two_phase", "liquid_mass_fraction", "shape",
                   "lever_fraction", "lever_shape"]
 
@@ -461,3 +462,74 @@ def test_list_valued_axis_values_are_written_as_toml_text() -> None:
 
     assert _axis_value([7.0, 7.0, 30.0]) == "[7.0, 7.0, 30.0]"
     assert _axis_value(0.5) == 0.5
+
+
+class _FakeSlabRun:
+    """A run file of three frames of a slab along z: liquid of density 1.4 within 5 of
+    z = 12 (the centre moves), vapour of density 0.02 elsewhere, in a 6 x 6 x 40 box."""
+
+    def __init__(self, path: object) -> None:
+        rng = np.random.default_rng(5)
+        self.box = np.array([6.0, 6.0, 40.0])
+        m = 0.05
+        n_l, n_v = round(1.4 * 36 * 10 / m), round(0.02 * 36 * 30 / m)
+        self.mass = np.full(n_l + n_v, m)
+        self.steps = [0, 500, 1000]
+        self.n_frames = 3
+        self._frames = []
+        for k, centre in enumerate((12.0, 12.5, 13.0)):
+            z_l = centre - 5.0 + 10.0 * rng.random(n_l)
+            z_v = (centre + 5.0 + 30.0 * rng.random(n_v)) % 40.0
+            x = np.column_stack([6.0 * rng.random(n_l + n_v), 6.0 * rng.random(n_l + n_v),
+                                 np.concatenate([z_l, z_v]) % 40.0])
+            rho = np.concatenate([np.full(n_l, 1.4), np.full(n_v, 0.25)])
+            self._frames.append({"step": self.steps[k], "box": self.box, "position": x,
+                                 "density": rho})
+
+    def frame(self, k: int) -> dict:
+        return self._frames[k]
+
+    def __enter__(self) -> _FakeSlabRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
+def test_slab_bulk_densities_are_mass_per_volume_of_core_and_far_vapour(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    import vdwsph.io
+    from vdwsph.sweep.results import slab_bulk_densities
+
+    monkeypatch.setattr(vdwsph.io, "RunFile", _FakeSlabRun)
+    fit = types.SimpleNamespace(axis=2, z1=8.0, z2=18.0)  # thickness 10 (last frame's)
+    got = slab_bulk_densities("run.h5", fit, rho_c=0.57)
+    assert got["bulk_frames"] == 2  # the second half of the run: steps 500 and 1000
+    assert got["bulk_rho_l"] == pytest.approx(1.4, rel=0.03)
+    assert got["bulk_rho_v"] == pytest.approx(0.02, rel=0.15)  # ~ 216 vapour particles
+    assert got["bulk_vapour_n"] == pytest.approx(0.02 * 36 * 15 / 0.05, rel=0.2)
+    assert np.isfinite(got["bulk_rho_l_err"]) and np.isfinite(got["bulk_rho_v_err"])
+
+
+def test_bundled_speed_accuracy_sweep_covers_the_same_time_within_the_limits() -> None:
+    from vdwsph.sweep.stability import check_limits
+
+    for quick in (False, True):
+        sweep = load_sweep("speed_accuracy", quick=quick)
+        assert sweep.reference == {"numerics.dt": 5e-5}
+        for m in sweep.members:
+            n = m.scene.numerics
+            reference_dt = n.dt
+            assert sum(st.steps for st in m.scene.stages) * reference_dt == pytest.approx(
+                0.305, rel=1e-9)
+            assert m.scene.output.frame_every == m.scene.total_steps
+        fixed = sorted({m.scene.numerics.dt for m in sweep.members
+                        if not m.scene.numerics.adaptive_dt})
+        assert fixed[0] == 5e-5 and fixed[-1] == 6.25e-4
+        assert any(m.scene.numerics.adaptive_dt for m in sweep.members)
+    # Every fixed step starts within the limits of its initial state (quick variant).
+    limits = check_limits(load_sweep("speed_accuracy", quick=True))
+    assert all(not m.refused for m in limits)
+    assert max(m.ratio for m in limits if not m.adaptive) < 1.0
