@@ -67,7 +67,6 @@ checkpoint_every = 40
 
 AXES = {"particles.seed": [1, 2], "stage.2.temperature": [0.5, 0.7]}
 RESULT_COLUMNS = ["member", "key", "particles.seed", "stage.2.temperature", "status", "steps",
-                  "wall_s", "cpu_s",
                   "n", "T_mean", "rho_mean", "two_phase", "liquid_mass_fraction", "shape",
                   "lever_fraction", "lever_shape"]
 
@@ -231,6 +230,7 @@ def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path,
     table = run.table
     assert list(table["member"]) == [1, 2, 3, 4]
     assert (table["status"] == "ok").all() and (table["steps"] == 120).all()
+    assert (table["wall_s"] > 0).all() and (table["cpu_s"] > 0).all()  # each member's costs
     assert sorted(zip(table["particles.seed"], table["stage.2.temperature"], strict=True)) == [
         (1, 0.5), (1, 0.7), (2, 0.5), (2, 0.7)]
     np.testing.assert_allclose(table["T_mean"], table["stage.2.temperature"], rtol=1e-4)
