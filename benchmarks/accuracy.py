@@ -5,7 +5,8 @@ T = 1.5, a 0.3 ns quench to T = 0.5) with one numerical setting changed at a
 time -- the fixed time step from 5e-5 to the largest the engine starts
 (6.25e-4, below the conductive limit 6.56e-4 of the initial state),
 ``adaptive_dt`` at the limit and at half of it (``dt_max`` 3e-3, the largest
-step stable without the engine's guard), Heun's integrator -- every setting
+step stable without the engine's guard), Heun's integrator, the validation's
+h = 1.5, H = 3 -- every setting
 over the same simulated time and four seeds (a quench is chaotic: one run's
 histogram peak is one sample).  The sweep (src/vdwsph/sweeps/speed_accuracy.toml)
 runs through :mod:`vdwsph.sweep` on a local cluster of one worker process of one
@@ -99,6 +100,11 @@ def _matches(row: Any, values: dict[str, Any]) -> bool:
     return True
 
 
+def _is_set(value: Any) -> bool:
+    """Whether a member table gave the key a value (not NaN: a key of other members)."""
+    return value is not None and not (isinstance(value, float) and math.isnan(value))
+
+
 def _is_true(value: Any) -> bool:
     return isinstance(value, bool | np.bool_) and bool(value)
 
@@ -106,6 +112,9 @@ def _is_true(value: Any) -> bool:
 def _label(row: Any) -> str:
     integ = row.get("numerics.integrator", "verlet")
     name = "Heun" if integ == "heun" else "KDK"
+    h, H = row.get("numerics.h"), row.get("numerics.H")
+    if _is_set(h):
+        name += f", h = {h:g}, H = {H:g}"
     if _is_true(row.get("numerics.adaptive_dt")):
         cfl = row.get("numerics.cfl", 1.0)
         return f"{name}, adaptive dt at {cfl:g} x the limit"
@@ -171,7 +180,8 @@ def run(ctx: Context) -> Result:
         fluid = sweep.members[0].scene.fluid
         T = float(groups["T_target"].iloc[0])
         rho_binodal = float(thermo.binodal(fluid, T)[1])
-        base = [i for i in range(len(acc)) if _matches(acc.iloc[i], BASELINE)]
+        base = [i for i in range(len(acc)) if _matches(acc.iloc[i], BASELINE)
+                and not _is_set(acc.iloc[i].get("numerics.h"))]
         b = acc.iloc[base[0]] if base else acc[acc["reference"]].iloc[0]
         res = Result(NAME, TITLE, parameters={
             "sweep": sweep.name, "sweep_file": sweep.source, "sweep_folder": str(folder),
@@ -219,6 +229,7 @@ def _settings_table(res: Result, acc: Any, df: Any, axes: list[str], b: Any,
     rows = []
     order = sorted(range(len(acc)), key=lambda i: (
         not bool(acc.iloc[i]["reference"]),
+        _is_set(acc.iloc[i].get("numerics.h")),
         str(acc.iloc[i].get("numerics.integrator")) == "heun",
         _is_true(acc.iloc[i].get("numerics.adaptive_dt")),
         float(acc.iloc[i]["numerics.dt"]) if "numerics.dt" in acc.columns else 0.0,
