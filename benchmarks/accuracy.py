@@ -102,7 +102,8 @@ def _matches(row: Any, values: dict[str, Any]) -> bool:
 
 def _is_set(value: Any) -> bool:
     """Whether a member table gave the key a value (not NaN: a key of other members)."""
-    return value is not None and not (isinstance(value, float) and math.isnan(value))
+    return value is not None and not (isinstance(value, float | np.floating)
+                                      and math.isnan(value))
 
 
 def _is_true(value: Any) -> bool:
@@ -139,16 +140,47 @@ def _ratio(a: float, sa: float, b: float, sb: float) -> tuple[float, float]:
     return r, abs(r) * rel
 
 
-def _first_failure(df: Any, group: Any, axes: list[str]) -> str:
+def _members_of(df: Any, group: Any, axes: list[str]) -> Any:
+    """The member rows of a seed group (the rows with the group's axis values)."""
+    import pandas as pd
+
     part = df
     for k in axes:
         if k in df.columns and k in group.index:
-            part = part[part[k].astype(str) == str(group[k])]
-    failed = part[part["status"] == "failed"]
+            value = group[k]
+            if not _is_set(value):
+                part = part[part[k].isna()]
+            else:
+                part = part[part[k].map(lambda v, value=value: _is_set(v) and (
+                    v == value if not isinstance(v, float | np.floating)
+                    else math.isclose(float(v), float(value), rel_tol=1e-12)))]
+    return pd.DataFrame(part)
+
+
+def _first_failure(df: Any, group: Any, axes: list[str]) -> str:
+    failed = _members_of(df, group, axes)
+    failed = failed[failed["status"] == "failed"]
     if failed.empty:
         return ""
     msg = str(failed.iloc[0]["message"])
-    return msg[:240] + ("..." if len(msg) > 240 else "")
+    at = msg.find("stopped by")  # the guard's verdict, after its earlier warnings
+    msg = msg[at:] if at >= 0 else msg
+    return msg[:200] + ("..." if len(msg) > 200 else "")
+
+
+def _paired(df: Any, group: Any, ref: Any, axes: list[str], seed_key: str,
+            col: str) -> tuple[float, float, int]:
+    """Mean and standard error of the per-seed differences from the reference (the
+    same initial state at both settings), and the number of seeds both ran."""
+    mine = _members_of(df, group, axes)
+    theirs = _members_of(df, ref, axes)
+    mine = mine[mine["status"] == "ok"].set_index(seed_key)[col].astype(float)
+    theirs = theirs[theirs["status"] == "ok"].set_index(seed_key)[col].astype(float)
+    d = (mine - theirs).dropna().to_numpy()
+    if len(d) == 0:
+        return float("nan"), float("nan"), 0
+    se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")
+    return float(d.mean()), se, len(d)
 
 
 def _run_sweep(ctx: Context, cfg: dict):
@@ -167,63 +199,75 @@ def _run_sweep(ctx: Context, cfg: dict):
 
 
 def run(ctx: Context) -> Result:
-    from vdwsph import thermo
-    from vdwsph.sweep.results import against_reference, seed_groups
-
     cfg = ctx.pick(SIZES)
     sweep, folder, sweep_run, tmp = _run_sweep(ctx, cfg)
     try:
-        df = sweep_run.table
-        axes = [a for a in sweep.axes if a in df.columns]
-        groups = seed_groups(df, axes, sweep.seed_key)
-        acc = against_reference(groups, sweep.reference, columns=[c for c, _ in COMPARED])
-        fluid = sweep.members[0].scene.fluid
-        T = float(groups["T_target"].iloc[0])
-        rho_binodal = float(thermo.binodal(fluid, T)[1])
-        base = [i for i in range(len(acc)) if _matches(acc.iloc[i], BASELINE)
-                and not _is_set(acc.iloc[i].get("numerics.h"))]
-        b = acc.iloc[base[0]] if base else acc[acc["reference"]].iloc[0]
-        res = Result(NAME, TITLE, parameters={
-            "sweep": sweep.name, "sweep_file": sweep.source, "sweep_folder": str(folder),
-            "members": len(sweep.members), "seeds": sorted({m.values.get(sweep.seed_key)
-                                                            for m in sweep.members}),
-            "workers": WORKERS, "threads_per_member": sweep.threads,
-            "backend": sweep.backend, "reference": sweep.reference, "baseline": BASELINE,
-            "verdict_column": VERDICT, "T_target": T, "binodal_liquid_density": rho_binodal,
-        })
-        rows = _settings_table(res, acc, df, axes, b, rho_binodal)
-        _members_table(res, df, axes)
-        _headline(res, rows, rho_binodal, T)
-        res.notes += [
-            "Every ± is the seed scatter: the standard error of the mean over the seeds; "
-            "for a difference from the reference, both standard errors in quadrature. A "
-            "setting is 'as accurate' only when its liquid-peak difference from the "
-            "reference is within that scatter and all its members ran to the end.",
-            "Speed: the baseline (KDK, fixed dt = 1e-4, the paper's setting) over the "
-            "setting, by mean wall time and by mean CPU time of its members (one worker "
-            "process of one thread, so members do not compete; the CPU time does not "
-            "depend on what else the machine runs, the wall time does).",
-            "Fixed steps stop at 6.25e-4: a fixed dt above the conductive limit of the "
-            "initial state (6.56e-4) is refused before the sweep runs; a run whose dt "
-            "stays above 1.5 x the falling limit for 100 steps is stopped by the engine's "
-            "guard (a failed member). Without the guard runs of mass 0.4 stay finite up to "
-            "dt = 3.5e-3 (the timestep benchmark); the adaptive runs' dt_max = 3e-3 never "
-            "binds.",
-        ]
-        res.figures.append(_plot(ctx, rows, rho_binodal, T))
-        _write_markdown(ctx, res)
-        return res
+        return report(ctx, sweep, folder, sweep_run.table)
     finally:
         if tmp is not None:
             tmp.cleanup()
 
 
+def report(ctx: Context, sweep: Any, folder: Path, df: Any) -> Result:
+    """The result of the sweep ``sweep`` whose member table (``vdwsph.sweep.collect``
+    of its folder ``folder``) is ``df``; writes accuracy.md and accuracy.png."""
+    from vdwsph import thermo
+    from vdwsph.sweep.results import against_reference, seed_groups
+
+    axes = [a for a in sweep.axes if a in df.columns]
+    groups = seed_groups(df, axes, sweep.seed_key)
+    acc = against_reference(groups, sweep.reference, columns=[c for c, _ in COMPARED])
+    fluid = sweep.members[0].scene.fluid
+    T = float(groups["T_target"].iloc[0])
+    rho_binodal = float(thermo.binodal(fluid, T)[1])
+    base = [i for i in range(len(acc)) if _matches(acc.iloc[i], BASELINE)
+            and not _is_set(acc.iloc[i].get("numerics.h"))]
+    b = acc.iloc[base[0]] if base else acc[acc["reference"]].iloc[0]
+    res = Result(NAME, TITLE, parameters={
+        "sweep": sweep.name, "sweep_file": sweep.source, "sweep_folder": str(folder),
+        "members": len(sweep.members), "seeds": sorted({m.values.get(sweep.seed_key)
+                                                        for m in sweep.members}),
+        "workers": WORKERS, "threads_per_member": sweep.threads,
+        "backend": sweep.backend, "reference": sweep.reference, "baseline": BASELINE,
+        "verdict_column": VERDICT, "T_target": T, "binodal_liquid_density": rho_binodal,
+    })
+    rows = _settings_table(res, acc, df, axes, b, rho_binodal, sweep.seed_key)
+    _members_table(res, df, axes)
+    _headline(res, rows, rho_binodal, T)
+    res.notes += [
+        "Every ± is the seed scatter: the standard error of the mean over the seeds; "
+        "for a difference from the reference, both standard errors in quadrature. A "
+        "setting is 'as accurate' only when its liquid-peak difference from the "
+        "reference is within that scatter and all its members ran to the end.",
+        "The paired difference is the mean over seeds of (setting - reference) for the "
+        "same seed, i.e. the same initial state, with the standard error of those "
+        "differences: the shape a seed forms (e.g. a slab instead of a cylinder) moves its "
+        "liquid peak at every setting alike, so the paired scatter is the smaller one; it "
+        "is shown for information, the verdict uses the unpaired seed scatter.",
+        "Speed: the baseline (KDK, fixed dt = 1e-4, the paper's setting) over the "
+        "setting, by mean wall time and by mean CPU time of its members (one worker "
+        "process of one thread, so members do not compete; the CPU time does not "
+        "depend on what else the machine runs, the wall time does).",
+        "Fixed steps stop at 6.25e-4: a fixed dt above the conductive limit of the "
+        "initial state (6.56e-4) is refused before the sweep runs; a run whose dt "
+        "stays above 1.5 x the falling limit for 100 steps is stopped by the engine's "
+        "guard (a failed member). Without the guard runs of mass 0.4 stay finite up to "
+        "dt = 3.5e-3 (the timestep benchmark); the adaptive runs' dt_max = 3e-3 never "
+        "binds.",
+    ]
+    res.figures.append(_plot(ctx, rows, rho_binodal, T))
+    _write_markdown(ctx, res)
+    return res
+
+
 def _settings_table(res: Result, acc: Any, df: Any, axes: list[str], b: Any,
-                    rho_binodal: float) -> list[dict[str, Any]]:
+                    rho_binodal: float, seed_key: str) -> list[dict[str, Any]]:
+    ref_group = acc[acc["reference"]].iloc[0]
     table = res.table(
         "Settings against the reference (dt = 5e-5) and the binodal; ± = seed scatter",
         ["setting", "seeds ok / failed", "liquid peak", "peak - binodal",
-         "peak - reference", "as accurate", "liquid median - reference",
+         "peak - reference", "as accurate", "peak - reference, paired by seed",
+         "liquid median - reference",
          "vapour - reference", "liquid fraction - reference", "speed (wall)",
          "speed (CPU)", "CPU s per member", "failure"])
     rows = []
@@ -257,6 +301,8 @@ def _settings_table(res: Result, acc: Any, df: Any, axes: list[str], b: Any,
         r["cpu_s"], r["cpu_s_se"] = ((g["cpu_s_mean"], g["cpu_s_stderr"]) if cpu
                                      else (np.nan, np.nan))
         r["failure"] = _first_failure(df, g, axes) if r["failed"] else ""
+        r["paired"], r["paired_se"], r["paired_n"] = _paired(df, g, ref_group, axes, seed_key,
+                                                             VERDICT)
         rows.append(r)
         verdict = ("reference" if r["reference"] else
                    "yes" if r["as_accurate"] else "no")
@@ -266,6 +312,7 @@ def _settings_table(res: Result, acc: Any, df: Any, axes: list[str], b: Any,
                   "0" if r["reference"] else _pm(r["rho_l_peak_diff"],
                                                  r["rho_l_peak_scatter"], 3),
                   verdict,
+                  "0" if r["reference"] else _pm(r["paired"], r["paired_se"], 3),
                   *("0" if r["reference"] else _pm(r[f"{c}_diff"], r[f"{c}_scatter"], 3)
                     for c, _ in COMPARED[1:]),
                   _pm(r["speed_wall"], r["speed_wall_se"], 3),
