@@ -167,6 +167,52 @@ def test_members_are_the_product_of_axes_crossed_with_member_tables(scene_file: 
         make_sweep(scene_file, axes={"particles.seed": [1, 1]})
 
 
+def test_a_fixed_dt_above_the_initial_limits_is_refused_before_running(
+        tmp_path: Path, scene_file: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vdwsph.sweep.stability import check_limits, initial_limits
+
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text(
+        '[sweep]\nscene = "tiny.toml"\n'
+        '[[member]]\n"particles.seed" = 1\n'
+        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 0.02\n'  # 130 x conductive
+        '[[member]]\n"particles.seed" = 3\n"numerics.dt" = 0.02\n'
+        '"numerics.adaptive_dt" = true\n',  # adaptive: its steps follow the limits
+        encoding="utf-8")
+    sweep = load_sweep(sweep_file)
+    limits = initial_limits(sweep)
+    assert [m.refused for m in limits] == [False, True, False]
+    assert limits[1].cause == "conductive" and limits[1].ratio > 100
+    assert limits[2].adaptive and limits[2].first_step < limits[2].limit * 1.000001
+    # The dry run lists every member's limits, then refuses member 2 by its key.
+    assert sweep_main([str(sweep_file), "--dry-run", "--workers", "1"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.count("    limits cfl") == 3
+    assert "ABOVE: refused" in captured.out and "adaptive, first step" in captured.out
+    err = captured.err
+    assert "member 2: numerics.dt: 0.02 is above the conductive stability limit" in err
+    assert "member 1" not in err and "member 3" not in err and "Traceback" not in err
+    # Running it is refused the same way, before any folder or cluster exists.
+    out = tmp_path / "out"
+    assert sweep_main([str(sweep_file), "-o", str(out), "-q", "--workers", "1"]) == 2
+    assert "member 2: numerics.dt" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(SweepError, match="member 2: numerics.dt"):
+        run_sweep(sweep, out, progress=None)
+    with pytest.raises(SweepError) as info:
+        check_limits(sweep)
+    assert len(info.value.errors) == 1
+    # Without the refused member the sweep passes (and its dry run exits 0).
+    good = make_sweep(scene_file, members=[{"particles.seed": 1},
+                                           {"particles.seed": 3, "numerics.dt": 0.02,
+                                            "numerics.adaptive_dt": True}])
+    assert [m.refused for m in check_limits(good)] == [False, False]
+    sweep_file.write_text('[sweep]\nscene = "tiny.toml"\n[axes]\n"particles.seed" = [1]\n',
+                          encoding="utf-8")
+    assert sweep_main([str(sweep_file), "--dry-run"]) == 0
+    assert "dt 0.0001 = 0.6" in capsys.readouterr().out
+
+
 # ------------------------------------------------------------------ local cluster
 
 
@@ -184,6 +230,7 @@ def test_local_cluster_table_bits_and_resume(tmp_path: Path, scene_file: Path,
     table = run.table
     assert list(table["member"]) == [1, 2, 3, 4]
     assert (table["status"] == "ok").all() and (table["steps"] == 120).all()
+    assert (table["wall_s"] > 0).all() and (table["cpu_s"] > 0).all()  # each member's costs
     assert sorted(zip(table["particles.seed"], table["stage.2.temperature"], strict=True)) == [
         (1, 0.5), (1, 0.7), (2, 0.5), (2, 0.7)]
     np.testing.assert_allclose(table["T_mean"], table["stage.2.temperature"], rtol=1e-4)
@@ -246,7 +293,9 @@ def test_failures_are_recorded_and_exit_4(tmp_path: Path, scene_file: Path,
     sweep_file.write_text(
         '[sweep]\nscene = "tiny.toml"\n'
         '[[member]]\n"particles.seed" = 1\n'
-        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 0.02\n'  # trips the guard
+        # Within the initial limits, it trips the stability guard once heated (step 12).
+        '[[member]]\n"particles.seed" = 2\n"numerics.dt" = 1.4e-4\n'
+        '"particles.temperature" = 0.5\n"stage.1.temperature" = 100.0\n'
         '[[member]]\n"particles.seed" = 3\n"stage.2.steps" = 40000\n',  # its worker is killed
         encoding="utf-8")
     sweep = load_sweep(sweep_file)
@@ -413,3 +462,74 @@ def test_list_valued_axis_values_are_written_as_toml_text() -> None:
 
     assert _axis_value([7.0, 7.0, 30.0]) == "[7.0, 7.0, 30.0]"
     assert _axis_value(0.5) == 0.5
+
+
+class _FakeSlabRun:
+    """A run file of three frames of a slab along z: liquid of density 1.4 within 5 of
+    z = 12 (the centre moves), vapour of density 0.02 elsewhere, in a 6 x 6 x 40 box."""
+
+    def __init__(self, path: object) -> None:
+        rng = np.random.default_rng(5)
+        self.box = np.array([6.0, 6.0, 40.0])
+        m = 0.05
+        n_l, n_v = round(1.4 * 36 * 10 / m), round(0.02 * 36 * 30 / m)
+        self.mass = np.full(n_l + n_v, m)
+        self.steps = [0, 500, 1000]
+        self.n_frames = 3
+        self._frames = []
+        for k, centre in enumerate((12.0, 12.5, 13.0)):
+            z_l = centre - 5.0 + 10.0 * rng.random(n_l)
+            z_v = (centre + 5.0 + 30.0 * rng.random(n_v)) % 40.0
+            x = np.column_stack([6.0 * rng.random(n_l + n_v), 6.0 * rng.random(n_l + n_v),
+                                 np.concatenate([z_l, z_v]) % 40.0])
+            rho = np.concatenate([np.full(n_l, 1.4), np.full(n_v, 0.25)])
+            self._frames.append({"step": self.steps[k], "box": self.box, "position": x,
+                                 "density": rho})
+
+    def frame(self, k: int) -> dict:
+        return self._frames[k]
+
+    def __enter__(self) -> _FakeSlabRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+
+def test_slab_bulk_densities_are_mass_per_volume_of_core_and_far_vapour(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import types
+
+    import vdwsph.io
+    from vdwsph.sweep.results import slab_bulk_densities
+
+    monkeypatch.setattr(vdwsph.io, "RunFile", _FakeSlabRun)
+    fit = types.SimpleNamespace(axis=2, z1=8.0, z2=18.0)  # thickness 10 (last frame's)
+    got = slab_bulk_densities("run.h5", fit, rho_c=0.57)
+    assert got["bulk_frames"] == 2  # the second half of the run: steps 500 and 1000
+    assert got["bulk_rho_l"] == pytest.approx(1.4, rel=0.03)
+    assert got["bulk_rho_v"] == pytest.approx(0.02, rel=0.15)  # ~ 216 vapour particles
+    assert got["bulk_vapour_n"] == pytest.approx(0.02 * 36 * 15 / 0.05, rel=0.2)
+    assert np.isfinite(got["bulk_rho_l_err"]) and np.isfinite(got["bulk_rho_v_err"])
+
+
+def test_bundled_speed_accuracy_sweep_covers_the_same_time_within_the_limits() -> None:
+    from vdwsph.sweep.stability import check_limits
+
+    for quick in (False, True):
+        sweep = load_sweep("speed_accuracy", quick=quick)
+        assert sweep.reference == {"numerics.dt": 5e-5}
+        for m in sweep.members:
+            n = m.scene.numerics
+            reference_dt = n.dt
+            assert sum(st.steps for st in m.scene.stages) * reference_dt == pytest.approx(
+                0.305, rel=1e-9)
+            assert m.scene.output.frame_every == m.scene.total_steps
+        fixed = sorted({m.scene.numerics.dt for m in sweep.members
+                        if not m.scene.numerics.adaptive_dt})
+        assert fixed[0] == 5e-5 and fixed[-1] == 6.25e-4
+        assert any(m.scene.numerics.adaptive_dt for m in sweep.members)
+    # Every fixed step starts within the limits of its initial state (quick variant).
+    limits = check_limits(load_sweep("speed_accuracy", quick=True))
+    assert all(not m.refused for m in limits)
+    assert max(m.ratio for m in limits if not m.adaptive) < 1.0
