@@ -46,12 +46,14 @@ from typing import Any
 import numpy as np
 
 from benchmarks.record import Context, Result, Table, markdown_table
+from vdwsph.describe import current_name
 
 NAME = "accuracy"
 TITLE = "Speed against accuracy, with seed scatter (the speed_accuracy sweep)"
 SWEEP = "speed_accuracy"
 WORKERS = 1
-BASELINE = {"numerics.dt": 1e-4, "numerics.adaptive_dt": False, "numerics.integrator": "verlet"}
+BASELINE = {"numerics.dt": 1e-4, "numerics.adaptive_dt": False,
+            "numerics.integrator": "kick_drift_kick"}
 """The setting speeds are compared with: the paper's fixed step and integrator."""
 VERDICT = "rho_l_peak"
 """The result whose difference from the reference decides "as accurate"."""
@@ -71,7 +73,7 @@ def _smoke_sweep():
 
     members = []
     for dt, hot, quench in ((5e-5, 2, 4), (1e-4, 1, 2)):
-        members.append({"numerics.integrator": "verlet", "numerics.dt": dt,
+        members.append({"numerics.integrator": "kick_drift_kick", "numerics.dt": dt,
                         "numerics.adaptive_dt": False, "numerics.cfl": 1.0,
                         "stage.1.steps": hot, "stage.2.steps": quench,
                         "output.frame_every": hot + quench,
@@ -95,6 +97,9 @@ def _matches(row: Any, values: dict[str, Any]) -> bool:
         if isinstance(v, float):
             if not math.isclose(float(got), v, rel_tol=1e-12):
                 return False
+        elif k == "numerics.integrator":  # tables of older runs spell it "verlet"
+            if current_name("integrator", str(got)) != v:
+                return False
         elif got != v:
             return False
     return True
@@ -111,7 +116,7 @@ def _is_true(value: Any) -> bool:
 
 
 def _label(row: Any) -> str:
-    integ = row.get("numerics.integrator", "verlet")
+    integ = current_name("integrator", str(row.get("numerics.integrator", "kick_drift_kick")))
     name = "Heun" if integ == "heun" else "KDK"
     h, H = row.get("numerics.h"), row.get("numerics.H")
     if _is_set(h):

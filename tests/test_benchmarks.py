@@ -141,7 +141,7 @@ def test_crossover_takes_the_last_upward_crossing() -> None:
 # Modules that may still spell the old names: result_hashes.py and ab_speed.py run
 # against installs older than the renaming; accuracy.py's sweep settings name the
 # integrator as its stored sweep results do.
-OLD_NAMES_ALLOWED = {"result_hashes.py", "ab_speed.py", "accuracy.py"}
+OLD_NAMES_ALLOWED = {"result_hashes.py", "ab_speed.py"}
 
 
 def test_benchmarks_and_validation_use_the_new_names() -> None:
