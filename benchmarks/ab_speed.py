@@ -123,12 +123,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--blocks", type=int, default=3)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/ab_speed"))
+    p.add_argument("--only", default="", metavar="CASE-BACKEND-THREADS,...",
+                   help="run only these cases, e.g. paper-fortran-2")
     args = p.parse_args(argv)
+    cases = [c for c in CASES if not args.only
+             or f"{c[0]}-{c[1]}-{c[2]}" in args.only.split(",")]
     installs = {"A": tuple(args.a.split(":", 1)), "B": tuple(args.b.split(":", 1))}
     ms: dict[tuple[str, str, str, int], list[float]] = {}
     for r in range(args.rounds):
         order = "AB" if r % 2 == 0 else "BA"
-        for case, backend, threads in CASES:
+        for case, backend, threads in cases:
             for who in order:
                 got = _run(installs[who], case, backend, threads, args.steps, args.blocks)
                 ms.setdefault((who, case, backend, threads), []).extend(got)
@@ -136,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"round {r + 1} {case:5s} {backend:7s} {threads}t  A {a:8.3f}  "
                   f"B {b:8.3f} ms/step  B/A {b / a:.3f}", flush=True)
     rows = []
-    for case, backend, threads in CASES:
+    for case, backend, threads in cases:
         a, b = ms[("A", case, backend, threads)], ms[("B", case, backend, threads)]
         rows.append({"case": case, "backend": backend, "threads": threads,
                      "A best ms/step": min(a), "A median": statistics.median(a),
