@@ -31,16 +31,7 @@ GEOMETRY_IDS = ["2d-periodic", "2d-wall", "3d-periodic", "3d-wall"]
 H_SHORT, H_LONG, SKIN = 1.1, 2.2, 0.25
 
 
-def _all_pairs_name() -> str:
-    """The all-pairs search's name ("verlet" before the rename to "all_pairs")."""
-    try:
-        chk.check_method("all_pairs")
-    except ValueError:
-        return "verlet"
-    return "all_pairs"
-
-
-METHODS = (_all_pairs_name(), "cells")
+METHODS = ("all_pairs", "cells")
 
 
 @dataclass

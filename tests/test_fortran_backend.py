@@ -27,8 +27,7 @@ _fortran = pytest.importorskip("vdwsph._fortran")
 FortranBackend = fb.FortranBackend
 
 H_SHORT, H_LONG, SKIN = 2.0, 4.0, 0.5
-# The all-pairs search under the name the checks know ("verlet" before it was renamed).
-ALL_PAIRS = "all_pairs" if "all_pairs" in chk.METHODS else "verlet"
+ALL_PAIRS = "all_pairs"
 CUTOFF = H_LONG + SKIN
 
 

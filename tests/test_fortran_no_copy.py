@@ -37,7 +37,7 @@ HOT_PATH = textwrap.dedent(
         x = rng.uniform(0.0, 10.0, (n, dim))
         v = rng.normal(size=(n, dim))
         m = np.full(n, 0.4)
-        for method in ("all_pairs" if "all_pairs" in chk.METHODS else "verlet", "cells"):
+        for method in ("all_pairs", "cells"):
             offsets, nbrs = be.neighbours(chk.neighbour_inputs(x, box, per, 4.3, method))
         geo = (box, per, offsets, nbrs)
         dens = chk.density_inputs(x, m, *geo, 2.0, 4.0, True, True)

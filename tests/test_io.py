@@ -398,7 +398,7 @@ def test_killed_and_resumed_run_has_the_log_of_a_straight_run(tmp_path):
     from vdwsph.runner import resume, simulation_from_scene
     from vdwsph.scene import parse_scene
 
-    text = TINY_SCENE.format(backend="numpy", integrator="verlet")
+    text = TINY_SCENE.format(backend="numpy", integrator="kick_drift_kick")
     (tmp_path / "tiny.toml").write_text(text)
     scene = parse_scene(text, "tiny.toml")
     straight = simulation_from_scene(scene)

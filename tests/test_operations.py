@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scenes_for_tests import TINY_SCENE
 
-from vdwsph import backends, integrate
+from vdwsph import backends
 from vdwsph.controls import RescaleThermostat
 from vdwsph.io.checkpoint import read_checkpoint, save_checkpoint
 from vdwsph.output import attach_output
@@ -33,8 +33,7 @@ from vdwsph.simulation import (
 )
 
 FAST = "fortran" if "fortran" in backends.available() else "numpy"
-# The kick-drift-kick integrator's name (its old spelling "verlet" is still accepted).
-KDK = "kick_drift_kick" if "kick_drift_kick" in getattr(integrate, "INTEGRATORS", {}) else "verlet"
+KDK = "kick_drift_kick"
 
 
 def tiny(integrator: str = "heun", backend: str = FAST, **replace: str):

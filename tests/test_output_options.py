@@ -31,7 +31,7 @@ CHOICES = {
 
 
 def scene_with(extra: str):
-    text = TINY_SCENE.format(backend=FAST, integrator="verlet")
+    text = TINY_SCENE.format(backend=FAST, integrator="kick_drift_kick")
     return parse_scene(text.replace('file = "tiny.h5"', 'file = "tiny.h5"\n' + extra), "t.toml")
 
 

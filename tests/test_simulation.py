@@ -67,7 +67,8 @@ def energy_history(
     return np.array(energies), p_scale, sim.observables()["momentum"] - p0
 
 
-@pytest.mark.parametrize(("integrator", "low", "high"), [("verlet", 3.0, 5.5), ("heun", 3.0, 9.0)])
+@pytest.mark.parametrize(("integrator", "low", "high"),
+                         [("kick_drift_kick", 3.0, 5.5), ("heun", 3.0, 9.0)])
 def test_energy_error_is_second_order_and_momentum_conserved(
     integrator: str, low: float, high: float
 ) -> None:
@@ -84,7 +85,7 @@ def test_energy_error_is_second_order_and_momentum_conserved(
     assert np.abs(mom).max() < 1e-12 * p_scale
 
 
-@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+@pytest.mark.parametrize("integrator", ["heun", "kick_drift_kick"])
 def test_rescale_thermostat_reaches_target_including_a_ramp(integrator: str) -> None:
     fluid = water()
     state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
@@ -143,7 +144,7 @@ def test_hard_collisions_are_elastic() -> None:
     assert (state.v[0] - state.v[1]) @ d > 0, "the pair must separate after the bounce"
 
 
-@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+@pytest.mark.parametrize("integrator", ["heun", "kick_drift_kick"])
 def test_checkpoint_resume_is_bit_exact(tmp_path, integrator: str) -> None:
     scene = tiny_scene(integrator=integrator)
     straight = simulation_from_scene(scene)
@@ -275,7 +276,7 @@ def test_fields_after_a_kick_drift_kick_step_match_a_fresh_evaluation() -> None:
     # The step's own evaluation at the new positions, refreshed with the final v and u,
     # gives the fields a fresh evaluation gives (every term on: viscosities, conduction,
     # square gradient); only the rates are the scheme's predicted ones.
-    sim = simulation_from_scene(tiny_scene(integrator="verlet"))
+    sim = simulation_from_scene(tiny_scene(integrator="kick_drift_kick"))
     sim.run(4)  # under the rescale thermostat, which changes u inside the evaluation
     evaluations = sim.model.evaluations
     reused = sim.fields()

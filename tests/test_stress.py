@@ -166,7 +166,7 @@ def test_recording_collisions_does_not_change_the_run() -> None:
     for record in (False, True):
         sim = Simulation(base.copy(), Model(water(), 2.0, 4.0, backend="cython",
                                             neighbour_method="cells"),
-                         dt=1e-4, integrator="verlet", hard_collision=0.3)
+                         dt=1e-4, integrator="kick_drift_kick", hard_collision=0.3)
         if record:
             sim.integrator.collision_log = []
         sim.run(5)

@@ -35,7 +35,7 @@ ADAPTIVE = (TINY_SCENE.format(backend=FAST, integrator="{integrator}")
             .replace("checkpoint_every = 6", "checkpoint_every = 30"))
 
 
-def adaptive_scene(integrator: str = "verlet"):
+def adaptive_scene(integrator: str = "kick_drift_kick"):
     return parse_scene(ADAPTIVE.replace("{integrator}", integrator), "adaptive.toml")
 
 
@@ -117,7 +117,7 @@ def test_fixed_dt_below_the_limits_is_unchanged_by_the_guard() -> None:
     np.testing.assert_array_equal(results[0], results[1])
 
 
-@pytest.mark.parametrize("integrator", ["heun", "verlet"])
+@pytest.mark.parametrize("integrator", ["heun", "kick_drift_kick"])
 def test_adaptive_run_keeps_the_protocol_in_time(integrator: str) -> None:
     scene = adaptive_scene(integrator)
     sim = simulation_from_scene(scene)
@@ -180,7 +180,7 @@ def test_adaptive_resume_is_bit_exact(tmp_path: Path) -> None:
 
 def test_dt_max_below_dt_is_a_clear_scene_error() -> None:
     with pytest.raises(SceneError, match=r"numerics\.dt_max: must be at least dt"):
-        parse_scene(ADAPTIVE.replace("{integrator}", "verlet").replace(
+        parse_scene(ADAPTIVE.replace("{integrator}", "kick_drift_kick").replace(
             "dt_max = 1e-4", "dt_max = 1e-5"), "bad.toml")
 
 
@@ -215,7 +215,7 @@ def test_dry_run_reports_the_limits_and_flags_a_dt_above_them(tmp_path: Path) ->
 
 
 def test_adaptive_run_keeps_a_frame_at_every_stage_end(tmp_path: Path) -> None:
-    scene = parse_scene(ADAPTIVE.replace("{integrator}", "verlet").replace(
+    scene = parse_scene(ADAPTIVE.replace("{integrator}", "kick_drift_kick").replace(
         "frame_every = 15", "frame_every = 25"), "adaptive.toml")
     sim = simulation_from_scene(scene)
     out = attach_output(sim, tmp_path / "run.h5", scene.to_toml(), 25, 5, 0)
