@@ -32,6 +32,7 @@ from conftest import (
     pairwise,
     random_config,
 )
+from scenes_for_tests import TINY_SCENE
 
 from vdwsph import backends
 from vdwsph.backends import _checks as chk
@@ -499,36 +500,7 @@ def test_thread_counts_agree(dim):
 
 # ---------------------------------------------------------------- instances side by side
 
-SCENE = """
-[domain]
-dimension = 3
-box = 6.0
-boundary = "periodic"
-
-[fluid]
-preset = "water"
-
-[particles]
-init = "lattice"
-count = 216
-mass = 0.4
-jitter = 0.1
-seed = 7
-
-[numerics]
-h = 1.0
-H = 2.0
-dt = 1e-4
-integrator = "heun"
-backend = "numpy"
-threads = 1
-
-[[stage]]
-name = "cool"
-steps = 4
-thermostat = "rescale"
-temperature = 0.8
-"""
+SCENE = TINY_SCENE.format(backend="numpy", integrator="heun")
 
 RUNS = [("numpy", 1), ("numpy", 2)] + [(b, t) for b in backends.available() if b != "numpy"
                                        for t in (1, 2)]

@@ -101,6 +101,31 @@ def _f64(a: Array | None, shape: tuple[int, ...]) -> Array:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def _rate_factors(width: int, omega: Array, rho: Array, p_short: Array,
+                  tau_short: Array | None, heat_flux: Array | None, p_long: Array | None,
+                  omega_long: Array | None, rho_long: Array | None,
+                  tau_long_root: Array | None) -> tuple[Array, Array, Array, Array, Array]:
+    """The per-particle factors the compiled rate loops take, C-ordered.
+
+    ``A_s = p_short / (Omega rho^2)``, ``B_s = tau_short / (Omega rho^2)``,
+    ``jq = J_q / (Omega rho^2)``, ``A_l = p_long / (Omega_L rho_L^2)`` and
+    ``b_l = w / rho_L``; a part that is off is a zero stand-in of one particle
+    and ``width`` components (the loops are told not to read it).
+    """
+    scale = 1.0 / (omega * rho**2)
+    A_s = np.ascontiguousarray(p_short * scale)
+    B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
+           if tau_short is not None else np.zeros((1, width, width)))
+    jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
+          else np.zeros((1, width)))
+    if p_long is None:
+        return A_s, B_s, jq, np.zeros(1), np.zeros((1, width))
+    A_l = np.ascontiguousarray(p_long / (omega_long * rho_long**2))
+    b_l = (np.ascontiguousarray(tau_long_root / rho_long[:, None])
+           if tau_long_root is not None else np.zeros((1, width)))
+    return A_s, B_s, jq, A_l, b_l
+
+
 def _cy():
     from vdwsph import _adaptive
 
@@ -153,19 +178,9 @@ class CythonPasses:
               av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0
               ) -> tuple[Array, Array]:
         n, d = g.n, g.dim
-        scale = 1.0 / (omega * rho**2)
-        A_s = np.ascontiguousarray(p_short * scale)
-        B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
-               if tau_short is not None else np.zeros((1, 1, 1)))
-        jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
-              else np.zeros((1, 1)))
+        A_s, B_s, jq, A_l, b_l = _rate_factors(1, omega, rho, p_short, tau_short, heat_flux,
+                                               p_long, omega_long, rho_long, tau_long_root)
         long = p_long is not None
-        if long:
-            A_l = np.ascontiguousarray(p_long / (omega_long * rho_long**2))
-            b_l = (np.ascontiguousarray(tau_long_root / rho_long[:, None])
-                   if tau_long_root is not None else np.zeros((1, 1)))
-        else:
-            A_l, b_l = np.zeros(1), np.zeros((1, 1))
         acc, dudt = np.empty((n, d)), np.empty(n)
         _cy().rates(
             g.x, _f64(v, ()), _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs, d,
@@ -229,20 +244,10 @@ class FortranPasses:
               av_alpha: float = 0.0, av_beta: float = 0.0, kernel: int = 0
               ) -> tuple[Array, Array]:
         n, d = g.n, g.dim
-        scale = 1.0 / (omega * rho**2)
-        A_s = np.ascontiguousarray(p_short * scale)
-        B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
-               if tau_short is not None else np.zeros((1, d, d)))
-        jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
-              else np.zeros((1, d)))
+        A_s, B_s, jq, A_l, w_l = _rate_factors(d, omega, rho, p_short, tau_short, heat_flux,
+                                               p_long, omega_long, rho_long, tau_long_root)
         long = p_long is not None
-        if long:
-            A_l = np.ascontiguousarray(p_long / (omega_long * rho_long**2))
-            w_l = (np.ascontiguousarray(tau_long_root / rho_long[:, None])
-                   if tau_long_root is not None else np.zeros((1, d)))
-            om_l, H_l = _f64(omega_long, ()), _f64(H, ())
-        else:
-            A_l, w_l, om_l, H_l = np.zeros(1), np.zeros((1, d)), np.ones(1), np.ones(1)
+        om_l, H_l = (_f64(omega_long, ()), _f64(H, ())) if long else (np.ones(1), np.ones(1))
         acc, dudt = np.empty((n, d)), np.empty(n)
         FortranPasses._f().adaptive_rates(
             g.x.T, _f64(v, ()).T, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,

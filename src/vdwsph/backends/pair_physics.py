@@ -54,10 +54,7 @@ def grad_factor(r: ArrayLike, h: float, dim: int, kernel: int = 0) -> Array:
 
     For Lucy's kernel (id 0) F = -12 C_d (1 - q)^2 / h^2 with q = r / h.
     """
-    if kernel != 0:
-        return kernels.grad_factor(r, h, dim, kernel)
-    q = np.asarray(r) / h
-    return np.where(q < 1.0, -12.0 * kernels.normalisation(h, dim) * (1.0 - q) ** 2 / h**2, 0.0)
+    return kernels.grad_factor(r, h, dim, kernel)
 
 
 def density_term(r: ArrayLike, h: float, dim: int, kernel: int = 0) -> Array:

@@ -230,6 +230,19 @@ def _describe(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 
 
+def _keyed_table(raw: Mapping[str, Any], name: str, allowed: Sequence[str],
+                 errors: list[str]) -> dict[str, Any]:
+    """Table ``name`` of the sweep file ({} if absent); not a table or an unknown key: errors."""
+    table = raw.get(name, {})
+    if not isinstance(table, dict):
+        errors.append(f"{name}: must be a table")
+        return {}
+    for key in table:
+        if key not in allowed:
+            errors.append(f"{name}.{key}: unknown key (keys are {', '.join(allowed)})")
+    return table
+
+
 def _strings(raw: Any, where: str, errors: list[str]) -> list[str]:
     if raw is None:
         return []
@@ -376,20 +389,8 @@ def parse_sweep(text: str, source: str = "<sweep>", quick: bool = False,
     for key in raw:
         if key not in _TOP_KEYS:
             errors.append(f"{key}: unknown table (tables are {', '.join(_TOP_KEYS)})")
-    head = raw.get("sweep", {})
-    if not isinstance(head, dict):
-        errors.append("sweep: must be a table")
-        head = {}
-    for key in head:
-        if key not in _SWEEP_KEYS:
-            errors.append(f"sweep.{key}: unknown key (keys are {', '.join(_SWEEP_KEYS)})")
-    quick_t = raw.get("quick", {})
-    if not isinstance(quick_t, dict):
-        errors.append("quick: must be a table")
-        quick_t = {}
-    for key in quick_t:
-        if key not in _QUICK_KEYS:
-            errors.append(f"quick.{key}: unknown key (keys are {', '.join(_QUICK_KEYS)})")
+    head = _keyed_table(raw, "sweep", _SWEEP_KEYS, errors)
+    quick_t = _keyed_table(raw, "quick", _QUICK_KEYS, errors)
     if quick and not quick_t:
         errors.append("quick: this sweep has no [quick] variant")
     has_scene, has_inline = "scene" in head, "scene" in raw
