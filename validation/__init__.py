@@ -28,6 +28,7 @@ CASES: dict[str, str] = {
     "drops": "validation.drops:drops",
     "extremes": "validation.extremes:extremes",
     "strain": "validation.strain:strain",
+    "attractor": "validation.attractor:attractor",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""
 

@@ -1,0 +1,62 @@
+"""The attractor validation case: slabs started on both sides of the binodal (variable h)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from validation.attractor import SIDES, SlabRun, SlabStart, attractor, setups, stored_run
+from validation.record import Context
+
+
+def test_both_starts_share_one_box_that_resolves_the_vapour() -> None:
+    """The box is the same from below and above, its width holds the long support of the
+    vapour at ``resolved_from`` times the binodal, and the normal leaves a far field."""
+    below, above = (SlabStart(0.8, s) for s in SIDES)
+    assert below.scene_text() != above.scene_text()
+    assert (below.width, below.length) == (above.width, above.length)
+    assert below.width >= 2 * (below.ratio * below.vapour_h(below.resolved_from) + below.skin)
+    assert below.vapour_h(1.0) > below.h_min  # the binodal vapour is not clamped
+    assert below.factors == (0.5, 0.95) and above.factors[1] == 1.05
+    with pytest.raises(ValueError, match="side"):
+        SlabStart(0.8, "left")
+
+
+@pytest.fixture(scope="module")
+def reduced_case(tmp_path_factory):
+    out = tmp_path_factory.mktemp("attractor")
+    return attractor(Context("test", out, 1, verbose=False)), out
+
+
+def test_reduced_slabs_move_towards_the_binodal_from_both_sides(reduced_case) -> None:
+    """2D, T = 1: from half and from 1.5 times the binodal vapour, the far-field vapour
+    closes at least a third of its gap in 600 steps and does not cross to the other side
+    by more than 10%; the liquid ends within 5% (the full case checks 1%)."""
+    result, out = reduced_case
+    runs = {r.setup.side: r for r in (SlabRun.from_json(json.loads(p.read_text()))
+                                      for p in (out / "attractor_runs").glob("*.json"))}
+    assert set(runs) == set(SIDES)
+    for side, run in runs.items():
+        rho_v, rho_l = run.setup.binodal
+        start = run.vapour_mass[0] / rho_v
+        end = run.end("vapour_mass")[0]
+        assert abs(end - 1.0) < (1 - 1 / 3) * abs(start - 1.0), (side, start, end)
+        assert (end - 1.0) * (start - 1.0) >= 0 or abs(end - 1.0) < 0.1, (side, end)
+        assert abs(run.end("liquid_mass")[0] - 1.0) < 0.05, side
+        # with a variable h the SPH density of the far field follows its mass density
+        assert run.end("vapour_sph")[0] == pytest.approx(end, rel=0.15)
+    assert len(result.checks) == 4 and result.figures == ["attractor_time.png"]
+    assert (out / "attractor_time.png").exists()
+
+
+def test_a_stored_run_is_reused_only_for_the_same_setup(reduced_case, tmp_path) -> None:
+    _, out = reduced_case
+    setup = setups("test")[0]
+    calls = []
+    run = stored_run(setup, out / "attractor_runs", log=calls.append)
+    assert calls == [f"  T={setup.T:g} {setup.side}: stored run {setup.key}.json"]
+    assert isinstance(run, SlabRun) and np.isfinite(run.seconds_per_step)
+    other = SlabStart(**{**run.setup.__dict__, "seed": 2})
+    assert other.key != setup.key

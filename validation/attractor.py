@@ -1,0 +1,412 @@
+"""Validation case "attractor": coexistence reached from both sides with a variable h.
+
+A planar liquid slab in its vapour (periodic box, rescale thermostat at T)
+is started away from the Maxwell binodal on both sides: from *below* (the
+liquid 5% thin, the vapour at half the binodal density) and from *above*
+(the liquid 5% dense, the vapour at twice the binodal, or 1.5 times where
+twice lies beyond 95% of the vapour spinodal).  The smoothing length
+follows the density (``numerics.smoothing = "adaptive"``, docs/variable_h.md),
+so the vapour is resolved: its h_i grows until it has its (4 pi / 3) eta^3
+neighbours.  Each run is followed in time and reports where it ends.
+
+Measured every ``every`` steps (scaled units, densities in mass / length^d):
+
+- the far-field vapour as **mass per volume**: particles farther from the
+  slab's centre than its edge (98th percentile of the dense particles'
+  distance) plus the 10-90 width w of the square-gradient interface plus
+  the vapour's own long smoothing length H_v, divided by that volume; beside
+  it the median SPH summation density of the same particles;
+- the liquid as the mass per volume of the slab's inner half.
+
+The end of a run is the mean over the last 30% of its samples with the
+standard error of 5 block means.  Checks (issue 19): the far-field vapour
+within 10% of the binodal and the liquid within 1%, from both starts.
+
+The box is the same for both starts at one T: its transverse width is the
+smallest the minimum image allows for the thinnest vapour's H_v (at half
+the binodal), so no vapour particle is clamped at h_max.  The cost of a
+step is measured against fixed h at the same N (the liquid's h and H).
+
+Runs are long (3D: thousands of particles, thousands of steps), so each is
+stored in ``<out>/attractor_runs/<key>.json`` as it ends and reused when the
+case is run again with the same setup; ``python -m validation.attractor
+--T 0.9 --side below`` runs single members (two shells run two at once).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from validation.record import CaseResult, Context, Table, saved_figure
+from vdwsph import thermo
+from vdwsph.blocks import block_average
+from vdwsph.fluid import water
+from vdwsph.runner import simulation_from_scene
+from vdwsph.scene import parse_scene
+
+SIDES = ("below", "above")
+VAPOUR_TOLERANCE = 0.10
+LIQUID_TOLERANCE = 0.01
+TAIL = 0.3
+
+_SCENE = """
+[domain]
+dimension = {dim}
+box = {box}
+boundary = "periodic"
+
+[fluid]
+preset = "water"
+
+[particles]
+init = "slab"
+axis = "{axis}"
+slab_width = {slab}
+mass = {mass}
+liquid_density = {liquid}
+vapour_density = {vapour}
+{start}
+seed = {seed}
+temperature = {T}
+
+[numerics]
+h = {h}
+H = {H}
+kernel = "{kernel}"
+dt = {dt}
+adaptive_dt = true
+cfl = {cfl}
+integrator = "kick_drift_kick"
+backend = "{backend}"
+threads = {threads}
+hard_collision = {hard}
+{smoothing}
+
+[[stage]]
+steps = {steps}
+thermostat = "rescale"
+temperature = {T}
+
+[output]
+frame_every = 0
+log_every = 0
+checkpoint_every = 0
+"""
+
+
+@dataclass(frozen=True)
+class SlabStart:
+    """One slab run started off the binodal (scaled units).
+
+    ``side`` is "below" (liquid x0.95, vapour x0.5) or "above" (liquid x1.05,
+    vapour x2, or x1.5 near the spinodal).  ``eta`` and ``ratio`` = H/h set
+    the neighbour counts of the two scales; ``slab`` and ``vapour_length``
+    the thicknesses along the normal.
+    """
+
+    T: float
+    side: str
+    dim: int = 3
+    eta: float = 1.8
+    ratio: float = 1.5
+    kernel: str = "lucy"
+    mass: float = 0.4
+    slab: float = 8.0
+    vapour_length: float = 16.0
+    steps: int = 4000
+    every: int = 100
+    seed: int = 1
+    glass: bool = False
+    backend: str = "cython"
+    threads: int = 1
+    hard: float = 0.5
+    h_min: float = 1.5
+    resolved_from: float = 0.7
+    dt: float = 2e-4
+    cfl: float = 0.8
+    skin: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.side not in SIDES:
+            raise ValueError(f"side must be one of {SIDES}, not {self.side!r}")
+
+    @property
+    def binodal(self) -> tuple[float, float]:
+        """(vapour, liquid) Maxwell densities at T."""
+        v, liquid, _ = thermo.binodal(water(), self.T)
+        return float(v), float(liquid)
+
+    @property
+    def factors(self) -> tuple[float, float]:
+        """(vapour, liquid) start densities over the binodal's."""
+        if self.side == "below":
+            return 0.5, 0.95
+        rho_v = self.binodal[0]
+        spinodal_v = float(thermo.spinodal(water(), self.T)[0])
+        return (2.0 if 2.0 * rho_v < 0.95 * spinodal_v else 1.5), 1.05
+
+    def vapour_h(self, factor: float) -> float:
+        """The short smoothing length of a uniform vapour at ``factor`` times the binodal."""
+        h = self.eta * (self.mass / (factor * self.binodal[0])) ** (1 / self.dim)
+        return max(self.h_min, h)
+
+    @property
+    def width(self) -> float:
+        """Transverse box length: 2 (H_v + skin) for the vapour at ``resolved_from`` times
+        the binodal (a thinner vapour is clamped at h_max until it has condensed that far)."""
+        H_v = self.ratio * self.vapour_h(self.resolved_from)
+        return float(max(10, math.ceil(2 * (H_v + self.skin))))
+
+    @property
+    def length(self) -> float:
+        """Box length along the normal: the slab, twice (w + H_v) of the binodal vapour on each
+        side, and 8 of far field."""
+        w = float(thermo.interface_width(water(), self.T))
+        margin = 2 * (w + self.ratio * self.vapour_h(1.0)) + 8.0
+        return float(self.slab + max(self.vapour_length, math.ceil(margin)))
+
+    @property
+    def key(self) -> str:
+        """A short hash of the setup: the name of its stored run."""
+        text = json.dumps(asdict(self), sort_keys=True)
+        return f"T{self.T:g}_{self.side}_{hashlib.sha256(text.encode()).hexdigest()[:10]}"
+
+    def scene_text(self, adaptive: bool = True, steps: int | None = None) -> str:
+        rho_v, rho_l = self.binodal
+        fv, fl = self.factors
+        h_liquid = max(self.h_min, self.eta * (self.mass / rho_l) ** (1 / self.dim))
+        box = [self.width] * (self.dim - 1) + [self.length]
+        smoothing = (f'smoothing = "adaptive"\neta = {self.eta}\nh_min = {self.h_min}'
+                     if adaptive else "")
+        start = "glass = true" if self.glass else "jitter = 0.05"
+        return _SCENE.format(
+            dim=self.dim, box=box, axis="xyz"[self.dim - 1], slab=self.slab, mass=self.mass,
+            liquid=fl * rho_l, vapour=fv * rho_v, start=start, seed=self.seed, T=self.T,
+            h=round(h_liquid, 4), H=round(self.ratio * h_liquid, 4), kernel=self.kernel,
+            dt=self.dt, cfl=self.cfl, backend=self.backend, threads=self.threads,
+            hard=self.hard, smoothing=smoothing, steps=steps or self.steps)
+
+
+@dataclass
+class SlabRun:
+    """The time series of one :class:`SlabStart` and its cost."""
+
+    setup: SlabStart
+    n: int
+    time: list[float] = field(default_factory=list)
+    vapour_mass: list[float] = field(default_factory=list)
+    vapour_sph: list[float] = field(default_factory=list)
+    liquid_mass: list[float] = field(default_factory=list)
+    vapour_particles: list[int] = field(default_factory=list)
+    seconds_per_step: float = float("nan")
+    fixed_seconds_per_step: float = float("nan")
+    h_range: tuple[float, float] = (float("nan"), float("nan"))
+
+    def end(self, series: str) -> tuple[float, float]:
+        """(mean, standard error) of the last 30% of ``series`` over its binodal value."""
+        values = np.asarray(getattr(self, series), dtype=np.float64)
+        k = max(2, int(round(TAIL * len(values))))
+        rho_v, rho_l = self.setup.binodal
+        ref = rho_l if series == "liquid_mass" else rho_v
+        b = block_average(values[-k:] / ref, 5)
+        return b.mean, b.error
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> SlabRun:
+        doc = dict(doc)
+        doc["setup"] = SlabStart(**doc["setup"])
+        doc["h_range"] = tuple(doc["h_range"])
+        return cls(**doc)
+
+
+def measure(sim, setup: SlabStart) -> tuple[float, float, float, int]:
+    """(far-field vapour mass density, its median SPH density, liquid core mass density,
+    far-field particle count) of the current state."""
+    st, f = sim.state, sim.fields()
+    fluid = sim.model.fluid
+    rho_v, rho_l = setup.binodal
+    axis = setup.dim - 1
+    z, Lz = st.x[:, axis], st.box[axis]
+    dense = f.rho > 0.5 * (rho_v + rho_l)
+    angle = 2 * np.pi * z[dense] / Lz
+    centre = np.angle(np.sum(st.m[dense] * np.exp(1j * angle))) / (2 * np.pi) * Lz % Lz
+    d = np.abs((z - centre + 0.5 * Lz) % Lz - 0.5 * Lz)
+    edge = float(np.percentile(d[dense], 98))
+    w = float(thermo.interface_width(fluid, setup.T))
+    outside = d > edge + 1.0
+    H = f.H if f.H is not None else np.full(st.n, float(sim.model.H))  # fixed h: one H
+    vapour_H = float(np.median(H[outside])) if np.any(outside) else 0.0
+    margin = edge + w + vapour_H
+    far = d > margin
+    area = float(np.prod(np.delete(st.box, axis)))
+    far_volume = area * max(Lz - 2 * margin, 1e-12)
+    core = d < 0.5 * edge
+    sph = float(np.median(f.rho[far])) if far.any() else float("nan")
+    return (float(st.m[far].sum() / far_volume), sph, float(st.m[core].sum() / (area * edge)),
+            int(far.sum()))
+
+
+def run_slab(setup: SlabStart, log=print) -> SlabRun:
+    """Run one slab from its start, sampling every ``setup.every`` steps."""
+    sim = simulation_from_scene(parse_scene(setup.scene_text(), source=setup.key))
+    run = SlabRun(setup, sim.state.n)
+    rho_v, rho_l = setup.binodal
+
+    def sample() -> None:
+        vm, vs, lm, nv = measure(sim, setup)
+        run.time.append(float(sim.state.time))
+        run.vapour_mass.append(vm)
+        run.vapour_sph.append(vs)
+        run.liquid_mass.append(lm)
+        run.vapour_particles.append(nv)
+        log(f"  T={setup.T:g} {setup.side} step {sim.state.step}: vapour {vm / rho_v:.3f} "
+            f"(SPH {vs / rho_v:.3f}) x binodal, liquid {lm / rho_l:.4f} x binodal, "
+            f"dt {sim.dt:.2e}")
+
+    sample()
+    t0 = time.perf_counter()
+    for _ in range(setup.steps // setup.every):
+        sim.run(setup.every)
+        sample()
+    run.seconds_per_step = (time.perf_counter() - t0) / max(sim.state.step, 1)
+    h = sim.fields().h if hasattr(sim.fields(), "h") else None
+    if h is not None:
+        run.h_range = (float(np.min(h)), float(np.max(h)))
+    fixed = simulation_from_scene(parse_scene(setup.scene_text(adaptive=False, steps=60),
+                                              source=f"{setup.key} fixed h"))
+    fixed.run(10)
+    t1 = time.perf_counter()
+    fixed.run(50)
+    run.fixed_seconds_per_step = (time.perf_counter() - t1) / 50
+    return run
+
+
+def stored_run(setup: SlabStart, folder: Path, log=print) -> SlabRun:
+    """The run of ``setup`` from ``folder`` if stored with the same setup, else run and store it."""
+    path = folder / f"{setup.key}.json"
+    if path.exists():
+        run = SlabRun.from_json(json.loads(path.read_text()))
+        if run.setup == setup:
+            log(f"  T={setup.T:g} {setup.side}: stored run {path.name}")
+            return run
+    run = run_slab(setup, log)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(run.to_json(), indent=1) + "\n")
+    tmp.replace(path)
+    return run
+
+
+def setups(level: str) -> list[SlabStart]:
+    """The slab runs of a level: ``test`` a small 2D pair, ``quick`` 3D at T = 0.9, ``full``
+    3D at T = 0.6-1.0."""
+    if level == "test":
+        base = SlabStart(1.0, "below", dim=2, eta=1.9, mass=0.25, slab=8.0, steps=600,
+                         every=50, h_min=1.2, hard=0.35)
+        return [replace(base, side=s) for s in SIDES]
+    temperatures = (0.9,) if level == "quick" else (0.6, 0.7, 0.8, 0.9, 1.0)
+    steps = 1500 if level == "quick" else 6000
+    return [SlabStart(T, s, steps=steps) for T in temperatures for s in SIDES]
+
+
+def attractor(ctx: Context) -> CaseResult:
+    """Slabs from both sides of the binodal with a variable h; see the module docstring."""
+    result = CaseResult("attractor", "Coexistence as an attractor: slabs from both sides "
+                        "of the binodal, variable h")
+    folder = ctx.out / "attractor_runs"
+    runs = [stored_run(s, folder, ctx.log) for s in setups(ctx.level)]
+    first = runs[0].setup
+    result.parameters = {"dim": first.dim, "eta": first.eta, "H/h": first.ratio,
+                         "kernel": first.kernel, "mass": first.mass, "slab": first.slab,
+                         "vapour_length": first.vapour_length, "backend": first.backend,
+                         "threads": first.threads, "tail": TAIL}
+    table = Table("Where each slab ends (densities over the binodal's; end = mean of the last "
+                  "30% of the samples +- standard error)",
+                  ["T", "start", "N", "box", "steps", "time (ns)", "vapour start",
+                   "vapour end", "SPH vapour end", "far vapour particles", "liquid start",
+                   "liquid end", "h range", "s/step", "fixed-h s/step"])
+    for r in runs:
+        s = r.setup
+        rho_v, rho_l = s.binodal
+        fv, fl = s.factors
+        vm, vm_err = r.end("vapour_mass")
+        vs, vs_err = r.end("vapour_sph")
+        lm, lm_err = r.end("liquid_mass")
+        box = "x".join(f"{b:g}" for b in [s.width] * (s.dim - 1) + [s.length])
+        table.add(s.T, f"{s.side} (vapour x{fv:g}, liquid x{fl:g})", r.n, box,
+                  len(r.time) * s.every - s.every, r.time[-1],
+                  r.vapour_mass[0] / rho_v, f"{vm:.3f} +- {vm_err:.3f}",
+                  f"{vs:.3f} +- {vs_err:.3f}", int(np.mean(r.vapour_particles[-5:])),
+                  r.liquid_mass[0] / rho_l, f"{lm:.4f} +- {lm_err:.4f}",
+                  f"{r.h_range[0]:.3g}-{r.h_range[1]:.3g}", r.seconds_per_step,
+                  r.fixed_seconds_per_step)
+        detail = f"{s.dim}D, started {s.side}; vdwsph.thermo.binodal"
+        result.check(f"T = {s.T:g}, from {s.side}: far-field vapour (mass per volume)",
+                     vm * rho_v, rho_v, VAPOUR_TOLERANCE, detail=detail)
+        result.check(f"T = {s.T:g}, from {s.side}: liquid core (mass per volume)",
+                     lm * rho_l, rho_l, LIQUID_TOLERANCE, detail=detail)
+    result.tables.append(table)
+    result.figures.append(_plot(ctx, runs))
+    ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs]
+    result.headline = {"runs": len(runs),
+                       "variable-h step / fixed-h step": f"{min(ratios):.1f}-{max(ratios):.1f}"}
+    result.notes.append(
+        "The vapour is the far field beyond the slab edge + w + H_v; with a variable h its SPH "
+        "density follows its mass density (the two columns), where with a fixed h a lone "
+        "particle's own kernel m W(0, h) holds the SPH density up (validation case "
+        "`vapour`).  Stored runs are reused: delete attractor_runs/ to run them again.")
+    return result
+
+
+def _plot(ctx: Context, runs: list[SlabRun]) -> str:
+    name = "attractor_time.png"
+    temperatures = sorted({r.setup.T for r in runs})
+    with saved_figure(ctx.out / name, 1, 2, figsize=(12.0, 4.8)) as (_, (ax_v, ax_l)):
+        colours = {T: f"C{k}" for k, T in enumerate(temperatures)}
+        for r in runs:
+            rho_v, rho_l = r.setup.binodal
+            style = "-" if r.setup.side == "below" else "--"
+            label = f"T = {r.setup.T:g}, {r.setup.side}"
+            ax_v.plot(r.time, np.asarray(r.vapour_mass) / rho_v, style,
+                      color=colours[r.setup.T], label=label)
+            ax_l.plot(r.time, np.asarray(r.liquid_mass) / rho_l, style,
+                      color=colours[r.setup.T], label=label)
+        for ax, tol, what in ((ax_v, VAPOUR_TOLERANCE, "far-field vapour"),
+                              (ax_l, LIQUID_TOLERANCE, "liquid core")):
+            ax.axhline(1.0, color="k", lw=0.8)
+            ax.axhspan(1 - tol, 1 + tol, color="0.85", zorder=0)
+            ax.set_xlabel("time (ns)")
+            ax.set_ylabel(f"{what}: mass per volume / binodal")
+        ax_v.legend(fontsize=7, ncol=2)
+    return name
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run (or reuse) single slab runs into ``<out>/attractor_runs``."""
+    p = argparse.ArgumentParser(prog="python -m validation.attractor")
+    p.add_argument("--T", type=float, nargs="+", default=[0.9])
+    p.add_argument("--side", nargs="+", default=list(SIDES), choices=SIDES)
+    p.add_argument("--level", default="full", choices=("test", "quick", "full"))
+    p.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    args = p.parse_args(argv)
+    chosen = [s for s in setups(args.level) if s.T in args.T and s.side in args.side]
+    if not chosen:
+        p.error("no run of that level matches --T and --side")
+    for s in chosen:
+        stored_run(s, Path(args.out) / "attractor_runs")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
