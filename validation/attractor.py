@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from validation.record import CaseResult, Context, Table, saved_figure
+from validation.slabs import _region_density, slab_centre
 from vdwsph import thermo
 from vdwsph.blocks import block_average
 from vdwsph.fluid import water
@@ -119,12 +120,12 @@ class SlabStart:
     ratio: float = 1.5
     kernel: str = "lucy"
     mass: float = 0.4
-    slab: float = 8.0
+    slab: float = 10.0
     vapour_length: float = 16.0
     steps: int = 4000
     every: int = 100
     seed: int = 1
-    glass: bool = False
+    glass: bool = True
     backend: str = "cython"
     threads: int = 1
     hard: float = 0.5
@@ -206,6 +207,7 @@ class SlabRun:
     vapour_sph: list[float] = field(default_factory=list)
     liquid_mass: list[float] = field(default_factory=list)
     vapour_particles: list[int] = field(default_factory=list)
+    profiles: list[list[float]] = field(default_factory=list)
     seconds_per_step: float = float("nan")
     fixed_seconds_per_step: float = float("nan")
     h_range: tuple[float, float] = (float("nan"), float("nan"))
@@ -230,31 +232,58 @@ class SlabRun:
         return cls(**doc)
 
 
-def measure(sim, setup: SlabStart) -> tuple[float, float, float, int]:
-    """(far-field vapour mass density, its median SPH density, liquid core mass density,
-    far-field particle count) of the current state."""
+CORE_TAPER = 0.5
+"""Half-width (length) of the cosine edges of the liquid core and of the far vapour: a
+ramp wider than a liquid layer spacing (0.65-0.74) averages layering away
+(:func:`validation.slabs.region_weights`)."""
+PROFILE_BIN = 0.1
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One measurement of a slab (scaled units; densities in mass / length^d)."""
+
+    vapour_mass: float  # far field: mass per volume beyond edge + w + H_v
+    vapour_sph: float   # median SPH density of the far-field particles
+    liquid_mass: float  # core: mass per volume within edge - H_l of the centre
+    vapour_particles: int
+    profile: list[float]  # mass per volume against the distance from the centre, in bins
+
+
+def measure(sim, setup: SlabStart) -> Sample:
+    """The far-field vapour, the liquid core and the folded profile of the current state.
+
+    The slab's centre is the circular mean of its dense particles along the
+    normal, its edge the 98th percentile of their distances from it.  The
+    core ends H_l (the liquid's median long support) inside the edge, the far
+    field begins w + H_v outside it, each with a cosine ramp of +-0.5.
+    """
     st, f = sim.state, sim.fields()
     fluid = sim.model.fluid
     rho_v, rho_l = setup.binodal
     axis = setup.dim - 1
-    z, Lz = st.x[:, axis], st.box[axis]
+    z, Lz = st.x[:, axis], float(st.box[axis])
     dense = f.rho > 0.5 * (rho_v + rho_l)
-    angle = 2 * np.pi * z[dense] / Lz
-    centre = np.angle(np.sum(st.m[dense] * np.exp(1j * angle))) / (2 * np.pi) * Lz % Lz
+    centre = slab_centre(z, st.m, f.rho, Lz)
     d = np.abs((z - centre + 0.5 * Lz) % Lz - 0.5 * Lz)
     edge = float(np.percentile(d[dense], 98))
     w = float(thermo.interface_width(fluid, setup.T))
-    outside = d > edge + 1.0
     H = f.H if f.H is not None else np.full(st.n, float(sim.model.H))  # fixed h: one H
+    outside = d > edge + 1.0
     vapour_H = float(np.median(H[outside])) if np.any(outside) else 0.0
+    liquid_H = float(np.median(H[d < 0.5 * edge]))
     margin = edge + w + vapour_H
-    far = d > margin
     area = float(np.prod(np.delete(st.box, axis)))
-    far_volume = area * max(Lz - 2 * margin, 1e-12)
-    core = d < 0.5 * edge
+    core_edge = max(edge - liquid_H - CORE_TAPER, 2 * CORE_TAPER)
+    liquid = _region_density(d, st.m, area, core_edge, CORE_TAPER, True, 0.5 * Lz)
+    vapour = (_region_density(d, st.m, area, margin + CORE_TAPER, CORE_TAPER, False, 0.5 * Lz)
+              if margin + 2 * CORE_TAPER < 0.5 * Lz else float("nan"))
+    far = d > margin
     sph = float(np.median(f.rho[far])) if far.any() else float("nan")
-    return (float(st.m[far].sum() / far_volume), sph, float(st.m[core].sum() / (area * edge)),
-            int(far.sum()))
+    bins = np.arange(0.0, 0.5 * Lz + PROFILE_BIN, PROFILE_BIN)
+    mass, _ = np.histogram(d, bins=bins, weights=st.m)
+    profile = mass / (2 * area * PROFILE_BIN)
+    return Sample(vapour, sph, liquid, int(far.sum()), [round(float(p), 6) for p in profile])
 
 
 def run_slab(setup: SlabStart, log=print) -> SlabRun:
@@ -264,15 +293,16 @@ def run_slab(setup: SlabStart, log=print) -> SlabRun:
     rho_v, rho_l = setup.binodal
 
     def sample() -> None:
-        vm, vs, lm, nv = measure(sim, setup)
+        m = measure(sim, setup)
         run.time.append(float(sim.state.time))
-        run.vapour_mass.append(vm)
-        run.vapour_sph.append(vs)
-        run.liquid_mass.append(lm)
-        run.vapour_particles.append(nv)
-        log(f"  T={setup.T:g} {setup.side} step {sim.state.step}: vapour {vm / rho_v:.3f} "
-            f"(SPH {vs / rho_v:.3f}) x binodal, liquid {lm / rho_l:.4f} x binodal, "
-            f"dt {sim.dt:.2e}")
+        run.vapour_mass.append(m.vapour_mass)
+        run.vapour_sph.append(m.vapour_sph)
+        run.liquid_mass.append(m.liquid_mass)
+        run.vapour_particles.append(m.vapour_particles)
+        run.profiles.append(m.profile)
+        log(f"  T={setup.T:g} {setup.side} step {sim.state.step}: vapour "
+            f"{m.vapour_mass / rho_v:.3f} (SPH {m.vapour_sph / rho_v:.3f}) x binodal, "
+            f"liquid {m.liquid_mass / rho_l:.4f} x binodal, dt {sim.dt:.2e}")
 
     sample()
     t0 = time.perf_counter()
