@@ -44,7 +44,7 @@ def test_fixed_is_the_default_and_builds_the_fixed_model() -> None:
 def test_adaptive_defaults_follow_h_and_the_box() -> None:
     scene = parse("numerics.smoothing='adaptive'")
     n = scene.numerics
-    assert n.eta == 2.0 and n.h_min == 0.75
+    assert n.eta == 2.0 and n.h_min == n.h == 1.5
     # the shortest periodic length, 20, allows supports up to 10 - skin: h_max H/h = 9.7
     assert n.h_max * n.H / n.h == pytest.approx(0.5 * 20.0 - 0.3)
     assert n.longest_support == pytest.approx(9.7)

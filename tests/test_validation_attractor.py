@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from validation.attractor import SIDES, SlabRun, SlabStart, attractor, setups, stored_run
+from validation.attractor import (
+    SIDES,
+    SlabRun,
+    SlabStart,
+    attractor,
+    run_slab,
+    setups,
+    stored_run,
+)
 from validation.record import Context
 
 
@@ -58,5 +67,27 @@ def test_a_stored_run_is_reused_only_for_the_same_setup(reduced_case, tmp_path) 
     run = stored_run(setup, out / "attractor_runs", log=calls.append)
     assert calls == [f"  T={setup.T:g} {setup.side}: stored run {setup.key}.json"]
     assert isinstance(run, SlabRun) and np.isfinite(run.seconds_per_step)
-    other = SlabStart(**{**run.setup.__dict__, "seed": 2})
-    assert other.key != setup.key
+    assert SlabStart(**{**run.setup.__dict__, "threads": 2}).key == setup.key
+    assert SlabStart(**{**run.setup.__dict__, "seed": 2}).key != setup.key
+
+
+def test_a_run_the_guard_stops_is_kept_with_its_message(monkeypatch) -> None:
+    """When the stability guard stops a slab, the run keeps the samples taken before,
+    names why it stopped, and its checks fail instead of the case raising."""
+    from vdwsph.model import StabilityError
+    from vdwsph.simulation import Simulation
+
+    run_steps = Simulation.run
+    calls = []
+
+    def run_then_stop(self, n_steps, *args, **kwargs):
+        calls.append(n_steps)
+        if len(calls) == 2:
+            raise StabilityError("step 40: particle 7 has temperature -0.1 <= 0", (7,))
+        return run_steps(self, n_steps, *args, **kwargs)
+
+    monkeypatch.setattr(Simulation, "run", run_then_stop)
+    setup = replace(setups("test")[0], steps=100, every=20)
+    run = run_slab(setup, log=lambda _: None)
+    assert run.stopped == "step 40: particle 7 has temperature -0.1 <= 0"
+    assert len(run.time) == 2  # the start and the first 20 steps

@@ -50,10 +50,14 @@ from validation.slabs import _region_density, slab_centre
 from vdwsph import thermo
 from vdwsph.blocks import block_average
 from vdwsph.fluid import water
+from vdwsph.model import StabilityError
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import parse_scene
 
 SIDES = ("below", "above")
+FULL_TEMPERATURES = (0.8, 0.9, 1.0)
+"""The full case's temperatures.  T = 0.6 and 0.7 need boxes 19 and 15 wide (12,900 and
+7,800 particles) and ran for no run of this case yet; see the requirements table."""
 VAPOUR_TOLERANCE = 0.10
 LIQUID_TOLERANCE = 0.01
 TAIL = 0.3
@@ -83,7 +87,7 @@ h = {h}
 H = {H}
 kernel = "{kernel}"
 dt = {dt}
-adaptive_dt = true
+adaptive_dt = {adaptive_dt}
 cfl = {cfl}
 integrator = "kick_drift_kick"
 backend = "{backend}"
@@ -132,6 +136,7 @@ class SlabStart:
     h_min: float = 1.5
     resolved_from: float = 0.7
     dt: float = 2e-4
+    adaptive_dt: bool = True
     cfl: float = 0.8
     skin: float = 0.3
 
@@ -174,10 +179,15 @@ class SlabStart:
         margin = 2 * (w + self.ratio * self.vapour_h(1.0)) + 8.0
         return float(self.slab + max(self.vapour_length, math.ceil(margin)))
 
+    def physics(self) -> dict:
+        """The setup without the backend and the threads, which change results only at
+        round-off (tests/test_backend_contract.py, tests/test_adaptive_backends.py)."""
+        return {k: v for k, v in asdict(self).items() if k not in ("backend", "threads")}
+
     @property
     def key(self) -> str:
-        """A short hash of the setup: the name of its stored run."""
-        text = json.dumps(asdict(self), sort_keys=True)
+        """A short hash of the setup's physics: the name of its stored run."""
+        text = json.dumps(self.physics(), sort_keys=True)
         return f"T{self.T:g}_{self.side}_{hashlib.sha256(text.encode()).hexdigest()[:10]}"
 
     def scene_text(self, adaptive: bool = True, steps: int | None = None) -> str:
@@ -192,7 +202,8 @@ class SlabStart:
             dim=self.dim, box=box, axis="xyz"[self.dim - 1], slab=self.slab, mass=self.mass,
             liquid=fl * rho_l, vapour=fv * rho_v, start=start, seed=self.seed, T=self.T,
             h=round(h_liquid, 4), H=round(self.ratio * h_liquid, 4), kernel=self.kernel,
-            dt=self.dt, cfl=self.cfl, backend=self.backend, threads=self.threads,
+            dt=self.dt, adaptive_dt=str(self.adaptive_dt).lower(), cfl=self.cfl,
+            backend=self.backend, threads=self.threads,
             hard=self.hard, smoothing=smoothing, steps=steps or self.steps)
 
 
@@ -211,6 +222,7 @@ class SlabRun:
     seconds_per_step: float = float("nan")
     fixed_seconds_per_step: float = float("nan")
     h_range: tuple[float, float] = (float("nan"), float("nan"))
+    stopped: str | None = None  # the stability guard's message, if it stopped the run
 
     def end(self, series: str) -> tuple[float, float]:
         """(mean, standard error) of the last 30% of ``series`` over its binodal value."""
@@ -300,19 +312,23 @@ def run_slab(setup: SlabStart, log=print) -> SlabRun:
         run.liquid_mass.append(m.liquid_mass)
         run.vapour_particles.append(m.vapour_particles)
         run.profiles.append(m.profile)
+        h = sim.fields().h
+        if h is not None:
+            run.h_range = (float(np.min(h)), float(np.max(h)))
         log(f"  T={setup.T:g} {setup.side} step {sim.state.step}: vapour "
             f"{m.vapour_mass / rho_v:.3f} (SPH {m.vapour_sph / rho_v:.3f}) x binodal, "
             f"liquid {m.liquid_mass / rho_l:.4f} x binodal, dt {sim.dt:.2e}")
 
     sample()
     t0 = time.perf_counter()
-    for _ in range(setup.steps // setup.every):
-        sim.run(setup.every)
-        sample()
+    try:
+        for _ in range(setup.steps // setup.every):
+            sim.run(setup.every)
+            sample()
+    except StabilityError as exc:  # recorded: the run's samples so far and why it stopped
+        run.stopped = str(exc)
+        log(f"  T={setup.T:g} {setup.side}: stopped: {exc}")
     run.seconds_per_step = (time.perf_counter() - t0) / max(sim.state.step, 1)
-    h = sim.fields().h if hasattr(sim.fields(), "h") else None
-    if h is not None:
-        run.h_range = (float(np.min(h)), float(np.max(h)))
     fixed = simulation_from_scene(parse_scene(setup.scene_text(adaptive=False, steps=60),
                                               source=f"{setup.key} fixed h"))
     fixed.run(10)
@@ -323,12 +339,13 @@ def run_slab(setup: SlabStart, log=print) -> SlabRun:
 
 
 def stored_run(setup: SlabStart, folder: Path, log=print) -> SlabRun:
-    """The run of ``setup`` from ``folder`` if stored with the same setup, else run and store it."""
+    """The run of ``setup`` from ``folder`` if one is stored with the same physics (any
+    backend and threads), else run it and store it as ``<key>.json``."""
     path = folder / f"{setup.key}.json"
-    if path.exists():
-        run = SlabRun.from_json(json.loads(path.read_text()))
-        if run.setup == setup:
-            log(f"  T={setup.T:g} {setup.side}: stored run {path.name}")
+    for stored in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        run = SlabRun.from_json(json.loads(stored.read_text()))
+        if run.setup.physics() == setup.physics():
+            log(f"  T={setup.T:g} {setup.side}: stored run {stored.name}")
             return run
     run = run_slab(setup, log)
     folder.mkdir(parents=True, exist_ok=True)
@@ -345,9 +362,10 @@ def setups(level: str) -> list[SlabStart]:
         base = SlabStart(1.0, "below", dim=2, eta=1.9, mass=0.25, slab=8.0, steps=600,
                          every=50, h_min=1.2, hard=0.35)
         return [replace(base, side=s) for s in SIDES]
-    temperatures = (0.9,) if level == "quick" else (0.6, 0.7, 0.8, 0.9, 1.0)
-    steps = 1500 if level == "quick" else 6000
-    return [SlabStart(T, s, steps=steps) for T in temperatures for s in SIDES]
+    temperatures = (0.9,) if level == "quick" else FULL_TEMPERATURES
+    # the vapour condenses (from above) about twice as fast as it evaporates (from below)
+    steps = {"below": 6000, "above": 4000} if level == "full" else {"below": 1500, "above": 1000}
+    return [SlabStart(T, s, steps=steps[s]) for T in temperatures for s in SIDES]
 
 
 def attractor(ctx: Context) -> CaseResult:
@@ -373,6 +391,10 @@ def attractor(ctx: Context) -> CaseResult:
         vm, vm_err = r.end("vapour_mass")
         vs, vs_err = r.end("vapour_sph")
         lm, lm_err = r.end("liquid_mass")
+        if r.stopped:  # no end state: the checks fail, the note says why
+            vm = vs = lm = float("nan")
+            result.notes.append(f"T = {s.T:g} from {s.side} stopped after "
+                                f"{len(r.time) * s.every - s.every} steps: {r.stopped}")
         box = "x".join(f"{b:g}" for b in [s.width] * (s.dim - 1) + [s.length])
         table.add(s.T, f"{s.side} (vapour x{fv:g}, liquid x{fl:g})", r.n, box,
                   len(r.time) * s.every - s.every, r.time[-1],
@@ -387,6 +409,7 @@ def attractor(ctx: Context) -> CaseResult:
         result.check(f"T = {s.T:g}, from {s.side}: liquid core (mass per volume)",
                      lm * rho_l, rho_l, LIQUID_TOLERANCE, detail=detail)
     result.tables.append(table)
+    result.tables.append(_requirements(runs))
     result.figures.append(_plot(ctx, runs))
     ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs]
     result.headline = {"runs": len(runs),
@@ -397,6 +420,39 @@ def attractor(ctx: Context) -> CaseResult:
         "particle's own kernel m W(0, h) holds the SPH density up (validation case "
         "`vapour`).  Stored runs are reused: delete attractor_runs/ to run them again.")
     return result
+
+
+def particle_count(setup: SlabStart, factor: float = 1.0) -> tuple[int, int]:
+    """(all particles, far-field vapour particles) of ``setup``'s box at the binodal, the
+    vapour at ``factor`` times it."""
+    rho_v, rho_l = setup.binodal
+    area = setup.width ** (setup.dim - 1)
+    w = float(thermo.interface_width(water(), setup.T))
+    far = max(setup.length - setup.slab - 2 * (w + setup.ratio * setup.vapour_h(factor)), 0.0)
+    n = area * (setup.slab * rho_l + (setup.length - setup.slab) * factor * rho_v) / setup.mass
+    return int(round(n)), int(round(area * far * factor * rho_v / setup.mass))
+
+
+def _requirements(runs: list[SlabRun]) -> Table:
+    """What resolving the vapour takes at each T of the full case and at T = 0.5, at the
+    runs' settings and with lighter particles; the step time scaled from the runs' cost
+    per particle (their largest, on their backend and threads)."""
+    per_particle = max(r.seconds_per_step / r.n for r in runs)
+    base = runs[0].setup
+    table = Table("What a resolved vapour needs (box from the settings above; step time "
+                  "scaled from the measured cost per particle and step, "
+                  f"{per_particle * 1e6:.0f} us)",
+                  ["T", "mass", "binodal vapour", "h_v", "H_v", "box", "N",
+                   "far-field vapour particles", "estimated s/step"])
+    for T in (0.5, 0.6, 0.7, 0.8, 0.9, 1.0):
+        for mass in ((base.mass, base.mass / 4) if T == 0.5 else (base.mass,)):
+            s = replace(base, T=T, mass=mass,
+                        h_min=base.h_min * (mass / base.mass) ** (1 / base.dim))
+            n, far = particle_count(s)
+            box = "x".join(f"{b:g}" for b in [s.width] * (s.dim - 1) + [s.length])
+            table.add(T, mass, s.binodal[0], s.vapour_h(1.0), s.ratio * s.vapour_h(1.0), box,
+                      n, far, n * per_particle)
+    return table
 
 
 def _plot(ctx: Context, runs: list[SlabRun]) -> str:
@@ -428,9 +484,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--T", type=float, nargs="+", default=[0.9])
     p.add_argument("--side", nargs="+", default=list(SIDES), choices=SIDES)
     p.add_argument("--level", default="full", choices=("test", "quick", "full"))
+    p.add_argument("--backend", default=None, help="run on this backend instead")
+    p.add_argument("--threads", type=int, default=None, help="and on this many threads")
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = p.parse_args(argv)
     chosen = [s for s in setups(args.level) if s.T in args.T and s.side in args.side]
+    if args.backend is not None:
+        chosen = [replace(s, backend=args.backend) for s in chosen]
+    if args.threads is not None:
+        chosen = [replace(s, threads=args.threads) for s in chosen]
     if not chosen:
         p.error("no run of that level matches --T and --side")
     for s in chosen:

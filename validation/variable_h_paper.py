@@ -35,9 +35,10 @@ from vdwsph.scene import load_scene
 
 
 def run(adaptive: bool, steps: int, eta: float, box: float = 10.0, h_min: float | None = None,
-        backend: str = "cython", threads: int = 1) -> dict[str, object]:
+        backend: str = "cython", threads: int = 1, extra: tuple[str, ...] = ()
+        ) -> dict[str, object]:
     overrides = [f"numerics.backend={backend}", f"numerics.threads={threads}",
-                 f"stage.2.steps={steps}"]
+                 f"stage.2.steps={steps}", *extra]
     if box != 10.0:
         overrides += [f"domain.box={box}", f"particles.count={round(box) ** 3}"]
     if adaptive:
@@ -87,20 +88,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--h-min", type=float, default=None)
     p.add_argument("--backend", default="cython")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="further scene overrides for both runs (as sph-run --set)")
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = p.parse_args(argv)
     rho_v, rho_l, _ = thermo.binodal(water(), 0.5)
     runs = [run(adaptive, args.steps, args.eta, args.box, args.h_min, args.backend,
-                args.threads) for adaptive in (True, False)]
+                args.threads, tuple(args.set)) for adaptive in (True, False)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = "variable_h_paper" if args.box == 10.0 else f"variable_h_paper_L{args.box:g}"
-    doc = {"machine": machine_info(), "binodal": [rho_v, rho_l], "runs": runs}
+    doc = {"machine": machine_info(), "binodal": [rho_v, rho_l], "overrides": args.set,
+           "runs": runs}
     (out / f"{stem}.json").write_text(json.dumps(doc, indent=1))
     lines = ["# The paper's quench with variable h", "",
              f"Binodal at T = 0.5: vapour {rho_v:.4f}, liquid {rho_l:.4f}.  Cube of side "
              f"{args.box:g}, {runs[0]['n']} particles, {args.backend} on {args.threads} "
-             f"thread(s).", "",
+             f"thread(s); overrides: {' '.join(args.set) or 'none'}.", "",
              "| smoothing | steps | s/step | max rho | liquid median | liquid peak | "
              "vapour median (SPH) | vapour mass/volume | vapour particles | h range |",
              "|---|---|---|---|---|---|---|---|---|---|"]
