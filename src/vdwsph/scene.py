@@ -636,7 +636,7 @@ def _numerics(t: _Table) -> Numerics:
     eta = h_min = h_max = None
     if smoothing == "adaptive":
         eta = t.get("eta")
-        h_min = t.get("h_min", 0.5 * h)
+        h_min = t.get("h_min", h)
         h_max = t.get("h_max")
         if hard >= h_min:
             raise t.error("h_min", f"must exceed the hard-collision distance {hard}, got {h_min}")

@@ -307,8 +307,10 @@ TERMS: tuple[Term, ...] = (
                 "neighbours in 3D, pi eta^2 in 2D.", default=2.0, minimum=0.0, exclusive=True),
             Key("numerics", "h_min", "number",
                 '("adaptive") lower clamp of h_i, hard_collision < h_min <= h_max; H_i '
-                "is clamped to it times H / h.", minimum=0.0, exclusive=True,
-                default_doc="h / 2"),
+                "is clamped to it times H / h.  The default keeps the dense phase at the "
+                "scene's fixed h and H (where eta (m/rho)^(1/d) < h), so that h grows only "
+                "where the fluid is thinner.", minimum=0.0, exclusive=True,
+                default_doc="h"),
             Key("numerics", "h_max", "number",
                 '("adaptive") upper clamp of h_i, >= h_min; H_i is clamped to it times '
                 "H / h.", minimum=0.0, exclusive=True,
