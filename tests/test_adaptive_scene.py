@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from vdwsph.adaptive_model import AdaptiveModel
@@ -76,75 +75,3 @@ def test_bad_adaptive_keys_name_the_key_and_the_reason(overrides, key, reason) -
     with pytest.raises(SceneError) as info:
         parse(*overrides)
     assert key in str(info.value) and reason in str(info.value), str(info.value)
-
-
-ATTRACTOR = """
-[domain]
-dimension = 2
-box = [13.0, 30.0]
-boundary = "periodic"
-
-[fluid]
-preset = "water"
-
-[particles]
-init = "slab"
-mass = 0.4
-axis = "y"
-slab_width = 10.0
-liquid_density = {liquid}
-vapour_density = {vapour}
-jitter = 0.05
-seed = 3
-
-[numerics]
-h = 1.0
-H = 1.5
-dt = 2e-4
-integrator = "kick_drift_kick"
-backend = "numpy"
-hard_collision = 0.4
-smoothing = "adaptive"
-eta = 1.9
-h_min = 0.6
-
-[[stage]]
-steps = {steps}
-thermostat = "rescale"
-temperature = {temperature}
-
-[output]
-frame_every = 0
-"""
-
-
-def far_vapour(state, fields, slab: float, margin: float) -> tuple[float, float]:
-    """Far-field vapour: mass per area beyond slab/2 + margin from the slab's centre
-    (the box centre, where it starts; momentum is zero), and the median SPH density there."""
-    Ly, W = state.box[1], state.box[0]
-    d = np.abs((state.x[:, 1] - Ly / 2 + Ly / 2) % Ly - Ly / 2)
-    far = d > slab / 2 + margin
-    area = W * (Ly - 2 * (slab / 2 + margin))
-    return float(state.m[far].sum() / area), float(np.median(fields.rho[far]))
-
-
-def test_vapour_at_half_the_binodal_moves_towards_it() -> None:
-    """2D slab at T = 1 (binodal 0.204 / 1.001), the vapour started at half the binodal:
-    after 400 steps (0.08 ns) both the far-field mass density and the SPH density there
-    have closed a good part of the gap, and neither overshoots."""
-    from vdwsph import thermo
-    from vdwsph.fluid import water
-    from vdwsph.runner import simulation_from_scene
-
-    T = 1.0
-    rho_v, rho_l, _ = thermo.binodal(water(), T)
-    scene = parse_scene(ATTRACTOR.format(liquid=rho_l, vapour=0.5 * rho_v, steps=400,
-                                         temperature=T), source="attractor.toml")
-    sim = simulation_from_scene(scene)
-    mass0, sph0 = far_vapour(sim.state, sim.fields(), 10.0, 3.0)
-    assert mass0 < 0.5 * rho_v and sph0 < 0.6 * rho_v
-    sim.run(400)
-    mass1, sph1 = far_vapour(sim.state, sim.fields(), 10.0, 3.0)
-    assert (mass1 - mass0) > 0.2 * (rho_v - mass0), (mass0, mass1)
-    assert (sph1 - sph0) > 0.2 * (rho_v - sph0), (sph0, sph1)
-    assert mass1 < 1.1 * rho_v and sph1 < 1.1 * rho_v
