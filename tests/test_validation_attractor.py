@@ -65,7 +65,7 @@ def test_a_stored_run_is_reused_only_for_the_same_setup(reduced_case, tmp_path) 
     setup = setups("test")[0]
     calls = []
     run = stored_run(setup, out / "attractor_runs", log=calls.append)
-    assert calls == [f"  T={setup.T:g} {setup.side}: stored run {setup.key}.json"]
+    assert calls == [f"  T={setup.T:g} {setup.side}: stored run"]
     assert isinstance(run, SlabRun) and np.isfinite(run.seconds_per_step)
     assert SlabStart(**{**run.setup.__dict__, "threads": 2}).key == setup.key
     assert SlabStart(**{**run.setup.__dict__, "seed": 2}).key != setup.key
@@ -91,3 +91,22 @@ def test_a_run_the_guard_stops_is_kept_with_its_message(monkeypatch) -> None:
     run = run_slab(setup, log=lambda _: None)
     assert run.stopped == "step 40: particle 7 has temperature -0.1 <= 0"
     assert len(run.time) == 2  # the start and the first 20 steps
+
+
+def test_report_of_stored_runs_lists_what_was_not_run(reduced_case, tmp_path) -> None:
+    """``--report`` builds the case from the stored runs only; a run of the level that is
+    not stored is named in the notes and its checks fail (NaN), nothing is run."""
+    import shutil
+
+    from validation.attractor import main
+
+    _, out = reduced_case
+    shutil.copytree(out / "attractor_runs", tmp_path / "attractor_runs")
+    stored = sorted((tmp_path / "attractor_runs").glob("*.json"))
+    stored[0].unlink()
+    assert main(["--report", "--level", "test", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "attractor.json").read_text())
+    assert doc["headline"]["runs"] == 1 and doc["headline"]["not run"] == 1
+    assert any("not run yet" in note for note in doc["notes"])
+    assert sum(c["detail"] == "not run" and not c["passed"] for c in doc["checks"]) == 2
+    assert (tmp_path / "report.md").exists()

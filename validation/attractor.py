@@ -342,11 +342,10 @@ def stored_run(setup: SlabStart, folder: Path, log=print) -> SlabRun:
     """The run of ``setup`` from ``folder`` if one is stored with the same physics (any
     backend and threads), else run it and store it as ``<key>.json``."""
     path = folder / f"{setup.key}.json"
-    for stored in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        run = SlabRun.from_json(json.loads(stored.read_text()))
-        if run.setup.physics() == setup.physics():
-            log(f"  T={setup.T:g} {setup.side}: stored run {stored.name}")
-            return run
+    found = find_stored(setup, folder)
+    if found is not None:
+        log(f"  T={setup.T:g} {setup.side}: stored run")
+        return found
     run = run_slab(setup, log)
     folder.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -370,20 +369,34 @@ def setups(level: str) -> list[SlabStart]:
 
 def attractor(ctx: Context) -> CaseResult:
     """Slabs from both sides of the binodal with a variable h; see the module docstring."""
-    result = CaseResult("attractor", "Coexistence as an attractor: slabs from both sides "
-                        "of the binodal, variable h")
     folder = ctx.out / "attractor_runs"
     runs = [stored_run(s, folder, ctx.log) for s in setups(ctx.level)]
-    first = runs[0].setup
+    return case_result(ctx, runs, [])
+
+
+def find_stored(setup: SlabStart, folder: Path) -> SlabRun | None:
+    """The stored run of ``setup``'s physics in ``folder``, if there is one."""
+    for stored in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        run = SlabRun.from_json(json.loads(stored.read_text()))
+        if run.setup.physics() == setup.physics():
+            return run
+    return None
+
+
+def case_result(ctx: Context, runs: list[SlabRun], missing: list[SlabStart]) -> CaseResult:
+    """The case's checks, tables and figure from ``runs``; ``missing`` runs of the level
+    are listed (and checked as failed) without being run."""
+    result = CaseResult("attractor", "Coexistence as an attractor: slabs from both sides "
+                        "of the binodal, variable h")
+    first = runs[0].setup if runs else missing[0]
     result.parameters = {"dim": first.dim, "eta": first.eta, "H/h": first.ratio,
                          "kernel": first.kernel, "mass": first.mass, "slab": first.slab,
-                         "vapour_length": first.vapour_length, "backend": first.backend,
-                         "threads": first.threads, "tail": TAIL}
+                         "vapour_length": first.vapour_length, "tail": TAIL}
     table = Table("Where each slab ends (densities over the binodal's; end = mean of the last "
                   "30% of the samples +- standard error)",
                   ["T", "start", "N", "box", "steps", "time (ns)", "vapour start",
                    "vapour end", "SPH vapour end", "far vapour particles", "liquid start",
-                   "liquid end", "h range", "s/step", "fixed-h s/step"])
+                   "liquid end", "h range", "backend", "s/step", "fixed-h s/step"])
     for r in runs:
         s = r.setup
         rho_v, rho_l = s.binodal
@@ -401,19 +414,29 @@ def attractor(ctx: Context) -> CaseResult:
                   r.vapour_mass[0] / rho_v, f"{vm:.3f} +- {vm_err:.3f}",
                   f"{vs:.3f} +- {vs_err:.3f}", int(np.mean(r.vapour_particles[-5:])),
                   r.liquid_mass[0] / rho_l, f"{lm:.4f} +- {lm_err:.4f}",
-                  f"{r.h_range[0]:.3g}-{r.h_range[1]:.3g}", r.seconds_per_step,
+                  f"{r.h_range[0]:.3g}-{r.h_range[1]:.3g}",
+                  f"{s.backend}, {s.threads} thread(s)", r.seconds_per_step,
                   r.fixed_seconds_per_step)
         detail = f"{s.dim}D, started {s.side}; vdwsph.thermo.binodal"
         result.check(f"T = {s.T:g}, from {s.side}: far-field vapour (mass per volume)",
                      vm * rho_v, rho_v, VAPOUR_TOLERANCE, detail=detail)
         result.check(f"T = {s.T:g}, from {s.side}: liquid core (mass per volume)",
                      lm * rho_l, rho_l, LIQUID_TOLERANCE, detail=detail)
+    for s in missing:
+        result.notes.append(f"T = {s.T:g} from {s.side}: not run yet ({s.steps} steps, "
+                            f"{particle_count(s)[0]} particles)")
+        for what in ("far-field vapour (mass per volume)", "liquid core (mass per volume)"):
+            result.check(f"T = {s.T:g}, from {s.side}: {what}", float("nan"),
+                         s.binodal[0 if what.startswith("far") else 1], VAPOUR_TOLERANCE
+                         if what.startswith("far") else LIQUID_TOLERANCE, detail="not run")
     result.tables.append(table)
-    result.tables.append(_requirements(runs))
-    result.figures.append(_plot(ctx, runs))
-    ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs]
-    result.headline = {"runs": len(runs),
-                       "variable-h step / fixed-h step": f"{min(ratios):.1f}-{max(ratios):.1f}"}
+    result.headline = {"runs": len(runs), "not run": len(missing)}
+    if runs:
+        result.tables.append(_requirements(runs))
+        result.figures.append(_plot(ctx, runs))
+        ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs]
+        result.headline["variable-h step / fixed-h step"] = (f"{min(ratios):.1f}-"
+                                                             f"{max(ratios):.1f}")
     result.notes.append(
         "The vapour is the far field beyond the slab edge + w + H_v; with a variable h its SPH "
         "density follows its mass density (the two columns), where with a fixed h a lone "
@@ -487,7 +510,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", default=None, help="run on this backend instead")
     p.add_argument("--threads", type=int, default=None, help="and on this many threads")
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    p.add_argument("--report", action="store_true",
+                   help="write the case (attractor.json, report.md) from the stored runs only, "
+                   "listing the level's runs not stored yet")
     args = p.parse_args(argv)
+    if args.report:
+        return _report_stored(args.level, Path(args.out))
     chosen = [s for s in setups(args.level) if s.T in args.T and s.side in args.side]
     if args.backend is not None:
         chosen = [replace(s, backend=args.backend) for s in chosen]
@@ -497,6 +525,26 @@ def main(argv: list[str] | None = None) -> int:
         p.error("no run of that level matches --T and --side")
     for s in chosen:
         stored_run(s, Path(args.out) / "attractor_runs")
+    return 0
+
+
+def _report_stored(level: str, out: Path) -> int:
+    from benchmarks.machine import machine_info
+    from validation import CASES
+    from validation.record import read_cases, write_case_json, write_report
+
+    folder = out / "attractor_runs"
+    found = [(s, find_stored(s, folder)) for s in setups(level)]
+    runs = [r for _, r in found if r is not None]
+    missing = [s for s, r in found if r is None]
+    ctx = Context(level, out, 1, verbose=False)
+    result = case_result(ctx, runs, missing)
+    result.name, result.level = "attractor", level
+    machine = machine_info() | {"suite_level": level, "runs_machine": "as stored"}
+    write_case_json(result, machine, out)
+    write_report(read_cases(out, list(CASES)), out)
+    print(f"attractor: {len(runs)} stored runs, {len(missing)} not run; "
+          f"{sum(c.passed for c in result.checks)}/{len(result.checks)} checks passed")
     return 0
 
 
