@@ -5,7 +5,7 @@
 ! particle's half is computed with its own support (gather and scatter).  Arrays
 ! are Fortran views of the C-ordered Python arrays: positions x(d, n), tensors
 ! t(d, d, n).  Outputs are intent(inout) arrays the caller allocates, so nothing
-! is copied at the boundary.  One thread.  Every pass takes the kernel `kind` (an id
+! is copied at the boundary.  Every pass takes the kernel `kind` (an id
 ! of vdwsph.kernels.KERNELS), q = r/h < 1, C = C_d(h):  W = C w(q),
 !   F = (dW/dr)/r = (C/h^2) a (1 - q)^k P_F(q),  dW/dh = -(d W + r^2 F)/h,
 !   lapW = (C/h^2) a (1 - q)^(k-1) [P_2(q) + (d - 1)(1 - q) P_F(q)].
@@ -13,13 +13,257 @@
 ! What one pair contributes (the kernel factors of each half, the force halves,
 ! heat, viscosity and gradient terms) is in fortran/pair_physics.f90, included
 ! at the end of this module so that the loops inline it.
+!
+! Threads.  Every threaded routine takes nthreads (OpenMP threads of the call;
+! the module keeps no state).  The smoothing-length solve, the long density's
+! derivatives and the gradients are gathers over the full list (goffsets,
+! gnbrs: every pair in both rows, built once per list build): each particle's
+! sums are formed by one thread in list order, so their bits do not depend on
+! the thread count.  The rates scatter over the half list: rows are cut into
+! pieces of about equal pair counts dealt out in turn to nthreads accumulator
+! slices (in the caller's work array), summed in slice order afterwards, so a
+! given thread count gives the same bits on every run, and one thread the bits
+! of the unthreaded loop (the design of fortran/pairs.f90).
 module adaptive
   use kernels, only: kernel_norm, kernel_slope
   implicit none
   private
   public :: adaptive_sums, adaptive_long_derivatives, adaptive_gradients, adaptive_rates
+  public :: adaptive_distances, adaptive_solve, adaptive_gather_long_derivatives
+  public :: adaptive_gather_gradients
   integer, parameter :: dp = kind(1.0d0)
 contains
+
+  ! Threads of a call: nthreads, 1 without OpenMP.
+  pure integer function nparts(nthreads)
+    integer(4), intent(in) :: nthreads
+    nparts = 1
+    !$ nparts = max(1, nthreads)
+  end function nparts
+
+  ! r(k) = |x_i - x_j| (minimum image) for every entry k of the full list.
+  subroutine adaptive_distances(x, d, n, box, periodic, goffsets, gnbrs, ng, nthreads, r)
+    integer(4), intent(in) :: d, n, nthreads
+    integer(8), intent(in) :: ng
+    real(8), intent(in) :: x(d, n), box(d)
+    integer(4), intent(in) :: periodic(d), gnbrs(ng)
+    integer(8), intent(in) :: goffsets(n + 1)
+    real(8), intent(inout) :: r(ng)
+    !f2py intent(hide) :: d, n, ng
+    integer :: i
+    integer(8) :: k
+    real(dp) :: dx(3), r2
+    !$omp parallel do schedule(dynamic, 64) private(k, dx, r2) num_threads(nparts(nthreads))
+    do i = 1, n
+      do k = goffsets(i) + 1, goffsets(i + 1)
+        call separation(x(:, i), x(:, gnbrs(k) + 1), box, periodic, d, dx, r2)
+        r(k) = sqrt(r2)
+      end do
+    end do
+    !$omp end parallel do
+  end subroutine adaptive_distances
+
+  ! rho(h) = sum_j m_j W(r_j, h) and drho = sum_j m_j dW(r_j, h)/dh over one row of
+  ! the full list (entries k0 + 1 .. k1), self term included: W = C w(q),
+  ! dW/dh = -(d W + r^2 F)/h with F = (a C / h^2) P_F(q).
+  pure subroutine row_sums(d, kind, mi, m, gnbrs, r, k0, k1, h, rho, drho)
+    integer(4), intent(in) :: d, kind, gnbrs(*)
+    integer(8), intent(in) :: k0, k1
+    real(dp), intent(in) :: mi, m(*), r(*), h
+    real(dp), intent(out) :: rho, drho
+    integer(8) :: k
+    real(dp) :: c, ih, q, sw, sf, mj
+    c = kernel_norm(h, d, kind)
+    ih = 1.0_dp / h
+    sw = 0.0_dp
+    sf = 0.0_dp
+    do k = k0 + 1, k1
+      q = r(k) * ih
+      if (q < 1.0_dp) then
+        mj = m(gnbrs(k) + 1)
+        sw = sw + mj * kshape(kind, q)
+        sf = sf + mj * (q * q) * fpoly(kind, q)
+      end if
+    end do
+    rho = c * (mi * kshape(kind, 0.0_dp) + sw)
+    drho = -(d * rho + kernel_slope(kind) * c * sf) * ih
+  end subroutine row_sums
+
+  ! Each particle's h solved to convergence over its own row: the rules of
+  ! vdwsph.adaptive.solve_smoothing (Newton on f(h) = rho(h) - m (eta/h)^d in
+  ! a bracket [a, b] narrowed by every evaluation, probes of the interval's
+  ! ends for the clamps, bisection when a step leaves the bracket, converged
+  ! when the step is below tol h).  lo = h_min, hi(i) = min(h_max, cap_i),
+  ! guess(i) the start.  Outputs h, rho, omega (1 where clamped), clamped
+  ! (-1 at lo, +1 at hi, 0 free) and iters(i) the evaluations taken
+  ! (max_iter + 1: did not converge).
+  subroutine adaptive_solve(d, n, m, goffsets, gnbrs, ng, r, eta, lo, hi, guess, tol, max_iter, &
+                            kind, nthreads, h, rho, omega, clamped, iters)
+    integer(4), intent(in) :: d, n, max_iter, kind, nthreads
+    integer(8), intent(in) :: ng
+    real(8), intent(in) :: m(n), r(ng), eta, lo, hi(n), guess(n), tol
+    integer(4), intent(in) :: gnbrs(ng)
+    integer(8), intent(in) :: goffsets(n + 1)
+    real(8), intent(inout) :: h(n), rho(n), omega(n)
+    integer(4), intent(inout) :: clamped(n), iters(n)
+    !f2py intent(hide) :: n, ng
+    integer :: i
+    !$omp parallel do schedule(dynamic, 16) num_threads(nparts(nthreads))
+    do i = 1, n
+      call solve_one(d, kind, m(i), m, gnbrs, r, goffsets(i), goffsets(i + 1), eta, lo, hi(i), &
+                     guess(i), tol, max_iter, h(i), rho(i), omega(i), clamped(i), iters(i))
+    end do
+    !$omp end parallel do
+  end subroutine adaptive_solve
+
+  pure subroutine solve_one(d, kind, mi, m, gnbrs, r, k0, k1, eta, lo, hi, guess, tol, &
+                            max_iter, h, rho, omega, clamped, iters)
+    integer(4), intent(in) :: d, kind, gnbrs(*), max_iter
+    integer(8), intent(in) :: k0, k1
+    real(dp), intent(in) :: mi, m(*), r(*), eta, lo, hi, guess, tol
+    real(dp), intent(out) :: h, rho, omega
+    integer(4), intent(out) :: clamped, iters
+    real(dp) :: a, b, rr, dd, target, f, fp, step, new
+    logical :: a_seen, b_seen, below, above
+    h = min(max(guess, lo), hi)
+    a = lo
+    b = hi
+    a_seen = .false.
+    b_seen = .false.
+    clamped = 0
+    iters = 0
+    rho = 0.0_dp
+    dd = 0.0_dp
+    do
+      if (iters == max_iter) then
+        iters = max_iter + 1
+        exit
+      end if
+      iters = iters + 1
+      call row_sums(d, kind, mi, m, gnbrs, r, k0, k1, h, rr, dd)
+      rho = rr
+      target = mi * (eta / h)**d
+      f = rr - target
+      fp = dd + d * target / h
+      if (h <= lo .and. f >= 0.0_dp) then
+        clamped = -1
+        exit
+      end if
+      if (h >= hi .and. f <= 0.0_dp) then
+        clamped = 1
+        exit
+      end if
+      if (f < 0.0_dp) then
+        a = h
+        a_seen = .true.
+      end if
+      if (f > 0.0_dp) then
+        b = h
+        b_seen = .true.
+      end if
+      if (fp > 0.0_dp) then
+        step = f / fp
+        if (abs(step) <= tol * h) exit
+        new = h - step
+        below = .not. (new > a)
+        above = .not. (new < b)
+      else  ! the step is -inf, +inf (or undefined at f = 0): off the bracket's end
+        new = h
+        below = f >= 0.0_dp
+        above = f <= 0.0_dp
+      end if
+      if (below .and. .not. a_seen) new = lo
+      if (above .and. .not. b_seen) new = hi
+      if ((below .and. a_seen) .or. (above .and. b_seen)) new = 0.5_dp * (a + b)
+      h = new
+    end do
+    if (clamped == 0) then
+      omega = 1.0_dp + h / (d * rho) * dd
+    else
+      omega = 1.0_dp
+    end if
+  end subroutine solve_one
+
+  ! grad rho_L and lap rho_L, each particle with its own H_i, as gathers over
+  ! the full list (see adaptive_long_derivatives; rows on nthreads threads).
+  subroutine adaptive_gather_long_derivatives(x, d, n, m, box, periodic, goffsets, gnbrs, ng, &
+                                              hl, kind, nthreads, grad, lap)
+    integer(4), intent(in) :: d, n, kind, nthreads
+    integer(8), intent(in) :: ng
+    real(8), intent(in) :: x(d, n), m(n), box(d), hl(n)
+    integer(4), intent(in) :: periodic(d), gnbrs(ng)
+    integer(8), intent(in) :: goffsets(n + 1)
+    real(8), intent(inout) :: grad(d, n), lap(n)
+    !f2py intent(hide) :: d, n, ng
+    integer :: i, j
+    integer(8) :: k
+    real(dp) :: dx(3), r2, r, fi, g(3), l
+    !$omp parallel do schedule(dynamic, 32) private(j, k, dx, r2, r, fi, g, l) &
+    !$omp num_threads(nparts(nthreads))
+    do i = 1, n
+      g = 0.0_dp
+      l = m(i) * laplacian(0.0_dp, hl(i), d, kind)
+      do k = goffsets(i) + 1, goffsets(i + 1)
+        j = gnbrs(k) + 1
+        call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
+        if (r2 >= hl(i) * hl(i)) cycle
+        r = sqrt(r2)
+        fi = grad_factor(r, hl(i), d, kind)
+        g(1:d) = g(1:d) + half_density_gradient(m(j), fi, dx(1:d))
+        l = l + density_term(m(j), laplacian(r, hl(i), d, kind))
+      end do
+      grad(:, i) = g(1:d)
+      lap(i) = l
+    end do
+    !$omp end parallel do
+  end subroutine adaptive_gather_long_derivatives
+
+  ! grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i), grad_T_i = sum_j m_j/rho_j
+  ! (T_j - T_i) g_i, as gathers over the full list (rows on nthreads threads).
+  subroutine adaptive_gather_gradients(x, v, d, n, m, rho, omega, t, nt, box, periodic, &
+                                       goffsets, gnbrs, ng, h, velocity, temperature, kind, &
+                                       nthreads, grad_v, nv, grad_t, ngt)
+    integer(4), intent(in) :: d, n, nt, nv, ngt, velocity, temperature, kind, nthreads
+    integer(8), intent(in) :: ng
+    real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), omega(n), t(nt), box(d), h(n)
+    integer(4), intent(in) :: periodic(d), gnbrs(ng)
+    integer(8), intent(in) :: goffsets(n + 1)
+    real(8), intent(inout) :: grad_v(d, d, nv), grad_t(d, ngt)
+    !f2py intent(hide) :: d, n, ng, nt, nv, ngt
+    integer :: i, j, a, b
+    integer(8) :: k
+    real(dp) :: dx(3), r2, r, fi, dt, gv(3, 3), gt(3)
+    logical :: vel, tem
+    vel = velocity /= 0
+    tem = temperature /= 0
+    !$omp parallel do schedule(dynamic, 32) private(j, a, b, k, dx, r2, r, fi, dt, gv, gt) &
+    !$omp num_threads(nparts(nthreads))
+    do i = 1, n
+      gv = 0.0_dp
+      gt = 0.0_dp
+      do k = goffsets(i) + 1, goffsets(i + 1)
+        j = gnbrs(k) + 1
+        call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
+        if (r2 >= h(i) * h(i)) cycle
+        r = sqrt(r2)
+        fi = grad_factor(r, h(i), d, kind)
+        if (vel) then
+          do b = 1, d
+            do a = 1, d
+              gv(b, a) = gv(b, a) + half_velocity_gradient(m(j), fi, dx(a), v(b, j) - v(b, i))
+            end do
+          end do
+        end if
+        if (tem) then
+          dt = t(j) - t(i)
+          gt(1:d) = gt(1:d) + half_temperature_gradient(m(j), rho(j), dt, fi, dx(1:d))
+        end if
+      end do
+      if (vel) grad_v(:, :, i) = gv(1:d, 1:d) / (omega(i) * rho(i))
+      if (tem) grad_t(:, i) = gt(1:d)
+    end do
+    !$omp end parallel do
+  end subroutine adaptive_gather_gradients
 
   pure subroutine separation(xi, xj, box, periodic, d, dx, r2)
     integer(4), intent(in) :: d, periodic(d)
@@ -151,33 +395,87 @@ contains
   ! Grad-h pair sums from per-particle factors (see src/vdwsph/adaptive_passes.py):
   ! a_s = p/(Omega rho^2), b_s = tau/(Omega rho^2), jq = J/(Omega rho^2),
   ! a_l = p_L/(Omega_L rho_L^2), w_l = sqrt(M) grad rho_L / rho_L.
+  ! On nthreads > 1 threads the rows are cut into pieces and summed in slices
+  ! of work(nwork), nwork >= (d + 1) n nthreads (see the module's header).
   subroutine adaptive_rates(x, v, d, n, m, box, periodic, offsets, nbrs, npairs, rho, omega, h, &
                             a_s, b_s, nbs, has_tensor, jq, njq, has_heat, sound, nsound, &
                             alpha, beta, has_long, omega_l, hl, a_l, nl, w_l, nw, has_root, &
-                            kind, acc, dudt)
-    integer(4), intent(in) :: d, n, nbs, njq, nsound, nl, nw, kind
+                            kind, nthreads, work, nwork, acc, dudt)
+    integer(4), intent(in) :: d, n, nbs, njq, nsound, nl, nw, kind, nthreads
     integer(4), intent(in) :: has_tensor, has_heat, has_long, has_root
-    integer(8), intent(in) :: npairs
+    integer(8), intent(in) :: npairs, nwork
     real(8), intent(in) :: x(d, n), v(d, n), m(n), box(d), rho(n), omega(n), h(n)
     real(8), intent(in) :: a_s(n), b_s(d, d, nbs), jq(d, njq), sound(nsound), alpha, beta
     real(8), intent(in) :: omega_l(nl), hl(nl), a_l(nl), w_l(d, nw)
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
-    real(8), intent(inout) :: acc(d, n), dudt(n)
-    !f2py intent(hide) :: d, n, npairs, nbs, njq, nsound, nl, nw
-    integer :: i, j, bi, bj, wi, wj
-    integer(8) :: k
-    real(dp) :: dx(3), vij(3), gi(3), gj(3), fi(3), fj(3), f(3)
-    real(dp) :: r2, r, ei, ej, s, vdx
+    real(8), intent(inout) :: work(nwork), acc(d, n), dudt(n)
+    !f2py intent(hide) :: d, n, npairs, nbs, njq, nsound, nl, nw, nwork
+    integer :: i, np
     logical :: tensor, heat, long, root, av
     tensor = has_tensor /= 0
     heat = has_heat /= 0
     long = has_long /= 0
     root = has_root /= 0
     av = alpha > 0.0_dp .or. beta > 0.0_dp
-    acc = 0.0_dp
-    dudt = 0.0_dp
-    do i = 1, n
+    np = nparts(nthreads)
+    if (np > 1 .and. nwork < int(d + 1, 8) * n * np) np = 1
+    if (np == 1) then
+      acc = 0.0_dp
+      dudt = 0.0_dp
+      do i = 1, n
+        call rate_row(i, acc, dudt)
+      end do
+    else
+      call sliced(work, work(int(d, 8) * n * np + 1))
+    end if
+
+  contains
+
+    ! Slices acc_p(:, :, p), du_p(:, p) of the work array, filled by one thread
+    ! each (pieces p, p + np, ...), then added in slice order.
+    subroutine sliced(acc_p, du_p)
+      real(dp), intent(inout) :: acc_p(d, n, 0:np - 1), du_p(n, 0:np - 1)
+      integer :: p, q, nk, ii, a
+      integer, allocatable :: bnd(:)
+      nk = max(np, min(16 * np, n / 64))
+      allocate (bnd(0:nk))
+      call split_rows(offsets, n, nk, bnd)
+      !$omp parallel do schedule(static, 1) private(q, ii) num_threads(np)
+      do p = 0, np - 1
+        acc_p(:, :, p) = 0.0_dp
+        du_p(:, p) = 0.0_dp
+        do q = p, nk - 1, np
+          do ii = bnd(q), bnd(q + 1) - 1
+            call rate_row(ii, acc_p(:, :, p), du_p(:, p))
+          end do
+        end do
+      end do
+      !$omp end parallel do
+      !$omp parallel do schedule(static) private(p, a) num_threads(np)
+      do ii = 1, n
+        do a = 1, d
+          acc(a, ii) = acc_p(a, ii, 0)
+        end do
+        dudt(ii) = du_p(ii, 0)
+        do p = 1, np - 1
+          do a = 1, d
+            acc(a, ii) = acc(a, ii) + acc_p(a, ii, p)
+          end do
+          dudt(ii) = dudt(ii) + du_p(ii, p)
+        end do
+      end do
+      !$omp end parallel do
+    end subroutine sliced
+
+    ! The listed pairs of row i, added to acc and dudt.
+    subroutine rate_row(i, acc, dudt)
+      integer, intent(in) :: i
+      real(dp), intent(inout) :: acc(d, n), dudt(n)
+      integer :: j, bi, bj, wi, wj
+      integer(8) :: k
+      real(dp) :: dx(3), vij(3), gi(3), gj(3), fi(3), fj(3), f(3)
+      real(dp) :: r2, r, ei, ej, s, vdx
       do k = offsets(i) + 1, offsets(i + 1)
         j = nbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
@@ -236,8 +534,36 @@ contains
           end if
         end if
       end do
-    end do
+    end subroutine rate_row
+
   end subroutine adaptive_rates
+
+  ! Pieces of rows with about equal listed pairs: piece p holds rows
+  ! bnd(p) .. bnd(p+1)-1 (as split_rows of fortran/pairs.f90).
+  pure subroutine split_rows(offsets, n, np, bnd)
+    integer(4), intent(in) :: n
+    integer, intent(in) :: np
+    integer(8), intent(in) :: offsets(n + 1)
+    integer, intent(out) :: bnd(0:np)
+    integer :: p, lo, hi, mid
+    integer(8) :: target
+    bnd(0) = 1
+    do p = 1, np - 1
+      target = (offsets(n + 1) * p) / np
+      lo = bnd(p - 1)
+      hi = n + 1
+      do while (lo < hi)
+        mid = (lo + hi) / 2
+        if (offsets(mid) >= target) then
+          hi = mid
+        else
+          lo = mid + 1
+        end if
+      end do
+      bnd(p) = lo
+    end do
+    bnd(np) = n + 1
+  end subroutine split_rows
 
   include 'pair_physics.f90'
 

@@ -7,7 +7,11 @@ in _pair_physics.pxd with those of the fixed-h loops: every particle has its
 own kernel support, each listed pair (i, j) of the CSR half list is visited once and
 each particle's half is computed with its own support (gather and scatter).
 Positions and vectors are (N, d) C-ordered, tensors (N, d, d); ``box`` (d,),
-``periodic`` (d,) int32 (1 = periodic).  The loops run on one thread.
+``periodic`` (d,) int32 (1 = periodic).  The smoothing-length solve
+(``distances``, ``solve``: gathers over the full list, one particle per
+iteration) runs on ``nthreads`` threads, each particle's sums in list order
+on one thread, so its bits do not depend on the thread count; the other
+loops scatter over the half list and run on one thread.
 
 Every pass takes the kernel ``kind`` (an id of vdwsph.kernels.KERNELS: Lucy,
 Wendland C2, C4, C6), with q = r/h < 1 and C = c_d / h^d:
@@ -20,6 +24,7 @@ Wendland C2, C4, C6), with q = r/h < 1 and C = c_d / h^d:
 (the tables of vdwsph.kernels).
 """
 
+from cython.parallel cimport prange
 from libc.math cimport sqrt
 from libc.stdint cimport int64_t
 
@@ -29,7 +34,7 @@ from ._pair_physics cimport (
     gradh_density, gradh_dwdh, gradh_gradient_pair, gradh_heat, gradh_laplacian, gradh_monaghan_pi,
     gradh_pressure, gradh_temperature_gradient_pair, gradh_velocity_gradient_pair,
     gradh_viscous_force, gradient_factor, hpow, kernel_constant as kernel_c,
-    kernel_lap as lappoly, kernel_slope as slope, kernel_w as shape,
+    kernel_f as fpoly, kernel_lap as lappoly, kernel_slope as slope, kernel_w as shape,
 )
 
 
@@ -43,6 +48,19 @@ cdef inline double sep(const double[:, ::1] x, Py_ssize_t i, Py_ssize_t j,
         if per[a]:
             d -= box[a] * ((d / box[a] + 6755399441055744.0) - 6755399441055744.0)
         dx[a] = d
+        r2 += d * d
+    return r2
+
+
+cdef inline double sep2(const double[:, ::1] x, Py_ssize_t i, Py_ssize_t j,
+                        const double[::1] box, const int[::1] per, int dim) noexcept nogil:
+    """r_ij^2, minimum image (as sep, without the separation vector)."""
+    cdef int a
+    cdef double d, r2 = 0.0
+    for a in range(dim):
+        d = x[i, a] - x[j, a]
+        if per[a]:
+            d -= box[a] * ((d / box[a] + 6755399441055744.0) - 6755399441055744.0)
         r2 += d * d
     return r2
 
@@ -240,3 +258,110 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                         ej += vij[a] * fj[a]
                     dudt[i] += m[j] * ei
                     dudt[j] += m[i] * ej
+
+
+def distances(const double[:, ::1] x, const double[::1] box, const int[::1] per,
+              const int64_t[::1] goffsets, const int[::1] gnbrs, int dim, double[::1] r,
+              int nthreads):
+    """r[k] = |x_i - x_j| (minimum image) for every entry k of the full list."""
+    cdef Py_ssize_t n = x.shape[0], i, k
+    for i in prange(n, nogil=True, schedule="dynamic", chunksize=64, num_threads=nthreads):
+        for k in range(goffsets[i], goffsets[i + 1]):
+            r[k] = sqrt(sep2(x, i, gnbrs[k], box, per, dim))
+
+
+cdef inline void row_sums(int dim, int kind, double c, double a, double mi,
+                          const double[::1] m, const int[::1] gnbrs, const double[::1] r,
+                          int64_t k0, int64_t k1, double h, double* rho,
+                          double* drho) noexcept nogil:
+    """rho(h) and drho/dh over one row of the full list, self term included:
+    W = C w(q), dW/dh = -(d W + r^2 F)/h, F = (a C / h^2) P_F(q), C = c / h^d."""
+    cdef int64_t k
+    cdef double ck = c / hpow(h, dim), ih = 1.0 / h, q, sw = 0.0, sf = 0.0, mj
+    for k in range(k0, k1):
+        q = r[k] * ih
+        if q < 1.0:
+            mj = m[gnbrs[k]]
+            sw = sw + mj * shape(kind, q)
+            sf = sf + mj * (q * q) * fpoly(kind, q)
+    rho[0] = ck * (mi * shape(kind, 0.0) + sw)
+    drho[0] = -(dim * rho[0] + a * ck * sf) * ih
+
+
+cdef inline void solve_one(int dim, int kind, double c, double sl, double mi,
+                           const double[::1] m, const int[::1] gnbrs, const double[::1] r,
+                           int64_t k0, int64_t k1, double eta, double lo, double hi,
+                           double guess, double tol, int max_iter, double* h_out,
+                           double* rho_out, double* omega_out, int* clamped_out,
+                           int* iters_out) noexcept nogil:
+    """One particle's h to convergence (the rules of vdwsph.adaptive.solve_smoothing)."""
+    cdef double h = guess, a = lo, b = hi, rr = 0.0, dd = 0.0, target, f, fp, step, new
+    cdef bint a_seen = False, b_seen = False, below, above
+    cdef int clamped = 0, it = 0, e
+    if h < lo:
+        h = lo
+    if h > hi:
+        h = hi
+    while True:
+        if it == max_iter:
+            it = max_iter + 1
+            break
+        it = it + 1
+        row_sums(dim, kind, c, sl, mi, m, gnbrs, r, k0, k1, h, &rr, &dd)
+        target = eta / h
+        f = target
+        for e in range(dim - 1):
+            f = f * target
+        target = mi * f
+        f = rr - target
+        fp = dd + dim * target / h
+        if h <= lo and f >= 0.0:
+            clamped = -1
+            break
+        if h >= hi and f <= 0.0:
+            clamped = 1
+            break
+        if f < 0.0:
+            a = h
+            a_seen = True
+        if f > 0.0:
+            b = h
+            b_seen = True
+        if fp > 0.0:
+            step = f / fp
+            if (step if step >= 0.0 else -step) <= tol * h:
+                break
+            new = h - step
+            below = not (new > a)
+            above = not (new < b)
+        else:  # the step is -inf, +inf (undefined at f = 0): off the bracket's end
+            new = h
+            below = f >= 0.0
+            above = f <= 0.0
+        if below and not a_seen:
+            new = lo
+        if above and not b_seen:
+            new = hi
+        if (below and a_seen) or (above and b_seen):
+            new = 0.5 * (a + b)
+        h = new
+    h_out[0] = h
+    rho_out[0] = rr
+    omega_out[0] = 1.0 + h / (dim * rr) * dd if clamped == 0 else 1.0
+    clamped_out[0] = clamped
+    iters_out[0] = it
+
+
+def solve(const double[::1] m, const int64_t[::1] goffsets, const int[::1] gnbrs,
+          const double[::1] r, int dim, double eta, double lo, const double[::1] hi,
+          const double[::1] guess, double tol, int max_iter, int kind, int nthreads,
+          double[::1] h, double[::1] rho, double[::1] omega, int[::1] clamped, int[::1] iters):
+    """Each particle's h solved over its own row of the full list (``r`` from
+    :func:`distances`): the rules of vdwsph.adaptive.solve_smoothing, with
+    hi[i] = min(h_max, cap_i).  ``iters[i]`` = max_iter + 1: not converged."""
+    cdef Py_ssize_t n = m.shape[0], i
+    cdef double c = kernel_c(dim, kind), sl = slope(kind)
+    for i in prange(n, nogil=True, schedule="dynamic", chunksize=16, num_threads=nthreads):
+        solve_one(dim, kind, c, sl, m[i], m, gnbrs, r, goffsets[i], goffsets[i + 1], eta, lo,
+                  hi[i], guess[i], tol, max_iter, &h[i], &rho[i], &omega[i], &clamped[i],
+                  &iters[i])

@@ -9,9 +9,9 @@ the per-particle EOS and the pressure parts are the fixed-h model's
 (:mod:`vdwsph.eos`).  docs/variable_h.md has the design and its measurements.
 
 The variable-h passes run in the NumPy reference (:mod:`vdwsph.adaptive`)
-with the ``numpy`` backend and in the Cython loops (``vdwsph._adaptive``)
-with the compiled ones (:mod:`vdwsph.adaptive_passes`); the backend runs the
-EOS, the boundaries and the hard collisions.
+with the ``numpy`` backend and in the Cython or Fortran loops with the
+compiled ones (:mod:`vdwsph.adaptive_passes`, on the backend's threads); the
+backend runs the EOS, the boundaries and the hard collisions.
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ class AdaptiveModel(Model):
         A particle whose solution reaches the largest support its list row
         serves gets a list twice as wide and is solved again.
         """
-        n, dim, m = state.n, state.dim, state.m
+        n, m = state.n, state.m
         nl, t = self.neighbours, self.terms
         self.check_box(state.box, state.periodic)
         warm = self._h is not None and self._h.shape == (n,)
@@ -107,19 +107,15 @@ class AdaptiveModel(Model):
         support = np.maximum(h0, H0)
         nl.update(state.x, state.box, state.periodic, support)
         for _ in range(_ROUNDS):
-            g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
+            g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
+                         nl.gnbrs)
             caps = nl.caps
-
-            def sums(h: Array, derivative: bool, g: Geometry = g) -> tuple[Array, Array | None]:
-                return self.passes.sums(g, m, h, derivative, self.kernel_id)
-
             long = None
             if t.long_range:
-                long = adaptive.solve_smoothing(
-                    None, m, self.eta_long, dim, self.h_min * self.ratio, self.support_max,
-                    H0, caps, sums=sums)
-            short = adaptive.solve_smoothing(None, m, self.eta, dim, self.h_min, self.h_max,
-                                             h0, caps, sums=sums)
+                long = self.passes.solve(g, m, self.eta_long, self.h_min * self.ratio,
+                                         self.support_max, H0, caps, self.kernel_id)
+            short = self.passes.solve(g, m, self.eta, self.h_min, self.h_max, h0, caps,
+                                      self.kernel_id)
             capped = short.capped | (long.capped if long is not None else False)
             self.solve_iterations += short.iterations + (long.iterations if long else 0)
             if not capped.any():
@@ -175,8 +171,9 @@ class AdaptiveModel(Model):
 
     def refresh(self, state: State, fields: Fields) -> Fields:
         """Fields of ``state`` from an evaluation at the same positions (see :class:`Model`)."""
-        g = Geometry(state.x, state.box, state.periodic, self.neighbours.offsets,
-                     self.neighbours.nbrs)
+        nl = self.neighbours
+        g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
+                     nl.gnbrs)
         local = self._local_h(state, g, fields.rho, fields.rho_long, fields.grad_rho_long,
                               fields.lap_rho_long, fields.h, fields.omega)
         out = local.fields(fields.acc, fields.dudt)

@@ -11,6 +11,10 @@ radius in scipy's k-d tree (periodic axes through its ``boxsize``; a wall axis
 gets a span longer than the box by more than twice the largest radius, so no
 pair is found through it), then symmetrised into the half list: its cost
 follows sum_i R_i^d, not N R_max^d as a single-cutoff search would.
+
+Each build also makes the full (gather) list, every pair in both rows
+(:func:`gather_list`), which the per-particle loops (the smoothing-length
+solve, the gathers of the compiled passes) walk without scattering.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from scipy.spatial import cKDTree
 from vdwsph.backends._checks import trust_neighbour_list
 from vdwsph.backends.base import Backend
 
-__all__ = ["AdaptiveNeighbourList"]
+__all__ = ["AdaptiveNeighbourList", "gather_list", "per_particle_pairs"]
 
 Array = NDArray[np.float64]
 
@@ -48,6 +52,8 @@ class AdaptiveNeighbourList:
         self.growth = float(growth)
         self.offsets: NDArray[np.int64] | None = None
         self.nbrs: NDArray[np.int32] | None = None
+        self.goffsets: NDArray[np.int64] | None = None
+        self.gnbrs: NDArray[np.int32] | None = None
         self.caps: Array | None = None
         self.builds = 0
         self._x_ref: Array | None = None
@@ -97,6 +103,7 @@ class AdaptiveNeighbourList:
         radius = caps + self.skin
         self.offsets, self.nbrs = trust_neighbour_list(
             *per_particle_pairs(x, box, periodic, radius, self.backend.threads))
+        self.goffsets, self.gnbrs = gather_list(self.offsets, self.nbrs)
         self.caps = caps
         self._x_ref = np.array(x, dtype=np.float64)
         self._box_key = _key(box, periodic)
@@ -158,6 +165,20 @@ def per_particle_pairs(x: Array, box: Array, periodic: NDArray[np.bool_], radius
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(lo, minlength=n), out=offsets[1:])
     return offsets, np.ascontiguousarray(hi, dtype=np.int32)
+
+
+def gather_list(offsets: NDArray[np.int64], nbrs: NDArray[np.int32]
+                ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """The full CSR list of a half list: row i holds every partner j != i, ascending."""
+    n = offsets.shape[0] - 1
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(offsets))
+    cols = np.asarray(nbrs[:offsets[-1]], dtype=np.int64)
+    i = np.concatenate([rows, cols])
+    j = np.concatenate([cols, rows])
+    order = np.argsort(i * max(n, 1) + j, kind="stable")
+    goffsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(i, minlength=n), out=goffsets[1:])
+    return goffsets, np.ascontiguousarray(j[order], dtype=np.int32)
 
 
 def _key(box: Array, periodic: NDArray[np.bool_]) -> bytes:

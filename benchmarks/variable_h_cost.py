@@ -1,0 +1,169 @@
+"""What a variable-h (grad-h) step costs against a fixed-h step at the same N.
+
+Planar slabs at T = 0.9 (water preset; vapour at half, liquid at 0.95 of the
+binodal densities, the start of validation/variable_h.py), in 3D (the
+validation's 11 x 11 x 24 box, 3539 particles) and in 2D.  Each run is a
+fresh process that builds the scene, takes ``warm`` steps (the first
+neighbour list, the first solves from the scene's h) and times ``steps``
+more: the time per step, including the list rebuilds as they come.  The
+fixed-h run has h = the liquid's eta (m / rho_l)^(1/d) and H = 1.5 h (the
+variable-h run's values in the liquid).  Both backends, 1 and 2 threads.
+
+With ``/work/venv-old`` present (an install of the tree before the compiled
+per-particle solve) every variable-h run is repeated with it, in the same
+way and interleaved, as the "before" column.  The result is the ratio
+variable / fixed at the same backend and threads (the target: at most 3),
+measured in one run; times are on the machine and load the summary names.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from benchmarks.record import Context, Result
+
+NAME = "variable_h_cost"
+TITLE = "Cost of a variable-h step against a fixed-h step at the same N"
+OLD_PYTHON = Path("/work/venv-old/bin/python")
+
+SIZES = {
+    "smoke": {"dims": [2], "backends": ["fortran"], "threads": [1], "warm": 2, "steps": 3},
+    "quick": {"dims": [2, 3], "backends": ["fortran", "cython"], "threads": [1, 2], "warm": 3,
+              "steps": 10},
+    "full": {"dims": [2, 3], "backends": ["fortran", "cython"], "threads": [1, 2], "warm": 5,
+             "steps": 30},
+}
+
+T = 0.9
+ETA = 1.8
+MASS = 0.4
+
+SCENE = """
+[domain]
+dimension = {dim}
+box = {box}
+boundary = "periodic"
+
+[fluid]
+preset = "water"
+
+[particles]
+init = "slab"
+axis = "{axis}"
+slab_width = {slab}
+mass = {mass}
+liquid_density = {liquid}
+vapour_density = {vapour}
+jitter = 0.05
+seed = 1
+temperature = {T}
+
+[numerics]
+h = {h}
+H = {H}
+dt = 2e-4
+adaptive_dt = true
+cfl = 0.8
+integrator = "kick_drift_kick"
+backend = "{backend}"
+threads = {threads}
+hard_collision = 0.5
+{smoothing}
+
+[[stage]]
+steps = 100000
+thermostat = "rescale"
+temperature = {T}
+
+[output]
+frame_every = 0
+log_every = 0
+checkpoint_every = 0
+"""
+
+# Run in a fresh interpreter (the current install or the old one): the scene
+# text on stdin, one JSON line out.
+WORKER = r"""
+import json, sys, time
+from vdwsph.runner import simulation_from_scene
+from vdwsph.scene import parse_scene
+job = json.loads(sys.stdin.read())
+sim = simulation_from_scene(parse_scene(job["text"], source="variable_h_cost"))
+sim.run(job["warm"])
+t0 = time.perf_counter()
+sim.run(job["steps"])
+wall = time.perf_counter() - t0
+model = sim.model
+nl = getattr(model, "neighbours", None)
+print(json.dumps({"n": int(sim.state.n), "s_per_step": wall / job["steps"],
+                  "pairs": int(nl.n_pairs) if nl is not None and hasattr(nl, "n_pairs") else 0,
+                  "iterations": int(getattr(model, "solve_iterations", 0))}))
+"""
+
+
+def scene_text(dim: int, backend: str, threads: int, adaptive: bool) -> str:
+    """The slab of the module's docstring in ``dim`` dimensions."""
+    from vdwsph import thermo
+    from vdwsph.fluid import water
+
+    rho_v, rho_l, _ = thermo.binodal(water(), T)
+    vapour_h = ETA * (MASS / (0.5 * rho_v)) ** (1 / dim)  # the thinnest vapour's h
+    W = float(int(2 * (1.5 * vapour_h * 1.05 + 0.3)) + 1)
+    slab, length = (8.0, 24.0) if dim == 3 else (12.0, 36.0)
+    box = [W] * (dim - 1) + [length]
+    h_liquid = ETA * (MASS / rho_l) ** (1 / dim)
+    smoothing = f'smoothing = "adaptive"\neta = {ETA}\nh_min = 0.6' if adaptive else ""
+    return SCENE.format(dim=dim, box=json.dumps(box), axis="xyz"[dim - 1], slab=slab, mass=MASS,
+                        liquid=0.95 * rho_l, vapour=0.5 * rho_v, T=T, h=round(h_liquid, 3),
+                        H=round(1.5 * h_liquid, 3), backend=backend, threads=threads,
+                        smoothing=smoothing)
+
+
+def _measure(python: str, text: str, threads: int, warm: int, steps: int) -> dict:
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
+    with tempfile.TemporaryDirectory() as tmp:  # away from any source tree
+        proc = subprocess.run([python, "-c", WORKER], input=json.dumps(
+            {"text": text, "warm": warm, "steps": steps}), capture_output=True, text=True,
+            cwd=tmp, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{python} failed: {proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def run(ctx: Context) -> Result:
+    cfg = ctx.pick(SIZES)
+    old = OLD_PYTHON.exists()
+    res = Result(NAME, TITLE, parameters={"T": T, "eta": ETA, "H/h": 1.5, **cfg,
+                                          "before": str(OLD_PYTHON) if old else "none"})
+    table = res.table("Seconds per step, and variable-h over fixed-h at the same N and threads", [
+        "dim", "N", "backend", "threads", "fixed s", "variable s", "variable / fixed",
+        "before: variable s", "before: variable / fixed", "speed-up"])
+    ratios = []
+    for dim in cfg["dims"]:
+        for backend in cfg["backends"]:
+            for threads in cfg["threads"]:
+                fixed = _measure(sys.executable, scene_text(dim, backend, threads, False),
+                                 threads, cfg["warm"], cfg["steps"])
+                var = _measure(sys.executable, scene_text(dim, backend, threads, True),
+                               threads, cfg["warm"], cfg["steps"])
+                before = (_measure(str(OLD_PYTHON), scene_text(dim, backend, threads, True),
+                                   threads, cfg["warm"], cfg["steps"]) if old else None)
+                ratio = var["s_per_step"] / fixed["s_per_step"]
+                ratios.append(ratio)
+                b = before["s_per_step"] if before else float("nan")
+                table.add(dim, var["n"], backend, threads, fixed["s_per_step"],
+                          var["s_per_step"], ratio, b, b / fixed["s_per_step"],
+                          b / var["s_per_step"])
+                ctx.log(f"{NAME}: {dim}D N={var['n']} {backend} x{threads}: fixed "
+                        f"{fixed['s_per_step'] * 1e3:.1f} ms, variable "
+                        f"{var['s_per_step'] * 1e3:.1f} ms ({ratio:.2f}x), before "
+                        f"{b * 1e3:.1f} ms")
+    res.headline = {"largest variable/fixed": max(ratios), "smallest variable/fixed": min(ratios)}
+    res.notes.append("Each time is one run of warm + steps steps in a fresh process; the "
+                     "fixed and variable runs of a row follow each other.")
+    return res
