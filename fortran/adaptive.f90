@@ -197,23 +197,28 @@ contains
     !f2py intent(hide) :: d, n, ng
     integer :: i, j
     integer(8) :: k
-    real(dp) :: dx(3), r2, r, fi, g(3), l
-    !$omp parallel do schedule(dynamic, 32) private(j, k, dx, r2, r, fi, g, l) &
+    real(dp) :: dx(3), r2, q, fi, g(3), l, fa, ih, h2, dm1
+    dm1 = real(d - 1, dp)
+    !$omp parallel do schedule(dynamic, 32) private(j, k, dx, r2, q, fi, g, l, fa, ih, h2) &
     !$omp num_threads(nparts(nthreads))
     do i = 1, n
+      ! F = fa P_F(q), lapW = fa P_2(q) with fa = a C / H^2 (this row's H_i)
+      ih = 1.0_dp / hl(i)
+      h2 = hl(i) * hl(i)
+      fa = kernel_slope(kind) * kernel_norm(hl(i), d, kind) * ih * ih
       g = 0.0_dp
-      l = m(i) * laplacian(0.0_dp, hl(i), d, kind)
+      l = 0.0_dp
       do k = goffsets(i) + 1, goffsets(i + 1)
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
-        if (r2 >= hl(i) * hl(i)) cycle
-        r = sqrt(r2)
-        fi = grad_factor(r, hl(i), d, kind)
-        g(1:d) = g(1:d) + half_density_gradient(m(j), fi, dx(1:d))
-        l = l + density_term(m(j), laplacian(r, hl(i), d, kind))
+        if (r2 >= h2) cycle
+        q = sqrt(r2) * ih
+        fi = m(j) * fpoly(kind, q)
+        g = g + fi * dx
+        l = l + m(j) * lappoly(kind, q, dm1)
       end do
-      grad(:, i) = g(1:d)
-      lap(i) = l
+      grad(:, i) = fa * g(1:d)
+      lap(i) = fa * (m(i) * lappoly(kind, 0.0_dp, dm1) + l)
     end do
     !$omp end parallel do
   end subroutine adaptive_gather_long_derivatives
@@ -232,49 +237,60 @@ contains
     !f2py intent(hide) :: d, n, ng, nt, nv, ngt
     integer :: i, j, a, b
     integer(8) :: k
-    real(dp) :: dx(3), r2, r, fi, dt, gv(3, 3), gt(3)
+    real(dp) :: dx(3), r2, fi, dt, gv(3, 3), gt(3), fa, ih, h2, dv(3)
     logical :: vel, tem
     vel = velocity /= 0
     tem = temperature /= 0
-    !$omp parallel do schedule(dynamic, 32) private(j, a, b, k, dx, r2, r, fi, dt, gv, gt) &
-    !$omp num_threads(nparts(nthreads))
+    !$omp parallel do schedule(dynamic, 32) &
+    !$omp private(j, a, b, k, dx, r2, fi, dt, gv, gt, fa, ih, h2, dv) num_threads(nparts(nthreads))
     do i = 1, n
+      ! g_i = fa P_F(q) dx with fa = a C / h^2 (this row's h_i)
+      ih = 1.0_dp / h(i)
+      h2 = h(i) * h(i)
+      fa = kernel_slope(kind) * kernel_norm(h(i), d, kind) * ih * ih
       gv = 0.0_dp
       gt = 0.0_dp
+      dv = 0.0_dp
       do k = goffsets(i) + 1, goffsets(i + 1)
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
-        if (r2 >= h(i) * h(i)) cycle
-        r = sqrt(r2)
-        fi = grad_factor(r, h(i), d, kind)
+        if (r2 >= h2) cycle
+        fi = fpoly(kind, sqrt(r2) * ih)
         if (vel) then
-          do b = 1, d
-            do a = 1, d
-              gv(b, a) = gv(b, a) + half_velocity_gradient(m(j), fi, dx(a), v(b, j) - v(b, i))
-            end do
+          dv(1:d) = (m(j) * fi) * (v(:, j) - v(:, i))
+          do a = 1, 3
+            gv(:, a) = gv(:, a) + dx(a) * dv
           end do
         end if
         if (tem) then
           dt = t(j) - t(i)
-          gt(1:d) = gt(1:d) + half_temperature_gradient(m(j), rho(j), dt, fi, dx(1:d))
+          gt = gt + ((m(j) / rho(j)) * dt * fi) * dx
         end if
       end do
-      if (vel) grad_v(:, :, i) = gv(1:d, 1:d) / (omega(i) * rho(i))
-      if (tem) grad_t(:, i) = gt(1:d)
+      if (vel) grad_v(:, :, i) = (fa / (omega(i) * rho(i))) * gv(1:d, 1:d)
+      if (tem) grad_t(:, i) = fa * gt(1:d)
     end do
     !$omp end parallel do
   end subroutine adaptive_gather_gradients
 
+  ! Minimum-image separation dx = x_i - x_j (three slots, the third zero in 2D)
+  ! and r^2.  The shift is L nint(dx/L), rounded half away from zero through a
+  ! 64-bit integer conversion (as in fortran/pairs.f90: no branch, no call;
+  ! exact halves are at r >= L/2, beyond every support).
   pure subroutine separation(xi, xj, box, periodic, d, dx, r2)
     integer(4), intent(in) :: d, periodic(d)
     real(dp), intent(in) :: xi(d), xj(d), box(d)
     real(dp), intent(out) :: dx(3), r2
     integer :: a
+    real(dp) :: il
     r2 = 0.0_dp
     dx = 0.0_dp
     do a = 1, d
       dx(a) = xi(a) - xj(a)
-      if (periodic(a) /= 0) dx(a) = dx(a) - box(a) * anint(dx(a) / box(a))
+      if (periodic(a) /= 0) then
+        il = 1.0_dp / box(a)
+        dx(a) = dx(a) - box(a) * real(int(dx(a) * il + sign(0.5_dp, dx(a)), 8), dp)
+      end if
       r2 = r2 + dx(a) * dx(a)
     end do
   end subroutine separation

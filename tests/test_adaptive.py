@@ -345,3 +345,24 @@ def test_energy_drift_is_no_worse_than_fixed_h_at_the_smallest_h() -> None:
     h_small = float(sim.fields().h.min())
     fixed_drift, _ = drift(Model(fluid, h_small, 2 * h_small, backend="cython"))
     assert adaptive_drift < fixed_drift, (adaptive_drift, fixed_drift, h_small)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "fortran"])
+def test_extrapolated_first_guess_finds_the_same_roots(backend: str) -> None:
+    """The first guess extrapolated from the last two solves moves h, rho and the
+    trajectory only at round-off, and takes no more iterations than the last h."""
+    fluid = water().replace(M=800.0)
+    runs = {}
+    for extrapolate in (False, True):
+        model = AdaptiveModel(fluid, 1.0, 2.0, 2.0, 0.45, 3.6, backend=backend, skin=0.3)
+        model.extrapolate = extrapolate
+        sim = Simulation(_two_phase_state(), model, dt=4e-5, integrator="kick_drift_kick",
+                         hard_collision=0.0)
+        sim.run(2)
+        before = model.solve_iterations
+        sim.run(6)
+        runs[extrapolate] = (sim.fields(), sim.state, model.solve_iterations - before)
+    (f0, s0, it0), (f1, s1, it1) = runs[False], runs[True]
+    for a, b in ((f1.h, f0.h), (f1.H, f0.H), (f1.rho, f0.rho), (s1.x, s0.x), (s1.v, s0.v)):
+        assert np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)) < 1e-10
+    assert it1 <= it0

@@ -240,16 +240,15 @@ def _all_passes(passes, g, m, h, seed: int = 5):
 
 @pytest.mark.parametrize("name", ["cython", "fortran"])
 def test_thread_count_changes_no_gather_bits(name: str) -> None:
-    """The solve (both backends) and the Fortran gathers give the same bits on 1 and 2
-    threads; the Fortran rates agree to round-off and repeat their bits on 2 threads."""
+    """The gathers (solve, long derivatives, gradients) give the same bits on 1 and 2
+    threads; the rates agree to round-off and repeat their bits on 2 threads."""
     g, m, h = geometry(3, True, seed=6)
     one = passes_for_threads(name, 1)
     two = passes_for_threads(name, 2)
     assert one.threads == 1 and two.threads == 2
     g1, r1 = _all_passes(one, g, m, h)
     g2, r2 = _all_passes(two, g, m, h)
-    exact = g1 if name == "fortran" else g1[:3]
-    for a, b in zip(exact, g2, strict=False):
+    for a, b in zip(g1, g2, strict=True):
         assert np.array_equal(a, b)
     for a, b in zip(r1, r2, strict=True):
         agree(a, b, rtol=1e-13)

@@ -8,10 +8,11 @@ own kernel support, each listed pair (i, j) of the CSR half list is visited once
 each particle's half is computed with its own support (gather and scatter).
 Positions and vectors are (N, d) C-ordered, tensors (N, d, d); ``box`` (d,),
 ``periodic`` (d,) int32 (1 = periodic).  The smoothing-length solve
-(``distances``, ``solve``: gathers over the full list, one particle per
-iteration) runs on ``nthreads`` threads, each particle's sums in list order
-on one thread, so its bits do not depend on the thread count; the other
-loops scatter over the half list and run on one thread.
+(``distances``, ``solve``) and ``gather_long_derivatives``,
+``gather_gradients`` are gathers over the full list (every pair in both rows)
+on ``nthreads`` threads, each particle's sums in list order on one thread, so
+their bits do not depend on the thread count; the half-list loops (``sums``,
+``long_derivatives``, ``gradients``, ``rates``) run on one thread.
 
 Every pass takes the kernel ``kind`` (an id of vdwsph.kernels.KERNELS: Lucy,
 Wendland C2, C4, C6), with q = r/h < 1 and C = c_d / h^d:
@@ -365,3 +366,105 @@ def solve(const double[::1] m, const int64_t[::1] goffsets, const int[::1] gnbrs
         solve_one(dim, kind, c, sl, m[i], m, gnbrs, r, goffsets[i], goffsets[i + 1], eta, lo,
                   hi[i], guess[i], tol, max_iter, &h[i], &rho[i], &omega[i], &clamped[i],
                   &iters[i])
+
+
+cdef inline double image(double d, double L, int per) noexcept nogil:
+    """The minimum-image component of a separation (as sep)."""
+    if per:
+        d -= L * ((d / L + 6755399441055744.0) - 6755399441055744.0)
+    return d
+
+
+def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
+                            const double[::1] box, const int[::1] per,
+                            const int64_t[::1] goffsets, const int[::1] gnbrs,
+                            const double[::1] H, int dim, double[:, ::1] grad,
+                            double[::1] lap, int kind, int nthreads):
+    """grad rho_L and lap rho_L as gathers over the full list, rows on ``nthreads`` threads
+    (each row's sums in list order on one thread: bits independent of the threads)."""
+    cdef Py_ssize_t n = x.shape[0], i, j, k
+    cdef double c = kernel_c(dim, kind), sl = slope(kind), d0, d1, d2, r2, q, ih, h2, fa, fi
+    cdef double g0, g1, g2, l, dm1 = dim - 1
+    for i in prange(n, nogil=True, schedule="dynamic", chunksize=32, num_threads=nthreads):
+        ih = 1.0 / H[i]
+        h2 = H[i] * H[i]
+        fa = sl * (c / hpow(H[i], dim)) * ih * ih
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
+        l = 0.0
+        for k in range(goffsets[i], goffsets[i + 1]):
+            j = gnbrs[k]
+            d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
+            d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0
+            d2 = image(x[i, 2] - x[j, 2], box[2], per[2]) if dim > 2 else 0.0
+            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            if r2 >= h2:
+                continue
+            q = sqrt(r2) * ih
+            fi = m[j] * fpoly(kind, q)
+            g0 = g0 + fi * d0
+            g1 = g1 + fi * d1
+            g2 = g2 + fi * d2
+            l = l + m[j] * lappoly(kind, q, dm1)
+        grad[i, 0] = fa * g0
+        if dim > 1:
+            grad[i, 1] = fa * g1
+        if dim > 2:
+            grad[i, 2] = fa * g2
+        lap[i] = fa * (m[i] * lappoly(kind, 0.0, dm1) + l)
+
+
+def gather_gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
+                     const double[::1] rho, const double[::1] omega, const double[::1] T,
+                     const double[::1] box, const int[::1] per, const int64_t[::1] goffsets,
+                     const int[::1] gnbrs, const double[::1] h, int dim, bint velocity,
+                     bint temperature, double[:, :, ::1] grad_v, double[:, ::1] grad_T, int kind,
+                     int nthreads):
+    """grad_v and grad_T as gathers over the full list, rows on ``nthreads`` threads
+    (each particle's row written by one thread, in list order)."""
+    cdef Py_ssize_t n = x.shape[0], i, j, k
+    cdef int a, b
+    cdef double c = kernel_c(dim, kind), sl = slope(kind), d0, d1, d2, r2, ih, h2, fa, fi
+    cdef double w, dvb, dx_a
+    for i in prange(n, nogil=True, schedule="dynamic", chunksize=32, num_threads=nthreads):
+        ih = 1.0 / h[i]
+        h2 = h[i] * h[i]
+        fa = sl * (c / hpow(h[i], dim)) * ih * ih
+        for a in range(dim):
+            if temperature:
+                grad_T[i, a] = 0.0
+            if velocity:
+                for b in range(dim):
+                    grad_v[i, a, b] = 0.0
+        for k in range(goffsets[i], goffsets[i + 1]):
+            j = gnbrs[k]
+            d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
+            d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0
+            d2 = image(x[i, 2] - x[j, 2], box[2], per[2]) if dim > 2 else 0.0
+            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            if r2 >= h2:
+                continue
+            fi = fpoly(kind, sqrt(r2) * ih)
+            if velocity:
+                w = m[j] * fi
+                for a in range(dim):
+                    dx_a = d0 if a == 0 else (d1 if a == 1 else d2)
+                    for b in range(dim):
+                        dvb = v[j, b] - v[i, b]
+                        grad_v[i, a, b] += dx_a * (w * dvb)
+            if temperature:
+                w = (m[j] / rho[j]) * (T[j] - T[i]) * fi
+                grad_T[i, 0] += w * d0
+                if dim > 1:
+                    grad_T[i, 1] += w * d1
+                if dim > 2:
+                    grad_T[i, 2] += w * d2
+        if velocity:
+            w = fa / (omega[i] * rho[i])
+            for a in range(dim):
+                for b in range(dim):
+                    grad_v[i, a, b] *= w
+        if temperature:
+            for a in range(dim):
+                grad_T[i, a] *= fa

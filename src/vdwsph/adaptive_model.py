@@ -32,6 +32,12 @@ _ROUNDS = 16  # list rebuilds allowed while the supports grow within one evaluat
 
 
 class AdaptiveModel(Model):
+    # The first guess of each solve: the last two solutions extrapolated linearly
+    # in time to the new state (the last solution when there is one only, or when
+    # False).  The root is the same to the solve's tolerance; it takes fewer
+    # iterations from a closer start.
+    extrapolate = True
+
     """SPH of the van der Waals square-gradient fluid with grad-h variable smoothing.
 
     Args:
@@ -77,6 +83,8 @@ class AdaptiveModel(Model):
         self.passes = passes_for(self.backend)
         self._h: Array | None = None
         self._H: Array | None = None
+        self._solved_at: float | None = None  # the time of the last solve
+        self._before: tuple[float, Array, Array] | None = None  # (time, h, H) of the one before
         self.solve_iterations = 0
 
     @property
@@ -106,6 +114,8 @@ class AdaptiveModel(Model):
         H0 = self._H if warm else np.full(n, self.H)
         support = np.maximum(h0, H0)
         nl.update(state.x, state.box, state.periodic, support)
+        if warm:
+            h0, H0 = self._first_guess(state.time, h0, H0)
         for _ in range(_ROUNDS):
             g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
                          nl.gnbrs)
@@ -119,6 +129,11 @@ class AdaptiveModel(Model):
             capped = short.capped | (long.capped if long is not None else False)
             self.solve_iterations += short.iterations + (long.iterations if long else 0)
             if not capped.any():
+                if warm and self._solved_at is not None and state.time != self._solved_at:
+                    self._before = (self._solved_at, self._h, self._H)
+                elif not warm:
+                    self._before = None
+                self._solved_at = float(state.time)
                 self._h = short.h
                 self._H = long.h if long is not None else short.h
                 self._geometry = g
@@ -129,6 +144,18 @@ class AdaptiveModel(Model):
             nl.build(state.x, state.box, state.periodic, support)
         raise RuntimeError(f"the smoothing lengths kept outgrowing the neighbour list in "
                            f"{_ROUNDS} rebuilds")
+
+    def _first_guess(self, time: float, h: Array, H: Array) -> tuple[Array, Array]:
+        """h and H of the last solve, extrapolated linearly in time from the two last
+        solves to ``time`` (when there are two, earlier than ``time``)."""
+        before, last = self._before, self._solved_at
+        if not self.extrapolate or before is None or last is None:
+            return h, H
+        t0, h_before, H_before = before
+        if not (time > last > t0) or h_before.shape != h.shape:
+            return h, H
+        f = (time - last) / (last - t0)
+        return h + f * (h - h_before), H + f * (H - H_before)
 
     def check_box(self, box: Array, periodic: np.ndarray) -> None:
         """ValueError unless every periodic length is at least 2 (h_max H/h + skin)."""

@@ -169,16 +169,29 @@ def per_particle_pairs(x: Array, box: Array, periodic: NDArray[np.bool_], radius
 
 def gather_list(offsets: NDArray[np.int64], nbrs: NDArray[np.int32]
                 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """The full CSR list of a half list: row i holds every partner j != i, ascending."""
+    """The full CSR list of a half list: row i holds every partner j != i, ascending.
+
+    Row i is the pairs (j, i) with j < i (the half list's column i, in row
+    order) followed by its own half row (j > i, ascending): one stable sort of
+    the partners, no sort of the whole list.
+    """
     n = offsets.shape[0] - 1
-    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(offsets))
-    cols = np.asarray(nbrs[:offsets[-1]], dtype=np.int64)
-    i = np.concatenate([rows, cols])
-    j = np.concatenate([cols, rows])
-    order = np.argsort(i * max(n, 1) + j, kind="stable")
+    npairs = int(offsets[-1])
+    cols = np.asarray(nbrs[:npairs])
+    rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(offsets))
+    below = np.bincount(cols, minlength=n)  # partners j < i of each row
+    own = np.diff(offsets)
     goffsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(i, minlength=n), out=goffsets[1:])
-    return goffsets, np.ascontiguousarray(j[order], dtype=np.int32)
+    np.cumsum(below + own, out=goffsets[1:])
+    gnbrs = np.empty(2 * npairs, dtype=np.int32)
+    k = np.arange(npairs, dtype=np.int64)
+    gnbrs[goffsets[rows] + below[rows] + (k - offsets[rows])] = cols  # own rows, after
+    order = np.argsort(cols, kind="stable")  # by column, rows ascending within
+    first = np.zeros(n, dtype=np.int64)
+    np.cumsum(below[:-1], out=first[1:])
+    c = cols[order]
+    gnbrs[goffsets[c] + (k - first[c])] = rows[order]
+    return goffsets, gnbrs
 
 
 def _key(box: Array, periodic: NDArray[np.bool_]) -> bytes:

@@ -19,8 +19,9 @@ the compiled modules are imported only when a compiled set runs.
 Threads: the Fortran solve, long derivatives and gradients are gathers over
 the full list (bits independent of the thread count), its rates a scatter
 into per-thread slices summed in order (the same bits for a given thread
-count; one thread gives the unthreaded loop's bits).  In Cython the solve
-(and the distances it reads) runs on the threads; the other passes on one.
+count; one thread gives the unthreaded loop's bits).  In Cython the solve,
+the long derivatives and the gradients are the same gathers on the threads;
+its rates run on one thread.
 """
 
 from __future__ import annotations
@@ -231,7 +232,7 @@ class _CompiledSolve(_Passes):
 
 
 class CythonPasses(_CompiledSolve):
-    """The same passes in Cython loops (the solve on the threads, the rest on one)."""
+    """The same passes in Cython loops (the gathers on the threads, the rates on one)."""
 
     name = "cython"
 
@@ -256,8 +257,9 @@ class CythonPasses(_CompiledSolve):
     def long_derivatives(self, g: Geometry, m: Array, H: Array, kernel: int = 0
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
-        _cy().long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.offsets, g.nbrs,
-                                   _f64(H, ()), g.dim, grad, lap, int(kernel))
+        _cy().gather_long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.goffsets,
+                                      _nonempty(g.gnbrs), _f64(H, ()), g.dim, grad, lap,
+                                      int(kernel), self.threads)
         return grad, lap
 
     def gradients(self, g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
@@ -268,11 +270,11 @@ class CythonPasses(_CompiledSolve):
         n, d = g.n, g.dim
         grad_v = np.empty((n, d, d)) if velocity else np.zeros((1, 1, 1))
         grad_T = np.empty((n, d)) if temperature else np.zeros((1, 1))
-        _cy().gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
-                            _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
-                            _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
-                            g.offsets, g.nbrs, _f64(h, ()), d, velocity, temperature,
-                            grad_v, grad_T, int(kernel))
+        _cy().gather_gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
+                               _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
+                               _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
+                               g.goffsets, _nonempty(g.gnbrs), _f64(h, ()), d, velocity,
+                               temperature, grad_v, grad_T, int(kernel), self.threads)
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
     def rates(self, g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
