@@ -4,8 +4,9 @@ Planar slabs at T = 0.9 (water preset; vapour at half, liquid at 0.95 of the
 binodal densities, the start of validation/variable_h.py), in 3D (the
 validation's 11 x 11 x 24 box, 3539 particles) and in 2D.  Each run is a
 fresh process that builds the scene, takes ``warm`` steps (the first
-neighbour list, the first solves from the scene's h) and times ``steps``
-more: the time per step, including the list rebuilds as they come.  The
+neighbour list, the first solves from the scene's h) and times ``blocks``
+runs of ``steps`` more: the time per step is the best block's, including
+the list rebuilds as they come (about one per 20 steps in either model).  The
 fixed-h run has h = the liquid's eta (m / rho_l)^(1/d) and H = 1.5 h (the
 variable-h run's values in the liquid).  Both backends, 1 and 2 threads.
 
@@ -32,11 +33,12 @@ TITLE = "Cost of a variable-h step against a fixed-h step at the same N"
 OLD_PYTHON = Path("/work/venv-old/bin/python")
 
 SIZES = {
-    "smoke": {"dims": [2], "backends": ["fortran"], "threads": [1], "warm": 2, "steps": 3},
+    "smoke": {"dims": [2], "backends": ["fortran"], "threads": [1], "warm": 2, "steps": 3,
+              "blocks": 1},
     "quick": {"dims": [2, 3], "backends": ["fortran", "cython"], "threads": [1, 2], "warm": 3,
-              "steps": 10},
+              "steps": 10, "blocks": 2},
     "full": {"dims": [2, 3], "backends": ["fortran", "cython"], "threads": [1, 2], "warm": 5,
-             "steps": 30},
+             "steps": 20, "blocks": 3},
 }
 
 T = 0.9
@@ -95,12 +97,14 @@ from vdwsph.scene import parse_scene
 job = json.loads(sys.stdin.read())
 sim = simulation_from_scene(parse_scene(job["text"], source="variable_h_cost"))
 sim.run(job["warm"])
-t0 = time.perf_counter()
-sim.run(job["steps"])
-wall = time.perf_counter() - t0
+best = float("inf")
+for _ in range(job["blocks"]):
+    t0 = time.perf_counter()
+    sim.run(job["steps"])
+    best = min(best, (time.perf_counter() - t0) / job["steps"])
 model = sim.model
 nl = getattr(model, "neighbours", None)
-print(json.dumps({"n": int(sim.state.n), "s_per_step": wall / job["steps"],
+print(json.dumps({"n": int(sim.state.n), "s_per_step": best,
                   "pairs": int(nl.n_pairs) if nl is not None and hasattr(nl, "n_pairs") else 0,
                   "iterations": int(getattr(model, "solve_iterations", 0))}))
 """
@@ -124,12 +128,12 @@ def scene_text(dim: int, backend: str, threads: int, adaptive: bool) -> str:
                         smoothing=smoothing)
 
 
-def _measure(python: str, text: str, threads: int, warm: int, steps: int) -> dict:
+def _measure(python: str, text: str, threads: int, warm: int, steps: int, blocks: int) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     with tempfile.TemporaryDirectory() as tmp:  # away from any source tree
         proc = subprocess.run([python, "-c", WORKER], input=json.dumps(
-            {"text": text, "warm": warm, "steps": steps}), capture_output=True, text=True,
-            cwd=tmp, env=env)
+            {"text": text, "warm": warm, "steps": steps, "blocks": blocks}),
+            capture_output=True, text=True, cwd=tmp, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"{python} failed: {proc.stderr[-2000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -147,12 +151,12 @@ def run(ctx: Context) -> Result:
     for dim in cfg["dims"]:
         for backend in cfg["backends"]:
             for threads in cfg["threads"]:
+                timing = (threads, cfg["warm"], cfg["steps"], cfg["blocks"])
                 fixed = _measure(sys.executable, scene_text(dim, backend, threads, False),
-                                 threads, cfg["warm"], cfg["steps"])
-                var = _measure(sys.executable, scene_text(dim, backend, threads, True),
-                               threads, cfg["warm"], cfg["steps"])
+                                 *timing)
+                var = _measure(sys.executable, scene_text(dim, backend, threads, True), *timing)
                 before = (_measure(str(OLD_PYTHON), scene_text(dim, backend, threads, True),
-                                   threads, cfg["warm"], cfg["steps"]) if old else None)
+                                   *timing) if old else None)
                 ratio = var["s_per_step"] / fixed["s_per_step"]
                 ratios.append(ratio)
                 b = before["s_per_step"] if before else float("nan")
@@ -164,6 +168,7 @@ def run(ctx: Context) -> Result:
                         f"{var['s_per_step'] * 1e3:.1f} ms ({ratio:.2f}x), before "
                         f"{b * 1e3:.1f} ms")
     res.headline = {"largest variable/fixed": max(ratios), "smallest variable/fixed": min(ratios)}
-    res.notes.append("Each time is one run of warm + steps steps in a fresh process; the "
-                     "fixed and variable runs of a row follow each other.")
+    res.notes.append("Each time is the best of `blocks` runs of `steps` steps after `warm` "
+                     "steps, in a fresh process; the fixed, variable and before runs of a row "
+                     "follow each other.")
     return res

@@ -16,8 +16,10 @@
 !
 ! Threads.  Every threaded routine takes nthreads (OpenMP threads of the call;
 ! the module keeps no state).  The smoothing-length solve, the long density's
-! derivatives and the gradients are gathers over the full list (goffsets,
-! gnbrs: every pair in both rows, built once per list build): each particle's
+! derivatives and the gradients are gathers over the full list (gnbrs: every
+! pair in both rows, built once per list build; row i of a pass is entries
+! gstart(i) + 1 .. gend(i), which for the short scale is the row's first part,
+! the partners within the short reach): each particle's
 ! sums are formed by one thread in list order, so their bits do not depend on
 ! the thread count.  The rates scatter over the half list: rows are cut into
 ! pieces of about equal pair counts dealt out in turn to nthreads accumulator
@@ -97,20 +99,20 @@ contains
   ! guess(i) the start.  Outputs h, rho, omega (1 where clamped), clamped
   ! (-1 at lo, +1 at hi, 0 free) and iters(i) the evaluations taken
   ! (max_iter + 1: did not converge).
-  subroutine adaptive_solve(d, n, m, goffsets, gnbrs, ng, r, eta, lo, hi, guess, tol, max_iter, &
-                            kind, nthreads, h, rho, omega, clamped, iters)
+  subroutine adaptive_solve(d, n, m, gstart, gend, gnbrs, ng, r, eta, lo, hi, guess, tol, &
+                            max_iter, kind, nthreads, h, rho, omega, clamped, iters)
     integer(4), intent(in) :: d, n, max_iter, kind, nthreads
     integer(8), intent(in) :: ng
     real(8), intent(in) :: m(n), r(ng), eta, lo, hi(n), guess(n), tol
     integer(4), intent(in) :: gnbrs(ng)
-    integer(8), intent(in) :: goffsets(n + 1)
+    integer(8), intent(in) :: gstart(n), gend(n)
     real(8), intent(inout) :: h(n), rho(n), omega(n)
     integer(4), intent(inout) :: clamped(n), iters(n)
     !f2py intent(hide) :: n, ng
     integer :: i
     !$omp parallel do schedule(dynamic, 16) num_threads(nparts(nthreads))
     do i = 1, n
-      call solve_one(d, kind, m(i), m, gnbrs, r, goffsets(i), goffsets(i + 1), eta, lo, hi(i), &
+      call solve_one(d, kind, m(i), m, gnbrs, r, gstart(i), gend(i), eta, lo, hi(i), &
                      guess(i), tol, max_iter, h(i), rho(i), omega(i), clamped(i), iters(i))
     end do
     !$omp end parallel do
@@ -186,13 +188,13 @@ contains
 
   ! grad rho_L and lap rho_L, each particle with its own H_i, as gathers over
   ! the full list (see adaptive_long_derivatives; rows on nthreads threads).
-  subroutine adaptive_gather_long_derivatives(x, d, n, m, box, periodic, goffsets, gnbrs, ng, &
-                                              hl, kind, nthreads, grad, lap)
+  subroutine adaptive_gather_long_derivatives(x, d, n, m, box, periodic, gstart, gend, gnbrs, &
+                                              ng, hl, kind, nthreads, grad, lap)
     integer(4), intent(in) :: d, n, kind, nthreads
     integer(8), intent(in) :: ng
     real(8), intent(in) :: x(d, n), m(n), box(d), hl(n)
     integer(4), intent(in) :: periodic(d), gnbrs(ng)
-    integer(8), intent(in) :: goffsets(n + 1)
+    integer(8), intent(in) :: gstart(n), gend(n)
     real(8), intent(inout) :: grad(d, n), lap(n)
     !f2py intent(hide) :: d, n, ng
     integer :: i, j
@@ -208,7 +210,7 @@ contains
       fa = kernel_slope(kind) * kernel_norm(hl(i), d, kind) * ih * ih
       g = 0.0_dp
       l = 0.0_dp
-      do k = goffsets(i) + 1, goffsets(i + 1)
+      do k = gstart(i) + 1, gend(i)
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         if (r2 >= h2) cycle
@@ -226,13 +228,13 @@ contains
   ! grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i), grad_T_i = sum_j m_j/rho_j
   ! (T_j - T_i) g_i, as gathers over the full list (rows on nthreads threads).
   subroutine adaptive_gather_gradients(x, v, d, n, m, rho, omega, t, nt, box, periodic, &
-                                       goffsets, gnbrs, ng, h, velocity, temperature, kind, &
+                                       gstart, gend, gnbrs, ng, h, velocity, temperature, kind, &
                                        nthreads, grad_v, nv, grad_t, ngt)
     integer(4), intent(in) :: d, n, nt, nv, ngt, velocity, temperature, kind, nthreads
     integer(8), intent(in) :: ng
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), omega(n), t(nt), box(d), h(n)
     integer(4), intent(in) :: periodic(d), gnbrs(ng)
-    integer(8), intent(in) :: goffsets(n + 1)
+    integer(8), intent(in) :: gstart(n), gend(n)
     real(8), intent(inout) :: grad_v(d, d, nv), grad_t(d, ngt)
     !f2py intent(hide) :: d, n, ng, nt, nv, ngt
     integer :: i, j, a, b
@@ -251,7 +253,7 @@ contains
       gv = 0.0_dp
       gt = 0.0_dp
       dv = 0.0_dp
-      do k = goffsets(i) + 1, goffsets(i + 1)
+      do k = gstart(i) + 1, gend(i)
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         if (r2 >= h2) cycle
@@ -429,6 +431,8 @@ contains
     !f2py intent(hide) :: d, n, npairs, nbs, njq, nsound, nl, nw, nwork
     integer :: i, np
     logical :: tensor, heat, long, root, av
+    ! F(r, h_i) = fs(i) P_F(r / h_i) with fs = a C(h_i) / h_i^2 (and fl, ihl for H_i)
+    real(dp), allocatable :: fs(:), ihs(:), fl(:), ihl(:)
     tensor = has_tensor /= 0
     heat = has_heat /= 0
     long = has_long /= 0
@@ -436,6 +440,17 @@ contains
     av = alpha > 0.0_dp .or. beta > 0.0_dp
     np = nparts(nthreads)
     if (np > 1 .and. nwork < int(d + 1, 8) * n * np) np = 1
+    allocate (fs(n), ihs(n), fl(merge(n, 1, long)), ihl(merge(n, 1, long)))
+    do i = 1, n
+      ihs(i) = 1.0_dp / h(i)
+      fs(i) = kernel_slope(kind) * kernel_norm(h(i), d, kind) * ihs(i) * ihs(i)
+    end do
+    if (long) then
+      do i = 1, n
+        ihl(i) = 1.0_dp / hl(i)
+        fl(i) = kernel_slope(kind) * kernel_norm(hl(i), d, kind) * ihl(i) * ihl(i)
+      end do
+    end if
     if (np == 1) then
       acc = 0.0_dp
       dudt = 0.0_dp
@@ -500,8 +515,8 @@ contains
         r = -1.0_dp
         if (r2 < h(i) * h(i) .or. r2 < h(j) * h(j)) then
           r = sqrt(r2)
-          gi = grad_factor(r, h(i), d, kind) * dx
-          gj = grad_factor(r, h(j), d, kind) * dx
+          gi = factor(r, fs(i), ihs(i)) * dx
+          gj = factor(r, fs(j), ihs(j)) * dx
           bi = merge(i, 1, tensor)
           bj = merge(j, 1, tensor)
           call halves(d, gi, gj, a_s(i), a_s(j), b_s(:, :, bi), b_s(:, :, bj), tensor, &
@@ -534,8 +549,8 @@ contains
         if (long) then
           if (r2 < hl(i) * hl(i) .or. r2 < hl(j) * hl(j)) then
             if (r < 0.0_dp) r = sqrt(r2)
-            gi = grad_factor(r, hl(i), d, kind) * dx
-            gj = grad_factor(r, hl(j), d, kind) * dx
+            gi = factor(r, fl(i), ihl(i)) * dx
+            gj = factor(r, fl(j), ihl(j)) * dx
             wi = merge(i, 1, root)
             wj = merge(j, 1, root)
             call halves(d, gi, gj, a_l(i), a_l(j), b_s(:, :, 1), b_s(:, :, 1), .false., &
@@ -551,6 +566,15 @@ contains
         end if
       end do
     end subroutine rate_row
+
+    ! F(r, h) = f P_F(r/h) (0 beyond the support), f = a C / h^2, ih = 1/h.
+    pure real(dp) function factor(r, f, ih) result(fr)
+      real(dp), intent(in) :: r, f, ih
+      real(dp) :: q
+      q = r * ih
+      fr = 0.0_dp
+      if (q < 1.0_dp) fr = f * fpoly(kind, q)
+    end function factor
 
   end subroutine adaptive_rates
 

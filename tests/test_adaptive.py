@@ -366,3 +366,20 @@ def test_extrapolated_first_guess_finds_the_same_roots(backend: str) -> None:
     for a, b in ((f1.h, f0.h), (f1.H, f0.H), (f1.rho, f0.rho), (s1.x, s0.x), (s1.v, s0.v)):
         assert np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-300)) < 1e-10
     assert it1 <= it0
+
+
+@pytest.mark.parametrize("backend", ["cython", "fortran"])
+def test_supports_that_outgrow_the_rows_short_parts_widen_the_list(backend: str) -> None:
+    """From a first guess far below the roots (the scene's h = 0.3), the short scale's
+    solve caps at the rows' short parts and the list is rebuilt wider until it does
+    not: the solution is the NumPy model's."""
+    fluid = water().replace(M=800.0)
+    fields = {}
+    for name in ("numpy", backend):
+        model = AdaptiveModel(fluid, 0.3, 0.6, 2.0, 0.2, 3.6, backend=name, skin=0.3)
+        fields[name] = (model.evaluate(_two_phase_state()), model.neighbours)
+    (ref, _), (got, nl) = fields["numpy"], fields[backend]
+    assert nl.builds > 1 and np.all(got.h <= nl.short_caps) and np.all(got.H <= nl.caps)
+    for key in ("h", "H", "rho", "rho_long", "acc"):
+        a, b = getattr(got, key), getattr(ref, key)
+        assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()

@@ -208,7 +208,8 @@ def test_solve_reports_what_the_reference_reports(compiled) -> None:
 
 def test_gather_list_holds_every_pair_in_both_rows() -> None:
     g, _, _ = geometry(3, True)
-    goff, gnb = gather_list(g.offsets, g.nbrs)
+    goff, gnb, short = gather_list(g.offsets, g.nbrs)
+    assert np.array_equal(short, np.diff(goff))
     half = {(i, int(j)) for i in range(g.n) for j in g.nbrs[g.offsets[i]:g.offsets[i + 1]]}
     full = [(i, int(j)) for i in range(g.n) for j in gnb[goff[i]:goff[i + 1]]]
     assert len(full) == 2 * len(half)
@@ -262,3 +263,25 @@ def passes_for_threads(name: str, threads: int):
     model_passes = AdaptiveModel(water(), 1.0, 2.0, 2.0, 0.45, 3.6, backend=backend).passes
     backend.threads = threads
     return model_passes
+
+
+def test_gather_list_with_radii_keeps_each_rows_own_reach() -> None:
+    """With the build distances and radii, row i holds exactly the partners within R_i,
+    those within its short radius first."""
+    rng = np.random.default_rng(8)
+    box = np.array([12.0, 11.0, 10.0])
+    x = rng.uniform(0, 1, (300, 3)) * box
+    periodic = np.array([True, True, False])
+    radius = rng.uniform(1.0, 3.0, len(x))
+    offsets, nbrs, r = per_particle_pairs(x, box, periodic, radius, distances=True)
+    goff, gnb, short = gather_list(offsets, nbrs, r, radius, 0.6 * radius)
+    assert 0 < short.sum() < 0.5 * goff[-1]
+    for i in range(len(x)):
+        dx = x[i] - x
+        dx[:, :2] -= box[:2] * np.rint(dx[:, :2] / box[:2])
+        dist = np.sqrt((dx * dx).sum(axis=1))
+        dist[i] = np.inf
+        near = np.flatnonzero(dist < 0.6 * radius[i])
+        rest = np.flatnonzero((dist >= 0.6 * radius[i]) & (dist < radius[i]))
+        assert short[i] == near.size
+        assert np.array_equal(gnb[goff[i]:goff[i + 1]], np.concatenate([near, rest]))

@@ -9,8 +9,9 @@ each particle's half is computed with its own support (gather and scatter).
 Positions and vectors are (N, d) C-ordered, tensors (N, d, d); ``box`` (d,),
 ``periodic`` (d,) int32 (1 = periodic).  The smoothing-length solve
 (``distances``, ``solve``) and ``gather_long_derivatives``,
-``gather_gradients`` are gathers over the full list (every pair in both rows)
-on ``nthreads`` threads, each particle's sums in list order on one thread, so
+``gather_gradients`` are gathers over the full list (every pair in both rows;
+a pass's row i is entries gstart[i] .. gend[i] - 1, for the short scale the
+row's first part, the partners within the short reach) on ``nthreads`` threads, each particle's sums in list order on one thread, so
 their bits do not depend on the thread count; the half-list loops (``sums``,
 ``long_derivatives``, ``gradients``, ``rates``) run on one thread.
 
@@ -165,6 +166,14 @@ def gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] 
                         grad_v[i, a, b] /= omega[i] * rho[i]
 
 
+cdef inline double factor(int kind, double r, double f, double ih) noexcept nogil:
+    """F(r, h) = f P_F(r/h), zero beyond the support; f = a C / h^2, ih = 1/h."""
+    cdef double q = r * ih
+    if q >= 1.0:
+        return 0.0
+    return f * fpoly(kind, q)
+
+
 def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           const double[::1] box, const int[::1] per, const int64_t[::1] offsets,
           const int[::1] nbrs, int dim,
@@ -184,9 +193,18 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     cdef Py_ssize_t n = x.shape[0], i, j, k
     cdef int a
     cdef double c = kernel_c(dim, kind), dx[3], gi[3], gj[3], fi[3], fj[3], vij[3], fv[3]
-    cdef double r2, r, Fi, Fj, ei, ej, s, vdx, pi, f
+    cdef double r2, r, Fi, Fj, ei, ej, s, vdx, pi, f, sl = slope(kind)
     cdef bint av = alpha > 0 or beta > 0
+    # F(r, h_i) = fs[i] P_F(r / h_i), fs = a C(h_i) / h_i^2 (fl, ihl likewise for H_i)
+    cdef double[::1] fs = np.empty(n), ihs = np.empty(n)
+    cdef double[::1] fl = np.empty(n if has_long else 1), ihl = np.empty(n if has_long else 1)
     with nogil:
+        for i in range(n):
+            ihs[i] = 1.0 / h[i]
+            fs[i] = sl * (c / hpow(h[i], dim)) * ihs[i] * ihs[i]
+            if has_long:
+                ihl[i] = 1.0 / H[i]
+                fl[i] = sl * (c / hpow(H[i], dim)) * ihl[i] * ihl[i]
         for i in range(n):
             dudt[i] = 0.0
             for a in range(dim):
@@ -200,8 +218,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 r = -1.0
                 if r2 < h[i] * h[i] or r2 < h[j] * h[j]:
                     r = sqrt(r2)
-                    Fi = gradient_factor(r, h[i], c, dim, kind)
-                    Fj = gradient_factor(r, h[j], c, dim, kind)
+                    Fi = factor(kind, r, fs[i], ihs[i])
+                    Fj = factor(kind, r, fs[j], ihs[j])
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]
@@ -240,8 +258,8 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                 if has_long and (r2 < H[i] * H[i] or r2 < H[j] * H[j]):
                     if r < 0.0:
                         r = sqrt(r2)
-                    Fi = gradient_factor(r, H[i], c, dim, kind)
-                    Fj = gradient_factor(r, H[j], c, dim, kind)
+                    Fi = factor(kind, r, fl[i], ihl[i])
+                    Fj = factor(kind, r, fl[j], ihl[j])
                     for a in range(dim):
                         gi[a] = Fi * dx[a]
                         gj[a] = Fj * dx[a]
@@ -353,7 +371,8 @@ cdef inline void solve_one(int dim, int kind, double c, double sl, double mi,
     iters_out[0] = it
 
 
-def solve(const double[::1] m, const int64_t[::1] goffsets, const int[::1] gnbrs,
+def solve(const double[::1] m, const int64_t[::1] gstart, const int64_t[::1] gend,
+          const int[::1] gnbrs,
           const double[::1] r, int dim, double eta, double lo, const double[::1] hi,
           const double[::1] guess, double tol, int max_iter, int kind, int nthreads,
           double[::1] h, double[::1] rho, double[::1] omega, int[::1] clamped, int[::1] iters):
@@ -363,7 +382,7 @@ def solve(const double[::1] m, const int64_t[::1] goffsets, const int[::1] gnbrs
     cdef Py_ssize_t n = m.shape[0], i
     cdef double c = kernel_c(dim, kind), sl = slope(kind)
     for i in prange(n, nogil=True, schedule="dynamic", chunksize=16, num_threads=nthreads):
-        solve_one(dim, kind, c, sl, m[i], m, gnbrs, r, goffsets[i], goffsets[i + 1], eta, lo,
+        solve_one(dim, kind, c, sl, m[i], m, gnbrs, r, gstart[i], gend[i], eta, lo,
                   hi[i], guess[i], tol, max_iter, &h[i], &rho[i], &omega[i], &clamped[i],
                   &iters[i])
 
@@ -377,8 +396,8 @@ cdef inline double image(double d, double L, int per) noexcept nogil:
 
 def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
                             const double[::1] box, const int[::1] per,
-                            const int64_t[::1] goffsets, const int[::1] gnbrs,
-                            const double[::1] H, int dim, double[:, ::1] grad,
+                            const int64_t[::1] gstart, const int64_t[::1] gend,
+                            const int[::1] gnbrs, const double[::1] H, int dim, double[:, ::1] grad,
                             double[::1] lap, int kind, int nthreads):
     """grad rho_L and lap rho_L as gathers over the full list, rows on ``nthreads`` threads
     (each row's sums in list order on one thread: bits independent of the threads)."""
@@ -393,7 +412,7 @@ def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
         g1 = 0.0
         g2 = 0.0
         l = 0.0
-        for k in range(goffsets[i], goffsets[i + 1]):
+        for k in range(gstart[i], gend[i]):
             j = gnbrs[k]
             d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
             d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0
@@ -417,8 +436,9 @@ def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
 
 def gather_gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                      const double[::1] rho, const double[::1] omega, const double[::1] T,
-                     const double[::1] box, const int[::1] per, const int64_t[::1] goffsets,
-                     const int[::1] gnbrs, const double[::1] h, int dim, bint velocity,
+                     const double[::1] box, const int[::1] per, const int64_t[::1] gstart,
+                     const int64_t[::1] gend, const int[::1] gnbrs, const double[::1] h,
+                     int dim, bint velocity,
                      bint temperature, double[:, :, ::1] grad_v, double[:, ::1] grad_T, int kind,
                      int nthreads):
     """grad_v and grad_T as gathers over the full list, rows on ``nthreads`` threads
@@ -437,7 +457,7 @@ def gather_gradients(const double[:, ::1] x, const double[:, ::1] v, const doubl
             if velocity:
                 for b in range(dim):
                     grad_v[i, a, b] = 0.0
-        for k in range(goffsets[i], goffsets[i + 1]):
+        for k in range(gstart[i], gend[i]):
             j = gnbrs[k]
             d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
             d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0

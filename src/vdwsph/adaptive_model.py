@@ -113,19 +113,19 @@ class AdaptiveModel(Model):
         h0 = self._h if warm else np.full(n, self.h)
         H0 = self._H if warm else np.full(n, self.H)
         support = np.maximum(h0, H0)
-        nl.update(state.x, state.box, state.periodic, support)
+        nl.update(state.x, state.box, state.periodic, support, h0)
         if warm:
             h0, H0 = self._first_guess(state.time, h0, H0)
         for _ in range(_ROUNDS):
             g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
-                         nl.gnbrs)
-            caps = nl.caps
+                         nl.gnbrs, nl.gshort)
             long = None
             if t.long_range:
                 long = self.passes.solve(g, m, self.eta_long, self.h_min * self.ratio,
-                                         self.support_max, H0, caps, self.kernel_id)
-            short = self.passes.solve(g, m, self.eta, self.h_min, self.h_max, h0, caps,
-                                      self.kernel_id)
+                                         self.support_max, H0, nl.caps, self.kernel_id)
+            # the short scale walks the rows' short parts: capped at their reach
+            short = self.passes.solve(g, m, self.eta, self.h_min, self.h_max, h0,
+                                      nl.short_caps, self.kernel_id, short=True)
             capped = short.capped | (long.capped if long is not None else False)
             self.solve_iterations += short.iterations + (long.iterations if long else 0)
             if not capped.any():
@@ -138,10 +138,14 @@ class AdaptiveModel(Model):
                 self._H = long.h if long is not None else short.h
                 self._geometry = g
                 return short, long
-            support = np.maximum(short.h, long.h if long is not None else short.h)
-            support = np.where(capped, 2.0 * caps, support)
-            h0, H0 = short.h, (long.h if long is not None else short.h)
-            nl.build(state.x, state.box, state.periodic, support)
+            H1 = long.h if long is not None else short.h
+            support = np.maximum(short.h, H1)
+            if long is not None:
+                support = np.where(long.capped, 2.0 * nl.caps, support)
+            short_support = np.where(short.capped, 2.0 * nl.short_caps, short.h)
+            support = np.maximum(support, short_support)
+            h0, H0 = short.h, H1
+            nl.build(state.x, state.box, state.periodic, support, short_support)
         raise RuntimeError(f"the smoothing lengths kept outgrowing the neighbour list in "
                            f"{_ROUNDS} rebuilds")
 
@@ -200,7 +204,7 @@ class AdaptiveModel(Model):
         """Fields of ``state`` from an evaluation at the same positions (see :class:`Model`)."""
         nl = self.neighbours
         g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
-                     nl.gnbrs)
+                     nl.gnbrs, nl.gshort)
         local = self._local_h(state, g, fields.rho, fields.rho_long, fields.grad_rho_long,
                               fields.lap_rho_long, fields.h, fields.omega)
         out = local.fields(fields.acc, fields.dudt)

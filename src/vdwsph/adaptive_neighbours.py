@@ -12,9 +12,11 @@ gets a span longer than the box by more than twice the largest radius, so no
 pair is found through it), then symmetrised into the half list: its cost
 follows sum_i R_i^d, not N R_max^d as a single-cutoff search would.
 
-Each build also makes the full (gather) list, every pair in both rows
-(:func:`gather_list`), which the per-particle loops (the smoothing-length
-solve, the gathers of the compiled passes) walk without scattering.
+Each build also makes the full (gather) list (:func:`gather_list`): row i
+holds the partners within its own radius R_i, those within its short-scale
+radius (the short support's cap plus the skin) first.  The per-particle
+loops (the smoothing-length solve, the gathers of the compiled passes) walk
+a row, or its short part, without scattering.
 """
 
 from __future__ import annotations
@@ -54,6 +56,8 @@ class AdaptiveNeighbourList:
         self.nbrs: NDArray[np.int32] | None = None
         self.goffsets: NDArray[np.int64] | None = None
         self.gnbrs: NDArray[np.int32] | None = None
+        self.gshort: NDArray[np.int64] | None = None
+        self.short_caps: Array | None = None
         self.caps: Array | None = None
         self.builds = 0
         self._x_ref: Array | None = None
@@ -69,14 +73,18 @@ class AdaptiveNeighbourList:
         self._x_ref = None
 
     def needs_rebuild(self, x: Array, box: Array, periodic: NDArray[np.bool_],
-                      support: Array | None = None) -> bool:
+                      support: Array | None = None, short_support: Array | None = None
+                      ) -> bool:
         """Whether a particle moved more than half the skin, the box changed, or
-        a particle's ``support`` exceeds the largest its list row serves."""
+        a particle's ``support`` (``short_support``) exceeds the largest its list
+        row (the row's short part) serves."""
         if self._x_ref is None or self._x_ref.shape != x.shape:
             return True
         if _key(box, periodic) != self._box_key:
             return True
         if support is not None and np.any(support > self.caps):
+            return True
+        if short_support is not None and np.any(short_support > self.short_caps):
             return True
         moved2 = self.backend.max_displacement2(
             np.ascontiguousarray(x, dtype=np.float64), self._x_ref,
@@ -84,12 +92,13 @@ class AdaptiveNeighbourList:
         return bool(moved2 > (0.5 * self.skin) ** 2)
 
     def update(self, x: Array, box: Array, periodic: NDArray[np.bool_],
-               support: Array | None = None) -> bool:
-        """Rebuild if needed, for per-particle ``support`` (the last ones if None)."""
-        if not self.needs_rebuild(x, box, periodic, support):
+               support: Array | None = None, short_support: Array | None = None) -> bool:
+        """Rebuild if needed, for per-particle ``support`` (the last ones if None) and
+        ``short_support`` (the short scale's, for the rows' short parts)."""
+        if not self.needs_rebuild(x, box, periodic, support, short_support):
             return False
         self.build(x, box, periodic, self._last_support(x.shape[0]) if support is None
-                   else support)
+                   else support, short_support)
         return True
 
     def _last_support(self, n: int) -> Array:
@@ -97,14 +106,20 @@ class AdaptiveNeighbourList:
             return self.caps / self.growth
         return np.full(n, self.support_max)
 
-    def build(self, x: Array, box: Array, periodic: NDArray[np.bool_], support: Array) -> None:
-        """Build the list for per-particle supports ``support`` (length, shape (N,))."""
+    def build(self, x: Array, box: Array, periodic: NDArray[np.bool_], support: Array,
+              short_support: Array | None = None) -> None:
+        """Build the list for per-particle supports ``support`` (length, shape (N,)),
+        the rows' short parts for ``short_support`` (``support`` if None)."""
         caps = np.minimum(self.growth * np.asarray(support, dtype=np.float64), self.support_max)
+        short_caps = caps if short_support is None else np.minimum(
+            self.growth * np.asarray(short_support, dtype=np.float64), caps)
         radius = caps + self.skin
-        self.offsets, self.nbrs = trust_neighbour_list(
-            *per_particle_pairs(x, box, periodic, radius, self.backend.threads))
-        self.goffsets, self.gnbrs = gather_list(self.offsets, self.nbrs)
-        self.caps = caps
+        offsets, nbrs, r = per_particle_pairs(x, box, periodic, radius, self.backend.threads,
+                                              distances=True)
+        self.offsets, self.nbrs = trust_neighbour_list(offsets, nbrs)
+        self.goffsets, self.gnbrs, self.gshort = gather_list(self.offsets, self.nbrs, r, radius,
+                                                             short_caps + self.skin)
+        self.caps, self.short_caps = caps, short_caps
         self._x_ref = np.array(x, dtype=np.float64)
         self._box_key = _key(box, periodic)
         self.builds += 1
@@ -129,11 +144,12 @@ class AdaptiveNeighbourList:
 
 
 def per_particle_pairs(x: Array, box: Array, periodic: NDArray[np.bool_], radius: Array,
-                       threads: int = 1) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+                       threads: int = 1, distances: bool = False) -> tuple:
     """CSR half list of every pair with minimum-image r_ij < max(radius_i, radius_j).
 
     Rows hold j > i in ascending order (docs/engine.md).  A periodic axis
     shorter than twice the largest radius is an error naming the axis.
+    With ``distances``, also each listed pair's r_ij, in list order.
     """
     x = np.ascontiguousarray(x, dtype=np.float64)
     box = np.asarray(box, dtype=np.float64)
@@ -160,38 +176,53 @@ def per_particle_pairs(x: Array, box: Array, periodic: NDArray[np.bool_], radius
     # radius does not reach (the tree's test is r <= radius); then r < max(R_lo, R_hi).
     keep = (own != other) & ((own == lo) | (r > radius[lo]))
     keep &= r < np.maximum(radius[lo], radius[hi])
-    key = np.sort(lo[keep] * n + hi[keep])
+    key = lo[keep] * n + hi[keep]
+    order = np.argsort(key)
+    key = key[order]
     lo, hi = key // n, key % n
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(lo, minlength=n), out=offsets[1:])
+    if distances:
+        return offsets, np.ascontiguousarray(hi, dtype=np.int32), r[keep][order]
     return offsets, np.ascontiguousarray(hi, dtype=np.int32)
 
 
-def gather_list(offsets: NDArray[np.int64], nbrs: NDArray[np.int32]
-                ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
-    """The full CSR list of a half list: row i holds every partner j != i, ascending.
+def gather_list(offsets: NDArray[np.int64], nbrs: NDArray[np.int32], r: Array | None = None,
+                radius: Array | None = None, short_radius: Array | None = None
+                ) -> tuple[NDArray[np.int64], NDArray[np.int32], NDArray[np.int64]]:
+    """The full CSR list of a half list: row i holds every partner j != i.
 
-    Row i is the pairs (j, i) with j < i (the half list's column i, in row
-    order) followed by its own half row (j > i, ascending): one stable sort of
-    the partners, no sort of the whole list.
+    With the pairs' build distances ``r`` and the build radii ``radius``, row
+    i keeps only the partners within its own radius: while the list is valid
+    no other partner comes within the support of i (a gather over i's row
+    needs no more).  With ``short_radius`` too, each row holds first its
+    partners within short_radius_i (count ``short[i]``), then the others;
+    each part in ascending order.  Returns (goffsets, gnbrs, short).
     """
     n = offsets.shape[0] - 1
     npairs = int(offsets[-1])
-    cols = np.asarray(nbrs[:npairs])
-    rows = np.repeat(np.arange(n, dtype=np.int32), np.diff(offsets))
-    below = np.bincount(cols, minlength=n)  # partners j < i of each row
-    own = np.diff(offsets)
+    cols = np.asarray(nbrs[:npairs], dtype=np.int64)
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(offsets))
+    # (row, partner) entries: the transposed halves (j, i), j < i, then the half rows.
+    e_row = np.concatenate([cols, rows])
+    e_par = np.concatenate([rows, cols])
+    if r is not None and radius is not None:
+        e_r = np.concatenate([np.asarray(r[:npairs])] * 2)
+        keep = e_r < np.asarray(radius)[e_row]
+        e_row, e_par, e_r = e_row[keep], e_par[keep], e_r[keep]
+        far = (e_r >= np.asarray(short_radius)[e_row]) if short_radius is not None else None
+    else:
+        far = None
+    key = 2 * e_row + far if far is not None else e_row
+    order = np.argsort(key, kind="stable")  # by row (and part); partners ascending within
     goffsets = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(below + own, out=goffsets[1:])
-    gnbrs = np.empty(2 * npairs, dtype=np.int32)
-    k = np.arange(npairs, dtype=np.int64)
-    gnbrs[goffsets[rows] + below[rows] + (k - offsets[rows])] = cols  # own rows, after
-    order = np.argsort(cols, kind="stable")  # by column, rows ascending within
-    first = np.zeros(n, dtype=np.int64)
-    np.cumsum(below[:-1], out=first[1:])
-    c = cols[order]
-    gnbrs[goffsets[c] + (k - first[c])] = rows[order]
-    return goffsets, gnbrs
+    np.cumsum(np.bincount(e_row, minlength=n), out=goffsets[1:])
+    gnbrs = np.ascontiguousarray(e_par[order], dtype=np.int32)
+    if far is None:
+        short = np.diff(goffsets)
+    else:
+        short = np.bincount(e_row[~far], minlength=n).astype(np.int64)
+    return goffsets, gnbrs, short
 
 
 def _key(box: Array, periodic: NDArray[np.bool_]) -> bytes:

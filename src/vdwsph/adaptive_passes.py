@@ -40,7 +40,12 @@ Array = NDArray[np.float64]
 
 @dataclass
 class Geometry:
-    """Positions (N, d), box (d,), periodic flags (d,) and a CSR half list."""
+    """Positions (N, d), box (d,), periodic flags (d,), a CSR half list and its full list.
+
+    ``goffsets``, ``gnbrs``: the full (gather) list, made from the half list
+    when not given; ``gshort``: the length of each row's short part (the
+    partners within the short scale's reach; the whole row when not given).
+    """
 
     x: Array
     box: Array
@@ -49,6 +54,7 @@ class Geometry:
     nbrs: NDArray[np.int32]
     goffsets: NDArray[np.int64] | None = None
     gnbrs: NDArray[np.int32] | None = None
+    gshort: NDArray[np.int64] | None = None
     _pairs: object = field(default=None, repr=False)
     _r: Array | None = field(default=None, repr=False)
 
@@ -60,7 +66,16 @@ class Geometry:
         if self.goffsets is None or self.gnbrs is None:
             from vdwsph.adaptive_neighbours import gather_list
 
-            self.goffsets, self.gnbrs = gather_list(self.offsets, self.nbrs)
+            self.goffsets, self.gnbrs, self.gshort = gather_list(self.offsets, self.nbrs)
+        if self.gshort is None:
+            self.gshort = np.diff(self.goffsets)
+        self.gstart = np.ascontiguousarray(self.goffsets[:-1])
+        self.gend = np.ascontiguousarray(self.goffsets[1:])
+        self.gend_short = np.ascontiguousarray(self.gstart + self.gshort)
+
+    def rows(self, short: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(start, end) of each row of the full list, or of its short part."""
+        return self.gstart, (self.gend_short if short else self.gend)
 
     @property
     def n(self) -> int:
@@ -116,8 +131,10 @@ class NumpyPasses(_Passes):
 
     def solve(self, g: Geometry, m: Array, eta: float, h_min: float, h_max: float | Array,
               guess: Array | None = None, cap: Array | None = None, kernel: int = 0,
-              tol: float = 1e-13, max_iter: int = 100) -> adaptive.Smoothing:
-        """The smoothing lengths (:func:`vdwsph.adaptive.solve_smoothing`, vectorised)."""
+              tol: float = 1e-13, max_iter: int = 100, short: bool = False
+              ) -> adaptive.Smoothing:
+        """The smoothing lengths (:func:`vdwsph.adaptive.solve_smoothing`, vectorised;
+        ``short`` is for the compiled sets, which then walk the rows' short parts)."""
 
         def sums(h: Array, derivative: bool = True) -> tuple[Array, Array | None]:
             return self.sums(g, m, h, derivative, kernel)
@@ -203,14 +220,18 @@ class _CompiledSolve(_Passes):
         raise NotImplementedError
 
     def _solve(self, g: Geometry, r: Array, m: Array, eta: float, lo: float, hi: Array,
-               guess: Array, tol: float, max_iter: int, kernel: int, out: tuple) -> None:
+               guess: Array, tol: float, max_iter: int, kernel: int, short: bool,
+               out: tuple) -> None:
         raise NotImplementedError
 
     def solve(self, g: Geometry, m: Array, eta: float, h_min: float, h_max: float | Array,
               guess: Array | None = None, cap: Array | None = None, kernel: int = 0,
-              tol: float = 1e-13, max_iter: int = 100) -> adaptive.Smoothing:
+              tol: float = 1e-13, max_iter: int = 100, short: bool = False
+              ) -> adaptive.Smoothing:
         """The smoothing lengths, each particle's Newton iteration to convergence in one
-        compiled loop (the rules and outputs of :func:`vdwsph.adaptive.solve_smoothing`)."""
+        compiled loop (the rules and outputs of :func:`vdwsph.adaptive.solve_smoothing`),
+        over its row of the full list (its short part with ``short``: ``cap`` must then
+        be within the short part's reach)."""
         lo = float(h_min)
         hi, limit = _bounds(g, lo, h_max, cap)
         start = (np.ascontiguousarray(guess, dtype=np.float64) if guess is not None
@@ -221,7 +242,7 @@ class _CompiledSolve(_Passes):
         h, rho, omega = np.empty(n), np.empty(n), np.empty(n)
         clamped, iters = np.empty(n, np.int32), np.empty(n, np.int32)
         self._solve(g, g._r, _f64(m, ()), float(eta), lo, hi, start, float(tol),
-                    int(max_iter), int(kernel), (h, rho, omega, clamped, iters))
+                    int(max_iter), int(kernel), short, (h, rho, omega, clamped, iters))
         worst = int(iters.max()) if n else 0
         if worst > max_iter:
             k = int(np.flatnonzero(iters > max_iter)[0])
@@ -243,8 +264,9 @@ class CythonPasses(_CompiledSolve):
         return r
 
     def _solve(self, g: Geometry, r: Array, m: Array, eta: float, lo: float, hi: Array,
-               guess: Array, tol: float, max_iter: int, kernel: int, out: tuple) -> None:
-        _cy().solve(m, g.goffsets, _nonempty(g.gnbrs), r, g.dim, eta, lo, hi, guess, tol,
+               guess: Array, tol: float, max_iter: int, kernel: int, short: bool,
+               out: tuple) -> None:
+        _cy().solve(m, *g.rows(short), _nonempty(g.gnbrs), r, g.dim, eta, lo, hi, guess, tol,
                     max_iter, kernel, self.threads, *out)
 
     def sums(self, g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
@@ -257,7 +279,7 @@ class CythonPasses(_CompiledSolve):
     def long_derivatives(self, g: Geometry, m: Array, H: Array, kernel: int = 0
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
-        _cy().gather_long_derivatives(g.x, _f64(m, ()), g.box, g.per32, g.goffsets,
+        _cy().gather_long_derivatives(g.x, _f64(m, ()), g.box, g.per32, *g.rows(False),
                                       _nonempty(g.gnbrs), _f64(H, ()), g.dim, grad, lap,
                                       int(kernel), self.threads)
         return grad, lap
@@ -273,7 +295,7 @@ class CythonPasses(_CompiledSolve):
         _cy().gather_gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
                                _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
                                _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
-                               g.goffsets, _nonempty(g.gnbrs), _f64(h, ()), d, velocity,
+                               *g.rows(True), _nonempty(g.gnbrs), _f64(h, ()), d, velocity,
                                temperature, grad_v, grad_T, int(kernel), self.threads)
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
@@ -323,8 +345,9 @@ class FortranPasses(_CompiledSolve):
         return r
 
     def _solve(self, g: Geometry, r: Array, m: Array, eta: float, lo: float, hi: Array,
-               guess: Array, tol: float, max_iter: int, kernel: int, out: tuple) -> None:
-        self._f().adaptive_solve(g.dim, m, g.goffsets, _nonempty(g.gnbrs), r, eta, lo, hi,
+               guess: Array, tol: float, max_iter: int, kernel: int, short: bool,
+               out: tuple) -> None:
+        self._f().adaptive_solve(g.dim, m, *g.rows(short), _nonempty(g.gnbrs), r, eta, lo, hi,
                                  guess, tol, max_iter, kernel, self.threads, *out)
 
     def sums(self, g: Geometry, m: Array, h: Array, derivative: bool = True, kernel: int = 0
@@ -339,7 +362,7 @@ class FortranPasses(_CompiledSolve):
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
         self._f().adaptive_gather_long_derivatives(
-            g.x.T, _f64(m, ()), g.box, g.per32, g.goffsets, _nonempty(g.gnbrs), _f64(H, ()),
+            g.x.T, _f64(m, ()), g.box, g.per32, *g.rows(False), _nonempty(g.gnbrs), _f64(H, ()),
             int(kernel), self.threads, grad.T, lap)
         return grad, lap
 
@@ -354,7 +377,7 @@ class FortranPasses(_CompiledSolve):
         vel = _f64(v, ()) if velocity else np.zeros((n, d))
         self._f().adaptive_gather_gradients(
             g.x.T, vel.T, _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
-            _f64(T, ()) if temperature else np.zeros(1), g.box, g.per32, g.goffsets,
+            _f64(T, ()) if temperature else np.zeros(1), g.box, g.per32, *g.rows(True),
             _nonempty(g.gnbrs), _f64(h, ()), int(velocity), int(temperature), int(kernel),
             self.threads, grad_v.T, grad_T.T)
         return (grad_v if velocity else None), (grad_T if temperature else None)
