@@ -189,10 +189,10 @@ contains
   ! grad rho_L and lap rho_L, each particle with its own H_i, as gathers over
   ! the full list (see adaptive_long_derivatives; rows on nthreads threads).
   subroutine adaptive_gather_long_derivatives(x, d, n, m, box, periodic, gstart, gend, gnbrs, &
-                                              ng, hl, kind, nthreads, grad, lap)
+                                              ng, rk, hl, kind, nthreads, grad, lap)
     integer(4), intent(in) :: d, n, kind, nthreads
     integer(8), intent(in) :: ng
-    real(8), intent(in) :: x(d, n), m(n), box(d), hl(n)
+    real(8), intent(in) :: x(d, n), m(n), box(d), hl(n), rk(ng)
     integer(4), intent(in) :: periodic(d), gnbrs(ng)
     integer(8), intent(in) :: gstart(n), gend(n)
     real(8), intent(inout) :: grad(d, n), lap(n)
@@ -211,6 +211,7 @@ contains
       g = 0.0_dp
       l = 0.0_dp
       do k = gstart(i) + 1, gend(i)
+        if (rk(k) >= hl(i)) cycle  ! the distances of adaptive_distances: no separation
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         if (r2 >= h2) cycle
@@ -228,11 +229,12 @@ contains
   ! grad_v_i = 1/(Omega_i rho_i) sum_j m_j g_i (v_j - v_i), grad_T_i = sum_j m_j/rho_j
   ! (T_j - T_i) g_i, as gathers over the full list (rows on nthreads threads).
   subroutine adaptive_gather_gradients(x, v, d, n, m, rho, omega, t, nt, box, periodic, &
-                                       gstart, gend, gnbrs, ng, h, velocity, temperature, kind, &
-                                       nthreads, grad_v, nv, grad_t, ngt)
+                                       gstart, gend, gnbrs, ng, rk, h, velocity, temperature, &
+                                       kind, nthreads, grad_v, nv, grad_t, ngt)
     integer(4), intent(in) :: d, n, nt, nv, ngt, velocity, temperature, kind, nthreads
     integer(8), intent(in) :: ng
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), omega(n), t(nt), box(d), h(n)
+    real(8), intent(in) :: rk(ng)
     integer(4), intent(in) :: periodic(d), gnbrs(ng)
     integer(8), intent(in) :: gstart(n), gend(n)
     real(8), intent(inout) :: grad_v(d, d, nv), grad_t(d, ngt)
@@ -254,6 +256,7 @@ contains
       gt = 0.0_dp
       dv = 0.0_dp
       do k = gstart(i) + 1, gend(i)
+        if (rk(k) >= h(i)) cycle  ! the distances of adaptive_distances: no separation
         j = gnbrs(k) + 1
         call separation(x(:, i), x(:, j), box, periodic, d, dx, r2)
         if (r2 >= h2) cycle

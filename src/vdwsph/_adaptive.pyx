@@ -397,7 +397,7 @@ cdef inline double image(double d, double L, int per) noexcept nogil:
 def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
                             const double[::1] box, const int[::1] per,
                             const int64_t[::1] gstart, const int64_t[::1] gend,
-                            const int[::1] gnbrs, const double[::1] H, int dim, double[:, ::1] grad,
+                            const int[::1] gnbrs, const double[::1] rk, const double[::1] H, int dim, double[:, ::1] grad,
                             double[::1] lap, int kind, int nthreads):
     """grad rho_L and lap rho_L as gathers over the full list, rows on ``nthreads`` threads
     (each row's sums in list order on one thread: bits independent of the threads)."""
@@ -413,6 +413,8 @@ def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
         g2 = 0.0
         l = 0.0
         for k in range(gstart[i], gend[i]):
+            if rk[k] >= H[i]:  # the distances of ``distances``: no separation
+                continue
             j = gnbrs[k]
             d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
             d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0
@@ -437,8 +439,8 @@ def gather_long_derivatives(const double[:, ::1] x, const double[::1] m,
 def gather_gradients(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                      const double[::1] rho, const double[::1] omega, const double[::1] T,
                      const double[::1] box, const int[::1] per, const int64_t[::1] gstart,
-                     const int64_t[::1] gend, const int[::1] gnbrs, const double[::1] h,
-                     int dim, bint velocity,
+                     const int64_t[::1] gend, const int[::1] gnbrs, const double[::1] rk,
+                     const double[::1] h, int dim, bint velocity,
                      bint temperature, double[:, :, ::1] grad_v, double[:, ::1] grad_T, int kind,
                      int nthreads):
     """grad_v and grad_T as gathers over the full list, rows on ``nthreads`` threads
@@ -458,6 +460,8 @@ def gather_gradients(const double[:, ::1] x, const double[:, ::1] v, const doubl
                 for b in range(dim):
                     grad_v[i, a, b] = 0.0
         for k in range(gstart[i], gend[i]):
+            if rk[k] >= h[i]:  # the distances of ``distances``: no separation
+                continue
             j = gnbrs[k]
             d0 = image(x[i, 0] - x[j, 0], box[0], per[0])
             d1 = image(x[i, 1] - x[j, 1], box[1], per[1]) if dim > 1 else 0.0

@@ -219,6 +219,13 @@ class _CompiledSolve(_Passes):
     def _distances(self, g: Geometry) -> Array:
         raise NotImplementedError
 
+    def distances(self, g: Geometry) -> Array:
+        """r_ij of every entry of the full list, computed once per geometry (both scales'
+        solves and the gathers read them)."""
+        if g._r is None:
+            g._r = self._distances(g)
+        return g._r
+
     def _solve(self, g: Geometry, r: Array, m: Array, eta: float, lo: float, hi: Array,
                guess: Array, tol: float, max_iter: int, kernel: int, short: bool,
                out: tuple) -> None:
@@ -236,12 +243,10 @@ class _CompiledSolve(_Passes):
         hi, limit = _bounds(g, lo, h_max, cap)
         start = (np.ascontiguousarray(guess, dtype=np.float64) if guess is not None
                  else 0.5 * (lo + hi))
-        if g._r is None:  # the separations, once for both scales
-            g._r = self._distances(g)
         n = g.n
         h, rho, omega = np.empty(n), np.empty(n), np.empty(n)
         clamped, iters = np.empty(n, np.int32), np.empty(n, np.int32)
-        self._solve(g, g._r, _f64(m, ()), float(eta), lo, hi, start, float(tol),
+        self._solve(g, self.distances(g), _f64(m, ()), float(eta), lo, hi, start, float(tol),
                     int(max_iter), int(kernel), short, (h, rho, omega, clamped, iters))
         worst = int(iters.max()) if n else 0
         if worst > max_iter:
@@ -280,8 +285,8 @@ class CythonPasses(_CompiledSolve):
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
         _cy().gather_long_derivatives(g.x, _f64(m, ()), g.box, g.per32, *g.rows(False),
-                                      _nonempty(g.gnbrs), _f64(H, ()), g.dim, grad, lap,
-                                      int(kernel), self.threads)
+                                      _nonempty(g.gnbrs), self.distances(g), _f64(H, ()),
+                                      g.dim, grad, lap, int(kernel), self.threads)
         return grad, lap
 
     def gradients(self, g: Geometry, v: Array | None, m: Array, rho: Array, omega: Array,
@@ -295,7 +300,8 @@ class CythonPasses(_CompiledSolve):
         _cy().gather_gradients(g.x, _f64(v, (1, 1)) if velocity else np.zeros((1, 1)),
                                _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
                                _f64(T, (1,)) if temperature else np.zeros(1), g.box, g.per32,
-                               *g.rows(True), _nonempty(g.gnbrs), _f64(h, ()), d, velocity,
+                               *g.rows(True), _nonempty(g.gnbrs), self.distances(g),
+                               _f64(h, ()), d, velocity,
                                temperature, grad_v, grad_T, int(kernel), self.threads)
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
@@ -362,7 +368,8 @@ class FortranPasses(_CompiledSolve):
                          ) -> tuple[Array, Array]:
         grad, lap = np.empty((g.n, g.dim)), np.empty(g.n)
         self._f().adaptive_gather_long_derivatives(
-            g.x.T, _f64(m, ()), g.box, g.per32, *g.rows(False), _nonempty(g.gnbrs), _f64(H, ()),
+            g.x.T, _f64(m, ()), g.box, g.per32, *g.rows(False), _nonempty(g.gnbrs),
+            self.distances(g), _f64(H, ()),
             int(kernel), self.threads, grad.T, lap)
         return grad, lap
 
@@ -378,8 +385,8 @@ class FortranPasses(_CompiledSolve):
         self._f().adaptive_gather_gradients(
             g.x.T, vel.T, _f64(m, ()), _f64(rho, ()), _f64(omega, ()),
             _f64(T, ()) if temperature else np.zeros(1), g.box, g.per32, *g.rows(True),
-            _nonempty(g.gnbrs), _f64(h, ()), int(velocity), int(temperature), int(kernel),
-            self.threads, grad_v.T, grad_T.T)
+            _nonempty(g.gnbrs), self.distances(g), _f64(h, ()), int(velocity),
+            int(temperature), int(kernel), self.threads, grad_v.T, grad_T.T)
         return (grad_v if velocity else None), (grad_T if temperature else None)
 
     def rates(self, g: Geometry, v: Array, m: Array, rho: Array, omega: Array, h: Array,
