@@ -71,7 +71,7 @@ H = {H}
 dt = 2e-4
 adaptive_dt = true
 cfl = 0.8
-integrator = "kick_drift_kick"
+integrator = "@KDK@"
 backend = "{backend}"
 threads = {threads}
 hard_collision = 0.5
@@ -94,8 +94,13 @@ WORKER = r"""
 import json, sys, time
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import parse_scene
+from vdwsph import integrate
 job = json.loads(sys.stdin.read())
-sim = simulation_from_scene(parse_scene(job["text"], source="variable_h_cost"))
+# kick-drift-kick by the name the install gives it (older installs named it otherwise)
+kdk = next((k for k, c in getattr(integrate, "INTEGRATORS", {}).items()
+            if c.__name__ == "KickDriftKick"), "kick_drift_kick")
+sim = simulation_from_scene(parse_scene(job["text"].replace("@KDK@", kdk),
+                                        source="variable_h_cost"))
 sim.run(job["warm"])
 best = float("inf")
 for _ in range(job["blocks"]):
