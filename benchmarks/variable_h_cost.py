@@ -3,16 +3,17 @@
 Planar slabs at T = 0.9 (water preset; vapour at half, liquid at 0.95 of the
 binodal densities, the start of validation/variable_h.py), in 3D (the
 validation's 11 x 11 x 24 box, 3539 particles) and in 2D.  Each run is a
-fresh process that builds the scene, takes ``warm`` steps (the first
-neighbour list, the first solves from the scene's h) and times ``blocks``
-runs of ``steps`` more: the time per step is the best block's, including
-the list rebuilds as they come (about one per 20 steps in either model).  The
+fresh process that builds the fixed-h and the variable-h scene, takes
+``warm`` steps of each (the first neighbour list, the first solves from the
+scene's h) and times ``blocks`` runs of ``steps`` more of each, in turn (so
+that a change of the machine's load hits both): the time per step is the
+best block's, including the list rebuilds as they come.  The
 fixed-h run has h = the liquid's eta (m / rho_l)^(1/d) and H = 1.5 h (the
 variable-h run's values in the liquid).  Both backends, 1 and 2 threads.
 
 With ``/work/venv-old`` present (an install of the tree before the compiled
 per-particle solve) every variable-h run is repeated with it, in the same
-way and interleaved, as the "before" column.  The result is the ratio
+way, right after, as the "before" column.  The result is the ratio
 variable / fixed at the same backend and threads (the target: at most 3),
 measured in one run; times are on the machine and load the summary names.
 """
@@ -99,19 +100,23 @@ job = json.loads(sys.stdin.read())
 # kick-drift-kick by the name the install gives it (older installs named it otherwise)
 kdk = next((k for k, c in getattr(integrate, "INTEGRATORS", {}).items()
             if c.__name__ == "KickDriftKick"), "kick_drift_kick")
-sim = simulation_from_scene(parse_scene(job["text"].replace("@KDK@", kdk),
-                                        source="variable_h_cost"))
-sim.run(job["warm"])
-best = float("inf")
-for _ in range(job["blocks"]):
-    t0 = time.perf_counter()
-    sim.run(job["steps"])
-    best = min(best, (time.perf_counter() - t0) / job["steps"])
-model = sim.model
-nl = getattr(model, "neighbours", None)
-print(json.dumps({"n": int(sim.state.n), "s_per_step": best,
-                  "pairs": int(nl.n_pairs) if nl is not None and hasattr(nl, "n_pairs") else 0,
-                  "iterations": int(getattr(model, "solve_iterations", 0))}))
+sims = [simulation_from_scene(parse_scene(text.replace("@KDK@", kdk), source="variable_h_cost"))
+        for text in job["texts"]]
+for sim in sims:
+    sim.run(job["warm"])
+best = [float("inf")] * len(sims)
+for _ in range(job["blocks"]):  # the scenes' blocks in turn, so that a change of load hits all
+    for k, sim in enumerate(sims):
+        t0 = time.perf_counter()
+        sim.run(job["steps"])
+        best[k] = min(best[k], (time.perf_counter() - t0) / job["steps"])
+out = []
+for sim, b in zip(sims, best):
+    model = sim.model
+    nl = getattr(model, "neighbours", None)
+    out.append({"n": int(sim.state.n), "s_per_step": b,
+                "builds": int(getattr(nl, "builds", 0))})
+print(json.dumps(out))
 """
 
 
@@ -133,11 +138,14 @@ def scene_text(dim: int, backend: str, threads: int, adaptive: bool) -> str:
                         smoothing=smoothing)
 
 
-def _measure(python: str, text: str, threads: int, warm: int, steps: int, blocks: int) -> dict:
+def _measure(python: str, texts: list[str], threads: int, warm: int, steps: int,
+             blocks: int) -> list[dict]:
+    """Per scene of ``texts``, run in one process with their blocks in turn: N, the best
+    block's seconds per step and the list builds."""
     env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
     with tempfile.TemporaryDirectory() as tmp:  # away from any source tree
         proc = subprocess.run([python, "-c", WORKER], input=json.dumps(
-            {"text": text, "warm": warm, "steps": steps, "blocks": blocks}),
+            {"texts": texts, "warm": warm, "steps": steps, "blocks": blocks}),
             capture_output=True, text=True, cwd=tmp, env=env)
     if proc.returncode != 0:
         raise RuntimeError(f"{python} failed: {proc.stderr[-2000:]}")
@@ -151,22 +159,22 @@ def run(ctx: Context) -> Result:
                                           "before": str(OLD_PYTHON) if old else "none"})
     table = res.table("Seconds per step, and variable-h over fixed-h at the same N and threads", [
         "dim", "N", "backend", "threads", "fixed s", "variable s", "variable / fixed",
-        "before: variable s", "before: variable / fixed", "speed-up"])
+        "variable list builds", "before: variable s", "before: variable / fixed", "speed-up"])
     ratios = []
     for dim in cfg["dims"]:
         for backend in cfg["backends"]:
             for threads in cfg["threads"]:
                 timing = (threads, cfg["warm"], cfg["steps"], cfg["blocks"])
-                fixed = _measure(sys.executable, scene_text(dim, backend, threads, False),
-                                 *timing)
-                var = _measure(sys.executable, scene_text(dim, backend, threads, True), *timing)
-                before = (_measure(str(OLD_PYTHON), scene_text(dim, backend, threads, True),
-                                   *timing) if old else None)
+                fixed, var = _measure(sys.executable, [scene_text(dim, backend, threads, False),
+                                                       scene_text(dim, backend, threads, True)],
+                                      *timing)
+                before = (_measure(str(OLD_PYTHON), [scene_text(dim, backend, threads, True)],
+                                   *timing)[0] if old else None)
                 ratio = var["s_per_step"] / fixed["s_per_step"]
                 ratios.append(ratio)
                 b = before["s_per_step"] if before else float("nan")
                 table.add(dim, var["n"], backend, threads, fixed["s_per_step"],
-                          var["s_per_step"], ratio, b, b / fixed["s_per_step"],
+                          var["s_per_step"], ratio, var["builds"], b, b / fixed["s_per_step"],
                           b / var["s_per_step"])
                 ctx.log(f"{NAME}: {dim}D N={var['n']} {backend} x{threads}: fixed "
                         f"{fixed['s_per_step'] * 1e3:.1f} ms, variable "
@@ -174,6 +182,8 @@ def run(ctx: Context) -> Result:
                         f"{b * 1e3:.1f} ms")
     res.headline = {"largest variable/fixed": max(ratios), "smallest variable/fixed": min(ratios)}
     res.notes.append("Each time is the best of `blocks` runs of `steps` steps after `warm` "
-                     "steps, in a fresh process; the fixed, variable and before runs of a row "
-                     "follow each other.")
+                     "steps; the fixed and variable scenes of a row run in one fresh process, "
+                     "their blocks in turn; the before runs in another, right after. "
+                     "'variable list builds' counts the per-particle list's builds over the "
+                     "whole variable-h run (warm-up included).")
     return res
