@@ -9,9 +9,9 @@ the per-particle EOS and the pressure parts are the fixed-h model's
 (:mod:`vdwsph.eos`).  docs/variable_h.md has the design and its measurements.
 
 The variable-h passes run in the NumPy reference (:mod:`vdwsph.adaptive`)
-with the ``numpy`` backend and in the Cython loops (``vdwsph._adaptive``)
-with the compiled ones (:mod:`vdwsph.adaptive_passes`); the backend runs the
-EOS, the boundaries and the hard collisions.
+with the ``numpy`` backend and in the Cython or Fortran loops with the
+compiled ones (:mod:`vdwsph.adaptive_passes`, on the backend's threads); the
+backend runs the EOS, the boundaries and the hard collisions.
 """
 
 from __future__ import annotations
@@ -32,6 +32,12 @@ _ROUNDS = 16  # list rebuilds allowed while the supports grow within one evaluat
 
 
 class AdaptiveModel(Model):
+    # The first guess of each solve: the last two solutions extrapolated linearly
+    # in time to the new state (the last solution when there is one only, or when
+    # False).  The root is the same to the solve's tolerance; it takes fewer
+    # iterations from a closer start.
+    extrapolate = True
+
     """SPH of the van der Waals square-gradient fluid with grad-h variable smoothing.
 
     Args:
@@ -77,6 +83,8 @@ class AdaptiveModel(Model):
         self.passes = passes_for(self.backend)
         self._h: Array | None = None
         self._H: Array | None = None
+        self._solved_at: float | None = None  # the time of the last solve
+        self._before: tuple[float, Array, Array] | None = None  # (time, h, H) of the one before
         self.solve_iterations = 0
 
     @property
@@ -98,41 +106,60 @@ class AdaptiveModel(Model):
         A particle whose solution reaches the largest support its list row
         serves gets a list twice as wide and is solved again.
         """
-        n, dim, m = state.n, state.dim, state.m
+        n, m = state.n, state.m
         nl, t = self.neighbours, self.terms
         self.check_box(state.box, state.periodic)
         warm = self._h is not None and self._h.shape == (n,)
         h0 = self._h if warm else np.full(n, self.h)
         H0 = self._H if warm else np.full(n, self.H)
         support = np.maximum(h0, H0)
-        nl.update(state.x, state.box, state.periodic, support)
+        nl.update(state.x, state.box, state.periodic, support, h0)
+        if warm:
+            h0, H0 = self._first_guess(state.time, h0, H0)
         for _ in range(_ROUNDS):
-            g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs)
-            caps = nl.caps
-
-            def sums(h: Array, derivative: bool, g: Geometry = g) -> tuple[Array, Array | None]:
-                return self.passes.sums(g, m, h, derivative, self.kernel_id)
-
+            g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
+                         nl.gnbrs, nl.gshort)
             long = None
             if t.long_range:
-                long = adaptive.solve_smoothing(
-                    None, m, self.eta_long, dim, self.h_min * self.ratio, self.support_max,
-                    H0, caps, sums=sums)
-            short = adaptive.solve_smoothing(None, m, self.eta, dim, self.h_min, self.h_max,
-                                             h0, caps, sums=sums)
+                long = self.passes.solve(g, m, self.eta_long, self.h_min * self.ratio,
+                                         self.support_max, H0, nl.caps, self.kernel_id)
+            # the short scale walks the rows' short parts: capped at their reach
+            short = self.passes.solve(g, m, self.eta, self.h_min, self.h_max, h0,
+                                      nl.short_caps, self.kernel_id, short=True)
             capped = short.capped | (long.capped if long is not None else False)
             self.solve_iterations += short.iterations + (long.iterations if long else 0)
             if not capped.any():
+                if warm and self._solved_at is not None and state.time != self._solved_at:
+                    self._before = (self._solved_at, self._h, self._H)
+                elif not warm:
+                    self._before = None
+                self._solved_at = float(state.time)
                 self._h = short.h
                 self._H = long.h if long is not None else short.h
                 self._geometry = g
                 return short, long
-            support = np.maximum(short.h, long.h if long is not None else short.h)
-            support = np.where(capped, 2.0 * caps, support)
-            h0, H0 = short.h, (long.h if long is not None else short.h)
-            nl.build(state.x, state.box, state.periodic, support)
+            H1 = long.h if long is not None else short.h
+            support = np.maximum(short.h, H1)
+            if long is not None:
+                support = np.where(long.capped, 2.0 * nl.caps, support)
+            short_support = np.where(short.capped, 2.0 * nl.short_caps, short.h)
+            support = np.maximum(support, short_support)
+            h0, H0 = short.h, H1
+            nl.build(state.x, state.box, state.periodic, support, short_support)
         raise RuntimeError(f"the smoothing lengths kept outgrowing the neighbour list in "
                            f"{_ROUNDS} rebuilds")
+
+    def _first_guess(self, time: float, h: Array, H: Array) -> tuple[Array, Array]:
+        """h and H of the last solve, extrapolated linearly in time from the two last
+        solves to ``time`` (when there are two, earlier than ``time``)."""
+        before, last = self._before, self._solved_at
+        if not self.extrapolate or before is None or last is None:
+            return h, H
+        t0, h_before, H_before = before
+        if not (time > last > t0) or h_before.shape != h.shape:
+            return h, H
+        f = (time - last) / (last - t0)
+        return h + f * (h - h_before), H + f * (H - H_before)
 
     def check_box(self, box: Array, periodic: np.ndarray) -> None:
         """ValueError unless every periodic length is at least 2 (h_max H/h + skin)."""
@@ -175,8 +202,9 @@ class AdaptiveModel(Model):
 
     def refresh(self, state: State, fields: Fields) -> Fields:
         """Fields of ``state`` from an evaluation at the same positions (see :class:`Model`)."""
-        g = Geometry(state.x, state.box, state.periodic, self.neighbours.offsets,
-                     self.neighbours.nbrs)
+        nl = self.neighbours
+        g = Geometry(state.x, state.box, state.periodic, nl.offsets, nl.nbrs, nl.goffsets,
+                     nl.gnbrs, nl.gshort)
         local = self._local_h(state, g, fields.rho, fields.rho_long, fields.grad_rho_long,
                               fields.lap_rho_long, fields.h, fields.omega)
         out = local.fields(fields.acc, fields.dudt)
