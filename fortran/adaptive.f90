@@ -414,7 +414,7 @@ contains
   end subroutine adaptive_gradients
 
   ! Grad-h pair sums from per-particle factors (see src/vdwsph/adaptive_passes.py):
-  ! a_s = p/(Omega rho^2), b_s = tau/(Omega rho^2), jq = J/(Omega rho^2),
+  ! a_s = p/(Omega rho^2), b_s = tau/(Omega rho^2), jq = J/Omega (heat / rho_i rho_j),
   ! a_l = p_L/(Omega_L rho_L^2), w_l = sqrt(M) grad rho_L / rho_L.
   ! On nthreads > 1 threads the rows are cut into pieces and summed in slices
   ! of work(nwork), nwork >= (d + 1) n nthreads (see the module's header).
@@ -532,7 +532,7 @@ contains
           dudt(i) = dudt(i) + m(j) * ei
           dudt(j) = dudt(j) + m(i) * ej
           if (heat) then
-            s = half_heat(d, jq(:, i), jq(:, j), gi, gj)
+            s = half_heat(d, jq(:, i), jq(:, j), gi, gj) / (rho(i) * rho(j))
             dudt(i) = dudt(i) - m(j) * s
             dudt(j) = dudt(j) + m(i) * s
           end if

@@ -324,7 +324,8 @@
   end function half_work
 
   ! Heat conduction of a pair with each side's own gradient:
-  ! jq_i.g_i + jq_j.g_j (jq = J/(Omega rho^2)); i loses it, j gains it.
+  ! jq_i.g_i + jq_j.g_j (jq = J/Omega; the loop divides by rho_i rho_j);
+  ! i loses it, j gains it.
   pure real(dp) function half_heat(d, jqi, jqj, gi, gj) result(s)
     integer(4), intent(in) :: d
     real(dp), intent(in) :: jqi(d), jqj(d), gi(3), gj(3)

@@ -187,7 +187,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     """Grad-h pair sums (see vdwsph.adaptive.rates) from per-particle factors.
 
     ``A_s`` = p_short / (Omega rho^2), ``B_s`` = tau_short / (Omega rho^2),
-    ``jq`` = J / (Omega rho^2), ``A_l`` = p_long / (Omega_L rho_L^2),
+    ``jq`` = J / Omega (the pair's heat is divided by rho_i rho_j), ``A_l`` = p_long / (Omega_L rho_L^2),
     ``b_l`` = w / rho_L (rank-one long tensor root); flags say which are given.
     """
     cdef Py_ssize_t n = x.shape[0], i, j, k
@@ -238,7 +238,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
                     dudt[i] += m[j] * ei
                     dudt[j] += m[i] * ej
                     if has_heat:
-                        s = gradh_heat(dim, &jq[i, 0], &jq[j, 0], gi, gj)
+                        s = gradh_heat(dim, &jq[i, 0], &jq[j, 0], gi, gj) / (rho[i] * rho[j])
                         dudt[i] -= m[j] * s
                         dudt[j] += m[i] * s
                     if av:

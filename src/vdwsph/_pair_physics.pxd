@@ -380,7 +380,7 @@ cdef inline void gradh_pressure(int dim, const double* gi, const double* gj, dou
 
 cdef inline double gradh_heat(int dim, const double* qi, const double* qj, const double* gi,
                               const double* gj) noexcept nogil:
-    """s = Q_i.g_i + Q_j.g_j, Q = J/(Omega rho^2)."""
+    """s = Q_i.g_i + Q_j.g_j, Q = J/Omega (the loop divides by rho_i rho_j)."""
     cdef double s = 0.0
     cdef int a
     for a in range(dim):

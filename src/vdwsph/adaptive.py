@@ -374,8 +374,11 @@ def rates(
     gi, gj = _scale_terms(short, v, m, rho, omega, h, dim, p_short, tau_short, None, acc, dudt,
                           kernel)
     if heat_flux is not None:
-        jq = heat_flux / (omega * rho**2)[:, None]
-        s = np.einsum("pa,pa->p", jq[short.i], gi) + np.einsum("pa,pa->p", jq[short.j], gj)
+        # (J_i.g_i / Omega_i + J_j.g_j / Omega_j) / (rho_i rho_j): the volume-weighted pair
+        # form, whose error at a density step is J.grad(sum_j V_j W), not J.grad(rho)/rho^2
+        jq = heat_flux / omega[:, None]
+        s = (np.einsum("pa,pa->p", jq[short.i], gi) + np.einsum("pa,pa->p", jq[short.j], gj)
+             ) / (rho[short.i] * rho[short.j])
         dudt -= np.bincount(short.i, m[short.j] * s, n)
         dudt += np.bincount(short.j, m[short.i] * s, n)
     if av_alpha > 0 or av_beta > 0:

@@ -189,7 +189,7 @@ def _rate_factors(width: int, omega: Array, rho: Array, p_short: Array,
     """The per-particle factors the compiled rate loops take, C-ordered.
 
     ``A_s = p_short / (Omega rho^2)``, ``B_s = tau_short / (Omega rho^2)``,
-    ``jq = J_q / (Omega rho^2)``, ``A_l = p_long / (Omega_L rho_L^2)`` and
+    ``jq = J_q / Omega`` (the loops divide by rho_i rho_j), ``A_l = p_long / (Omega_L rho_L^2)`` and
     ``b_l = w / rho_L``; a part that is off is a zero stand-in of one particle
     and ``width`` components (the loops are told not to read it).
     """
@@ -197,7 +197,7 @@ def _rate_factors(width: int, omega: Array, rho: Array, p_short: Array,
     A_s = np.ascontiguousarray(p_short * scale)
     B_s = (np.ascontiguousarray(tau_short * scale[:, None, None])
            if tau_short is not None else np.zeros((1, width, width)))
-    jq = (np.ascontiguousarray(heat_flux * scale[:, None]) if heat_flux is not None
+    jq = (np.ascontiguousarray(heat_flux / omega[:, None]) if heat_flux is not None
           else np.zeros((1, width)))
     if p_long is None:
         return A_s, B_s, jq, np.zeros(1), np.zeros((1, width))
