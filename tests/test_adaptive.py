@@ -383,3 +383,33 @@ def test_supports_that_outgrow_the_rows_short_parts_widen_the_list(backend: str)
     for key in ("h", "H", "rho", "rho_long", "acc"):
         a, b = getattr(got, key), getattr(ref, key)
         assert np.abs(a - b).max() <= 1e-10 * np.abs(b).max()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_conduction_heats_cold_thin_particles_beside_a_hot_dense_block(dim: int) -> None:
+    """The pair's heat over rho_i rho_j: thin particles colder than everything around them
+    (T = 0.5 beside a block at T = 1) all gain heat.  The form with each side's own
+    1/rho^2 cools one of them in 3D (the instability that stopped slabs at T = 0.8)."""
+    x, m, box = contrast_config(dim, seed=5)
+    n = len(m)
+    p = all_pairs(x, box, np.zeros(dim, bool))
+    s = adaptive.solve_smoothing(p, m, 2.0, dim, 0.3, 6.0)
+    edge = 0.7 * (4 if dim == 2 else 3) + 1.0
+    cold = (x[:, 0] > edge) & (x[:, 0] < edge + 2.5) & (s.rho < 0.5 * s.rho.max())
+    T = np.where(cold, 0.5, 1.0)
+    short = adaptive.pairs_within(p, s.h)
+    _, grad_T = adaptive.gradients(short, None, m, s.rho, s.omega, T, s.h, dim, False, True)
+    J = -1e3 * grad_T
+    zero = np.zeros(n)
+    _, dudt = adaptive.rates(p, np.zeros((n, dim)), m, dim, s.rho, s.omega, s.h, zero, None,
+                             heat_flux=J)
+    assert cold.sum() >= 4 and np.all(dudt[cold] > 0)
+    assert abs(float(m @ dudt)) < 1e-12 * n * float(np.abs(m * dudt).max())
+    if dim == 3:
+        gi = adaptive.w_grad_factor(short.r, s.h[short.i], dim, 0)[:, None] * short.dx
+        gj = adaptive.w_grad_factor(short.r, s.h[short.j], dim, 0)[:, None] * short.dx
+        q = J / (s.omega * s.rho**2)[:, None]
+        pair = np.einsum("pa,pa->p", q[short.i], gi) + np.einsum("pa,pa->p", q[short.j], gj)
+        own = (np.bincount(short.j, m[short.i] * pair, n)
+               - np.bincount(short.i, m[short.j] * pair, n))
+        assert np.any(own[cold] < 0)
