@@ -30,5 +30,6 @@ BENCHMARKS: dict[str, str] = {
     "output": "benchmarks.output_scaling",
     "accuracy": "benchmarks.accuracy",
     "sweep": "benchmarks.sweep_throughput",
+    "kernel_cost": "benchmarks.kernel_cost",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""

@@ -28,6 +28,8 @@ CASES: dict[str, str] = {
     "drops": "validation.drops:drops",
     "extremes": "validation.extremes:extremes",
     "strain": "validation.strain:strain",
+    "flow": "validation.liquid:flow",
+    "layering": "validation.liquid:layering",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""
 

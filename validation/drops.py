@@ -88,13 +88,22 @@ class DropSetup:
     seed: int = 1
     backend: str = "cython"
     threads: int = 1
+    kernel: str = "lucy"
+    glass: bool = False  # the liquid's particles from a glass instead of the jittered lattice
 
     def numerics(self) -> SlabSetup:
         """The same numerics as a slab set-up (its scene builds the model)."""
         return SlabSetup(dim=3, temperature=self.temperature, box=(self.box,) * 3,
                          slab_width=0.5 * self.box, mass=self.mass, h=self.h, H=self.H,
                          dt=self.dt, hard_collision=self.hard_collision, jitter=self.jitter,
-                         seed=self.seed, backend=self.backend, threads=self.threads)
+                         seed=self.seed, backend=self.backend, threads=self.threads,
+                         kernel=self.kernel)
+
+    @property
+    def label(self) -> str:
+        """The numerics in a few words."""
+        start = "glass" if self.glass else "lattice"
+        return f"{self.kernel} h = {self.h:g}, H = {self.H:g}, {start}"
 
 
 def _cubic_sites(side: float, density: float, mass: float) -> Array:
@@ -113,16 +122,27 @@ def drop_state(setup: DropSetup, model: Model) -> State:
     """
     rho_v, rho_l, _ = thermo.binodal(model.fluid, setup.temperature)
     side, centre = setup.box, np.full(3, 0.5 * setup.box)
-    liquid = _cubic_sites(side, rho_l, setup.mass)
+    rng = np.random.default_rng(setup.seed)
+    if setup.glass:  # a periodic glass cube 2 R + 2 across around the centre
+        from vdwsph.glass import glass_positions
+
+        cube = min(2 * setup.radius + 2.0, side)
+        liquid = glass_positions([cube] * 3, round(cube**3 * rho_l / setup.mass), rng)
+        liquid += centre - 0.5 * cube
+    else:
+        liquid = _cubic_sites(side, rho_l, setup.mass)
     count = round(4 / 3 * np.pi * setup.radius**3 * rho_l / setup.mass)
     order = np.argsort(np.linalg.norm(liquid - centre, axis=1), kind="stable")
     liquid = liquid[order[:count]]
     vapour = _cubic_sites(side, rho_v, setup.mass)
     spacing = side / round(side / lattice.spacing(setup.mass, rho_v, 3))
     vapour = vapour[np.linalg.norm(vapour - centre, axis=1) > setup.radius + 0.5 * spacing]
-    x = np.concatenate([liquid, vapour])
-    rng = np.random.default_rng(setup.seed)
-    x = np.mod(x + rng.uniform(-setup.jitter, setup.jitter, x.shape), side)
+    if setup.glass:
+        vapour = np.mod(vapour + rng.uniform(-setup.jitter, setup.jitter, vapour.shape), side)
+        x = np.concatenate([liquid, vapour])
+    else:
+        x = np.concatenate([liquid, vapour])
+        x = np.mod(x + rng.uniform(-setup.jitter, setup.jitter, x.shape), side)
     n = len(x)
     state = State(x, np.zeros_like(x), np.zeros(n), np.full(n, setup.mass), np.full(3, side),
                   np.ones(3, dtype=bool))
@@ -303,17 +323,27 @@ class DropRun:
     window_steps: int = 100
 
 
-def _drop(radius: float, equilibrate: int, windows: int, threads: int) -> DropRun:
-    """A drop of nominal radius R in a cube of side 2R + 3H (room for the vapour)."""
+def _drop(radius: float, equilibrate: int, windows: int, threads: int, **numerics) -> DropRun:
+    """A drop of nominal radius R in a cube of side 2R + 12 (3 H at H = 4; room for the
+    vapour); ``numerics``: other DropSetup fields."""
     box = 2 * radius + 12.0
-    return DropRun(DropSetup(radius=radius, box=box, temperature=TEMPERATURE, threads=threads),
-                   equilibrate, windows)
+    return DropRun(DropSetup(radius=radius, box=box, temperature=TEMPERATURE, threads=threads,
+                             **numerics), equilibrate, windows)
+
+
+def _recommended(radius: float, equilibrate: int, windows: int, threads: int) -> DropRun:
+    """A drop at the recommended settings of a flowing liquid (validation.liquid), dt 2e-4."""
+    from validation.liquid import RECOMMENDED as r
+
+    return _drop(radius, equilibrate, windows, threads, kernel=r["kernel"], h=r["h"], H=r["H"],
+                 glass=r["glass"], hard_collision=r["hard"], dt=2e-4)
 
 
 LEVELS: dict[str, dict] = {
     "test": {"drops": [_drop(4.0, 800, 5, 1)], "slab": None},
     "quick": {"drops": [_drop(6.5, 1200, 6, 2)], "slab": None},
-    "full": {"drops": [_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)], "slab": None},
+    "full": {"drops": [*(_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)),
+                       *(_recommended(R, 1200, 8, 2) for R in (6.5, 7.5))], "slab": None},
 }
 """Drops per level (nominal radii; the drop takes up most of the sparse vapour and
 grows by about 10%).  ``slab``: optionally (SlabSetup, equilibrate, windows) of a 3D
@@ -378,16 +408,27 @@ def drops(ctx: Context) -> CaseResult:
     result = CaseResult("drops", "Drops: Laplace pressure jump against 2 sigma / R")
     level = ctx.pick(LEVELS)
     fluid = water()
-    mf = interface_theory.solve_planar(fluid, TEMPERATURE, 2.0, 4.0, 3, 40.0)
-    half = mf.z < 0.5 * mf.length
-    width = interface_theory.ten_ninety_width(mf.z[half], mf.rho[half], mf.rho[0],
-                                              mf.rho[len(mf.z) // 2])
-    total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, 4.0, 3))
-    sigma_local = float(thermo.surface_tension(total, TEMPERATURE))
+    theories: dict[tuple[str, float, float], tuple[object, float, float]] = {}
+
+    def theory(setup: DropSetup) -> tuple[object, float, float]:
+        """(planar mean field, its 10-90 width, square-gradient sigma) of the drop's numerics."""
+        key = (setup.kernel, setup.h, setup.H)
+        if key not in theories:
+            mf = interface_theory.solve_planar(fluid, TEMPERATURE, setup.h, setup.H, 3, 40.0,
+                                               kernel=setup.kernel)
+            half = mf.z < 0.5 * mf.length
+            w = interface_theory.ten_ninety_width(mf.z[half], mf.rho[half], mf.rho[0],
+                                                  mf.rho[len(mf.z) // 2])
+            total = fluid.replace(M=interface_theory.effective_gradient_coefficient(
+                fluid, setup.H, 3, setup.kernel))
+            theories[key] = (mf, w, float(thermo.surface_tension(total, TEMPERATURE)))
+        return theories[key]
+
+    mf, width, sigma_local = theory(level["drops"][0].setup)
     result.parameters = {
         "temperature": TEMPERATURE, "mass": 0.4, "h": 2.0, "H": 4.0, "hard_collision": 0.6,
         "dt": 1e-4, "backend": "cython", "neighbours": "cells",
-        "drops": [{"radius": r.setup.radius, "box": r.setup.box,
+        "drops": [{"radius": r.setup.radius, "box": r.setup.box, "settings": r.setup.label,
                    "equilibrate": r.equilibrate, "windows": r.windows,
                    "window_steps": r.window_steps, "threads": r.setup.threads}
                   for r in level["drops"]],
@@ -403,22 +444,32 @@ def drops(ctx: Context) -> CaseResult:
         ctx.log(f"3D slab at T = {TEMPERATURE}: sigma {sigma_slab:.4g} (mean field "
                 f"{mf.tension:.4g})")
     table = result.table("Pressure jump of drops at T = 0.7", [
-        "nominal R", "box", "N", "R (equimolar)", "R / w", "R_in", "Delta p (virial)", "+-",
+        "settings", "nominal R", "box", "N", "R (equimolar)", "R / w", "R_in",
+        "Delta p (virial)", "+-",
         "Delta p (EOS)", "2 sigma/R mean field", "2 sigma/R M_total", "2 sigma/R 3D slab",
         "p_in", "p_out", "rho_in", "rho_out", "box virial p"])
     rows = []
     for run in level["drops"]:
-        s, sim = _measure(run, width)
+        mf_run, width_run, sigma_local_run = theory(run.setup)
+        s, sim = _measure(run, width_run)
         p_box = s.p_box
-        rows.append((run, s))
-        laplace = 2 * mf.tension / s.radius
+        if run.setup.kernel == "lucy":
+            rows.append((run, s))
+        else:
+            result.headline[f"{run.setup.label}, R {s.radius:.3g}: Delta p / (2 sigma / R)"] = (
+                s.dp / (2 * mf_run.tension / s.radius))
+            result.headline[f"sigma mean field, {run.setup.label}"] = mf_run.tension
+        laplace = 2 * mf_run.tension / s.radius
         ctx.log(f"drop R = {s.radius:.3g}: Delta p {s.dp:.4g} +- {s.dp_err:.2g}, "
                 f"2 sigma / R = {laplace:.4g}")
-        table.add(run.setup.radius, run.setup.box, sim.state.n, s.radius, s.radius / width,
-                  s.r_in, s.dp, s.dp_err, s.dp_eos, laplace, 2 * sigma_local / s.radius,
+        table.add(run.setup.label, run.setup.radius, run.setup.box, sim.state.n, s.radius,
+                  s.radius / width_run, s.r_in, s.dp, s.dp_err, s.dp_eos, laplace,
+                  2 * sigma_local_run / s.radius,
                   2 * sigma_slab / s.radius if sigma_slab is not None else float("nan"),
                   s.p_in, s.p_out, s.rho_in, s.rho_out, p_box)
         tag = f"R = {s.radius:.2f}"
+        if run.setup.kernel != "lucy":
+            tag = f"{run.setup.label}, {tag}"
         result.check(f"{tag}: box virial pressure = p_out", (p_box - s.p_out) / s.dp, 0.0,
                      VIRIAL_TOL, relative=False,
                      detail="(box-averaged virial pressure - pressure outside R_out) / Delta "
@@ -428,7 +479,7 @@ def drops(ctx: Context) -> CaseResult:
             result.check(f"{tag}: Laplace, Delta p vs 2 sigma/R (mean field)", s.dp, laplace,
                          LAPLACE_TOL, unit="pressure",
                          detail="sigma of the planar mean field at T = 0.7 (3D kernels), R the "
-                                f"equimolar radius, R / w = {s.radius / width:.2f}, p_in over "
+                                f"equimolar radius, R / w = {s.radius / width_run:.2f}, p_in over "
                                 f"the sphere of radius {s.r_in:g}. Tolerance 15%: Tolman's "
                                 "-2 delta/R at R of 3-4 w, the clustered liquid's frozen "
                                 "stress (seeds scatter by 5%) and the mean field's 3% "

@@ -62,7 +62,10 @@ class SlabRun:
     @property
     def label(self) -> str:
         s = self.setup
-        return f"{s.dim}D T={s.temperature:g} m={s.mass:g}"
+        base = f"{s.dim}D T={s.temperature:g} m={s.mass:g}"
+        if s.kernel == "lucy":
+            return base
+        return f"{base} {s.kernel} h={s.h:g} H={s.H:g}{' glass' if s.glass else ''}"
 
 
 def _two_d(T: float, box: tuple[float, float], equilibrate: int, windows: int, threads: int,
@@ -85,12 +88,23 @@ def _three_d(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
 
 
+def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
+    """The 3D slab of :func:`_three_d` at the recommended settings of a flowing liquid
+    (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start), dt 2e-4."""
+    from validation.liquid import RECOMMENDED as r
+
+    setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
+                      mass=0.4, hard_collision=r["hard"], threads=threads, kernel=r["kernel"],
+                      h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4)
+    return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
+
+
 LEVELS: dict[str, list[SlabRun]] = {
     "test": [_two_d(1.0, (9.0, 32.0), 2000, 10, 1)],
     "quick": [_two_d(1.0, (10.0, 40.0), 4000, 15, 2), _two_d(1.05, (10.0, 40.0), 5000, 15, 2)],
     "full": [_two_d(0.9, (12.0, 48.0), 5000, 20, 2, frozenset()),
              *[_two_d(T, (12.0, 48.0), 5000, 20, 2) for T in (0.95, 1.0, 1.05)],
-             _three_d(0.7, 2000, 10, 2)],
+             _three_d(0.7, 2000, 10, 2), _three_d_recommended(0.7, 1000, 10, 2)],
 }
 """Slabs per level.  2D boxes 9x32 to 12x48 (the period must hold two interfaces and
 some bulk; relaxation slows towards T_c, hence 5000 steps there).  At T = 0.9 the 2D
@@ -142,20 +156,22 @@ def slab_theory(setup: SlabSetup, mass_per_area: float) -> SlabTheory:
     """Mean field for the slab's period and mass, and the local square-gradient values."""
     fluid, T, dim = water(), setup.temperature, setup.dim
     length = float(setup.box[setup.axis])
+    kernel = setup.kernel
     mf = interface_theory.solve_planar(fluid, T, setup.h, setup.H, dim, length,
-                                       mass_per_area=mass_per_area)
-    total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, setup.H, dim))
+                                       mass_per_area=mass_per_area, kernel=kernel)
+    total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, setup.H, dim,
+                                                                             kernel))
     half, mid = mf.z < 0.5 * length, len(mf.z) // 2
     rho_v, rho_l, p_coex = (float(x) for x in thermo.binodal(fluid, T))
     return SlabTheory(
         tension=mf.tension,
         tension_local=float(thermo.surface_tension(total, T)),
-        tension_local_k=interface_theory.local_tension(fluid, T, setup.H, dim, setup.h),
+        tension_local_k=interface_theory.local_tension(fluid, T, setup.H, dim, setup.h, kernel),
         width_fit=fit_slab(mf.z, mf.rho, length, setup.axis).width_10_90,
         width_short=interface_theory.ten_ninety_width(
             mf.z[half], mf.rho_short[half], mf.rho_short[0], mf.rho_short[mid]),
         width_local=float(thermo.interface_width(total, T)),
-        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h),
+        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h, kernel),
         pressure=mf.pressure_vapour, p_coex=p_coex, rho_v=rho_v, rho_l=rho_l, profile=mf,
     )
 
@@ -321,7 +337,7 @@ def _smooth_periodic(values: np.ndarray, z: np.ndarray, length: float,
     """A profile convolved with the projected h kernel (display only)."""
     from validation.slabs import smoothed
 
-    return smoothed(np.asarray(values), length, setup.h, setup.dim)
+    return smoothed(np.asarray(values), length, setup.h, setup.dim, setup.kernel)
 
 
 def _tension_figure(out: Path, points: list[tuple[SlabRun, SlabSummary]], curve_t: np.ndarray,
@@ -339,7 +355,8 @@ def _tension_figure(out: Path, points: list[tuple[SlabRun, SlabSummary]], curve_
                     label=f"square gradient M_total ({dim}D)")
             ax.plot(curve_t, [interface_theory.local_tension(fluid, T, H, dim, h) for T in curve_t],
                     ":", label=f"with K_h(rho) ({dim}D)")
-            mine = [(run.setup.temperature, s) for run, s in points if run.setup.dim == dim]
+            mine = [(run.setup.temperature, s) for run, s in points
+                    if run.setup.dim == dim and run.setup.kernel == "lucy"]
             ax.errorbar([T for T, _ in mine], [s.tension for _, s in mine],
                         [s.tension_err for _, s in mine], fmt="o", label=f"SPH slabs ({dim}D)")
         ax.set_xlabel("T (562 K)")

@@ -80,6 +80,9 @@ class SlabSetup:
     length beside it (half on each side) and a transverse length.  ``fluid``
     holds [fluid] keys of the scene (default: the water preset's values).
     Steps are at the fixed ``dt`` (:func:`run_frames` may go adaptive, see there).
+    ``kernel`` is ``numerics.kernel``; ``glass`` a glass start instead of the
+    jittered lattice (``jitter`` then unused); ``liquid_density`` and
+    ``vapour_density`` the starting densities (None: the binodal's).
     """
 
     temperature: float = 1.0
@@ -96,6 +99,11 @@ class SlabSetup:
     backend: str = "cython"
     threads: int = 1
     fluid: tuple[tuple[str, float], ...] = ()
+    kernel: str = "lucy"
+    glass: bool = False
+    liquid_density: float | None = None  # None: the binodal's
+    vapour_density: float | None = None
+    shifting: tuple[float, int] | None = None  # (strength, every): vdwsph.shifting
 
     @classmethod
     def centred(cls, temperature: float, dim: int, slab_width: float, vapour: float,
@@ -150,6 +158,11 @@ def scene_text(setup: SlabSetup, steps: int) -> str:
     """The scene of a slab run of ``steps`` steps under the rescale thermostat."""
     fluid = "".join(f"{key} = {value!r}\n" for key, value in setup.fluid)
     box = ", ".join(f"{length!r}" for length in setup.box)
+    start = "glass = true" if setup.glass else f"jitter = {setup.jitter!r}"
+    for key in ("liquid_density", "vapour_density"):
+        if getattr(setup, key) is not None:
+            start += f"\n{key} = {getattr(setup, key)!r}"
+    kernel = "" if setup.kernel == "lucy" else f'kernel = "{setup.kernel}"\n'
     return f"""
 [domain]
 dimension = {setup.dim}
@@ -164,14 +177,14 @@ init = "slab"
 axis = "{'xyz'[setup.axis]}"
 slab_width = {setup.slab_width!r}
 mass = {setup.mass!r}
-jitter = {setup.jitter!r}
+{start}
 seed = {setup.seed}
 temperature = {setup.temperature!r}
 
 [numerics]
 h = {setup.h!r}
 H = {setup.H!r}
-dt = {setup.dt!r}
+{kernel}dt = {setup.dt!r}
 integrator = "kick_drift_kick"
 hard_collision = {setup.hard_collision!r}
 backend = "{setup.backend}"
@@ -194,7 +207,15 @@ checkpoint_every = 0
 def make_simulation(setup: SlabSetup, steps: int = 1, state: State | None = None) -> Simulation:
     """The slab simulation (its own initial state, or ``state``), protocol ``steps`` long."""
     scene = parse_scene(scene_text(setup, steps), source=f"slab T={setup.temperature:g}")
-    return simulation_from_scene(scene, state=state)
+    sim = simulation_from_scene(scene, state=state)
+    if setup.shifting is not None:
+        from vdwsph.shifting import shifting_updater
+
+        strength, every = setup.shifting
+        rho_v, rho_l, _ = thermo.binodal(sim.model.fluid, setup.temperature)
+        sim.operations.add(shifting_updater(sim, strength, every,
+                                            min_density=0.5 * float(rho_v + rho_l)))
+    return sim
 
 
 def profile_state(setup: SlabSetup, z: Array, rho: Array, model: Model) -> State:
@@ -494,14 +515,15 @@ class SlabSampler:
         return self.samples
 
 
-def smoothed(density: Array, length: float, support: float, dim: int) -> Array:
+def smoothed(density: Array, length: float, support: float, dim: int,
+             kernel: str = "lucy") -> Array:
     """A periodic profile convolved with the kernel of ``support`` projected on the axis.
 
     For a mass density this is the profile of the SPH summation density with
     that kernel (the mean field's ``rho_short`` for h, ``rho_long`` for H).
     """
     k = 2 * np.pi * np.fft.rfftfreq(len(density), length / len(density))
-    w = kernels.fourier_transform(k, support, dim)
+    w = kernels.fourier_transform(k, support, dim, kernel)
     return np.fft.irfft(np.fft.rfft(density) * w, n=len(density))
 
 
@@ -637,7 +659,8 @@ def summarise(samples: SlabSamples, setup: SlabSetup, margin: float,
     fit = fit_slab(z, density, length, axis)
     fit_err = 2 * float(np.arctanh(0.8)) * fit.w_err
     fine_z = 0.5 * (samples.fine_edges[1:] + samples.fine_edges[:-1])
-    fine_h = smoothed(np.mean(samples.fine_density, axis=0), length, setup.h, setup.dim)
+    fine_h = smoothed(np.mean(samples.fine_density, axis=0), length, setup.h, setup.dim,
+                      setup.kernel)
     short_v, short_l = _plateau_values(fine_z, fine_h, length, margin)
     left, right = _interface_widths(fine_z, fine_h, short_v, short_l)
     p_collisions = float(np.mean(p[:, axis, axis] - p0[:, axis, axis]))

@@ -71,6 +71,8 @@ class StrainSetup:
     strain: float = STRAIN
     threads: int = 2
     skin: float = 0.3
+    dt: float = 1e-4
+    shifting: tuple[float, int] | None = None  # (strength, every): vdwsph.shifting
 
     def scene_text(self) -> str:
         rho_l = float(thermo.binodal(_water(), self.T)[1])
@@ -96,7 +98,7 @@ h = {self.h}
 H = {self.H}
 skin = {self.skin}
 kernel = "{self.kernel}"
-dt = 1e-4
+dt = {self.dt!r}
 integrator = "kick_drift_kick"
 hard_collision = {self.hard}
 threads = {self.threads}
@@ -172,10 +174,20 @@ def _anisotropy(sim, steps: int) -> float:
     return float(p[0, 0] - p[1, 1])
 
 
+def _with_shifting(sim, setup: StrainSetup):
+    """``sim`` with the particle-shifting updater of ``setup.shifting`` added (if any)."""
+    if setup.shifting is not None:
+        from vdwsph.shifting import shifting_updater
+
+        strength, every = setup.shifting
+        sim.operations.add(shifting_updater(sim, strength, every))
+    return sim
+
+
 def run_strain(setup: StrainSetup, log=print) -> StrainRun:
     """Equilibrate, branch, stretch one branch, and sample both (module docstring)."""
     scene = parse_scene(setup.scene_text(), source=f"strain:{setup.label}")
-    sim = simulation_from_scene(scene)
+    sim = _with_shifting(simulation_from_scene(scene), setup)
     sim.run(setup.equilibrate)
     state = sim.state
     fields = sim.fields()
@@ -187,7 +199,7 @@ def run_strain(setup: StrainSetup, log=print) -> StrainRun:
                      state.box.copy(), state.periodic.copy(), state.step, state.time)
         if eps:
             _stretch(copy, eps)
-        branches.append(simulation_from_scene(scene, state=copy))
+        branches.append(_with_shifting(simulation_from_scene(scene, state=copy), setup))
     samples = setup.steps // setup.every
     stretched, reference = [], []
     for k in range(samples):

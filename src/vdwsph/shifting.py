@@ -1,0 +1,144 @@
+"""Particle shifting: a NumPy updater that keeps the liquid's particles disordered and uniform.
+
+A disordered SPH liquid whose particles carry no thermal motion is a glass:
+after a shear it keeps part of its stress (the arrangement is a local
+minimum of the kernel errors) and next to an interface it orders in layers
+(validation case ``flow`` and ``layering``; docs/kernels.md).  Particle
+shifting (Lind et al. 2012, J. Comput. Phys. 231, 1499; Skillen et al. 2013)
+moves each particle a small step down the gradient of the particle
+concentration C_i = sum_j (m_j / rho_j) W(r_ij, h), which is 1 for a uniform
+arrangement at any density.  Here:
+
+    s_i = -A h^2 sum_j (2 m_j / (rho_i + rho_j)) grad_i W(r_ij, h)
+    dr_i = w_i (s_i - <s>_i),   <s>_i = sum_j (m_j / rho_j) W_ij s_j  (j = i included)
+
+with rho the summation density over h and A (``strength``) per application.
+The part of s coherent over h, <s>, is taken out: next to a liquid-vapour
+interface the truncated kernels give every particle the same outward pull
+(up to 100 times the bulk's shift within h of the interface), which would
+move mass into the vapour; the disorder's part averages out in <s> and is
+kept, so layers (a modulation at the spacing, much shorter than h) are
+smoothed as in the bulk.  w_i switches the shift off inside interfaces and
+in the vapour: with the relative density gradient smoothed the same way,
+g_i = h |<grad rho>_i| / rho_i (grad rho_i = sum_j m_j grad_i W_ij),
+w_i = 1 for g_i <= ``on`` (0.05), 0 for g_i >= ``off`` (0.1), linear between.
+In a settled 3D liquid at the recommended settings g is below 0.01; across a
+liquid-vapour interface it is 0.2-3.  Also off below ``min_density``.
+
+What it changes: positions only; velocities and energies are untouched, so
+momentum is conserved exactly.  The centre of mass is not (the pair sum s
+alone would keep it; taking out <s> and the switch do not), nor the total
+energy (the move changes the configuration energy; under a thermostat this
+is absorbed).  It is a numerical regularisation of the particle
+arrangement, not physics: in a settled liquid an application moves a
+particle by about 1.5e-3 h^2 A of a length unit (3e-4 at A = 0.02, h = 2.2).
+
+Use: ``sim.operations.add(shifting_updater(sim, strength=0.02, every=5))``.
+The NumPy form costs a k-d tree and one pair pass per application
+(the ``flow`` case measures it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from vdwsph import kernels
+
+__all__ = ["ParticleShifting", "shifting_updater", "shift_displacements"]
+
+Array = NDArray[np.float64]
+
+
+def _pairs(x: Array, box: Array, h: float) -> tuple[Array, Array, Array]:
+    """Pairs i < j closer than h in the periodic box: (i, j, x_i - x_j minimum image)."""
+    wrapped = np.mod(x, box)
+    tree = cKDTree(wrapped, boxsize=box)
+    ij = tree.query_pairs(h, output_type="ndarray")
+    i, j = ij[:, 0], ij[:, 1]
+    d = wrapped[i] - wrapped[j]
+    d -= box * np.round(d / box)
+    return i, j, d
+
+
+def shift_displacements(x: Array, m: Array, box: Array, h: float, kernel: str = "lucy",
+                        strength: float = 0.02, on: float = 0.05, off: float = 0.1,
+                        min_density: float = 0.0) -> tuple[Array, Array]:
+    """The displacements dr_i of one shifting application and the switch w_i (module doc)."""
+    n, dim = x.shape
+    i, j, d = _pairs(x, box, h)
+    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    w = kernels.value(r, h, dim, kernel)
+    rho = m * float(kernels.value(0.0, h, dim, kernel))
+    rho = rho + np.bincount(i, m[j] * w, n) + np.bincount(j, m[i] * w, n)
+    f = kernels.grad_factor(r, h, dim, kernel)  # (dW/dr)/r: grad_i W_ij = f d_ij
+    grad = np.empty_like(x)
+    for k in range(dim):
+        g = f * d[:, k]
+        grad[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
+    # the gradient smoothed over h (Shepard weights): the random part of a
+    # disordered arrangement averages out, an interface's gradient stays
+    w0 = float(kernels.value(0.0, h, dim, kernel))
+    vol = m / rho
+    smooth = grad * (vol * w0)[:, None]
+    for k in range(dim):
+        smooth[:, k] += np.bincount(i, vol[j] * w * grad[j, k], n)
+        smooth[:, k] += np.bincount(j, vol[i] * w * grad[i, k], n)
+    rel = h * np.sqrt(np.einsum("ij,ij->i", smooth, smooth)) / rho
+    switch = np.clip((off - rel) / (off - on), 0.0, 1.0)
+    switch[rho < min_density] = 0.0
+    coef = (-strength * h * h) * 2.0 / (rho[i] + rho[j]) * f  # times d_ij
+    raw = np.zeros_like(x)
+    for k in range(dim):
+        g = coef * d[:, k]
+        raw[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
+    # less its part coherent over h (an interface's pull), the same Shepard smoothing
+    dr = raw * (1.0 - vol * w0)[:, None]
+    for k in range(dim):
+        dr[:, k] -= np.bincount(i, vol[j] * w * raw[j, k], n)
+        dr[:, k] -= np.bincount(j, vol[i] * w * raw[i, k], n)
+    dr *= switch[:, None]
+    return dr, switch
+
+
+@dataclass
+class ParticleShifting:
+    """The shifting step as a simulation action (see :func:`shifting_updater`).
+
+    ``applied``: applications so far; ``moved``: the mean |dr| of the last one.
+    """
+
+    h: float
+    kernel: str = "lucy"
+    strength: float = 0.02
+    on: float = 0.05
+    off: float = 0.1
+    min_density: float = 0.0
+    applied: int = 0
+    moved: float = 0.0
+
+    def __call__(self, sim) -> bool:
+        s = sim.state
+        dr, _ = shift_displacements(s.x, s.m, s.box, self.h, self.kernel, self.strength,
+                                    self.on, self.off, self.min_density)
+        s.x += dr
+        periodic = np.asarray(s.periodic, dtype=bool)
+        s.x[:, periodic] = np.mod(s.x[:, periodic], s.box[periodic])
+        self.applied += 1
+        self.moved = float(np.sqrt(np.einsum("ij,ij->i", dr, dr)).mean())
+        return True
+
+
+def shifting_updater(sim, strength: float = 0.02, every: int = 5, on: float = 0.05,
+                     off: float = 0.1, min_density: float = 0.0):
+    """An :class:`vdwsph.simulation.Updater` shifting ``sim``'s particles every ``every``
+    steps (before the step), with the simulation's h and kernel."""
+    from vdwsph.simulation import Periodic, Updater
+
+    model = sim.model
+    action = ParticleShifting(model.h, kernels.kernel_name(model.kernel_id), strength, on,
+                              off, min_density)
+    return Updater(action, Periodic(every), hook="before_step", name="shifting")
