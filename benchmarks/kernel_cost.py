@@ -17,7 +17,10 @@ h = 2.2 (the recommended settings, about 148); H = 3 for all.
   number of steps per variant, variants in turn, best of the repeats.
 - **glass start**: the time :func:`vdwsph.glass` takes to relax the 1728
   particles of the strain test's liquid box and a 3 H slab, against the time
-  of 1000 steps of the same system at the recommended settings.
+  of 1000 steps of the same system at the recommended settings (without
+  shifting).
+- **particle shifting**: the recommended NumPy updater (0.2 every 4 steps)
+  on the strain box, steps with and without it in turn.
 
 Ratios measured in one run, on the shared machine (the JSON records its load).
 """
@@ -46,8 +49,8 @@ LIQUID_NUMBER_DENSITY_T = 0.7
 SIZES = {
     "smoke": {"peer_side": 8, "peer_steps": 3, "peer_blocks": 1, "paper_steps": 3,
               "paper_runs": 1, "glass": False, "liquid_steps": 3},
-    "quick": {"peer_side": 16, "peer_steps": 20, "peer_blocks": 3, "paper_steps": 200,
-              "paper_runs": 2, "glass": True, "liquid_steps": 100},
+    "quick": {"peer_side": 16, "peer_steps": 20, "peer_blocks": 6, "paper_steps": 200,
+              "paper_runs": 4, "glass": True, "liquid_steps": 100},
     "full": {"peer_side": 20, "peer_steps": 50, "peer_blocks": 6, "paper_steps": 1000,
              "paper_runs": 3, "glass": True, "liquid_steps": 300},
 }
@@ -101,7 +104,8 @@ def _paper(cfg: dict, backend: str) -> list[dict]:
 
 
 def _glass(cfg: dict) -> list[tuple[str, float, float, int]]:
-    """(system, glass set-up s, 1000 steps s, N) for the strain box and a slab."""
+    """(system, glass set-up s, 1000 steps s, N) for the strain box and a slab, without
+    particle shifting."""
     from validation.liquid import slab_setup
     from validation.slabs import make_simulation
     from validation.strain import StrainSetup
@@ -114,8 +118,8 @@ def _glass(cfg: dict) -> list[tuple[str, float, float, int]]:
                     setup.scene_text() if glass else setup.scene_text().replace(
                         "glass = true", "jitter = 0.1")))),
                ("3D slab 3 H thick, T = 0.7",
-                lambda glass: make_simulation(slab_setup(0.7, "binodal", "full").with_(
-                    glass=glass), 10))]
+                lambda glass: make_simulation(slab_setup(0.7, "binodal", "full", shifting=None)
+                                              .with_(glass=glass), 10))]
     for name, build in systems:
         t0 = time.perf_counter()
         build(False)
@@ -129,6 +133,28 @@ def _glass(cfg: dict) -> list[tuple[str, float, float, int]]:
         per_1000 = (time.perf_counter() - t0) / cfg["liquid_steps"] * 1000
         rows.append((name, glass_s, per_1000, sim.state.n))
     return rows
+
+
+def _shifting(cfg: dict) -> tuple[float, float]:
+    """Seconds per step of the strain box without and with the recommended shifting,
+    the two in turn (best of 3 blocks each)."""
+    from validation.liquid import RECOMMENDED
+    from validation.strain import StrainSetup, _with_shifting
+    from vdwsph.scene import parse_scene
+
+    sims = []
+    for shifting in (None, RECOMMENDED["shifting"]):
+        setup = StrainSetup("cost", kernel="wendland_c4", h=2.2, glass=True, dt=2e-4,
+                            shifting=shifting)
+        sim = _with_shifting(simulation_from_scene(parse_scene(setup.scene_text())), setup)
+        sim.run(4)
+        sims.append((sim, []))
+    for _ in range(3):
+        for sim, samples in sims:
+            t0 = time.perf_counter()
+            sim.run(cfg["liquid_steps"])
+            samples.append((time.perf_counter() - t0) / cfg["liquid_steps"])
+    return min(sims[0][1]), min(sims[1][1])
 
 
 def run(ctx: Context) -> Result:
@@ -165,4 +191,12 @@ def run(ctx: Context) -> Result:
         for name, glass_s, steps_s, n in _glass(cfg):
             t.add(name, n, glass_s, steps_s, glass_s / steps_s)
             res.headline[f"glass / 1000 steps, {name}"] = glass_s / steps_s
+        ctx.log(f"{NAME}: particle shifting")
+        plain, shifted = _shifting(cfg)
+        t = res.table("Particle shifting (NumPy updater, strength 0.2 every 4 steps) on the "
+                      "strain box (1728 particles, C4 h = 2.2), best of 3 blocks in turn",
+                      ["variant", "ms/step", "ratio"])
+        t.add("no shifting", 1e3 * plain, 1.0)
+        t.add("shifting 0.2 every 4", 1e3 * shifted, shifted / plain)
+        res.headline["shifting / no shifting, strain box"] = shifted / plain
     return res

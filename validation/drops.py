@@ -90,6 +90,7 @@ class DropSetup:
     threads: int = 1
     kernel: str = "lucy"
     glass: bool = False  # the liquid's particles from a glass instead of the jittered lattice
+    shifting: tuple[float, int] | None = None  # (strength, every): vdwsph.shifting
 
     def numerics(self) -> SlabSetup:
         """The same numerics as a slab set-up (its scene builds the model)."""
@@ -97,13 +98,15 @@ class DropSetup:
                          slab_width=0.5 * self.box, mass=self.mass, h=self.h, H=self.H,
                          dt=self.dt, hard_collision=self.hard_collision, jitter=self.jitter,
                          seed=self.seed, backend=self.backend, threads=self.threads,
-                         kernel=self.kernel)
+                         kernel=self.kernel, shifting=self.shifting)
 
     @property
     def label(self) -> str:
         """The numerics in a few words."""
         start = "glass" if self.glass else "lattice"
-        return f"{self.kernel} h = {self.h:g}, H = {self.H:g}, {start}"
+        shift = ("" if self.shifting is None
+                 else f", shifting {self.shifting[0]:g}/{self.shifting[1]}")
+        return f"{self.kernel} h = {self.h:g}, H = {self.H:g}, {start}{shift}"
 
 
 def _cubic_sites(side: float, density: float, mass: float) -> Array:
@@ -336,7 +339,7 @@ def _recommended(radius: float, equilibrate: int, windows: int, threads: int) ->
     from validation.liquid import RECOMMENDED as r
 
     return _drop(radius, equilibrate, windows, threads, kernel=r["kernel"], h=r["h"], H=r["H"],
-                 glass=r["glass"], hard_collision=r["hard"], dt=2e-4)
+                 glass=r["glass"], hard_collision=r["hard"], dt=2e-4, shifting=r["shifting"])
 
 
 LEVELS: dict[str, dict] = {

@@ -65,7 +65,8 @@ class SlabRun:
         base = f"{s.dim}D T={s.temperature:g} m={s.mass:g}"
         if s.kernel == "lucy":
             return base
-        return f"{base} {s.kernel} h={s.h:g} H={s.H:g}{' glass' if s.glass else ''}"
+        shift = "" if s.shifting is None else f" shifting {s.shifting[0]:g}/{s.shifting[1]}"
+        return f"{base} {s.kernel} h={s.h:g} H={s.H:g}{' glass' if s.glass else ''}{shift}"
 
 
 def _two_d(T: float, box: tuple[float, float], equilibrate: int, windows: int, threads: int,
@@ -90,12 +91,13 @@ def _three_d(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
 
 def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     """The 3D slab of :func:`_three_d` at the recommended settings of a flowing liquid
-    (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start), dt 2e-4."""
+    (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start, particle
+    shifting), dt 2e-4."""
     from validation.liquid import RECOMMENDED as r
 
     setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
                       mass=0.4, hard_collision=r["hard"], threads=threads, kernel=r["kernel"],
-                      h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4)
+                      h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4, shifting=r["shifting"])
     return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
 
 

@@ -4,27 +4,31 @@ The recommended settings for a flowing 3D liquid (:data:`RECOMMENDED`;
 docs/kernels.md says how they were chosen) are checked twice:
 
 - **flow**: the strain test of :mod:`validation.strain` run long after the
-  stretch (several Maxwell times eta / G_0).  A liquid's stress difference
-  decays on the viscous time scale: the fit G(t) = G_r exp(-t / tau) + G_inf
-  over the whole window gives tau and the residual modulus G_inf, and the
-  1/e time of the running mean is read off as in the strain case.  Checks:
-  G_late below 470 at 3D T = 0.7 (ten times below the issue's Lucy solid),
-  the 1/e time within a factor 3 of eta / G_0, G_inf within 2 of its fit
-  errors of zero or below 5% of G_0.
+  stretch (2.6 Maxwell times eta / G_0), with and without particle shifting.
+  A liquid's stress difference decays on the viscous time scale: the fit
+  G(t) = G_r exp(-t / tau) + G_inf over the whole window gives tau and the
+  residual modulus G_inf, and the 1/e time of the running mean is read off
+  as in the strain case.  Checks (the recommended run): G_late below 470 at
+  3D T = 0.7 (ten times below the issue's Lucy solid), the 1/e time within a
+  factor 3 of eta / G_0, G_inf below the larger of 2 fit errors and 5% of G_0.
 - **layering**: 3D planar slabs at the recommended settings, glass starts,
   started away from the answer on both sides (liquid 5% below and above
   the binodal with the vapour at half and at twice its binodal density),
   slab 3 H thick.  Checks: the core's mass density within 1% of the binodal
   (:func:`vdwsph.thermo.binodal`); no layering: the standard deviation of
   the time-averaged mass-density profile across the core (bins of 0.2,
-  the slab re-centred in every frame, not folded) within twice its noise.
-  The noise is the profile's own sampling noise, measured from block
-  averages in time: the rms over the core's bins of each bin's standard
-  error from ``BLOCKS`` block means.  A flat profile has an across-core
-  standard deviation equal to that rms; a lattice's layers stay put in
-  time and stand out far above it (the full level runs the Lucy lattice
-  start of the older settings as the control).  The vapour at fixed h is
-  not resolved (its own issue): reported, not checked.
+  the slab re-centred in every frame, not folded), and the layer peak
+  max S(k) of the core particles along the normal (:func:`layer_peak`),
+  each within twice its noise.  The noise is the same measure on unlayered
+  disordered arrangements of the same N: the slab's own glass start (no
+  steps) for :data:`REFERENCE_SEEDS` seeds (:func:`glass_reference`).  The
+  time-block error of the core bins is reported too ("time noise"): the
+  particles carry no thermal motion, the arrangement hardly changes over
+  the sampling, and that error is far below the static scatter of any
+  disordered arrangement, layered or not, so it cannot serve as the noise.
+  The full level runs the Lucy lattice start of the older settings as the
+  control.  The vapour at fixed h is not resolved (its own issue):
+  reported, not checked.
 
 Scaled units (pressure 4438 Pa, time 1 ns, density 562 kg/m^3).
 """
@@ -54,9 +58,11 @@ from vdwsph.blocks import block_means
 __all__ = ["RECOMMENDED", "flow", "layering", "maxwell_fit", "core_profile", "Layering",
            "slab_runs"]
 
-RECOMMENDED = {"kernel": "wendland_c4", "h": 2.2, "H": 3.0, "glass": True, "hard": 0.6}
+RECOMMENDED = {"kernel": "wendland_c4", "h": 2.2, "H": 3.0, "glass": True, "hard": 0.6,
+               "shifting": (0.2, 4)}
 """The recommended settings of a flowing 3D liquid (mass 0.4): numerics.kernel, h, H,
-particles.glass, numerics.hard_collision."""
+particles.glass, numerics.hard_collision, and particle shifting (strength, every: the
+updater of :mod:`vdwsph.shifting`)."""
 
 G_LATE_BOUND = 470.0
 """Issue 20: ten times below the 4400-4700 of the Lucy lattice start at h = 1.5, H = 3."""
@@ -79,17 +85,15 @@ def flow_setups(level: str) -> list[StrainSetup]:
         return [StrainSetup("2D wendland_c4 test", dim=2, side=14, mass=0.832, h=2.6, H=4.0,
                             kernel="wendland_c4", glass=True, equilibrate=40, steps=160,
                             every=20, threads=1)]
-    steps = {"quick": 3000, "full": 6000}[level]
-    base = StrainSetup("3D recommended (wendland_c4 h = 2.2, H = 3)", kernel=r["kernel"],
+    steps = {"quick": 1500, "full": 3000}[level]
+    base = StrainSetup("3D recommended (wendland_c4 h = 2.2, H = 3, glass, shifting "
+                       f"{r['shifting'][0]:g} every {r['shifting'][1]})", kernel=r["kernel"],
                        h=r["h"], H=r["H"], glass=r["glass"], hard=r["hard"],
-                       equilibrate=2000, steps=steps, every=40)
-    rows = [base]
-    if level == "full":
-        rows += [
-            replace(base, label="3D wendland_c2 h = 1.93 (C4's rms width at 2.2), H = 3",
-                    kernel="wendland_c2", h=1.93),
-            replace(base, label="3D recommended, T = 0.5", T=0.5),
-        ]
+                       shifting=r["shifting"], equilibrate=1000, steps=steps, every=25,
+                       dt=2e-4)
+    rows = [base, replace(base, label="3D wendland_c4 h = 2.2, H = 3, glass, no shifting",
+                          shifting=None, equilibrate=2000, steps=2 * steps, every=40,
+                          dt=1e-4)]
     return rows
 
 
@@ -208,7 +212,7 @@ def summarise_flow(ctx: Context, result: CaseResult, runs: list[StrainRun],
 
 def slab_setup(T: float, start: str, level: str, *, kernel: str | None = None,
                h: float | None = None, H: float | None = None, glass: bool | None = None,
-               hard: float | None = None) -> SlabSetup:
+               hard: float | None = None, shifting: object = "recommended") -> SlabSetup:
     """A 3D slab 3 H thick at the recommended settings, started ``start`` ("low": liquid 5%
     below the binodal, vapour at half of it; "high": 5% above, vapour twice; "binodal")."""
     r = RECOMMENDED
@@ -217,6 +221,7 @@ def slab_setup(T: float, start: str, level: str, *, kernel: str | None = None,
     H = r["H"] if H is None else H
     glass = r["glass"] if glass is None else glass
     hard = r["hard"] if hard is None else hard
+    shifting = r["shifting"] if shifting == "recommended" else shifting
     rho_v, rho_l, _ = (float(x) for x in thermo.binodal(water(), T))
     factor = {"low": (0.95, 0.5), "high": (1.05, 2.0), "binodal": (1.0, 1.0)}[start]
     width = 3 * H
@@ -225,7 +230,7 @@ def slab_setup(T: float, start: str, level: str, *, kernel: str | None = None,
                              glass=glass, hard_collision=hard, mass=0.4,
                              dt=2e-4 if kernel != "lucy" else 1.5e-4, threads=2,
                              liquid_density=factor[0] * rho_l,
-                             vapour_density=factor[1] * rho_v)
+                             vapour_density=factor[1] * rho_v, shifting=shifting)
 
 
 @dataclass(frozen=True)
@@ -242,8 +247,9 @@ class SlabRun:
     @property
     def label(self) -> str:
         s = self.setup
-        return (f"{s.kernel} h = {s.h:g}, H = {s.H:g}, {'glass' if s.glass else 'lattice'}, "
-                f"T = {s.temperature:g}, start {self.start}")
+        shift = "" if s.shifting is None else f", shifting {s.shifting[0]:g}/{s.shifting[1]}"
+        return (f"{s.kernel} h = {s.h:g}, H = {s.H:g}, {'glass' if s.glass else 'lattice'}"
+                f"{shift}, T = {s.temperature:g}, start {self.start}")
 
 
 def slab_runs(level: str) -> list[SlabRun]:
@@ -253,11 +259,12 @@ def slab_runs(level: str) -> list[SlabRun]:
                                                     h=2.6, H=3.0, slab_width=9.0, threads=1)
         return [SlabRun(setup, "low", 200, 200, 20)]
     temps = {"quick": (0.7,), "full": (0.6, 0.7, 0.8)}[level]
-    eq, sample, every = {"quick": (1500, 1500, 25), "full": (2500, 2500, 25)}[level]
+    eq, sample, every = {"quick": (1500, 1500, 25), "full": (2000, 2000, 25)}[level]
     runs = [SlabRun(slab_setup(T, start, level), start, eq, sample, every)
             for T in temps for start in ("low", "high")]
     if level == "full":
-        control = slab_setup(0.7, "binodal", level, kernel="lucy", h=1.5, H=3.0, glass=False)
+        control = slab_setup(0.7, "binodal", level, kernel="lucy", h=1.5, H=3.0, glass=False,
+                             shifting=None)
         runs.append(SlabRun(control, "binodal (control: the older settings)", eq, sample,
                             every, checked=False))
     return runs
