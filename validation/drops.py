@@ -335,7 +335,10 @@ def _drop(radius: float, equilibrate: int, windows: int, threads: int, **numeric
 
 
 def _recommended(radius: float, equilibrate: int, windows: int, threads: int) -> DropRun:
-    """A drop at the recommended settings of a flowing liquid (validation.liquid), dt 2e-4."""
+    """A drop at the recommended settings of a flowing liquid (validation.liquid), dt 2e-4.
+
+    Not in :data:`LEVELS` yet: the planar mean field that gives sigma does not
+    converge for these numerics at T = 0.7 (see validation.interfaces)."""
     from validation.liquid import RECOMMENDED as r
 
     return _drop(radius, equilibrate, windows, threads, kernel=r["kernel"], h=r["h"], H=r["H"],
@@ -345,8 +348,7 @@ def _recommended(radius: float, equilibrate: int, windows: int, threads: int) ->
 LEVELS: dict[str, dict] = {
     "test": {"drops": [_drop(4.0, 800, 5, 1)], "slab": None},
     "quick": {"drops": [_drop(6.5, 1200, 6, 2)], "slab": None},
-    "full": {"drops": [*(_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)),
-                       *(_recommended(R, 1200, 8, 2) for R in (6.5, 7.5))], "slab": None},
+    "full": {"drops": [_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)], "slab": None},
 }
 """Drops per level (nominal radii; the drop takes up most of the sparse vapour and
 grows by about 10%).  ``slab``: optionally (SlabSetup, equilibrate, windows) of a 3D

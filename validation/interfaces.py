@@ -92,7 +92,9 @@ def _three_d(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
 def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     """The 3D slab of :func:`_three_d` at the recommended settings of a flowing liquid
     (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start, particle
-    shifting), dt 2e-4."""
+    shifting), dt 2e-4.  Not in :data:`LEVELS` yet: the planar mean field
+    (interface_theory.solve_planar) does not converge for these numerics at T = 0.7
+    (residual 0.09 k_b T at the slab's period 30; no descent step at 40)."""
     from validation.liquid import RECOMMENDED as r
 
     setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
@@ -106,7 +108,7 @@ LEVELS: dict[str, list[SlabRun]] = {
     "quick": [_two_d(1.0, (10.0, 40.0), 4000, 15, 2), _two_d(1.05, (10.0, 40.0), 5000, 15, 2)],
     "full": [_two_d(0.9, (12.0, 48.0), 5000, 20, 2, frozenset()),
              *[_two_d(T, (12.0, 48.0), 5000, 20, 2) for T in (0.95, 1.0, 1.05)],
-             _three_d(0.7, 2000, 10, 2), _three_d_recommended(0.7, 1000, 10, 2)],
+             _three_d(0.7, 2000, 10, 2)],
 }
 """Slabs per level.  2D boxes 9x32 to 12x48 (the period must hold two interfaces and
 some bulk; relaxation slows towards T_c, hence 5000 steps there).  At T = 0.9 the 2D
