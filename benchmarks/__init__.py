@@ -31,5 +31,6 @@ BENCHMARKS: dict[str, str] = {
     "accuracy": "benchmarks.accuracy",
     "sweep": "benchmarks.sweep_throughput",
     "variable_h_cost": "benchmarks.variable_h_cost",
+    "kernel_cost": "benchmarks.kernel_cost",
 }
 """Benchmark name (as given to ``--only``) -> module, in the order the suite runs them."""

@@ -29,6 +29,8 @@ CASES: dict[str, str] = {
     "extremes": "validation.extremes:extremes",
     "strain": "validation.strain:strain",
     "attractor": "validation.attractor:attractor",
+    "flow": "validation.liquid:flow",
+    "layering": "validation.liquid:layering",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""
 

@@ -62,7 +62,11 @@ class SlabRun:
     @property
     def label(self) -> str:
         s = self.setup
-        return f"{s.dim}D T={s.temperature:g} m={s.mass:g}"
+        base = f"{s.dim}D T={s.temperature:g} m={s.mass:g}"
+        if s.kernel == "lucy":
+            return base
+        shift = "" if s.shifting is None else f" shifting {s.shifting[0]:g}/{s.shifting[1]}"
+        return f"{base} {s.kernel} h={s.h:g} H={s.H:g}{' glass' if s.glass else ''}{shift}"
 
 
 def _two_d(T: float, box: tuple[float, float], equilibrate: int, windows: int, threads: int,
@@ -82,6 +86,20 @@ def _three_d(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     """
     setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
                       mass=0.4, hard_collision=0.6, threads=threads)
+    return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
+
+
+def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
+    """The 3D slab of :func:`_three_d` at the recommended settings of a flowing liquid
+    (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start, particle
+    shifting), dt 2e-4.  Not in :data:`LEVELS` yet: the planar mean field
+    (interface_theory.solve_planar) does not converge for these numerics at T = 0.7
+    (residual 0.09 k_b T at the slab's period 30; no descent step at 40)."""
+    from validation.liquid import RECOMMENDED as r
+
+    setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
+                      mass=0.4, hard_collision=r["hard"], threads=threads, kernel=r["kernel"],
+                      h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4, shifting=r["shifting"])
     return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
 
 
@@ -142,20 +160,22 @@ def slab_theory(setup: SlabSetup, mass_per_area: float) -> SlabTheory:
     """Mean field for the slab's period and mass, and the local square-gradient values."""
     fluid, T, dim = water(), setup.temperature, setup.dim
     length = float(setup.box[setup.axis])
+    kernel = setup.kernel
     mf = interface_theory.solve_planar(fluid, T, setup.h, setup.H, dim, length,
-                                       mass_per_area=mass_per_area)
-    total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, setup.H, dim))
+                                       mass_per_area=mass_per_area, kernel=kernel)
+    total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, setup.H, dim,
+                                                                             kernel))
     half, mid = mf.z < 0.5 * length, len(mf.z) // 2
     rho_v, rho_l, p_coex = (float(x) for x in thermo.binodal(fluid, T))
     return SlabTheory(
         tension=mf.tension,
         tension_local=float(thermo.surface_tension(total, T)),
-        tension_local_k=interface_theory.local_tension(fluid, T, setup.H, dim, setup.h),
+        tension_local_k=interface_theory.local_tension(fluid, T, setup.H, dim, setup.h, kernel),
         width_fit=fit_slab(mf.z, mf.rho, length, setup.axis).width_10_90,
         width_short=interface_theory.ten_ninety_width(
             mf.z[half], mf.rho_short[half], mf.rho_short[0], mf.rho_short[mid]),
         width_local=float(thermo.interface_width(total, T)),
-        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h),
+        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h, kernel),
         pressure=mf.pressure_vapour, p_coex=p_coex, rho_v=rho_v, rho_l=rho_l, profile=mf,
     )
 
@@ -321,7 +341,7 @@ def _smooth_periodic(values: np.ndarray, z: np.ndarray, length: float,
     """A profile convolved with the projected h kernel (display only)."""
     from validation.slabs import smoothed
 
-    return smoothed(np.asarray(values), length, setup.h, setup.dim)
+    return smoothed(np.asarray(values), length, setup.h, setup.dim, setup.kernel)
 
 
 def _tension_figure(out: Path, points: list[tuple[SlabRun, SlabSummary]], curve_t: np.ndarray,
@@ -339,7 +359,8 @@ def _tension_figure(out: Path, points: list[tuple[SlabRun, SlabSummary]], curve_
                     label=f"square gradient M_total ({dim}D)")
             ax.plot(curve_t, [interface_theory.local_tension(fluid, T, H, dim, h) for T in curve_t],
                     ":", label=f"with K_h(rho) ({dim}D)")
-            mine = [(run.setup.temperature, s) for run, s in points if run.setup.dim == dim]
+            mine = [(run.setup.temperature, s) for run, s in points
+                    if run.setup.dim == dim and run.setup.kernel == "lucy"]
             ax.errorbar([T for T, _ in mine], [s.tension for _, s in mine],
                         [s.tension_err for _, s in mine], fmt="o", label=f"SPH slabs ({dim}D)")
         ax.set_xlabel("T (562 K)")
