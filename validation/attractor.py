@@ -362,9 +362,8 @@ def setups(level: str) -> list[SlabStart]:
                          every=50, h_min=1.2, hard=0.35)
         return [replace(base, side=s) for s in SIDES]
     temperatures = (0.9,) if level == "quick" else FULL_TEMPERATURES
-    # the vapour condenses (from above) about twice as fast as it evaporates (from below)
-    steps = {"below": 6000, "above": 4000} if level == "full" else {"below": 1500, "above": 1000}
-    return [SlabStart(T, s, steps=steps[s]) for T in temperatures for s in SIDES]
+    steps = 6000 if level == "full" else 1500
+    return [SlabStart(T, s, steps=steps) for T in temperatures for s in SIDES]
 
 
 def attractor(ctx: Context) -> CaseResult:
