@@ -55,9 +55,9 @@ from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import parse_scene
 
 SIDES = ("below", "above")
-FULL_TEMPERATURES = (0.8, 0.9, 1.0)
-"""The full case's temperatures.  T = 0.6 and 0.7 need boxes 19 and 15 wide (12,900 and
-7,800 particles) and ran for no run of this case yet; see the requirements table."""
+FULL_TEMPERATURES = (0.6, 0.7, 0.8, 0.9, 1.0)
+"""The full case's temperatures (issue 19's targets).  T = 0.6 and 0.7 need boxes 19 and 15
+wide (12,900 and 7,800 particles); T = 0.5 is in the requirements table only."""
 VAPOUR_TOLERANCE = 0.10
 LIQUID_TOLERANCE = 0.01
 TAIL = 0.3
