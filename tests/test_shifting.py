@@ -87,3 +87,57 @@ def test_updater_moves_positions_only_and_wraps_them():
     assert np.array_equal(s.v, v) and np.array_equal(s.u, np.ones(len(m)))
     assert np.all((s.x >= 0) & (s.x < box)) and not np.array_equal(s.x, x)
     assert action.applied == 1 and action.moved > 0
+
+
+# -- the scene keys numerics.shifting and numerics.shifting_every
+
+
+def _tiny(*overrides):
+    from scenes_for_tests import TINY_SCENE
+
+    from vdwsph.scene import parse_scene
+
+    text = TINY_SCENE.format(integrator="kick_drift_kick", backend="fortran")
+    return parse_scene(text, overrides=list(overrides))
+
+
+def test_the_scene_key_shifts_as_the_updater_added_by_hand():
+    from vdwsph.runner import simulation_from_scene
+    from vdwsph.shifting import shifting_updater
+
+    keyed = simulation_from_scene(_tiny("numerics.shifting=0.2", "numerics.shifting_every=3"))
+    by_hand = simulation_from_scene(_tiny())
+    by_hand.operations.add(shifting_updater(by_hand, strength=0.2, every=3))
+    plain = simulation_from_scene(_tiny())
+    for sim in (keyed, by_hand, plain):
+        sim.run(12)
+    np.testing.assert_array_equal(keyed.state.x, by_hand.state.x)
+    assert np.abs(keyed.state.x - plain.state.x).max() > 1e-6
+
+
+def test_the_dry_run_lists_shifting_only_when_it_is_on():
+    from vdwsph import terms
+
+    def labels(scene):
+        return terms.computed(terms.values(scene.fluid, scene.numerics))
+
+    assert "particle shifting" in labels(_tiny("numerics.shifting=0.2"))
+    assert "particle shifting" not in labels(_tiny())
+
+
+@pytest.mark.parametrize("override, words", [
+    ("numerics.shifting=-0.1", "numerics.shifting"),
+    ("numerics.shifting_every=0", "numerics.shifting_every"),
+])
+def test_an_impossible_shifting_key_is_refused_by_name(override, words):
+    from vdwsph.scene import SceneError
+
+    with pytest.raises(SceneError, match=words):
+        _tiny(override)
+
+
+def test_shifting_in_a_box_with_walls_is_refused():
+    from vdwsph.scene import SceneError
+
+    with pytest.raises(SceneError, match="numerics.shifting: .*periodic"):
+        _tiny("numerics.shifting=0.2", "domain.boundary=['periodic', 'periodic', 'wall']")

@@ -28,7 +28,8 @@ OLD_TABLES = {
                   "slab_width", "axis", "glass"},
     "numerics": {"h", "H", "dt", "adaptive_dt", "cfl", "dt_max", "integrator", "neighbours",
                  "skin", "backend", "threads", "hard_collision", "av_alpha", "av_beta",
-                 "kernel", "smoothing", "eta", "h_min", "h_max"},
+                 "kernel", "smoothing", "eta", "h_min", "h_max", "shifting",
+                 "shifting_every"},
     "stage": {"name", "steps", "thermostat", "temperature", "tau", "box_scale"},
     "output": {"file", "frame_every", "log_every", "checkpoint_every", "checkpoint_file",
                "fields", "float32", "field_every", "compression", "compression_level",
@@ -238,8 +239,8 @@ def test_a_new_term_appears_in_the_tables_the_docs_and_the_dry_run(tmp_path, mon
     assert "test drag: A linear drag" in reference
     # parsed, checked against its bounds, and kept
     s = parse_scene(BASE, overrides=["numerics.drag_gamma=0.25"])
-    assert s.numerics.extra == {"drag_gamma": 0.25}
-    assert parse_scene(s.to_toml()).numerics.extra == {"drag_gamma": 0.25}
+    assert s.numerics.extra["drag_gamma"] == 0.25
+    assert parse_scene(s.to_toml()).numerics.extra["drag_gamma"] == 0.25
     with pytest.raises(SceneError, match=r"numerics\.drag_gamma: must not be negative"):
         parse_scene(BASE, overrides=["numerics.drag_gamma=-1"])
     # the dry run lists it when it is on, and only then

@@ -32,6 +32,7 @@ from vdwsph.io.checkpoint import Checkpoint, previous_path, read_checkpoint
 from vdwsph.io.safety import CheckpointError
 from vdwsph.model import Model
 from vdwsph.scene import Scene, SceneError, parse_scene
+from vdwsph.shifting import shifting_updater
 from vdwsph.simulation import BoxUpdater, Simulation, Stage
 from vdwsph.state import State
 from vdwsph.threads import resolve_threads
@@ -108,6 +109,10 @@ def simulation_from_scene(
                      hard_collision=n.hard_collision, adaptive=n.adaptive_dt, dt_safety=n.cfl,
                      dt_max=n.dt_max)
     _protocol(sim, scene, initial_box)
+    strength = n.extra.get("shifting", 0.0)
+    if strength > 0:
+        sim.operations.add(shifting_updater(sim, strength=strength,
+                                            every=n.extra.get("shifting_every", 4)))
     return sim
 
 

@@ -1090,6 +1090,9 @@ def parse_scene(text: str, source: str = "<string>", overrides: Iterable[str] = 
     stages = _stages(raw.get("stage"), source)
     numerics = _default_h_max(domain, numerics, stages)
     _check_box(domain, numerics, stages, source)
+    if numerics.extra.get("shifting", 0.0) > 0 and not all(domain.periodic):
+        raise SceneError(f"{source}: numerics.shifting: particle shifting needs a periodic "
+                         f"box on every axis, got boundary {list(domain.boundary)}")
     particles = _particles(table("particles"), domain, fluid, numerics, stages)
     _check_compression(particles, domain, fluid, stages, source)
     output = _output(table("output"))

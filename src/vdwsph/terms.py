@@ -322,6 +322,23 @@ TERMS: tuple[Term, ...] = (
         "factors Omega_i (vdwsph.adaptive_model)",
         flag=None, switch=lambda v: v["numerics.smoothing"] == "adaptive",
     ),
+    Term(
+        "particle_shifting", "particle shifting",
+        "Moves each particle a small step down the gradient of the particle concentration "
+        "(Lind et al. 2012), off in interfaces and in the vapour; positions only.",
+        keys=(
+            Key("numerics", "shifting", "number",
+                "particle-shifting strength A of one application (vdwsph.shifting, "
+                "docs/kernels.md), >= 0; 0 disables.  Recommended for a flowing 3D liquid: "
+                "0.2 every 4 steps with wendland_c4 at h = 2.2.", default=0.0, minimum=0.0),
+            Key("numerics", "shifting_every", "integer",
+                "steps between two shifting applications, >= 1.", default=4, minimum=1),
+        ),
+        passes=(),
+        preparation="its own NumPy pair pass over h (a k-d tree) every shifting_every "
+        "steps, before the step (vdwsph.shifting.shifting_updater)",
+        flag=None, switch=positive("numerics.shifting"),
+    ),
 )
 """Every physics term the engine computes, in the order the dry run lists them."""
 
