@@ -312,11 +312,12 @@ class Counter:
 
 
 BOX = {'thermostat = "rescale"\ntemperature = 0.5\n': 'thermostat = "none"\nbox_scale = 1.2\n'}
+SHIFTING = {"threads = 1": "threads = 1\nshifting = 0.2\nshifting_every = 2"}
 
 
 @pytest.mark.parametrize("scene", [tiny(KDK), tiny("heun"), tiny(KDK, **ADAPTIVE),
-                                   tiny(KDK, **BOX), tiny("heun", **BOX)],
-                         ids=["kdk", "heun", "adaptive", "kdk-box", "heun-box"])
+                                   tiny(KDK, **BOX), tiny("heun", **BOX), tiny(KDK, **SHIFTING)],
+                         ids=["kdk", "heun", "adaptive", "kdk-box", "heun-box", "shifting"])
 def test_resume_from_a_checkpoint_gives_the_same_bits(tmp_path, scene) -> None:
     straight = simulation_from_scene(scene)
     straight_counter = straight.operations.add(Updater(Counter(), name="counter"))
