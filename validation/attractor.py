@@ -11,12 +11,15 @@ neighbours.  Each run is followed in time and reports where it ends.
 
 Measured every ``every`` steps (scaled units, densities in mass / length^d):
 
-- the far-field vapour as **mass per volume**: particles farther from the
+- the far-field vapour as **mass per volume**: the mass farther from the
   slab's centre than its edge (98th percentile of the dense particles'
   distance) plus the 10-90 width w of the square-gradient interface plus
   the vapour's own long smoothing length H_v, divided by that volume; beside
   it the median SPH summation density of the same particles;
-- the liquid as the mass per volume of the slab's inner half.
+- the liquid as the mass per volume of the core, which ends the liquid's
+  long smoothing length H_l inside the edge;
+- both regions with cosine edges of +-0.5 (``CORE_TAPER``), which average a
+  layering at the particle spacing away, and the folded density profile.
 
 The end of a run is the mean over the last 30% of its samples with the
 standard error of 5 block means.  Checks (issue 19): the far-field vapour
