@@ -45,7 +45,8 @@ def test_reduced_slabs_move_towards_the_binodal_from_both_sides(reduced_case) ->
     by more than 10%; the liquid ends within 5% (the full case checks 1%)."""
     result, out = reduced_case
     runs = {r.setup.side: r for r in (SlabRun.from_json(json.loads(p.read_text()))
-                                      for p in (out / "attractor_runs").glob("*.json"))}
+                                      for p in (out / "attractor_runs").glob("*.json")
+                                      if not p.name.endswith(".progress.json"))}
     assert set(runs) == set(SIDES)
     for side, run in runs.items():
         rho_v, rho_l = run.setup.binodal
@@ -69,6 +70,30 @@ def test_a_stored_run_is_reused_only_for_the_same_setup(reduced_case, tmp_path) 
     assert isinstance(run, SlabRun) and np.isfinite(run.seconds_per_step)
     assert SlabStart(**{**run.setup.__dict__, "threads": 2}).key == setup.key
     assert SlabStart(**{**run.setup.__dict__, "seed": 2}).key != setup.key
+
+
+def test_a_longer_run_continues_a_shorter_one_to_the_samples_of_a_straight_run(tmp_path):
+    """A slab run for more steps than a stored one of the same setup starts from its
+    checkpoint, and its samples are those of one run straight through (the thermostat's
+    stage outlasts both, so the shorter run has no step landing on a stage's end)."""
+    base = replace(setups("test")[0], steps=200, every=50)
+    straight = run_slab(base, log=lambda _: None)
+    short = replace(base, steps=100)
+    assert short.lineage == base.lineage and short.key != base.key
+    run_slab(short, log=lambda _: None, folder=tmp_path)
+    calls = []
+    continued = run_slab(base, log=calls.append, folder=tmp_path)
+    assert calls[0] == f"  T={base.T:g} {base.side}: continuing from step 100"
+    assert continued.steps_done == straight.steps_done == 200
+    # the same to round-off: a resumed variable-h run solves its h_i again from guesses
+    # (docs/variable_h.md), the same roots to ~1e-13
+    for series in ("vapour_mass", "liquid_mass", "time"):
+        np.testing.assert_allclose(getattr(continued, series), getattr(straight, series),
+                                   rtol=1e-11, err_msg=series)
+    # a saved run longer than asked for is not continued: the shorter run starts afresh
+    calls.clear()
+    again = run_slab(short, log=calls.append, folder=tmp_path)
+    assert not any("continuing" in c for c in calls) and again.steps_done == 100
 
 
 def test_a_run_the_guard_stops_is_kept_with_its_message(monkeypatch) -> None:
@@ -102,7 +127,8 @@ def test_report_of_stored_runs_lists_what_was_not_run(reduced_case, tmp_path) ->
 
     _, out = reduced_case
     shutil.copytree(out / "attractor_runs", tmp_path / "attractor_runs")
-    stored = sorted((tmp_path / "attractor_runs").glob("*.json"))
+    stored = sorted(p for p in (tmp_path / "attractor_runs").glob("*.json")
+                    if not p.name.endswith(".progress.json"))
     stored[0].unlink()
     assert main(["--report", "--level", "test", "--out", str(tmp_path)]) == 0
     doc = json.loads((tmp_path / "attractor.json").read_text())

@@ -53,6 +53,7 @@ from validation.slabs import _region_density, slab_centre
 from vdwsph import thermo
 from vdwsph.blocks import block_average
 from vdwsph.fluid import water
+from vdwsph.io.checkpoint import read_checkpoint, save_checkpoint
 from vdwsph.model import StabilityError
 from vdwsph.runner import simulation_from_scene
 from vdwsph.scene import parse_scene
@@ -142,6 +143,10 @@ class SlabStart:
     adaptive_dt: bool = True
     cfl: float = 0.8
     skin: float = 0.3
+    stage_margin: int = 100
+    """The thermostat's stage lasts ``stage_margin * steps`` steps of dt, so that it acts on
+    every step: adaptive steps are longer than dt, and past the protocol's end a run has
+    no thermostat.  The run is cut by its count of steps."""
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:
@@ -190,7 +195,17 @@ class SlabStart:
     @property
     def key(self) -> str:
         """A short hash of the setup's physics: the name of its stored run."""
-        text = json.dumps(self.physics(), sort_keys=True)
+        return self._name(self.physics())
+
+    @property
+    def lineage(self) -> str:
+        """A short hash of the physics but the number of steps: runs of one lineage are
+        one trajectory followed for longer, so a longer run continues a shorter one from
+        its checkpoint (``<lineage>.checkpoint.h5``)."""
+        return self._name({k: v for k, v in self.physics().items() if k != "steps"})
+
+    def _name(self, physics: dict) -> str:
+        text = json.dumps(physics, sort_keys=True)
         return f"T{self.T:g}_{self.side}_{hashlib.sha256(text.encode()).hexdigest()[:10]}"
 
     def scene_text(self, adaptive: bool = True, steps: int | None = None) -> str:
@@ -207,7 +222,8 @@ class SlabStart:
             h=round(h_liquid, 4), H=round(self.ratio * h_liquid, 4), kernel=self.kernel,
             dt=self.dt, adaptive_dt=str(self.adaptive_dt).lower(), cfl=self.cfl,
             backend=self.backend, threads=self.threads,
-            hard=self.hard, smoothing=smoothing, steps=steps or self.steps)
+            hard=self.hard, smoothing=smoothing,
+            steps=self.stage_margin * (steps or self.steps))
 
 
 @dataclass
@@ -226,6 +242,11 @@ class SlabRun:
     fixed_seconds_per_step: float = float("nan")
     h_range: tuple[float, float] = (float("nan"), float("nan"))
     stopped: str | None = None  # the stability guard's message, if it stopped the run
+
+    @property
+    def steps_done(self) -> int:
+        """Steps run so far (a sample at the start, then one every ``setup.every``)."""
+        return (len(self.time) - 1) * self.setup.every
 
     def end(self, series: str) -> tuple[float, float]:
         """(mean, standard error) of the last 30% of ``series`` over its binodal value."""
@@ -301,10 +322,57 @@ def measure(sim, setup: SlabStart) -> Sample:
     return Sample(vapour, sph, liquid, int(far.sum()), [round(float(p), 6) for p in profile])
 
 
-def run_slab(setup: SlabStart, log=print) -> SlabRun:
-    """Run one slab from its start, sampling every ``setup.every`` steps."""
-    sim = simulation_from_scene(parse_scene(setup.scene_text(), source=setup.key))
-    run = SlabRun(setup, sim.state.n)
+CHECKPOINT_EVERY = 1000
+"""Steps between two saves of a running slab's state and samples (a killed run loses at
+most these)."""
+
+
+def _progress_paths(setup: SlabStart, folder: Path) -> tuple[Path, Path]:
+    """The running slab's samples (JSON) and state (checkpoint) of ``setup``'s lineage."""
+    return (folder / f"{setup.lineage}.progress.json",
+            folder / f"{setup.lineage}.checkpoint.h5")
+
+
+def _save_progress(sim, run: SlabRun, folder: Path) -> None:
+    progress, checkpoint = _progress_paths(run.setup, folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(checkpoint, sim.state, sim.state_dict(), run.setup.scene_text(),
+                    run_id=run.setup.lineage, keep_previous=False)
+    tmp = progress.with_suffix(".tmp")
+    tmp.write_text(json.dumps(run.to_json()) + "\n")
+    tmp.replace(progress)
+
+
+def _continued(setup: SlabStart, folder: Path | None, log):
+    """(simulation, run so far) from the lineage's checkpoint when it holds no more steps
+    than ``setup`` asks for and its run was not stopped; else None."""
+    if folder is None:
+        return None
+    progress, checkpoint = _progress_paths(setup, folder)
+    if not (progress.is_file() and checkpoint.is_file()):
+        return None
+    run = SlabRun.from_json(json.loads(progress.read_text()))
+    ckpt = read_checkpoint(checkpoint)
+    if run.stopped or run.steps_done > setup.steps or ckpt.state.step != run.steps_done:
+        return None
+    run.setup = setup
+    sim = simulation_from_scene(parse_scene(setup.scene_text(), source=setup.key),
+                                state=ckpt.state)
+    sim.load_state(ckpt.extra)
+    log(f"  T={setup.T:g} {setup.side}: continuing from step {run.steps_done}")
+    return sim, run
+
+
+def run_slab(setup: SlabStart, log=print, folder: Path | None = None) -> SlabRun:
+    """Run one slab, sampling every ``setup.every`` steps.  With ``folder``, its state and
+    samples are saved there every :data:`CHECKPOINT_EVERY` steps and at the end, and a run
+    of the same lineage saved there is continued instead of starting again."""
+    continued = _continued(setup, folder, log)
+    if continued is None:
+        sim = simulation_from_scene(parse_scene(setup.scene_text(), source=setup.key))
+        run = SlabRun(setup, sim.state.n)
+    else:
+        sim, run = continued
     rho_v, rho_l = setup.binodal
 
     def sample() -> None:
@@ -322,16 +390,21 @@ def run_slab(setup: SlabStart, log=print) -> SlabRun:
             f"{m.vapour_mass / rho_v:.3f} (SPH {m.vapour_sph / rho_v:.3f}) x binodal, "
             f"liquid {m.liquid_mass / rho_l:.4f} x binodal, dt {sim.dt:.2e}")
 
-    sample()
+    if continued is None:
+        sample()
+    seconds_before = run.seconds_per_step * run.steps_done if continued else 0.0
     t0 = time.perf_counter()
     try:
-        for _ in range(setup.steps // setup.every):
+        while run.steps_done < setup.steps:
             sim.run(setup.every)
             sample()
+            if folder is not None and (run.steps_done % CHECKPOINT_EVERY == 0
+                                       or run.steps_done >= setup.steps):
+                _save_progress(sim, run, folder)
     except StabilityError as exc:  # recorded: the run's samples so far and why it stopped
         run.stopped = str(exc)
         log(f"  T={setup.T:g} {setup.side}: stopped: {exc}")
-    run.seconds_per_step = (time.perf_counter() - t0) / max(sim.state.step, 1)
+    run.seconds_per_step = (seconds_before + time.perf_counter() - t0) / max(sim.state.step, 1)
     fixed = simulation_from_scene(parse_scene(setup.scene_text(adaptive=False, steps=60),
                                               source=f"{setup.key} fixed h"))
     fixed.run(10)
@@ -349,7 +422,7 @@ def stored_run(setup: SlabStart, folder: Path, log=print) -> SlabRun:
     if found is not None:
         log(f"  T={setup.T:g} {setup.side}: stored run")
         return found
-    run = run_slab(setup, log)
+    run = run_slab(setup, log, folder)
     folder.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(run.to_json(), indent=1) + "\n")
@@ -379,6 +452,8 @@ def attractor(ctx: Context) -> CaseResult:
 def find_stored(setup: SlabStart, folder: Path) -> SlabRun | None:
     """The stored run of ``setup``'s physics in ``folder``, if there is one."""
     for stored in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+        if stored.name.endswith(".progress.json"):  # a running (or continued) slab's
+            continue
         run = SlabRun.from_json(json.loads(stored.read_text()))
         if run.setup.physics() == setup.physics():
             return run
@@ -409,10 +484,10 @@ def case_result(ctx: Context, runs: list[SlabRun], missing: list[SlabStart]) -> 
         if r.stopped:  # no end state: the checks fail, the note says why
             vm = vs = lm = float("nan")
             result.notes.append(f"T = {s.T:g} from {s.side} stopped after "
-                                f"{len(r.time) * s.every - s.every} steps: {r.stopped}")
+                                f"{r.steps_done} steps: {r.stopped}")
         box = "x".join(f"{b:g}" for b in [s.width] * (s.dim - 1) + [s.length])
         table.add(s.T, f"{s.side} (vapour x{fv:g}, liquid x{fl:g})", r.n, box,
-                  len(r.time) * s.every - s.every, r.time[-1],
+                  r.steps_done, r.time[-1],
                   r.vapour_mass[0] / rho_v, f"{vm:.3f} +- {vm_err:.3f}",
                   f"{vs:.3f} +- {vs_err:.3f}", int(np.mean(r.vapour_particles[-5:])),
                   r.liquid_mass[0] / rho_l, f"{lm:.4f} +- {lm_err:.4f}",
@@ -511,6 +586,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--level", default="full", choices=("test", "quick", "full"))
     p.add_argument("--backend", default=None, help="run on this backend instead")
     p.add_argument("--threads", type=int, default=None, help="and on this many threads")
+    p.add_argument("--steps", type=int, default=None,
+                   help="run this many steps instead of the level's (a longer run continues "
+                   "a shorter one of the same setup from its checkpoint)")
     p.add_argument("--out", default=str(Path(__file__).parent / "results"))
     p.add_argument("--report", action="store_true",
                    help="write the case (attractor.json, report.md) from the stored runs only, "
@@ -523,6 +601,8 @@ def main(argv: list[str] | None = None) -> int:
         chosen = [replace(s, backend=args.backend) for s in chosen]
     if args.threads is not None:
         chosen = [replace(s, threads=args.threads) for s in chosen]
+    if args.steps is not None:
+        chosen = [replace(s, steps=args.steps) for s in chosen]
     if not chosen:
         p.error("no run of that level matches --T and --side")
     for s in chosen:
