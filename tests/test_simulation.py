@@ -18,7 +18,7 @@ from vdwsph.model import Model, StabilityError
 from vdwsph.output import attach_output
 from vdwsph.runner import resume, simulation_from_scene
 from vdwsph.scene import parse_scene
-from vdwsph.simulation import Simulation, TimeStepWarning
+from vdwsph.simulation import ProtocolEndWarning, Simulation, TimeStepWarning
 from vdwsph.state import State
 
 FAST = "fortran" if "fortran" in backends.available() else "numpy"
@@ -401,3 +401,24 @@ def test_compiled_kicks_match_their_numpy_expressions() -> None:
     _advance.kick(v, u, acc, dudt, 0.5 * dt, *kicked)
     same(kicked[0], v, 0.5 * dt * acc)
     same(kicked[1], u, 0.5 * dt * dudt)
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_a_run_past_its_protocol_warns_once_that_no_thermostat_acts(adaptive) -> None:
+    """The tiny scene's stages last 12 steps of dt.  Running on past them leaves the run
+    without a thermostat: it says so, once, naming the last stage; a run that ends with
+    its protocol does not warn."""
+    import warnings
+
+    overrides = ["numerics.adaptive_dt=true", "numerics.dt_max=2e-4"] if adaptive else []
+    scene = parse_scene(TINY_SCENE.format(backend=FAST, integrator="kick_drift_kick"),
+                        "tiny.toml", overrides=overrides)
+    within = simulation_from_scene(scene)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ProtocolEndWarning)
+        within.run_protocol()
+    past = simulation_from_scene(scene)
+    with pytest.warns(ProtocolEndWarning, match="past the end of its protocol .*'quench'") as w:
+        past.run(30)
+    assert sum(issubclass(r.category, ProtocolEndWarning) for r in w) == 1
+    assert past.stage_at(int(past.position)) is None

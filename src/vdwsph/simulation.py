@@ -65,6 +65,7 @@ from vdwsph.state import State
 __all__ = ["Simulation", "Writer", "Updater", "BoxUpdater", "Operations", "Stage",
            "Trigger", "Periodic", "At", "StageEnds", "Always", "Never", "OnStep",
            "as_trigger", "HOOKS", "SettingConflict", "observables", "TimeStepWarning",
+           "ProtocolEndWarning",
            "GUARD_RATIO", "GUARD_STEPS", "GUARD_SUSTAINED"]
 
 GUARD_RATIO = math.inf
@@ -420,6 +421,10 @@ class TimeStepWarning(UserWarning):
     """A fixed time step crossed a stability limit during the run."""
 
 
+class ProtocolEndWarning(UserWarning):
+    """A run went on past the end of its last stage, where no stage's thermostat acts."""
+
+
 @dataclass(frozen=True)
 class Stage:
     """A stretch of the protocol: steps [start, end) with its thermostat (or none)."""
@@ -518,6 +523,8 @@ class Simulation:
         """Stability limits of the last step's last evaluation."""
         self.on_warning: list[Callable[[Simulation, str], None]] = []
         self.warnings: list[str] = []
+        self._warned_time_step = False  # each warning once per run
+        self._warned_past_end = False
         self.guard_ratio = GUARD_RATIO
         self.guard_steps = GUARD_STEPS
         self.guard_sustained = GUARD_SUSTAINED
@@ -726,20 +733,21 @@ class Simulation:
                 f"step {step}: time step {self.dt:.3g} {why} (limits: {values}); use a "
                 "smaller numerics.dt or numerics.adaptive_dt = true",
                 (particle,) if particle >= 0 else ())
-        if not self.warnings:
+        if not self._warned_time_step:
+            self._warned_time_step = True
             self._warn(
                 f"step {step}: time step {self.dt:.3g} is above the {cause} stability limit "
                 f"{limit:.3g}{who} ({ratio:.3g} x; limits: {values}); the run stops if it "
                 f"stays above {self.guard_sustained:g} x for {self.guard_steps} steps in a "
                 "row; use a smaller numerics.dt or numerics.adaptive_dt = true")
 
-    def _warn(self, message: str) -> None:
+    def _warn(self, message: str, category: type[Warning] = TimeStepWarning) -> None:
         self.warnings.append(message)
         if self.on_warning:
             for callback in self.on_warning:
                 callback(self, message)
         else:
-            warnings.warn(message, TimeStepWarning, stacklevel=4)
+            warnings.warn(message, category, stacklevel=4)
 
     def run(self, n_steps: int) -> None:
         """Advance ``n_steps`` steps, firing the operations; StabilityError stops the run.
@@ -832,6 +840,14 @@ class Simulation:
                 boundary = None
             position += _EPS
         thermostat = self._thermostat_for(position)
+        if self.stages and not self._warned_past_end and position >= self.stages[-1].end:
+            self._warned_past_end = True
+            last_stage = self.stages[-1]
+            self._warn(f"step {state.step}: the run goes on past the end of its protocol "
+                       f"(stage {last_stage.name!r} ended at {last_stage.end} steps of the "
+                       f"reference dt{', adaptive steps are longer' if self.adaptive else ''})"
+                       ": no stage's thermostat acts from here; lengthen the last stage",
+                       ProtocolEndWarning)
         if thermostat is not None:
             hooks.insert(0, thermostat)
         for h in hooks:
