@@ -67,6 +67,13 @@
     s = mb * f * dxc
   end function density_gradient_term
 
+  ! Particle shifting (src/vdwsph/shifting.py): 2 F / (rho_a + rho_b); the raw
+  ! shift of a gets -A h^2 m_b of it times dx, that of b +A h^2 m_a of it.
+  elemental real(dp) function shift_factor(rhoa, rhob, f) result(s)
+    real(dp), intent(in) :: rhoa, rhob, f
+    s = 2.0_dp / (rhoa + rhob) * f
+  end function shift_factor
+
   ! What b adds to rho_a grad v of a: s(:, c) = (m_b g_c) (v_j - v_i),
   ! i.e. grad_v[a, c, e] += m_b g_c dv_e with dv = v_j - v_i.
   pure function velocity_gradient_term(mb, g, dv) result(s)

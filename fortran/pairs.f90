@@ -47,7 +47,7 @@ module pairs
   use kernels, only: kernel_norm, kernel_slope, lucy_id, wendland_w, wendland_f, wendland_lap
   implicit none
   private
-  public :: densities, gradients, rates, close_pairs
+  public :: densities, gradients, rates, close_pairs, shifts
 
   integer, parameter :: dp = kind(1.0d0), i8 = selected_int_kind(18)
   ! Particles below which the per-particle loops around the pair passes stay
@@ -821,6 +821,207 @@ contains
     first = lo
     last = hi
   end subroutine close_rows
+
+  ! ---------------------------------------------------------- particle shifting
+
+  ! One particle-shifting application (src/vdwsph/shifting.py, the formulas;
+  ! vdwsph.backends.numpy_backend.shifts_of_pairs, the reference) over the
+  ! listed pairs with r < h, in three sweeps of the rows:
+  !   1. rho_i = m_i W(0) + sum_j m_j W_ij and g_i = grad rho_i = sum_j m_j F dx;
+  !   2. <g>_i = V_i W(0) g_i + sum_j V_j W_ij g_j (V = m / rho) and the raw shift
+  !      s_i = -A h^2 sum_j m_j (2 F / (rho_i + rho_j)) dx;
+  !   3. <s>_i likewise;
+  ! then switch_i = clip((off - h |<g>_i| / rho_i) / (off - on), 0, 1) (0 where
+  ! rho_i < min_density) and dr_i = switch_i (s_i - <s>_i).  Parts and
+  ! threads as the other passes (module header): each sweep adds into one
+  ! accumulator slice per part, summed in part order.
+  subroutine shifts(x, d, n, m, box, periodic, offsets, nbrs, npairs, h, strength, on, off, &
+                    min_density, dr, switch, work, nwork, nthreads, need, kernel)
+    integer(4), intent(in) :: d, n
+    integer(4), intent(in) :: nthreads
+    ! The kernel id (0 Lucy, 1-3 Wendland C2, C4, C6).
+    integer(4), intent(in) :: kernel
+    !f2py integer(4) optional, intent(in) :: kernel = 0
+    integer(8), intent(in) :: npairs, nwork
+    real(8), intent(in) :: x(d, n), m(n), box(d), h, strength, on, off, min_density
+    integer(4), intent(in) :: periodic(d), nbrs(npairs)
+    integer(8), intent(in) :: offsets(n + 1)
+    real(8), intent(inout) :: dr(d, n), switch(n)
+    real(8), intent(inout), target :: work(nwork)
+    integer(8), intent(out) :: need
+    !f2py intent(hide) :: d, n, npairs, nwork
+
+    integer, parameter :: ns = 6
+    integer :: np, nk, p, i, a, stage
+    integer(8) :: used
+    integer, allocatable :: bnd(:)
+    real(dp), pointer, contiguous :: x3(:, :), acc(:, :, :), rho(:), vol(:), g3(:, :), s3(:, :)
+    real(dp) :: sm(3), rel, sw
+    type(scale) :: sh
+    type(geometry) :: geo
+
+    np = nparts(nthreads)
+    need = 3 * lines(3_i8 * n) + 2 * lines(int(n, i8)) + lines(int(ns, i8) * n * np)
+    if (need > nwork) return
+    sh = kernel_scale(h, d, kernel)
+    geo = image_geometry(box, periodic, d)
+    used = 0
+    x3 => three_slots(work, used, x, d, n, np)
+    g3 => work2(work, used, 3, n)
+    s3 => work2(work, used, 3, n)
+    rho => work1(work, used, n)
+    vol => work1(work, used, n)
+    acc => parts3(work, used, ns, n, np)
+    nk = npieces(n, np)
+    allocate (bnd(0:nk))
+    call split_rows(offsets, n, nk, bnd)
+
+    do stage = 1, 3
+      !$omp parallel do schedule(static, 1) num_threads(np)
+      do p = 0, np - 1
+        acc(:, :, p) = 0.0_dp
+        call shift_rows(stage, bnd, nk, p, np, x3, m, rho, vol, g3, s3, strength, n, &
+                        offsets, nbrs, geo, sh, ns, acc(:, :, p))
+      end do
+      !$omp end parallel do
+
+      !$omp parallel if (n >= parallel_min) private(a, sm, rel, sw) num_threads(np)
+      call add_parts(acc, ns * n, np)
+      select case (stage)
+      case (1)  ! densities (with the self term) and their gradients
+        !$omp do schedule(static)
+        do i = 1, n
+          rho(i) = m(i) * sh%c + acc(1, i, 0)
+          vol(i) = m(i) / rho(i)
+          g3(1, i) = acc(2, i, 0)
+          g3(2, i) = acc(3, i, 0)
+          g3(3, i) = acc(4, i, 0)
+        end do
+        !$omp end do nowait
+      case (2)  ! the switch from the smoothed gradient; the raw shift
+        !$omp do schedule(static)
+        do i = 1, n
+          do a = 1, 3
+            sm(a) = g3(a, i) * (vol(i) * sh%c) + acc(a, i, 0)
+          end do
+          rel = h * sqrt(sm(1) * sm(1) + sm(2) * sm(2) + sm(3) * sm(3)) / rho(i)
+          sw = min(max((off - rel) / (off - on), 0.0_dp), 1.0_dp)
+          if (rho(i) < min_density) sw = 0.0_dp
+          switch(i) = sw
+          s3(1, i) = acc(4, i, 0)
+          s3(2, i) = acc(5, i, 0)
+          s3(3, i) = acc(6, i, 0)
+        end do
+        !$omp end do nowait
+      case default  ! the raw shift less its smoothed part, switched
+        !$omp do schedule(static)
+        do i = 1, n
+          do a = 1, d
+            dr(a, i) = (s3(a, i) * (1.0_dp - vol(i) * sh%c) - acc(a, i, 0)) * switch(i)
+          end do
+        end do
+        !$omp end do nowait
+      end select
+      !$omp end parallel
+    end do
+  end subroutine shifts
+
+  ! Sweep `stage` of shifts over this part's rows, into acc (slots 1..ns):
+  ! 1: rho (1), grad rho (2-4); 2: sum_j V_j W g_j (1-3), raw shift (4-6);
+  ! 3: sum_j V_j W s_j (1-3).
+  subroutine shift_rows(stage, bnd, nk, p, np, x3, m, rho, vol, g3, s3, strength, n, offsets, &
+                        nbrs, geo, sh, ns, acc)
+    integer, intent(in) :: stage, nk, p, np, bnd(0:nk), n, ns
+    integer(4), intent(in) :: nbrs(*)
+    integer(8), intent(in) :: offsets(n + 1)
+    real(dp), intent(in) :: x3(3, n), m(n), rho(n), vol(n), g3(3, n), s3(3, n), strength
+    type(geometry), intent(in) :: geo
+    type(scale), intent(in) :: sh
+    real(dp), intent(inout) :: acc(ns, n)
+
+    integer :: q, i, j, k, cn, cf, width
+    real(dp) :: si(6), mi, vi, rhoi, wk, fk, coef, cs, vw
+    integer, allocatable :: jn(:), jf(:)
+    real(dp), allocatable :: dn(:, :), r2n(:), wn(:), fn(:), df(:, :), r2f(:)
+
+    width = longest_in_pieces(offsets, n, bnd, nk, p, np) + 1
+    allocate (jn(width), dn(3, width), r2n(width), wn(width), fn(width))
+    allocate (jf(1), df(3, 1), r2f(1))  ! the far set of gather_row, unused
+    cs = -strength * sh%h2
+    do q = p, nk - 1, np  ! this part's pieces
+      do i = bnd(q), bnd(q + 1) - 1
+        si = 0.0_dp
+        call gather_row(x3, i, nbrs(offsets(i) + 1:offsets(i + 1)), &
+                        int(offsets(i + 1) - offsets(i)), geo, sh%h2, sh%h2, .false., &
+                        jn, dn, r2n, cn, jf, df, r2f, cf)
+        if (sh%kind == lucy_id) then
+          do k = 1, cn
+            wn(k) = lucy_w(sh%c, sh%ih, r2n(k))
+            fn(k) = lucy_f(sh%f, sh%ih, r2n(k))
+          end do
+        else
+          call wendland_w(sh%kind, sh%c, sh%ih, r2n, cn, wn)
+          call wendland_f(sh%kind, sh%f, sh%ih, r2n, cn, fn)
+        end if
+        mi = m(i)
+        select case (stage)
+        case (1)
+          do k = 1, cn
+            j = jn(k)
+            wk = wn(k)
+            fk = fn(k)
+            si(1) = si(1) + density_term(m(j), wk)
+            acc(1, j) = acc(1, j) + density_term(mi, wk)
+            si(2) = si(2) + density_gradient_term(m(j), fk, dn(1, k))
+            si(3) = si(3) + density_gradient_term(m(j), fk, dn(2, k))
+            si(4) = si(4) + density_gradient_term(m(j), fk, dn(3, k))
+            acc(2, j) = acc(2, j) - density_gradient_term(mi, fk, dn(1, k))
+            acc(3, j) = acc(3, j) - density_gradient_term(mi, fk, dn(2, k))
+            acc(4, j) = acc(4, j) - density_gradient_term(mi, fk, dn(3, k))
+          end do
+        case (2)
+          vi = vol(i)
+          rhoi = rho(i)
+          do k = 1, cn
+            j = jn(k)
+            wk = wn(k)
+            vw = vol(j) * wk
+            si(1) = si(1) + vw * g3(1, j)
+            si(2) = si(2) + vw * g3(2, j)
+            si(3) = si(3) + vw * g3(3, j)
+            vw = vi * wk
+            acc(1, j) = acc(1, j) + vw * g3(1, i)
+            acc(2, j) = acc(2, j) + vw * g3(2, i)
+            acc(3, j) = acc(3, j) + vw * g3(3, i)
+            coef = cs * shift_factor(rhoi, rho(j), fn(k))
+            si(4) = si(4) + m(j) * (coef * dn(1, k))
+            si(5) = si(5) + m(j) * (coef * dn(2, k))
+            si(6) = si(6) + m(j) * (coef * dn(3, k))
+            acc(4, j) = acc(4, j) - mi * (coef * dn(1, k))
+            acc(5, j) = acc(5, j) - mi * (coef * dn(2, k))
+            acc(6, j) = acc(6, j) - mi * (coef * dn(3, k))
+          end do
+        case default
+          vi = vol(i)
+          do k = 1, cn
+            j = jn(k)
+            wk = wn(k)
+            vw = vol(j) * wk
+            si(1) = si(1) + vw * s3(1, j)
+            si(2) = si(2) + vw * s3(2, j)
+            si(3) = si(3) + vw * s3(3, j)
+            vw = vi * wk
+            acc(1, j) = acc(1, j) + vw * s3(1, i)
+            acc(2, j) = acc(2, j) + vw * s3(2, i)
+            acc(3, j) = acc(3, j) + vw * s3(3, i)
+          end do
+        end select
+        do k = 1, ns
+          acc(k, i) = acc(k, i) + si(k)
+        end do
+      end do
+    end do
+  end subroutine shift_rows
 
   ! ------------------------------------------------------------------ helpers
 

@@ -56,6 +56,7 @@ HOT_PATH = textwrap.dedent(
                                  None, *geo, 2.0, 4.0, 0.0, 0.0), store=store)
         assert store.holds(x, nbrs, 2.0, 4.0, True)
         be.close_pairs(chk.close_pair_inputs(x, v, *geo, 1.0))
+        be.shifts(chk.shift_inputs(x, m, *geo, 2.0, 0.05, kernel="wendland_c4"))
         be.kernel(np.linspace(0.0, 2.0, 11), 2.0, dim)
     print("hot path done")
     """

@@ -210,6 +210,12 @@ cdef inline void density_gradient_pair(double mi, double mj, double F, double dx
     acc_j[2] -= mi * F * dz
 
 
+cdef inline double shift_factor(double rho_i, double rho_j, double F) noexcept nogil:
+    """Particle shifting's pair factor 2 F / (rho_i + rho_j) (vdwsph.shifting): the raw shift
+    of i gets -A h^2 m_j of it times dx_ij, that of j +A h^2 m_i of it."""
+    return 2.0 / (rho_i + rho_j) * F
+
+
 # ---------------------------------------------------------------------------
 # Gradients: grad_v_i = (1/rho_i) sum_j m_j g_ij (v_j - v_i)  (the 1/rho_i by
 # the driver), grad_T_i = sum_j (m_j/rho_j)(T_j - T_i) g_ij; g_ji = -g_ij.

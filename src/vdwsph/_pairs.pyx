@@ -45,7 +45,7 @@ from ._geometry cimport Box, make_box, separation, wrap
 from ._pair_physics cimport (
     LUCY, approach, density_gradient_pair, heat_conduction, kernel_gradient, kernel_norm,
     kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap, lucy_norm,
-    lucy_w, monaghan_pi, short_pressure, short_tensor, temperature_gradient_pair,
+    lucy_w, monaghan_pi, shift_factor, short_pressure, short_tensor, temperature_gradient_pair,
     velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
 )
 
@@ -556,6 +556,172 @@ def densities(const double[:, ::1] x, const double[::1] m, const double[::1] box
                 grad_rho_long[i, 1] = acc[0, i, p.c_grad + 1]
                 grad_rho_long[i, 2] = acc[0, i, p.c_grad + 2]
                 lap_rho_long[i] = m[i] * lap0 + acc[0, i, p.c_lap]
+
+
+# ---------------------------------------------------------------------------
+# Particle shifting (vdwsph.shifting; the reference is
+# vdwsph.backends.numpy_backend.shifts_of_pairs): three sweeps of the rows over
+# the pairs with r < h,
+#   1. rho_i = m_i W(0) + sum_j m_j W_ij, g_i = grad rho_i = sum_j m_j F dx;
+#   2. sum_j V_j W_ij g_j (V = m / rho) and the raw shift
+#      s_i = -A h^2 sum_j m_j (2 F / (rho_i + rho_j)) dx;
+#   3. sum_j V_j W_ij s_j;
+# each followed by a per-particle pass (self terms, the switch, dr).
+
+cdef enum:
+    SHIFT_SLOTS = 6
+
+
+cdef struct ShiftPass:
+    Box box
+    const double* x
+    const double* m
+    const long long* offsets
+    const int* nbrs
+    Kernel ks
+    const double* rho      # (n,)  after sweep 1
+    const double* vol      # (n,)  m / rho
+    const double* g        # (n, 3) grad rho, after sweep 1
+    const double* s        # (n, 3) raw shift, after sweep 2
+    double cs              # -A h^2
+    int stage              # 1, 2 or 3
+
+
+cdef void shifts_row(const ShiftPass* p, Py_ssize_t i, double* acc, const Scratch* scratch,
+                     int t) noexcept nogil:
+    cdef PairSet near_set, far_set
+    cdef PairSet* near = &near_set
+    thread_sets(scratch, t, near, &far_set)
+    cdef Py_ssize_t k, j, c, lo = p.offsets[i]
+    cdef double si[SHIFT_SLOTS]
+    cdef double mi = p.m[i], mj, vw, coef, cs = p.cs
+    cdef double* accj
+    cdef const double* q
+    cdef const double* qi
+    for c in range(SHIFT_SLOTS):
+        si[c] = 0.0
+    gather(&p.box, p.x, i, p.nbrs + lo, p.offsets[i + 1] - lo, near, p.ks.h2, NULL, 0.0)
+    columns(near, &p.ks, True, p.stage < 3, False)
+    if p.stage == 1:
+        for k in range(near.count):
+            j = near.j[k]
+            accj = acc + j * SHIFT_SLOTS
+            mj = p.m[j]
+            kernel_sum_pair(mi, mj, near.w[k], &si[0], accj)
+            density_gradient_pair(mi, mj, near.f[k], near.dx[k], near.dy[k], near.dz[k],
+                                  &si[1], accj + 1)
+    elif p.stage == 2:
+        qi = p.g + 3 * i
+        for k in range(near.count):
+            j = near.j[k]
+            accj = acc + j * SHIFT_SLOTS
+            q = p.g + 3 * j
+            vw = p.vol[j] * near.w[k]
+            si[0] += vw * q[0]
+            si[1] += vw * q[1]
+            si[2] += vw * q[2]
+            vw = p.vol[i] * near.w[k]
+            accj[0] += vw * qi[0]
+            accj[1] += vw * qi[1]
+            accj[2] += vw * qi[2]
+            coef = cs * shift_factor(p.rho[i], p.rho[j], near.f[k])
+            mj = p.m[j]
+            si[3] += mj * (coef * near.dx[k])
+            si[4] += mj * (coef * near.dy[k])
+            si[5] += mj * (coef * near.dz[k])
+            accj[3] -= mi * (coef * near.dx[k])
+            accj[4] -= mi * (coef * near.dy[k])
+            accj[5] -= mi * (coef * near.dz[k])
+    else:
+        qi = p.s + 3 * i
+        for k in range(near.count):
+            j = near.j[k]
+            accj = acc + j * SHIFT_SLOTS
+            q = p.s + 3 * j
+            vw = p.vol[j] * near.w[k]
+            si[0] += vw * q[0]
+            si[1] += vw * q[1]
+            si[2] += vw * q[2]
+            vw = p.vol[i] * near.w[k]
+            accj[0] += vw * qi[0]
+            accj[1] += vw * qi[1]
+            accj[2] += vw * qi[2]
+    accj = acc + i * SHIFT_SLOTS
+    for c in range(SHIFT_SLOTS):
+        accj[c] += si[c]
+
+
+def shifts(const double[:, ::1] x, const double[::1] m, const double[::1] box,
+           const int[::1] periodic, const long long[::1] offsets, const int[::1] nbrs,
+           double h, int dim, double strength, double on, double off, double min_density,
+           double[:, ::1] dr, double[::1] switch, int nthreads, int kernel=0,
+           dict work=None):
+    """One particle-shifting application: dr (n, 3) and the switch (n,), filled.
+
+    Positions (n, 3) as the other passes take them (a 2D system with zero z);
+    the z column of dr is then zero.  ``work`` keeps the work arrays between
+    calls (see :func:`work_array`).  Units: lengths in scaled length, m mass.
+    """
+    cdef Py_ssize_t n = x.shape[0], i
+    cdef ShiftPass p
+    if work is None:
+        work = {}
+    make_box(&p.box, box, periodic)
+    p.x = &x[0, 0]
+    p.m = &m[0]
+    p.offsets = &offsets[0]
+    p.nbrs = &nbrs[0] if nbrs.shape[0] > 0 else NULL
+    p.ks = make_kernel(h, dim, kernel)
+    p.cs = -strength * h * h
+    cdef double[:, :, ::1] acc = work_array(work, "acc", (nthreads, n, SHIFT_SLOTS))
+    cdef double[::1] rho = work_array(work, "shift_rho", (n,))
+    cdef double[::1] vol = work_array(work, "shift_vol", (n,))
+    cdef double[:, ::1] g = work_array(work, "shift_g", (n, 3))
+    cdef double[:, ::1] s = work_array(work, "shift_s", (n, 3))
+    p.rho = &rho[0]
+    p.vol = &vol[0]
+    p.g = &g[0, 0]
+    p.s = &s[0, 0]
+    cols, js = scratch_arrays(work, nthreads, offsets)
+    cdef Scratch scratch = make_scratch(cols, js)
+    cdef int t, stage
+    cdef double w0 = p.ks.w0, sm0, sm1, sm2, rel, sw, span = off - on
+    cdef int chunk = chunk_rows(n, nthreads)
+    with nogil:
+        for stage in range(1, 4):
+            p.stage = stage
+            zero_slices(acc, nthreads)
+            for i in prange(n, schedule="static", chunksize=chunk, num_threads=nthreads):
+                t = threadid()
+                shifts_row(&p, i, &acc[t, 0, 0], &scratch, t)
+            add_slices(acc, nthreads)
+            if stage == 1:  # densities (with the self term) and their gradients
+                for i in prange(n, schedule="static", num_threads=nthreads):
+                    rho[i] = m[i] * w0 + acc[0, i, 0]
+                    vol[i] = m[i] / rho[i]
+                    g[i, 0] = acc[0, i, 1]
+                    g[i, 1] = acc[0, i, 2]
+                    g[i, 2] = acc[0, i, 3]
+            elif stage == 2:  # the switch from the smoothed gradient; the raw shift
+                for i in prange(n, schedule="static", num_threads=nthreads):
+                    sm0 = g[i, 0] * (vol[i] * w0) + acc[0, i, 0]
+                    sm1 = g[i, 1] * (vol[i] * w0) + acc[0, i, 1]
+                    sm2 = g[i, 2] * (vol[i] * w0) + acc[0, i, 2]
+                    rel = h * sqrt(sm0 * sm0 + sm1 * sm1 + sm2 * sm2) / rho[i]
+                    sw = (off - rel) / span
+                    if sw < 0.0 or rho[i] < min_density:
+                        sw = 0.0
+                    elif sw > 1.0:
+                        sw = 1.0
+                    switch[i] = sw
+                    s[i, 0] = acc[0, i, 3]
+                    s[i, 1] = acc[0, i, 4]
+                    s[i, 2] = acc[0, i, 5]
+            else:  # the raw shift less its smoothed part, switched
+                for i in prange(n, schedule="static", num_threads=nthreads):
+                    dr[i, 0] = (s[i, 0] * (1.0 - vol[i] * w0) - acc[0, i, 0]) * switch[i]
+                    dr[i, 1] = (s[i, 1] * (1.0 - vol[i] * w0) - acc[0, i, 1]) * switch[i]
+                    dr[i, 2] = (s[i, 2] * (1.0 - vol[i] * w0) - acc[0, i, 2]) * switch[i]
 
 
 # ---------------------------------------------------------------------------

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from vdwsph import kernels
+from vdwsph.backends.numpy_backend import shifts_of_pairs
 
 __all__ = ["ParticleShifting", "shifting_updater", "shift_displacements"]
 
@@ -67,40 +68,15 @@ def _pairs(x: Array, box: Array, h: float) -> tuple[Array, Array, Array]:
 def shift_displacements(x: Array, m: Array, box: Array, h: float, kernel: str = "lucy",
                         strength: float = 0.02, on: float = 0.05, off: float = 0.1,
                         min_density: float = 0.0) -> tuple[Array, Array]:
-    """The displacements dr_i of one shifting application and the switch w_i (module doc)."""
-    n, dim = x.shape
+    """The displacements dr_i of one shifting application and the switch w_i (module doc).
+
+    The NumPy formula (:func:`vdwsph.backends.numpy_backend.shifts_of_pairs`)
+    over the pairs of a periodic k-d tree; no neighbour list needed.
+    """
     i, j, d = _pairs(x, box, h)
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
-    w = kernels.value(r, h, dim, kernel)
-    rho = m * float(kernels.value(0.0, h, dim, kernel))
-    rho = rho + np.bincount(i, m[j] * w, n) + np.bincount(j, m[i] * w, n)
-    f = kernels.grad_factor(r, h, dim, kernel)  # (dW/dr)/r: grad_i W_ij = f d_ij
-    grad = np.empty_like(x)
-    for k in range(dim):
-        g = f * d[:, k]
-        grad[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
-    # the gradient smoothed over h (Shepard weights): the random part of a
-    # disordered arrangement averages out, an interface's gradient stays
-    w0 = float(kernels.value(0.0, h, dim, kernel))
-    vol = m / rho
-    smooth = grad * (vol * w0)[:, None]
-    for k in range(dim):
-        smooth[:, k] += np.bincount(i, vol[j] * w * grad[j, k], n)
-        smooth[:, k] += np.bincount(j, vol[i] * w * grad[i, k], n)
-    rel = h * np.sqrt(np.einsum("ij,ij->i", smooth, smooth)) / rho
-    switch = np.clip((off - rel) / (off - on), 0.0, 1.0)
-    switch[rho < min_density] = 0.0
-    coef = (-strength * h * h) * 2.0 / (rho[i] + rho[j]) * f  # times d_ij
-    raw = np.zeros_like(x)
-    for k in range(dim):
-        g = coef * d[:, k]
-        raw[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
-    # less its part coherent over h (an interface's pull), the same Shepard smoothing
-    dr = raw * (1.0 - vol * w0)[:, None]
-    for k in range(dim):
-        dr[:, k] -= np.bincount(i, vol[j] * w * raw[j, k], n)
-        dr[:, k] -= np.bincount(j, vol[i] * w * raw[i, k], n)
-    dr *= switch[:, None]
+    dr, switch = shifts_of_pairs(x.shape[0], i, j, d, r, m, h, kernel, strength, on, off,
+                                 min_density)
     return dr, switch
 
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 import importlib
 
 from vdwsph import choices
-from vdwsph.backends.base import Backend, Densities
+from vdwsph.backends.base import Backend, Densities, Shifts
 
-__all__ = ["NAMES", "Backend", "Densities", "available", "create"]
+__all__ = ["NAMES", "Backend", "Densities", "Shifts", "available", "create"]
 
 NAMES: tuple[str, ...] = choices.BACKENDS
 

@@ -47,6 +47,8 @@ __all__ = [
     "rate_inputs",
     "ClosePairInputs",
     "close_pair_inputs",
+    "ShiftInputs",
+    "shift_inputs",
 ]
 
 METHODS: tuple[str, ...] = choices.NEIGHBOUR_METHODS
@@ -500,3 +502,48 @@ def close_pair_inputs(
     box, periodic = check_box(box, periodic, distance, dim)
     offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
     return ClosePairInputs(x, n, dim, box, periodic, offsets, nbrs, v, float(distance))
+
+
+@dataclass(slots=True)
+class ShiftInputs(ListInputs):
+    """Checked arguments of ``shifts`` (particle shifting, :mod:`vdwsph.shifting`)."""
+
+    m: Array
+    h: float
+    strength: float
+    on: float
+    off: float
+    min_density: float
+    kernel: int = 0
+
+
+def shift_inputs(
+    x: ArrayLike, m: ArrayLike, box: ArrayLike, periodic: ArrayLike,
+    offsets: ArrayLike, nbrs: ArrayLike, h: float, strength: float,
+    on: float = 0.05, off: float = 0.1, min_density: float = 0.0, kernel: int | str = 0,
+) -> ShiftInputs:
+    """Positive masses; a finite strength; switch thresholds 0 <= on < off; min_density >= 0.
+
+    The box is checked against ``h``, the support of the shift's kernel sums.
+    """
+    x, n, dim = positions(x)
+    m = as_f64("m", m, (n,))
+    check_positive("m", m)
+    h, _ = check_lengths(h, None, False)
+    values = []
+    for name, value in (("strength", strength), ("on", on), ("off", off),
+                        ("min_density", min_density)):
+        if not _is_real(value):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+        values.append(float(value))
+    strength, on, off, min_density = values
+    if not 0.0 <= on < off:
+        raise ValueError(f"the switch needs 0 <= on < off, got on = {on:g}, off = {off:g}")
+    if min_density < 0.0:
+        raise ValueError(f"min_density must be >= 0, got {min_density:g}")
+    box, periodic = check_box(box, periodic, h, dim)
+    offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
+    return ShiftInputs(x, n, dim, box, periodic, offsets, nbrs, m, h, strength, on, off,
+                       min_density, kernel_id(kernel))

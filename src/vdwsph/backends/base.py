@@ -1,7 +1,8 @@
 """The backend interface: one object per backend instance, holding its threads and work arrays.
 
 A backend computes every pass of a step (docs/engine.md): the neighbour
-search, the pair passes (densities, gradients, rates, close pairs) and the
+search, the pair passes (densities, gradients, rates, close pairs; the
+particle-shifting pass, shifts, of :mod:`vdwsph.shifting`) and the
 per-particle passes (EOS, pressure parts, kicks and drift, boundaries, hard
 collisions).  It keeps no state at module level: two backends, of one kind
 or of two, with different thread counts, live side by side in one process
@@ -27,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from vdwsph.backends import _checks as chk
 from vdwsph.backends.pair_store import PairStore
 
-__all__ = ["Backend", "Densities"]
+__all__ = ["Backend", "Densities", "Shifts"]
 
 Array = NDArray[np.float64]
 
@@ -39,6 +40,15 @@ class Densities(NamedTuple):
     rho_long: Array | None
     grad_rho_long: Array | None
     lap_rho_long: Array | None
+
+
+class Shifts(NamedTuple):
+    """What the particle-shifting pass returns (:mod:`vdwsph.shifting`)."""
+
+    dr: Array
+    """Displacements (N, d) of one application."""
+    switch: Array
+    """The switch w_i (N,) in [0, 1]: 1 in the bulk liquid, 0 in interfaces and vapour."""
 
 
 class Backend(abc.ABC):
@@ -103,6 +113,14 @@ class Backend(abc.ABC):
     def close_pairs(self, a: chk.ClosePairInputs
                     ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:
         """Listed pairs closer than ``a.distance`` that approach, in list order."""
+
+    @abc.abstractmethod
+    def shifts(self, a: chk.ShiftInputs) -> Shifts:
+        """Particle-shifting displacements and switch over the listed pairs within ``a.h``.
+
+        The formulas are those of :mod:`vdwsph.shifting`; the list must hold
+        every pair closer than ``a.h`` (pairs beyond it are skipped).
+        """
 
     # ------------------------------------------------------ per-particle passes
     # Signatures as today's vdwsph.eos.update / pressure_parts and the

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _neighbours, _pairs
 from vdwsph.backends import _checks as chk
-from vdwsph.backends.base import Backend, Densities
+from vdwsph.backends.base import Backend, Densities, Shifts
 from vdwsph.backends.pair_store import PairStore
 from vdwsph.backends.particle_passes import CompiledParticlePasses
 
@@ -305,6 +305,21 @@ class CythonBackend(CompiledParticlePasses, Backend):
                 work=self._work.arrays,
             )
         return np.ascontiguousarray(acc[:, :dim]), dudt
+
+    def shifts(self, a: chk.ShiftInputs) -> Shifts:
+        """Particle-shifting displacements and switch (vdwsph.shifting) on this instance's threads.
+
+        A list reaching beyond h (the model's) serves: listed pairs beyond h are skipped.
+        """
+        n, dim = a.n, a.dim
+        dr = np.zeros((n, 3))
+        switch = np.ones(n)
+        if n > 0:
+            box3, per3 = self._box3(a.box, a.periodic, 1.0)
+            _pairs.shifts(_vectors3(a.x), a.m, box3, per3, a.offsets, a.nbrs, a.h, dim,
+                          a.strength, a.on, a.off, a.min_density, dr, switch, self.threads,
+                          a.kernel, work=self._work.arrays)
+        return Shifts(np.ascontiguousarray(dr[:, :dim]), switch)
 
     def close_pairs(self, a: chk.ClosePairInputs
                     ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import _fortran
 from vdwsph.backends import _checks as chk
-from vdwsph.backends.base import Backend, Densities
+from vdwsph.backends.base import Backend, Densities, Shifts
 from vdwsph.backends.pair_store import PairStore
 from vdwsph.backends.particle_passes import CompiledParticlePasses
 
@@ -303,6 +303,22 @@ class FortranBackend(CompiledParticlePasses, Backend):
             _flag(use), *self._dummy.store(store if use else None), kernel=a.kernel,
         )
         return acc, dudt
+
+    def shifts(self, a: chk.ShiftInputs) -> Shifts:
+        """Particle-shifting displacements and switch (vdwsph.shifting) on this instance's threads.
+
+        A list reaching beyond h (the model's) serves: listed pairs beyond h are skipped.
+        """
+        dr = np.zeros((a.n, a.dim))
+        switch = np.ones(a.n)
+        if a.n == 0:
+            return Shifts(dr, switch)
+        self._call(
+            _fortran.pairs.shifts,
+            a.x.T, a.m, a.box, _flags(a.periodic), a.offsets, _nonempty(a.nbrs), a.h,
+            a.strength, a.on, a.off, a.min_density, dr.T, switch, kernel=a.kernel,
+        )
+        return Shifts(dr, switch)
 
     def close_pairs(self, a: chk.ClosePairInputs
                     ) -> tuple[NDArray[np.int32], NDArray[np.int32]]:

@@ -27,10 +27,10 @@ from numpy.typing import ArrayLike, NDArray
 from vdwsph import eos, kernels
 from vdwsph.backends import _checks as chk
 from vdwsph.backends import pair_physics as pp
-from vdwsph.backends.base import Backend, Densities
+from vdwsph.backends.base import Backend, Densities, Shifts
 from vdwsph.backends.pair_store import PairStore
 
-__all__ = ["NumpyBackend"]
+__all__ = ["NumpyBackend", "shifts_of_pairs"]
 
 Array = NDArray[np.float64]
 
@@ -365,6 +365,15 @@ class NumpyBackend(Backend):
         hit = (np.einsum("pa,pa->p", p.dx, p.dx) < a.distance * a.distance) & approaching
         return p.i[hit].astype(np.int32), p.j[hit].astype(np.int32)
 
+    def shifts(self, a: chk.ShiftInputs) -> Shifts:
+        """Particle-shifting displacements (length) and switch over the listed pairs within h.
+
+        The formulas of :mod:`vdwsph.shifting`, computed by :func:`shifts_of_pairs`.
+        """
+        p = _Pairs.listed(a.x, a.box, a.periodic, a.offsets, a.nbrs).within(a.h)
+        return shifts_of_pairs(a.n, p.i, p.j, p.dx, p.r, a.m, a.h, a.kernel, a.strength, a.on,
+                               a.off, a.min_density)
+
     # ------------------------------------------------------ per-particle passes
 
     def eos(self, rho: Array, rho_long: Array, u: Array, a: float, b: float, k_b: float,
@@ -440,6 +449,59 @@ class NumpyBackend(Backend):
         from vdwsph.adaptive_passes import NumpyPasses
 
         return NumpyPasses
+
+
+def shifts_of_pairs(n: int, i: NDArray[np.int64], j: NDArray[np.int64], dx: Array, r: Array,
+                    m: Array, h: float, kernel: int | str, strength: float, on: float,
+                    off: float, min_density: float) -> Shifts:
+    """One particle-shifting application from the pairs (i, j) with r_ij < h.
+
+    ``dx`` (P, d) holds the minimum-image x_i - x_j and ``r`` their lengths,
+    each pair once.  The formulas (module doc of :mod:`vdwsph.shifting`):
+
+        rho_i  = m_i W(0) + sum_j m_j W_ij,   grad rho_i = sum_j m_j F_ij dx_ij
+        <q>_i  = V_i W(0) q_i + sum_j V_j W_ij q_j    (V = m / rho: Shepard smoothing)
+        w_i    = clip((off - h |<grad rho>_i| / rho_i) / (off - on), 0, 1), 0 if rho_i < min_density
+        s_i    = -A h^2 sum_j m_j (2 / (rho_i + rho_j)) F_ij dx_ij
+        dr_i   = w_i (s_i - <s>_i)
+
+    This is the one NumPy home of the formula: :meth:`NumpyBackend.shifts` and
+    :func:`vdwsph.shifting.shift_displacements` both call it; the compiled
+    passes are tested against it.
+    """
+    dim = dx.shape[1]
+    kid = chk.kernel_id(kernel)
+    w = pp.density_term(r, h, dim, kid)
+    w0 = float(pp.density_term(0.0, h, dim, kid))
+    rho = m * w0
+    rho = rho + np.bincount(i, m[j] * w, n) + np.bincount(j, m[i] * w, n)
+    f = pp.grad_factor(r, h, dim, kid)  # (dW/dr)/r: grad_i W_ij = f dx_ij
+    grad = np.empty((n, dim))
+    for k in range(dim):
+        g = f * dx[:, k]
+        grad[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
+    # the gradient smoothed over h (Shepard weights): the random part of a
+    # disordered arrangement averages out, an interface's gradient stays
+    vol = m / rho
+    smooth = grad * (vol * w0)[:, None]
+    for k in range(dim):
+        smooth[:, k] += np.bincount(i, vol[j] * w * grad[j, k], n)
+        smooth[:, k] += np.bincount(j, vol[i] * w * grad[i, k], n)
+    rel = h * np.sqrt(np.einsum("ij,ij->i", smooth, smooth)) / rho
+    switch = np.clip((off - rel) / (off - on), 0.0, 1.0)
+    switch[rho < min_density] = 0.0
+    coef = (-strength * h * h) * pp.shift_factor(rho[i], rho[j], f)  # times dx_ij
+    raw = np.zeros((n, dim))
+    for k in range(dim):
+        g = coef * dx[:, k]
+        raw[:, k] = np.bincount(i, m[j] * g, n) - np.bincount(j, m[i] * g, n)
+    # less its part coherent over h (an interface's pull), the same Shepard smoothing
+    dr = raw * (1.0 - vol * w0)[:, None]
+    for k in range(dim):
+        dr[:, k] -= np.bincount(i, vol[j] * w * raw[j, k], n)
+        dr[:, k] -= np.bincount(j, vol[i] * w * raw[i, k], n)
+    dr *= switch[:, None]
+    return Shifts(dr, switch)
 
 
 def _add_pair_work(acc: Array, dudt: Array, p: _Pairs, m: Array, f: Array, vij: Array) -> None:

@@ -19,7 +19,9 @@ Per pair, with g = F(r, h) dx = grad_i W(r_ij, h) and v_ij = v_i - v_j:
   (w_i (w_i.g))/rho_i^2 + (w_j (w_j.g))/rho_j^2 (:func:`root_tensor_force`);
 - Monaghan's viscous pressure Pi_ij (:func:`monaghan`), which adds Pi g;
 - work: e = v_ij.f / 2 for each particle of the pair (:func:`pair_work`);
-- heat conduction: s = (J_i/rho_i^2 + J_j/rho_j^2).g (:func:`heat`).
+- heat conduction: s = (J_i/rho_i^2 + J_j/rho_j^2).g (:func:`heat`);
+- particle shifting (:mod:`vdwsph.shifting`): 2 F / (rho_i + rho_j), which
+  times -A h^2 m_j dx is what j adds to i's raw shift (:func:`shift_factor`).
 
 Scaled units throughout (docs/engine.md).
 """
@@ -43,6 +45,7 @@ __all__ = [
     "monaghan",
     "pair_work",
     "heat",
+    "shift_factor",
 ]
 
 Array = NDArray[np.float64]
@@ -133,3 +136,9 @@ def heat(i: Index, j: Index, g: Array, rho: Array, heat_flux: Array) -> Array:
     """s = (J_i/rho_i^2 + J_j/rho_j^2).g per pair: dudt_i -= m_j s, dudt_j += m_i s."""
     jq = heat_flux / rho[:, None] ** 2
     return np.einsum("pa,pa->p", jq[i] + jq[j], g)
+
+
+def shift_factor(rho_i: Array, rho_j: Array, F: Array) -> Array:
+    """2 F / (rho_i + rho_j) per pair: the raw shift s_i gets -A h^2 m_j of it times dx_ij,
+    s_j gets +A h^2 m_i of it times dx_ij (particle shifting, :mod:`vdwsph.shifting`)."""
+    return 2.0 / (rho_i + rho_j) * F
