@@ -1,4 +1,5 @@
-"""The particle-shifting pass of every backend (Backend.shifts) against the NumPy formula."""
+"""The particle-shifting pass of every backend (Backend.shifts) against the NumPy formula,
+and the shifting updater on the run's own backend and neighbour list."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from conftest import agree
 
 from vdwsph import backends
 from vdwsph.backends import _checks as chk
-from vdwsph.shifting import shift_displacements
+from vdwsph.shifting import ParticleShifting, shift_displacements, shifting_updater
 
 SKIN = 0.3
 
@@ -91,3 +92,94 @@ def test_the_shift_inputs_are_checked():
         chk.shift_inputs(x, np.zeros(20), box, periodic, offsets, nbrs, 2.0, 0.05)
     with pytest.raises(TypeError, match="strength"):
         chk.shift_inputs(*args, 2.0, "0.05")
+
+
+# -- the updater runs the run's backend over the model's list
+
+
+def _tiny(backend, *overrides):
+    from scenes_for_tests import TINY_SCENE
+
+    from vdwsph.scene import parse_scene
+
+    text = TINY_SCENE.format(integrator="kick_drift_kick", backend=backend)
+    return parse_scene(text, overrides=list(overrides))
+
+
+@pytest.mark.parametrize("name", backends.NAMES)
+def test_the_updater_calls_the_runs_backend(name, monkeypatch):
+    from vdwsph.runner import simulation_from_scene
+
+    if name not in backends.available():
+        pytest.skip(f"backend {name} is not built")
+    sim = simulation_from_scene(_tiny(name, "numerics.shifting=0.2", "numerics.shifting_every=2"))
+    be = sim.model.backend
+    assert be.name == name
+    calls = []
+    original = be.shifts
+
+    def counted(a):
+        calls.append(a)
+        return original(a)
+
+    monkeypatch.setattr(be, "shifts", counted)
+    sim.run(6)
+    assert len(calls) == 3  # steps 0, 2, 4
+    assert all(a.h == sim.model.h and a.kernel == sim.model.kernel_id for a in calls)
+
+
+def test_the_runs_backends_shift_a_run_alike():
+    """A few shifted steps on each backend: the same positions to round-off."""
+    from vdwsph.runner import simulation_from_scene
+
+    runs = {}
+    for name in backends.available():
+        sim = simulation_from_scene(_tiny(name, "numerics.shifting=0.2",
+                                          "numerics.shifting_every=1"))
+        sim.run(4)
+        runs[name] = sim.state.x
+    for name, x in runs.items():
+        d = x - runs["numpy"]
+        d -= 6.0 * np.rint(d / 6.0)
+        assert np.abs(d).max() < 1e-10, name
+
+
+@pytest.mark.parametrize("name", backends.NAMES)
+def test_the_models_list_serves_while_valid_and_is_left_alone(name):
+    """No rebuild of the model's list for a shift; its sublist within h + skin is used."""
+    from vdwsph.runner import simulation_from_scene
+
+    if name not in backends.available():
+        pytest.skip(f"backend {name} is not built")
+    sim = simulation_from_scene(_tiny(name))
+    sim.run(1)
+    nl = sim.model.neighbours
+    builds = nl.builds
+    action = ParticleShifting(sim.model.h, sim.model.kernel, strength=0.2)
+    s = sim.state
+    x = s.x.copy()
+    expected = sim.model.backend.shifts(chk.shift_inputs(
+        x, s.m, s.box, s.periodic, *nl.sublist(sim.model.h), sim.model.h, 0.2,
+        kernel=sim.model.kernel))
+    assert action(sim)
+    assert nl.builds == builds
+    moved = np.mod(x + expected.dr, s.box)
+    assert np.array_equal(s.x, moved)
+    # a list gone stale (a particle moved more than half the skin) is not rebuilt here
+    s.x[0, 0] = np.mod(s.x[0, 0] + 0.6 * nl.skin + 0.1, s.box[0])
+    assert nl.needs_rebuild(s.x, s.box, s.periodic)
+    x = s.x.copy()
+    expected, _ = shift_displacements(x, s.m, s.box, sim.model.h, sim.model.kernel, 0.2)
+    assert action(sim)
+    assert nl.builds == builds
+    d = s.x - x
+    d -= s.box * np.rint(d / s.box)
+    agree(d, expected, rtol=1e-9)  # (round-off of the positions' wrap)
+
+
+def test_shifting_updater_takes_the_models_h_and_kernel():
+    from vdwsph.runner import simulation_from_scene
+
+    sim = simulation_from_scene(_tiny("numpy", "numerics.kernel='wendland_c4'"))
+    up = shifting_updater(sim, strength=0.1, every=3)
+    assert up.action.h == sim.model.h and up.action.kernel == "wendland_c4"

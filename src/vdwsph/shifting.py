@@ -1,4 +1,4 @@
-"""Particle shifting: a NumPy updater that keeps the liquid's particles disordered and uniform.
+"""Particle shifting: an updater that keeps the liquid's particles disordered and uniform.
 
 A disordered SPH liquid whose particles carry no thermal motion is a glass:
 after a shear it keeps part of its stress (the arrangement is a local
@@ -34,8 +34,15 @@ arrangement, not physics: in a settled liquid an application moves a
 particle by about 1.5e-3 h^2 A of a length unit (3e-4 at A = 0.02, h = 2.2).
 
 Use: ``sim.operations.add(shifting_updater(sim, strength=0.02, every=5))``.
-The NumPy form costs a k-d tree and one pair pass per application
-(the ``flow`` case measures it).
+Each application is the ``shifts`` pass of the run's backend
+(:meth:`vdwsph.backends.base.Backend.shifts`): three sweeps over the pairs
+within h (densities and their gradient; the smoothed gradient and the raw
+shift; the raw shift's smoothing), compiled in the Fortran and Cython
+backends on the backend's threads, NumPy in the reference
+(:func:`vdwsph.backends.numpy_backend.shifts_of_pairs`, the formula's one
+NumPy home, which :func:`shift_displacements` also calls over the pairs of
+a k-d tree).  The pairs are the model's neighbour list when it is valid
+(its part within h + skin), else a cell list within h (:func:`shift_pairs`).
 """
 
 from __future__ import annotations
@@ -47,9 +54,12 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from vdwsph import kernels
-from vdwsph.backends.numpy_backend import shifts_of_pairs
+from vdwsph.backends import _checks as chk
+from vdwsph.backends.base import Backend
+from vdwsph.backends.numpy_backend import NumpyBackend, csr_list, shifts_of_pairs
+from vdwsph.neighbours import NeighbourList
 
-__all__ = ["ParticleShifting", "shifting_updater", "shift_displacements"]
+__all__ = ["ParticleShifting", "shifting_updater", "shift_displacements", "shift_pairs"]
 
 Array = NDArray[np.float64]
 
@@ -80,9 +90,36 @@ def shift_displacements(x: Array, m: Array, box: Array, h: float, kernel: str = 
     return dr, switch
 
 
+def shift_pairs(sim, backend: Backend, h: float
+                ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """A CSR half list holding every pair of ``sim.state`` closer than ``h``.
+
+    The model's own list when it is valid at these positions (no particle has
+    moved half its skin since it was built) and reaches h: its part within
+    h + skin (:meth:`vdwsph.neighbours.NeighbourList.sublist`, kept until the
+    next rebuild).  Otherwise a list within h of its own: the compiled
+    backend's cell list, or for NumPy the pairs of a periodic k-d tree (a few
+    times faster than NumPy's cell search).  The model's list is left alone,
+    so shifting does not change when it is rebuilt.
+    """
+    s = sim.state
+    nl = getattr(getattr(sim, "model", None), "neighbours", None)
+    if (isinstance(nl, NeighbourList) and h <= nl.cutoff
+            and not nl.needs_rebuild(s.x, s.box, s.periodic)):
+        return nl.sublist(h)
+    if backend.compiled:
+        return backend.neighbours(chk.neighbour_inputs(s.x, s.box, s.periodic, h, "cells"))
+    i, j, _ = _pairs(s.x, s.box, h)
+    return csr_list(i.astype(np.int64), j.astype(np.int64), s.n)
+
+
 @dataclass
 class ParticleShifting:
     """The shifting step as a simulation action (see :func:`shifting_updater`).
+
+    Runs the ``shifts`` pass of the simulation's backend (``sim.model.backend``:
+    Fortran, Cython or NumPy as the run's) over the pairs of :func:`shift_pairs`;
+    a ``sim`` without a model gets the NumPy backend.
 
     ``applied``: applications so far; ``moved``: the mean |dr| of the last one.
     """
@@ -98,8 +135,13 @@ class ParticleShifting:
 
     def __call__(self, sim) -> bool:
         s = sim.state
-        dr, _ = shift_displacements(s.x, s.m, s.box, self.h, self.kernel, self.strength,
-                                    self.on, self.off, self.min_density)
+        backend = getattr(getattr(sim, "model", None), "backend", None)
+        if backend is None:
+            backend = NumpyBackend()
+        offsets, nbrs = shift_pairs(sim, backend, self.h)
+        dr, _ = backend.shifts(chk.shift_inputs(
+            s.x, s.m, s.box, s.periodic, offsets, nbrs, self.h, self.strength, self.on,
+            self.off, self.min_density, self.kernel))
         s.x += dr
         periodic = np.asarray(s.periodic, dtype=bool)
         s.x[:, periodic] = np.mod(s.x[:, periodic], s.box[periodic])
@@ -111,7 +153,7 @@ class ParticleShifting:
 def shifting_updater(sim, strength: float = 0.02, every: int = 5, on: float = 0.05,
                      off: float = 0.1, min_density: float = 0.0):
     """An :class:`vdwsph.simulation.Updater` shifting ``sim``'s particles every ``every``
-    steps (before the step), with the simulation's h and kernel."""
+    steps (before the step), with the simulation's h, kernel and backend."""
     from vdwsph.simulation import Periodic, Updater
 
     model = sim.model

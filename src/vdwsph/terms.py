@@ -51,7 +51,7 @@ __all__ = [
     "render_terms",
 ]
 
-PASSES: tuple[str, ...] = ("densities", "gradients", "rates", "close_pairs")
+PASSES: tuple[str, ...] = ("densities", "gradients", "rates", "close_pairs", "shifts")
 """The pair passes of a backend (:class:`vdwsph.backends.base.Backend`) a term may need."""
 
 KINDS = ("number", "integer", "boolean", "string", "choice", "value")
@@ -334,9 +334,9 @@ TERMS: tuple[Term, ...] = (
             Key("numerics", "shifting_every", "integer",
                 "steps between two shifting applications, >= 1.", default=4, minimum=1),
         ),
-        passes=(),
-        preparation="its own NumPy pair pass over h (a k-d tree) every shifting_every "
-        "steps, before the step (vdwsph.shifting.shifting_updater)",
+        passes=("shifts",),
+        preparation="the backend's shifts pass over the pairs within h every "
+        "shifting_every steps, before the step (vdwsph.shifting.shifting_updater)",
         flag=None, switch=positive("numerics.shifting"),
     ),
 )

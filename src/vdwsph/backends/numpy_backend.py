@@ -30,7 +30,7 @@ from vdwsph.backends import pair_physics as pp
 from vdwsph.backends.base import Backend, Densities, Shifts
 from vdwsph.backends.pair_store import PairStore
 
-__all__ = ["NumpyBackend", "shifts_of_pairs"]
+__all__ = ["NumpyBackend", "csr_list", "shifts_of_pairs"]
 
 Array = NDArray[np.float64]
 
@@ -175,9 +175,10 @@ def _concat(parts: list[NDArray[np.int64]]) -> NDArray[np.int64]:
     return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
 
 
-def _csr(
+def csr_list(
     i: NDArray[np.int64], j: NDArray[np.int64], n: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int32]]:
+    """The CSR half list (offsets, nbrs) of pairs (i[k], j[k]) with i < j, rows ascending in j."""
     order = np.argsort(i * n + j, kind="stable")
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(i, minlength=n), out=offsets[1:])
@@ -228,7 +229,7 @@ class NumpyBackend(Backend):
         """
         search = _cell_pairs if a.method == "cells" else _all_pairs
         i, j = search(a.x, a.box, a.periodic, a.cutoff)
-        return _csr(i, j, a.n)
+        return csr_list(i, j, a.n)
 
     def max_displacement2(self, x: Array, x_ref: Array, box: Array) -> float:
         """max_i |x_i - x_ref_i|^2, each component to its nearest image (a wrap is no move)."""
