@@ -19,7 +19,7 @@ h = 2.2 (the recommended settings, about 148); H = 3 for all.
   particles of the strain test's liquid box and a 3 H slab, against the time
   of 1000 steps of the same system at the recommended settings (without
   shifting).
-- **particle shifting**: the recommended NumPy updater (0.2 every 4 steps)
+- **particle shifting**: the recommended updater (0.2 every 4 steps, the run's backend)
   on the strain box, steps with and without it in turn.
 
 Ratios measured in one run, on the shared machine (the JSON records its load).
