@@ -96,6 +96,19 @@ def test_a_longer_run_continues_a_shorter_one_to_the_samples_of_a_straight_run(t
     assert not any("continuing" in c for c in calls) and again.steps_done == 100
 
 
+def test_the_longest_stored_run_of_a_lineage_stands_for_the_shorter_ones(tmp_path):
+    from validation.attractor import find_stored
+
+    base = replace(setups("test")[0], steps=100, every=50)
+    longer = replace(base, steps=150)
+    stored_run(base, tmp_path, log=lambda _: None)
+    stored_run(longer, tmp_path, log=lambda _: None)  # continues the 100 steps
+    assert find_stored(base, tmp_path).steps_done == 150
+    assert find_stored(longer, tmp_path).steps_done == 150
+    assert find_stored(replace(base, steps=200), tmp_path) is None
+    assert find_stored(replace(base, seed=2), tmp_path) is None
+
+
 def test_a_run_the_guard_stops_is_kept_with_its_message(monkeypatch) -> None:
     """When the stability guard stops a slab, the run keeps the samples taken before,
     names why it stopped, and its checks fail instead of the case raising."""

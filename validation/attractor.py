@@ -415,8 +415,9 @@ def run_slab(setup: SlabStart, log=print, folder: Path | None = None) -> SlabRun
 
 
 def stored_run(setup: SlabStart, folder: Path, log=print) -> SlabRun:
-    """The run of ``setup`` from ``folder`` if one is stored with the same physics (any
-    backend and threads), else run it and store it as ``<key>.json``."""
+    """The run of ``setup`` from ``folder`` if one of its lineage is stored (any backend
+    and threads, at least as many steps: :func:`find_stored`), else run it (continuing a
+    shorter one from its checkpoint) and store it as ``<key>.json``."""
     path = folder / f"{setup.key}.json"
     found = find_stored(setup, folder)
     if found is not None:
@@ -450,14 +451,18 @@ def attractor(ctx: Context) -> CaseResult:
 
 
 def find_stored(setup: SlabStart, folder: Path) -> SlabRun | None:
-    """The stored run of ``setup``'s physics in ``folder``, if there is one."""
+    """The longest stored run in ``folder`` of ``setup``'s lineage (its physics but the
+    number of steps) that ran at least ``setup.steps``, if there is one: a run continued
+    for longer (``--steps``) stands for the shorter ones of its lineage."""
+    best = None
     for stored in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         if stored.name.endswith(".progress.json"):  # a running (or continued) slab's
             continue
         run = SlabRun.from_json(json.loads(stored.read_text()))
-        if run.setup.physics() == setup.physics():
-            return run
-    return None
+        if run.setup.lineage == setup.lineage and run.setup.steps >= setup.steps \
+                and (best is None or run.setup.steps > best.setup.steps):
+            best = run
+    return best
 
 
 def case_result(ctx: Context, runs: list[SlabRun], missing: list[SlabStart]) -> CaseResult:
