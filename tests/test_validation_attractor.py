@@ -147,5 +147,6 @@ def test_report_of_stored_runs_lists_what_was_not_run(reduced_case, tmp_path) ->
     doc = json.loads((tmp_path / "attractor.json").read_text())
     assert doc["headline"]["runs"] == 1 and doc["headline"]["not run"] == 1
     assert any("not run yet" in note for note in doc["notes"])
+    assert any("partly run" in note for note in doc["notes"])  # its progress file is kept
     assert sum(c["detail"] == "not run" and not c["passed"] for c in doc["checks"]) == 2
     assert (tmp_path / "report.md").exists()

@@ -626,6 +626,14 @@ def _report_stored(level: str, out: Path) -> int:
     missing = [s for s, r in found if r is None]
     ctx = Context(level, out, 1, verbose=False)
     result = case_result(ctx, runs, missing)
+    for s in missing:
+        progress, _ = _progress_paths(s, folder)
+        if progress.is_file():
+            done = SlabRun.from_json(json.loads(progress.read_text())).steps_done
+            result.notes.append(
+                f"T = {s.T:g} from {s.side}: partly run, {done} of {s.steps} steps saved in "
+                f"attractor_runs/{progress.name}; `python -m validation.attractor --T "
+                f"{s.T:g} --side {s.side}` continues it")
     result.name, result.level = "attractor", level
     machine = machine_info() | {"suite_level": level, "runs_machine": "as stored"}
     write_case_json(result, machine, out)
