@@ -85,6 +85,7 @@ def test_a_longer_run_continues_a_shorter_one_to_the_samples_of_a_straight_run(t
     continued = run_slab(base, log=calls.append, folder=tmp_path)
     assert calls[0] == f"  T={base.T:g} {base.side}: continuing from step 100"
     assert continued.steps_done == straight.steps_done == 200
+    assert np.isfinite(continued.seconds_per_step)
     # the same to round-off: a resumed variable-h run solves its h_i again from guesses
     # (docs/variable_h.md), the same roots to ~1e-13
     for series in ("vapour_mass", "liquid_mass", "time"):

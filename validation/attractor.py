@@ -394,17 +394,22 @@ def run_slab(setup: SlabStart, log=print, folder: Path | None = None) -> SlabRun
         sample()
     seconds_before = run.seconds_per_step * run.steps_done if continued else 0.0
     t0 = time.perf_counter()
+
+    def wall_per_step() -> float:  # over all of the run's steps, the saved ones included
+        return (seconds_before + time.perf_counter() - t0) / max(sim.state.step, 1)
+
     try:
         while run.steps_done < setup.steps:
             sim.run(setup.every)
             sample()
             if folder is not None and (run.steps_done % CHECKPOINT_EVERY == 0
                                        or run.steps_done >= setup.steps):
+                run.seconds_per_step = wall_per_step()
                 _save_progress(sim, run, folder)
     except StabilityError as exc:  # recorded: the run's samples so far and why it stopped
         run.stopped = str(exc)
         log(f"  T={setup.T:g} {setup.side}: stopped: {exc}")
-    run.seconds_per_step = (seconds_before + time.perf_counter() - t0) / max(sim.state.step, 1)
+    run.seconds_per_step = wall_per_step()
     fixed = simulation_from_scene(parse_scene(setup.scene_text(adaptive=False, steps=60),
                                               source=f"{setup.key} fixed h"))
     fixed.run(10)
@@ -516,9 +521,11 @@ def case_result(ctx: Context, runs: list[SlabRun], missing: list[SlabStart]) -> 
     if runs:
         result.tables.append(_requirements(runs))
         result.figures.append(_plot(ctx, runs))
-        ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs]
-        result.headline["variable-h step / fixed-h step"] = (f"{min(ratios):.1f}-"
-                                                             f"{max(ratios):.1f}")
+        ratios = [r.seconds_per_step / r.fixed_seconds_per_step for r in runs
+                  if np.isfinite(r.seconds_per_step)]  # not recorded for some continued runs
+        if ratios:
+            result.headline["variable-h step / fixed-h step"] = (f"{min(ratios):.1f}-"
+                                                                 f"{max(ratios):.1f}")
     result.notes.append(
         "The vapour is the far field beyond the slab edge + w + H_v; with a variable h its SPH "
         "density follows its mass density (the two columns), where with a fixed h a lone "
@@ -542,7 +549,8 @@ def _requirements(runs: list[SlabRun]) -> Table:
     """What resolving the vapour takes at each T of the full case and at T = 0.5, at the
     runs' settings and with lighter particles; the step time scaled from the runs' cost
     per particle (their largest, on their backend and threads)."""
-    per_particle = max(r.seconds_per_step / r.n for r in runs)
+    per_particle = max((r.seconds_per_step / r.n for r in runs
+                        if np.isfinite(r.seconds_per_step)), default=float("nan"))
     base = runs[0].setup
     table = Table("What a resolved vapour needs (box from the settings above; step time "
                   "scaled from the measured cost per particle and step, "
