@@ -581,32 +581,7 @@ contains
 
   end subroutine adaptive_rates
 
-  ! Pieces of rows with about equal listed pairs: piece p holds rows
-  ! bnd(p) .. bnd(p+1)-1 (as split_rows of fortran/pairs.f90).
-  pure subroutine split_rows(offsets, n, np, bnd)
-    integer(4), intent(in) :: n
-    integer, intent(in) :: np
-    integer(8), intent(in) :: offsets(n + 1)
-    integer, intent(out) :: bnd(0:np)
-    integer :: p, lo, hi, mid
-    integer(8) :: target
-    bnd(0) = 1
-    do p = 1, np - 1
-      target = (offsets(n + 1) * p) / np
-      lo = bnd(p - 1)
-      hi = n + 1
-      do while (lo < hi)
-        mid = (lo + hi) / 2
-        if (offsets(mid) >= target) then
-          hi = mid
-        else
-          lo = mid + 1
-        end if
-      end do
-      bnd(p) = lo
-    end do
-    bnd(np) = n + 1
-  end subroutine split_rows
+  include 'rows.f90'
 
   include 'pair_physics.f90'
 
