@@ -10,7 +10,13 @@ from scenes_for_tests import TINY_SCENE
 
 from vdwsph import backends
 from vdwsph.backends._checks import close_pair_inputs
-from vdwsph.controls import Ramp, RelaxationThermostat, RescaleThermostat, mean_temperature
+from vdwsph.controls import (
+    LocalThermostat,
+    Ramp,
+    RelaxationThermostat,
+    RescaleThermostat,
+    mean_temperature,
+)
 from vdwsph.fluid import water
 from vdwsph.integrate import apply_boundaries, apply_boundaries_numpy
 from vdwsph.io import RunFile
@@ -226,6 +232,49 @@ def test_relaxation_thermostat_approaches_target_at_its_rate() -> None:
     t1 = mean_temperature(state.m, sim.fields().temperature)
     ratio = (t1 - 1.0) / (t0 - 1.0)
     assert abs(ratio - np.exp(-1.0)) < 0.05
+
+
+def _two_temperatures(fluid):
+    """A 6^3 lattice whose first half is at T = 1.5 and second half at T = 0.5."""
+    state = lattice_state(6, 1.0, 0.4, 0.0, 0.1, 1)
+    model = Model(fluid, 1.0, 2.0, backend=FAST)
+    t = np.where(np.arange(state.n) < state.n // 2, 1.5, 0.5)
+    state.u[:] = model.internal_energy(t, model.long_density(state))
+    return state, model
+
+
+def test_local_thermostat_relaxes_every_particle_at_its_rate() -> None:
+    fluid = water()
+    state, model = _two_temperatures(fluid)
+    rho_long = model.long_density(state)
+    before = model.temperature(state, rho_long)
+    thermostat = LocalThermostat(fluid, 1.0, 4e-3)
+    thermostat.dt = 1e-3
+    thermostat(state, rho_long, rho_long)
+    # each particle's distance from the target shrinks by 1 - dt/tau, hot and cold alike
+    np.testing.assert_allclose(model.temperature(state, rho_long) - 1.0, 0.75 * (before - 1.0),
+                               rtol=1e-9, atol=1e-12)
+    # a mean-temperature thermostat keeps the spread (scales it); the local one shrinks it
+    spread = np.ptp(model.temperature(state, rho_long))
+    rescale = RescaleThermostat(fluid, 1.0)
+    rescale(state, rho_long, rho_long)
+    assert np.ptp(model.temperature(state, rho_long)) > 0.9 * spread
+    held = LocalThermostat(fluid, 0.7, 1e-3)
+    held.dt = 1e-3  # tau <= dt: every particle at the target
+    held(state, rho_long, rho_long)
+    np.testing.assert_allclose(model.temperature(state, rho_long), 0.7, rtol=1e-12)
+
+
+def test_local_thermostat_from_a_scene_holds_the_particles_at_the_target() -> None:
+    text = TINY_SCENE.format(backend=FAST, integrator="heun").replace(
+        'thermostat = "rescale"', 'thermostat = "local"\ntau = 1e-5')
+    sim = simulation_from_scene(parse_scene(text, "local.toml"))
+    assert all(isinstance(stage.thermostat, LocalThermostat) for stage in sim.stages)
+    sim.run(8)  # into the quench stage, whose target is 0.5
+    temperature = sim.model.evaluate(sim.state).temperature
+    # set to the target at the start of each step: one step's rates move it by little
+    assert np.ptp(temperature) < 0.02
+    assert np.mean(temperature) == pytest.approx(0.5, rel=0.02)
 
 
 def test_adaptive_time_step_stays_within_the_limits() -> None:

@@ -166,6 +166,32 @@ class RelaxationThermostat(Thermostat):
         return 1.0 + (self.dt / self.tau) * (target / mean_t - 1.0)
 
 
+class LocalThermostat(Thermostat):
+    """Relax every particle's temperature towards the target with time constant ``tau``.
+
+    Per step T_i -> T_i + w (T_target - T_i), w = min(dt / tau, 1) (so tau <= dt holds
+    every particle at the target): a heat bath at each particle, acting on the thermal
+    part of u only.  Unlike the mean-temperature thermostats it removes temperature
+    differences between the phases, such as the cooling of a thin vapour by the
+    expansion of the particles that evaporate into it, which conduction through few
+    vapour particles leaves standing.  It takes heat in and out where the temperature
+    differs from the target, so total energy is not conserved (nor is it by the others).
+    """
+
+    def __init__(self, fluid: Fluid, temperature: float | Variant, tau: float):
+        super().__init__(fluid, temperature)
+        if tau <= 0:
+            raise ValueError(f"thermostat time constant tau must be positive, got {tau}")
+        self.tau = float(tau)
+
+    def __call__(self, state: State, rho: Array, rho_long: Array) -> None:
+        f = self.fluid
+        t = (state.u + f.a * rho_long) / f.c_v
+        target = self.temperature(state.step if self.clock is None else self.clock(state))
+        w = min(self.dt / self.tau, 1.0)
+        state.u[:] = f.c_v * (t + w * (target - t)) - f.a * rho_long
+
+
 class BoxRescale:
     """Affine box rescaling following a variant of the length factor.
 

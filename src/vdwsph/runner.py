@@ -20,6 +20,7 @@ from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.controls import (
     BoxRescale,
     Constant,
+    LocalThermostat,
     Piecewise,
     Ramp,
     RelaxationThermostat,
@@ -76,6 +77,8 @@ def _thermostat(scene: Scene, stage, start: int, end: int) -> Thermostat | None:
         target = Constant(float(stage.temperature))
     if stage.thermostat == "relax":
         return RelaxationThermostat(scene.fluid, target, stage.tau)
+    if stage.thermostat == "local":
+        return LocalThermostat(scene.fluid, target, stage.tau)
     return RescaleThermostat(scene.fluid, target)
 
 

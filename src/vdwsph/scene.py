@@ -231,7 +231,7 @@ class Scene:
 
 _INITS = ("lattice", "random", "slab", "file")
 _BOUNDARIES = ("periodic", "wall")
-_THERMOSTATS = ("rescale", "relax", "none")
+_THERMOSTATS = ("rescale", "relax", "local", "none")
 
 _DOMAIN_KEYS = (
     Key("domain", "dimension", "integer", "2 or 3.", default=3),
@@ -316,12 +316,16 @@ _STAGE_KEYS = (
         "temperature equals the target;\n"
         '"relax": the mean temperature relaxes towards the target with time constant '
         "tau;\n"
+        '"local": every particle\'s temperature relaxes towards the target with time '
+        "constant tau (tau <= dt: held at it), which keeps a thin vapour at the liquid's "
+        "temperature;\n"
         '"none": no thermostat (then no temperature).', default="none",
         choices=_THERMOSTATS),
     Key("stage", "temperature", "value",
         "target: a number (constant) or [start, end] (linear ramp over the stage); > 0; "
         "required with a thermostat."),
-    Key("stage", "tau", "number", 'relaxation time, > 0 (required with "relax", only there).',
+    Key("stage", "tau", "number",
+        'relaxation time, > 0 (required with "relax" and "local", only there).',
         minimum=0.0, exclusive=True),
     Key("stage", "box_scale", "number",
         "box length factor reached at the end of the stage, relative to the box at its "
@@ -691,7 +695,7 @@ def _stage(t: _Table, number: int) -> Stage:
     if thermostat == "none":
         if t.has("temperature"):
             raise t.error("temperature", "has no effect without a thermostat; set "
-                          "thermostat = 'rescale' or 'relax'")
+                          "thermostat = 'rescale', 'relax' or 'local'")
     else:
         if not t.has("temperature"):
             raise t.error("temperature", f"required with thermostat {thermostat!r}")
@@ -713,12 +717,13 @@ def _stage(t: _Table, number: int) -> Stage:
             if not (math.isfinite(value) and value > 0):
                 raise t.error("temperature", f"must be positive, got {value}")
     tau = None
-    if thermostat == "relax":
+    if thermostat in ("relax", "local"):
         if not t.has("tau"):
-            raise t.error("tau", "required with thermostat 'relax': the relaxation time")
+            raise t.error("tau", f"required with thermostat {thermostat!r}: the relaxation "
+                                 "time")
         tau = t.get("tau")
     elif t.has("tau"):
-        raise t.error("tau", "only used with thermostat 'relax'")
+        raise t.error("tau", "only used with thermostats 'relax' and 'local'")
     box_scale = t.get("box_scale")
     return Stage(name, steps, thermostat, temperature, tau, box_scale)
 
