@@ -145,3 +145,37 @@ def test_ten_ninety_width_of_a_tanh() -> None:
     rho = 0.2 + 0.4 * (1 + np.tanh(z / 1.7))
     assert it.ten_ninety_width(z, rho, 0.2, 1.0) == pytest.approx(2 * np.arctanh(0.8) * 1.7,
                                                                    rel=1e-5)
+
+
+@pytest.mark.parametrize("kernel", ["lucy", "wendland_c4"])
+def test_stiffness_vanishes_at_the_stiffness_ratio(kernel: str) -> None:
+    f = water()
+    for T in (0.7, 0.9):
+        rho_l = thermo.binodal(f, T)[1]
+        ratio = it.stiffness_ratio(f, T, 2.0, 3, kernel)
+        scale = it.cohesive_gradient_coefficient(f, 2.0 * ratio, 3, kernel)
+        assert float(it.gradient_stiffness(f, rho_l, T, 2.0, 2.0 * ratio, 3, kernel)) == (
+            pytest.approx(0.0, abs=1e-10 * scale))
+        assert float(it.gradient_stiffness(f, rho_l, T, 2.0, 2.1 * ratio, 3, kernel)) > 0
+        assert float(it.gradient_stiffness(f, rho_l, T, 2.0, 1.9 * ratio, 3, kernel)) < 0
+
+
+def test_stiffness_ratio_is_the_closed_form() -> None:
+    # without M the ratio is sqrt(k_b T b / (a (1 - rho_l b)^2)), whatever the kernel
+    f = water().replace(M=0.0)
+    T = 0.8
+    rho_l = thermo.binodal(f, T)[1]
+    closed = np.sqrt(f.k_b * T * f.b / (f.a * (1 - rho_l * f.b) ** 2))
+    for kernel in ("lucy", "wendland_c2", "wendland_c4"):
+        assert it.stiffness_ratio(f, T, 1.5, 3, kernel) == pytest.approx(closed, rel=1e-12)
+    # the ratio rises as T falls (the liquid is denser, its repulsion stiffer)
+    assert it.stiffness_ratio(f, 0.6, 1.5, 3) > it.stiffness_ratio(f, 0.8, 1.5, 3)
+
+
+def test_planar_failure_names_a_negative_stiffness() -> None:
+    # Wendland C4 at h = 2.2, H = 3 (H/h 1.36 < 1.81 at T = 0.7): no smooth planar profile
+    with pytest.raises(RuntimeError, match=r"gradient stiffness K\(rho_l\).*< 0"):
+        it.solve_planar(water(), 0.7, 2.2, 3.0, 3, 30.0, kernel="wendland_c4", max_iter=15)
+    # with H/h = 2 it converges, to the binodal's pressure in both phases
+    p = it.solve_planar(water(), 0.7, 2.2, 4.4, 3, 30.0, kernel="wendland_c4")
+    assert p.pressure_vapour == pytest.approx(p.pressure, rel=1e-6)

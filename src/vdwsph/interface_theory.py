@@ -30,6 +30,15 @@ k_b T b/(1 - rho b)^2 grows far beyond a there.  The local theory with the
 density-dependent coefficient K(rho) = M + M_H + K_h(rho) gives
 :func:`local_tension` and :func:`local_width`.
 
+K(rho_l) is negative when H / h is below :func:`stiffness_ratio`, which
+depends on T only (for one kernel shape on both scales, M aside): 1.81 at
+T = 0.7 and 1.41 at T = 0.9 for water.  The uniform liquid then gains free
+energy from density waves about a kernel long, and well below that ratio
+the planar mean field has no smooth solution: in 3D with Wendland C4,
+h = 2.2 and T = 0.7 it converges from H = 3.5 on (K(rho_l) = -1.3e4) and
+not at H = 3 (K(rho_l) = -2.6e4), where band-limited solutions depend on
+the band and their liquid's pressure misses the vapour's.
+
 Both expansions need the interface to be wide compared with the kernels.
 :func:`solve_planar` avoids them: it minimises, for a periodic planar profile
 rho(z) of fixed mass, the model's continuum free energy per area
@@ -82,6 +91,8 @@ __all__ = [
     "cohesive_gradient_coefficient",
     "effective_gradient_coefficient",
     "repulsive_gradient_coefficient",
+    "gradient_stiffness",
+    "stiffness_ratio",
     "local_tension",
     "local_width",
     "kernel_first_zero",
@@ -123,6 +134,35 @@ def repulsive_gradient_coefficient(fluid: Fluid, rho: ArrayLike, T: float, h: fl
     r = np.asarray(rho, dtype=np.float64)
     return (-(kernel_second_moment(h, dim, kernel) / dim) * fluid.k_b * T * fluid.b
             / (1 - r * fluid.b)**2)
+
+
+def gradient_stiffness(fluid: Fluid, rho: ArrayLike, T: float, h: float, H: float,
+                       dim: int, kernel: str = "lucy") -> Array:
+    """K(rho) = M + M_H + K_h(rho): the gradient coefficient of the smoothed model at rho.
+
+    Negative when the repulsion's smoothing over h outweighs the cohesion's
+    over H.  In the dense liquid that happens for H / h below
+    :func:`stiffness_ratio`: the uniform liquid then gains free energy from
+    density waves of about a kernel's length, and the planar mean field has
+    no smooth profile once K(rho_l) is well below zero (:func:`solve_planar`
+    names it when it fails).  Units of M (energy length^(d+2) / mass^2).
+    """
+    return (effective_gradient_coefficient(fluid, H, dim, kernel)
+            + repulsive_gradient_coefficient(fluid, rho, T, h, dim, kernel))
+
+
+def stiffness_ratio(fluid: Fluid, T: float, h: float, dim: int, kernel: str = "lucy") -> float:
+    """The H / h at which K(rho_l) = 0 at the binodal liquid of T, both scales with ``kernel``.
+
+    From K = M + (<r^2>_1 / d)(a H^2 - k_b T b h^2 / (1 - rho_l b)^2) = 0 with
+    <r^2>_1 the kernel's second moment at unit support: H/h = sqrt(k_b T b /
+    (a (1 - rho_l b)^2) - M d / (a <r^2>_1 h^2)) (0 when M alone keeps K > 0).
+    """
+    rho_l = float(thermo.binodal(fluid, T)[1])
+    moment = kernel_second_moment(1.0, dim, kernel)
+    x = (fluid.k_b * T * fluid.b / (fluid.a * (1 - rho_l * fluid.b) ** 2)
+         - fluid.M * dim / (fluid.a * moment * h * h))
+    return float(np.sqrt(max(x, 0.0)))
 
 
 def _coefficient(fluid: Fluid, T: float, H: float, dim: int, h: float | None,
@@ -366,15 +406,18 @@ def solve_planar(
     width = local_width(fluid, T, H, dim, kernel=kernel)
     rho = fn.band_limit(_initial_profile(fluid, T, z, length, mass_per_area, width))
     residual = np.inf
-    for _ in range(max_iter):
-        g = fn.project(fn.gradient(rho))
-        residual = float(np.abs(g).max())
-        if residual < tol * fn.kt:
-            break
-        rho = _newton_step(fn, rho, g)
-    else:
-        raise RuntimeError(f"planar mean-field solver did not converge at T = {T} "
-                           f"(residual {residual / fn.kt:.3g} k_b T)")
+    try:
+        for _ in range(max_iter):
+            g = fn.project(fn.gradient(rho))
+            residual = float(np.abs(g).max())
+            if residual < tol * fn.kt:
+                break
+            rho = _newton_step(fn, rho, g)
+        else:
+            raise RuntimeError(f"planar mean-field solver did not converge at T = {T} "
+                               f"(residual {residual / fn.kt:.3g} k_b T)")
+    except RuntimeError as exc:
+        raise RuntimeError(f"{exc}{_why_no_profile(fluid, T, h, H, dim, kernel)}") from None
     mu = float(fn.gradient(rho).mean())
     p_l = _bulk_pressure(fluid, T, mu, liquid=True)
     p_v = _bulk_pressure(fluid, T, mu, liquid=False)
@@ -382,6 +425,18 @@ def solve_planar(
     tension = 0.5 * (omega + p_v * length)
     return PlanarProfile(z, rho, fn.conv(rho, fn.wh), fn.conv(rho, fn.wH), mu, p_l, p_v,
                          tension, residual, length)
+
+
+def _why_no_profile(fluid: Fluid, T: float, h: float, H: float, dim: int, kernel: str) -> str:
+    """The reason a planar solution can be missing, when it applies ('' otherwise)."""
+    rho_l = float(thermo.binodal(fluid, T)[1])
+    stiffness = float(gradient_stiffness(fluid, rho_l, T, h, H, dim, kernel))
+    if stiffness >= 0:
+        return ""
+    return (f"; the liquid's gradient stiffness K(rho_l) = M + M_H + K_h is {stiffness:.3g} < 0 "
+            f"(H/h = {H / h:.3g}, K = 0 at H/h = {stiffness_ratio(fluid, T, h, dim, kernel):.3g}):"
+            " the repulsion's smoothing over h outweighs the cohesion's over H and the "
+            "continuum has no smooth planar interface")
 
 
 def _bulk_pressure(fluid: Fluid, T: float, mu: float, liquid: bool) -> float:
