@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from validation.interfaces import recommended_slab
 from validation.record import CaseResult, Context, saved_figure
 from validation.slabs import SlabSetup, collision_window, make_simulation, run_slab, summarise
 from vdwsph import interface_theory, lattice, stress, thermo, water
@@ -337,8 +338,9 @@ def _drop(radius: float, equilibrate: int, windows: int, threads: int, **numeric
 def _recommended(radius: float, equilibrate: int, windows: int, threads: int) -> DropRun:
     """A drop at the recommended settings of a flowing liquid (validation.liquid), dt 2e-4.
 
-    Not in :data:`LEVELS` yet: the planar mean field that gives sigma does not
-    converge for these numerics at T = 0.7 (see validation.interfaces)."""
+    The planar mean field has no solution for these numerics at T = 0.7 (a negative
+    gradient stiffness, see validation.interfaces): its sigma is the 3D slab's of the same
+    numerics (``slab`` of :data:`LEVELS`)."""
     from validation.liquid import RECOMMENDED as r
 
     return _drop(radius, equilibrate, windows, threads, kernel=r["kernel"], h=r["h"], H=r["H"],
@@ -348,12 +350,15 @@ def _recommended(radius: float, equilibrate: int, windows: int, threads: int) ->
 LEVELS: dict[str, dict] = {
     "test": {"drops": [_drop(4.0, 800, 5, 1)], "slab": None},
     "quick": {"drops": [_drop(6.5, 1200, 6, 2)], "slab": None},
-    "full": {"drops": [_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)], "slab": None},
+    "full": {"drops": [*(_drop(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5)),
+                       *(_recommended(R, 1200, 8, 2) for R in (5.0, 6.5, 7.5))],
+             "slab": (recommended_slab(TEMPERATURE, 2), 2000, 10)},
 }
 """Drops per level (nominal radii; the drop takes up most of the sparse vapour and
 grows by about 10%).  ``slab``: optionally (SlabSetup, equilibrate, windows) of a 3D
-slab with the same numerics whose sigma is compared too (the "interface" case runs
-that slab at the full level)."""
+slab whose sigma the drops of the same numerics are compared with too (the "interface"
+case runs that slab at the full level): the recommended settings of a flowing liquid,
+for which the mean field has no solution at T = 0.7."""
 
 LAPLACE_TOL = 0.15
 """Delta p against 2 sigma / R for R >= 2 w: the Tolman correction -2 delta/R is a few
@@ -408,28 +413,40 @@ def _figure(out: Path, rows: list[tuple[DropRun, DropSummary]], sigma: float,
     return name
 
 
+def _numerics_key(setup: DropSetup | SlabSetup) -> tuple[str, float, float]:
+    return (setup.kernel, setup.h, setup.H)
+
+
 def drops(ctx: Context) -> CaseResult:
     """Laplace pressure jump of 3D drops against 2 sigma / R."""
     result = CaseResult("drops", "Drops: Laplace pressure jump against 2 sigma / R")
     level = ctx.pick(LEVELS)
     fluid = water()
-    theories: dict[tuple[str, float, float], tuple[object, float, float]] = {}
+    theories: dict[tuple[str, float, float], tuple[float, float, float]] = {}
 
-    def theory(setup: DropSetup) -> tuple[object, float, float]:
-        """(planar mean field, its 10-90 width, square-gradient sigma) of the drop's numerics."""
-        key = (setup.kernel, setup.h, setup.H)
+    def theory(setup: DropSetup) -> tuple[float, float, float]:
+        """(sigma of the planar mean field, its 10-90 width, square-gradient sigma) of the
+        drop's numerics.  Where the mean field has no solution its sigma is NaN and the
+        width is square-gradient theory's with M_total."""
+        key = _numerics_key(setup)
         if key not in theories:
-            mf = interface_theory.solve_planar(fluid, TEMPERATURE, setup.h, setup.H, 3, 40.0,
-                                               kernel=setup.kernel)
-            half = mf.z < 0.5 * mf.length
-            w = interface_theory.ten_ninety_width(mf.z[half], mf.rho[half], mf.rho[0],
-                                                  mf.rho[len(mf.z) // 2])
             total = fluid.replace(M=interface_theory.effective_gradient_coefficient(
                 fluid, setup.H, 3, setup.kernel))
-            theories[key] = (mf, w, float(thermo.surface_tension(total, TEMPERATURE)))
+            try:
+                mf = interface_theory.solve_planar(fluid, TEMPERATURE, setup.h, setup.H, 3,
+                                                   40.0, kernel=setup.kernel)
+            except RuntimeError as exc:
+                ctx.log(f"{setup.label}: no planar mean field ({exc})")
+                sigma, w = float("nan"), float(thermo.interface_width(total, TEMPERATURE))
+            else:
+                half = mf.z < 0.5 * mf.length
+                sigma = mf.tension
+                w = interface_theory.ten_ninety_width(mf.z[half], mf.rho[half], mf.rho[0],
+                                                      mf.rho[len(mf.z) // 2])
+            theories[key] = (sigma, w, float(thermo.surface_tension(total, TEMPERATURE)))
         return theories[key]
 
-    mf, width, sigma_local = theory(level["drops"][0].setup)
+    sigma_mf, width, sigma_local = theory(level["drops"][0].setup)
     result.parameters = {
         "temperature": TEMPERATURE, "mass": 0.4, "h": 2.0, "H": 4.0, "hard_collision": 0.6,
         "dt": 1e-4, "backend": "cython", "neighbours": "cells",
@@ -439,15 +456,21 @@ def drops(ctx: Context) -> CaseResult:
                   for r in level["drops"]],
         "mean-field width (10-90, mass density)": width,
     }
-    sigma_slab = None
+    sigma_slab, slab_key = None, None
     if level["slab"] is not None:
         setup, equilibrate, windows = level["slab"]
+        slab_key = _numerics_key(setup)
         samples, _ = run_slab(setup, equilibrate, windows, 100)
-        slab = summarise(samples, setup, margin=width)
+        slab_total = fluid.replace(M=interface_theory.effective_gradient_coefficient(
+            fluid, setup.H, 3, setup.kernel))
+        slab = summarise(samples, setup,
+                         margin=float(thermo.interface_width(slab_total, TEMPERATURE)))
         sigma_slab = slab.tension
-        result.headline["sigma 3D slab (virial)"] = sigma_slab
-        ctx.log(f"3D slab at T = {TEMPERATURE}: sigma {sigma_slab:.4g} (mean field "
-                f"{mf.tension:.4g})")
+        label = f"{setup.kernel} h = {setup.h:g}, H = {setup.H:g}"
+        result.headline[f"sigma 3D slab (virial), {label}"] = sigma_slab
+        result.headline[f"sigma 3D slab block error, {label}"] = slab.tension_err
+        ctx.log(f"3D slab at T = {TEMPERATURE}, {label}: sigma {sigma_slab:.4g} "
+                f"+- {slab.tension_err:.2g}")
     table = result.table("Pressure jump of drops at T = 0.7", [
         "settings", "nominal R", "box", "N", "R (equimolar)", "R / w", "R_in",
         "Delta p (virial)", "+-",
@@ -455,22 +478,24 @@ def drops(ctx: Context) -> CaseResult:
         "p_in", "p_out", "rho_in", "rho_out", "box virial p"])
     rows = []
     for run in level["drops"]:
-        mf_run, width_run, sigma_local_run = theory(run.setup)
+        sigma_run, width_run, sigma_local_run = theory(run.setup)
         s, sim = _measure(run, width_run)
         p_box = s.p_box
+        same_slab = sigma_slab is not None and _numerics_key(run.setup) == slab_key
+        slab_laplace = 2 * sigma_slab / s.radius if same_slab else float("nan")
         if run.setup.kernel == "lucy":
             rows.append((run, s))
         else:
+            reference = sigma_run if np.isfinite(sigma_run) else sigma_slab
             result.headline[f"{run.setup.label}, R {s.radius:.3g}: Delta p / (2 sigma / R)"] = (
-                s.dp / (2 * mf_run.tension / s.radius))
-            result.headline[f"sigma mean field, {run.setup.label}"] = mf_run.tension
-        laplace = 2 * mf_run.tension / s.radius
-        ctx.log(f"drop R = {s.radius:.3g}: Delta p {s.dp:.4g} +- {s.dp_err:.2g}, "
-                f"2 sigma / R = {laplace:.4g}")
+                s.dp / (2 * reference / s.radius) if reference is not None else float("nan"))
+        laplace = 2 * sigma_run / s.radius
+        ctx.log(f"drop {run.setup.label} R = {s.radius:.3g}: Delta p {s.dp:.4g} "
+                f"+- {s.dp_err:.2g}, 2 sigma / R = {laplace:.4g} (mean field), "
+                f"{slab_laplace:.4g} (3D slab)")
         table.add(run.setup.label, run.setup.radius, run.setup.box, sim.state.n, s.radius,
                   s.radius / width_run, s.r_in, s.dp, s.dp_err, s.dp_eos, laplace,
-                  2 * sigma_local_run / s.radius,
-                  2 * sigma_slab / s.radius if sigma_slab is not None else float("nan"),
+                  2 * sigma_local_run / s.radius, slab_laplace,
                   s.p_in, s.p_out, s.rho_in, s.rho_out, p_box)
         tag = f"R = {s.radius:.2f}"
         if run.setup.kernel != "lucy":
@@ -480,7 +505,7 @@ def drops(ctx: Context) -> CaseResult:
                      detail="(box-averaged virial pressure - pressure outside R_out) / Delta "
                             "p; the virial theorem of a body at rest in a uniform pressure "
                             "(any drop in mechanical equilibrium). Tolerance 5%: window noise.")
-        if s.r_in >= MIN_INNER_RADIUS:
+        if s.r_in >= MIN_INNER_RADIUS and np.isfinite(laplace):
             result.check(f"{tag}: Laplace, Delta p vs 2 sigma/R (mean field)", s.dp, laplace,
                          LAPLACE_TOL, unit="pressure",
                          detail="sigma of the planar mean field at T = 0.7 (3D kernels), R the "
@@ -489,18 +514,19 @@ def drops(ctx: Context) -> CaseResult:
                                 "-2 delta/R at R of 3-4 w, the clustered liquid's frozen "
                                 "stress (seeds scatter by 5%) and the mean field's 3% "
                                 "dependence on its band of modes at this T.")
-            if sigma_slab is not None:
-                result.check(f"{tag}: Laplace, Delta p vs 2 sigma/R (3D slab)", s.dp,
-                             2 * sigma_slab / s.radius, LAPLACE_TOL, unit="pressure",
-                             detail="sigma measured on a 3D slab with the same numerics. "
-                                    "Tolerance 15% as above.")
-    result.figures.append(_figure(ctx.out, rows, mf.tension, sigma_slab))
+        if s.r_in >= MIN_INNER_RADIUS and same_slab:
+            result.check(f"{tag}: Laplace, Delta p vs 2 sigma/R (3D slab)", s.dp,
+                         slab_laplace, LAPLACE_TOL, unit="pressure",
+                         detail="sigma measured on a 3D slab with the same numerics "
+                                f"({sigma_slab:.4g}; the planar mean field has no solution "
+                                "for them at T = 0.7). Tolerance 15% as above.")
+    result.figures.append(_figure(ctx.out, rows, sigma_mf, None))
     largest = rows[-1][1]
     result.headline.update({
         "largest drop R": largest.radius,
         "Delta p (virial)": largest.dp,
-        "2 sigma / R (mean field)": 2 * mf.tension / largest.radius,
-        "sigma mean field": mf.tension,
+        "2 sigma / R (mean field)": 2 * sigma_mf / largest.radius,
+        "sigma mean field": sigma_mf,
         "sigma square gradient M_total": sigma_local,
     })
     result.notes.extend([

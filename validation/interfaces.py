@@ -89,18 +89,24 @@ def _three_d(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
 
 
-def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
+def recommended_slab(T: float, threads: int) -> SlabSetup:
     """The 3D slab of :func:`_three_d` at the recommended settings of a flowing liquid
     (validation.liquid.RECOMMENDED: Wendland C4, h = 2.2, H = 3, glass start, particle
-    shifting), dt 2e-4.  Not in :data:`LEVELS` yet: the planar mean field
-    (interface_theory.solve_planar) does not converge for these numerics at T = 0.7
-    (residual 0.09 k_b T at the slab's period 30; no descent step at 40)."""
+    shifting), dt 2e-4.  The "drops" case measures sigma on it too."""
     from validation.liquid import RECOMMENDED as r
 
-    setup = SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
-                      mass=0.4, hard_collision=r["hard"], threads=threads, kernel=r["kernel"],
-                      h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4, shifting=r["shifting"])
-    return SlabRun(setup, equilibrate, windows, 100, frozenset({"sigma", "width"}))
+    return SlabSetup(dim=3, temperature=T, box=(10.0, 10.0, 30.0), slab_width=12.0,
+                     mass=0.4, hard_collision=r["hard"], threads=threads, kernel=r["kernel"],
+                     h=r["h"], H=r["H"], glass=r["glass"], dt=2e-4, shifting=r["shifting"])
+
+
+def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int,
+                         checks: frozenset[str] = frozenset({"sigma", "width"})) -> SlabRun:
+    """:func:`recommended_slab` as a run of the case.  At T = 0.7 the model's continuum
+    has no smooth planar interface for these numerics (H/h = 1.36 is below
+    interface_theory.stiffness_ratio, 1.81 there): no mean field to check against, a
+    table row; at T = 0.9 (ratio 1.41) the mean field exists."""
+    return SlabRun(recommended_slab(T, threads), equilibrate, windows, 100, checks)
 
 
 LEVELS: dict[str, list[SlabRun]] = {
@@ -108,11 +114,16 @@ LEVELS: dict[str, list[SlabRun]] = {
     "quick": [_two_d(1.0, (10.0, 40.0), 4000, 15, 2), _two_d(1.05, (10.0, 40.0), 5000, 15, 2)],
     "full": [_two_d(0.9, (12.0, 48.0), 5000, 20, 2, frozenset()),
              *[_two_d(T, (12.0, 48.0), 5000, 20, 2) for T in (0.95, 1.0, 1.05)],
-             _three_d(0.7, 2000, 10, 2)],
+             _three_d(0.7, 2000, 10, 2),
+             _three_d_recommended(0.7, 2000, 10, 2, frozenset()),
+             _three_d_recommended(0.9, 2000, 10, 2)],
 }
 """Slabs per level.  2D boxes 9x32 to 12x48 (the period must hold two interfaces and
 some bulk; relaxation slows towards T_c, hence 5000 steps there).  At T = 0.9 the 2D
-vapour spacing is 1.6 h: a table row."""
+vapour spacing is 1.6 h: a table row.  The 3D slabs at the recommended settings of a
+flowing liquid: sigma and the width at T = 0.9; at T = 0.7, where the mean field has no
+smooth solution for them, a table row (its sigma is the "drops" case's reference for drops
+of the same numerics)."""
 
 SIGMA_TOL = 0.10
 """sigma against the mean field: the bulk phases of a particle arrangement at rest
@@ -153,30 +164,45 @@ class SlabTheory:
     p_coex: float
     rho_v: float
     rho_l: float
-    profile: interface_theory.PlanarProfile
+    stiffness: float  # K(rho_l) = M + M_H + K_h(rho_l), interface_theory.gradient_stiffness
+    profile: interface_theory.PlanarProfile | None  # None: the mean field has no solution
+    mean_field_error: str | None = None
 
 
 def slab_theory(setup: SlabSetup, mass_per_area: float) -> SlabTheory:
-    """Mean field for the slab's period and mass, and the local square-gradient values."""
+    """Mean field for the slab's period and mass, and the local square-gradient values.
+
+    Where the mean field has no solution for the slab's numerics (a negative gradient
+    stiffness, see :func:`vdwsph.interface_theory.gradient_stiffness`), its values are
+    NaN and ``mean_field_error`` says why."""
     fluid, T, dim = water(), setup.temperature, setup.dim
     length = float(setup.box[setup.axis])
     kernel = setup.kernel
-    mf = interface_theory.solve_planar(fluid, T, setup.h, setup.H, dim, length,
-                                       mass_per_area=mass_per_area, kernel=kernel)
+    rho_v, rho_l, p_coex = (float(x) for x in thermo.binodal(fluid, T))
     total = fluid.replace(M=interface_theory.effective_gradient_coefficient(fluid, setup.H, dim,
                                                                              kernel))
-    half, mid = mf.z < 0.5 * length, len(mf.z) // 2
-    rho_v, rho_l, p_coex = (float(x) for x in thermo.binodal(fluid, T))
-    return SlabTheory(
-        tension=mf.tension,
+    local = dict(
         tension_local=float(thermo.surface_tension(total, T)),
         tension_local_k=interface_theory.local_tension(fluid, T, setup.H, dim, setup.h, kernel),
+        width_local=float(thermo.interface_width(total, T)),
+        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h, kernel),
+        p_coex=p_coex, rho_v=rho_v, rho_l=rho_l,
+        stiffness=float(interface_theory.gradient_stiffness(fluid, rho_l, T, setup.h, setup.H,
+                                                            dim, kernel)))
+    try:
+        mf = interface_theory.solve_planar(fluid, T, setup.h, setup.H, dim, length,
+                                           mass_per_area=mass_per_area, kernel=kernel)
+    except RuntimeError as exc:
+        nan = float("nan")
+        return SlabTheory(tension=nan, width_fit=nan, width_short=nan, pressure=nan,
+                          profile=None, mean_field_error=str(exc), **local)
+    half, mid = mf.z < 0.5 * length, len(mf.z) // 2
+    return SlabTheory(
+        tension=mf.tension,
         width_fit=fit_slab(mf.z, mf.rho, length, setup.axis).width_10_90,
         width_short=interface_theory.ten_ninety_width(
             mf.z[half], mf.rho_short[half], mf.rho_short[0], mf.rho_short[mid]),
-        width_local=float(thermo.interface_width(total, T)),
-        width_local_k=interface_theory.local_width(fluid, T, setup.H, dim, setup.h, kernel),
-        pressure=mf.pressure_vapour, p_coex=p_coex, rho_v=rho_v, rho_l=rho_l, profile=mf,
+        pressure=mf.pressure_vapour, profile=mf, **local,
     )
 
 
@@ -232,13 +258,17 @@ def _run_one(run: SlabRun, ctx: Context) -> tuple[SlabSummary, SlabTheory, objec
     summary = summarise(samples, setup, margin=theory.width_local, blocks=5)
     ctx.log(f"{run.label}: sigma {summary.tension:.4g} +- {summary.tension_err:.2g} "
             f"(mean field {theory.tension:.4g}), width {summary.width_fit:.3g} "
-            f"({theory.width_fit:.3g})")
+            f"({theory.width_fit:.3g}), K(rho_l) {theory.stiffness:.3g}")
     return summary, theory, sim
 
 
 def _checks(result: CaseResult, run: SlabRun, s: SlabSummary, t: SlabTheory) -> None:
-    """The checks named in ``run.checks``."""
+    """The checks named in ``run.checks`` (a check against a mean field that has no solution
+    fails, naming why)."""
     label, on = run.label, run.checks
+    if t.profile is None and on & {"sigma", "width", "pressure"}:
+        result.check(f"{label}: the planar mean field exists", 1.0, 0.0, 0.0, relative=False,
+                     detail=t.mean_field_error or "")
     if "sigma" in on:
         result.check(f"{label}: sigma vs mean field", s.tension, t.tension, SIGMA_TOL,
                      unit="tension",
@@ -282,7 +312,7 @@ PRESSURE_TOL_TEXT = ("Tolerance 3%: summation densities of particles differ from
 def _tables(result: CaseResult):
     sig = result.table("Surface tension (virial route) against theory", [
         "slab", "N", "sigma", "+-", "sigma w/o collisions", "mean field",
-        "square gradient M_total", "with K_h(rho)", "checks"])
+        "square gradient M_total", "with K_h(rho)", "K(rho_l) / M_total", "checks"])
     width = result.table("Interface width (10-90) and bulk state", [
         "slab", "tanh fit of rho", "mean field (fit)", "h-smoothed rho", "mean field rho_h",
         "square gradient M_total", "with K_h(rho)", "rho_v", "rho_l", "binodal rho_v",
@@ -298,6 +328,8 @@ def _add_rows(tables, run: SlabRun, s: SlabSummary, t: SlabTheory, n: int,
     sig, width, mech = tables
     sig.add(run.label, n, s.tension, s.tension_err, s.tension_no_collisions,
             t.tension, t.tension_local, t.tension_local_k,
+            t.stiffness / interface_theory.effective_gradient_coefficient(
+                water(), run.setup.H, run.setup.dim, run.setup.kernel),
             ", ".join(sorted(run.checks)) or "no")
     width.add(run.label, s.width_fit, t.width_fit, s.width_short, t.width_short,
               t.width_local, t.width_local_k, s.rho_v, s.rho_l, t.rho_v, t.rho_l)
@@ -400,6 +432,15 @@ NOTES = [
     "liquid is resolved, its vapour nearly empty, so P_N is not the vapour pressure there.",
     "Collisions and the frozen structure relax slowly near T_c: at T = 1.05 the virial tension "
     "of a 2D slab falls from +17% to -2% of the mean field between 3000 and 6000 steps.",
+    "The recommended settings of a flowing liquid (Wendland C4, h = 2.2, H = 3, glass, "
+    "shifting) have H/h = 1.36. The liquid's gradient stiffness K(rho_l) = M + M_H + K_h(rho_l) "
+    "(table) is negative below H/h = interface_theory.stiffness_ratio (1.81 at T = 0.7, 1.41 at "
+    "0.9): the repulsion's smoothing over h outweighs the cohesion's over H, the continuum "
+    "liquid gains free energy from density waves a kernel long, and at T = 0.7 the planar mean "
+    "field has no smooth solution (its band-limited stationary profiles depend on the band, "
+    "sigma 1.67e4 to 1.40e4 for k h < 7 to 12, with the liquid's pressure off the vapour's). "
+    "The slab at T = 0.7 is then a table row, and its sigma the reference of the 'drops' case "
+    "for drops of the same numerics; at T = 0.9 the mean field exists and is checked.",
     "The block standard error is the noise of one arrangement, not the uncertainty: four "
     "seeds of the test-size slab (2D, T = 1, 9 x 32, 3000 steps) gave sigma +1.3, +8.0, +2.3 "
     "and +6.9% off the mean field, with block errors of 0.5%. The frozen arrangement differs "
@@ -432,7 +473,7 @@ def interface(ctx: Context) -> CaseResult:
                   sim.integrator.collisions / max(sim.state.step, 1))
         _checks(result, run, summary, theory)
         points.append((run, summary))
-        if reference is None or run.setup.temperature == 1.0:
+        if theory.profile is not None and (reference is None or run.setup.temperature == 1.0):
             reference = (run, summary, theory)
     result.figures.append(_profile_figure(ctx.out, *reference))
     curve_t = np.linspace(0.7, 1.12, ctx.pick({"test": 4, "quick": 8, "full": 12}))
