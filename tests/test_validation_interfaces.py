@@ -102,3 +102,12 @@ def test_drop_state_has_the_drop_and_the_vapour() -> None:
     assert np.count_nonzero(r > 5.5) * 0.4 / (18.0**3 - 4 / 3 * np.pi * 5.5**3) == \
         pytest.approx(rho_v, rel=0.25)
     np.testing.assert_allclose(drop_centre(state), 9.0, atol=0.05)
+
+
+def test_stiffness_case_finds_the_mean_field_only_where_the_liquid_is_stiff(tmp_path) -> None:
+    from validation.stiffness import stiffness
+
+    result = stiffness(Context("test", tmp_path, 1, verbose=False))
+    assert [c.passed for c in result.checks] == [True, True]
+    assert result.headline["stiffness ratio (H/h at K(rho_l) = 0)"] == pytest.approx(1.81,
+                                                                                     abs=0.01)

@@ -31,6 +31,7 @@ CASES: dict[str, str] = {
     "attractor": "validation.attractor:attractor",
     "flow": "validation.liquid:flow",
     "layering": "validation.liquid:layering",
+    "stiffness": "validation.stiffness:stiffness",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""
 
