@@ -18,6 +18,7 @@ from validation.attractor import (
     stored_run,
 )
 from validation.record import Context
+from vdwsph.scene import parse_scene
 
 
 def test_both_starts_share_one_box_that_resolves_the_vapour() -> None:
@@ -151,3 +152,16 @@ def test_report_of_stored_runs_lists_what_was_not_run(reduced_case, tmp_path) ->
     assert any("partly run" in note for note in doc["notes"])  # its progress file is kept
     assert sum(c["detail"] == "not run" and not c["passed"] for c in doc["checks"]) == 2
     assert (tmp_path / "report.md").exists()
+
+
+def test_cold_slabs_hold_every_particle_and_keep_the_stored_names_of_the_others() -> None:
+    by_t = {s.T: s for s in setups("full") if s.side == "below"}
+    assert by_t[0.7].thermostat == "local" and by_t[0.8].thermostat == "rescale"
+    scene = parse_scene(by_t[0.7].scene_text(), source="T = 0.7")
+    assert scene.stages[0].thermostat == "local" and scene.stages[0].tau == by_t[0.7].tau
+    assert parse_scene(by_t[0.8].scene_text(), source="T = 0.8").stages[0].tau is None
+    # the mean-temperature default adds nothing to a setup's physics, so the names of the
+    # runs stored before the choice existed still find them
+    assert "thermostat" not in by_t[0.8].physics()
+    assert by_t[0.7].physics()["thermostat"] == "local"
+    assert by_t[0.7].lineage != replace(by_t[0.7], thermostat="rescale").lineage

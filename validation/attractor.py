@@ -1,6 +1,7 @@
 """Validation case "attractor": coexistence reached from both sides with a variable h.
 
-A planar liquid slab in its vapour (periodic box, rescale thermostat at T)
+A planar liquid slab in its vapour (periodic box, thermostat at T: the mean temperature,
+or every particle's below T = 0.75, :data:`LOCAL_THERMOSTAT_BELOW`)
 is started away from the Maxwell binodal on both sides: from *below* (the
 liquid 5% thin, the vapour at half the binodal density) and from *above*
 (the liquid 5% dense, the vapour at twice the binodal, or 1.5 times where
@@ -101,8 +102,9 @@ hard_collision = {hard}
 
 [[stage]]
 steps = {steps}
-thermostat = "rescale"
+thermostat = "{thermostat}"
 temperature = {T}
+{tau}
 
 [output]
 frame_every = 0
@@ -147,6 +149,12 @@ class SlabStart:
     """The thermostat's stage lasts ``stage_margin * steps`` steps of dt, so that it acts on
     every step: adaptive steps are longer than dt, and past the protocol's end a run has
     no thermostat.  The run is cut by its count of steps."""
+    thermostat: str = "rescale"
+    """"rescale" (the mean temperature) or "local" (every particle, time constant ``tau``):
+    see :data:`LOCAL_THERMOSTAT_BELOW`."""
+    tau: float = 0.01
+
+    _DEFAULT_THERMOSTAT = ("rescale", 0.01)
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:
@@ -190,7 +198,10 @@ class SlabStart:
     def physics(self) -> dict:
         """The setup without the backend and the threads, which change results only at
         round-off (tests/test_backend_contract.py, tests/test_adaptive_backends.py)."""
-        return {k: v for k, v in asdict(self).items() if k not in ("backend", "threads")}
+        physics = {k: v for k, v in asdict(self).items() if k not in ("backend", "threads")}
+        if (self.thermostat, self.tau) == self._DEFAULT_THERMOSTAT:  # the names of runs
+            del physics["thermostat"], physics["tau"]                  # stored before them
+        return physics
 
     @property
     def key(self) -> str:
@@ -223,7 +234,8 @@ class SlabStart:
             dt=self.dt, adaptive_dt=str(self.adaptive_dt).lower(), cfl=self.cfl,
             backend=self.backend, threads=self.threads,
             hard=self.hard, smoothing=smoothing,
-            steps=self.stage_margin * (steps or self.steps))
+            steps=self.stage_margin * (steps or self.steps), thermostat=self.thermostat,
+            tau=f"tau = {self.tau}" if self.thermostat == "local" else "")
 
 
 @dataclass
@@ -445,7 +457,18 @@ def setups(level: str) -> list[SlabStart]:
         return [replace(base, side=s) for s in SIDES]
     temperatures = (0.9,) if level == "quick" else FULL_TEMPERATURES
     steps = 6000 if level == "full" else 1500
-    return [SlabStart(T, s, steps=steps) for T in temperatures for s in SIDES]
+    return [SlabStart(T, s, steps=steps,
+                      thermostat="local" if T < LOCAL_THERMOSTAT_BELOW else "rescale")
+            for T in temperatures for s in SIDES]
+
+
+LOCAL_THERMOSTAT_BELOW = 0.75
+"""Slabs below this T hold every particle's temperature (thermostat "local", tau 0.01 ns,
+50-70 steps), not the mean.  With the mean held, at T = 0.7 from below the far vapour was
+at T = 0.664 (the liquid at 0.701) after 5000 steps and its density fell from 0.49 to 0.465
+of the binodal instead of rising: the particles that evaporate cool by expanding, and
+conduction through the few vapour particles does not heat them back.  At T = 0.8-1.0 the
+vapour's temperature was within 3e-4 of the liquid's at the end of every run."""
 
 
 def attractor(ctx: Context) -> CaseResult:
