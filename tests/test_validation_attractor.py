@@ -165,3 +165,15 @@ def test_cold_slabs_hold_every_particle_and_keep_the_stored_names_of_the_others(
     assert "thermostat" not in by_t[0.8].physics()
     assert by_t[0.7].physics()["thermostat"] == "local"
     assert by_t[0.7].lineage != replace(by_t[0.7], thermostat="rescale").lineage
+
+
+def test_stiffness_study_writes_its_table(tmp_path) -> None:
+    from validation.attractor_stiffness import main
+
+    assert main(["--steps", "200", "--ratios", "1.5", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "attractor_stiffness.json").read_text())
+    assert doc["stiffness_ratio"] == pytest.approx(1.79, abs=0.01)
+    assert [(r["H/h"], r["side"], r["steps"]) for r in doc["rows"]] == [
+        (1.5, "below", 200), (1.5, "above", 200)]
+    # negative stiffness at H/h = 1.5: K(rho_l) < 0
+    assert all(r["K(rho_l)/M_total"] < 0 for r in doc["rows"])
