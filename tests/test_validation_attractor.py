@@ -171,7 +171,7 @@ def test_stiffness_study_writes_its_table(tmp_path) -> None:
     from validation.attractor_stiffness import main
 
     assert main(["--steps", "200", "--ratios", "1.5", "--out", str(tmp_path)]) == 0
-    doc = json.loads((tmp_path / "attractor_stiffness.json").read_text())
+    doc = json.loads((tmp_path / "attractor_stiffness_T0.7.json").read_text())
     assert doc["stiffness_ratio"] == pytest.approx(1.79, abs=0.01)
     assert [(r["H/h"], r["side"], r["steps"]) for r in doc["rows"]] == [
         (1.5, "below", 200), (1.5, "above", 200)]

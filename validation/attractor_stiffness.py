@@ -7,7 +7,7 @@ H / h on both sides of the ratio at which the liquid's gradient stiffness vanish
 (:func:`vdwsph.interface_theory.stiffness_ratio`, 1.81 at T = 0.7; the same in 2D and 3D
 for one kernel shape on both scales).  Each run is stored (and continued when asked for
 more steps) in ``<out>/attractor_stiffness_runs``; the table goes to
-``<out>/attractor_stiffness.json`` and to the terminal.  A few minutes on one core each.
+``<out>/attractor_stiffness_T<T>.json`` and to the terminal.  A few minutes on one core each.
 """
 
 from __future__ import annotations
@@ -61,9 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     ratio_0 = interface_theory.stiffness_ratio(fluid, args.T, 1.2, 2)
     doc = {"temperature": args.T, "stiffness_ratio": ratio_0, "steps": args.steps, "rows": rows}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "attractor_stiffness.json").write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"K(rho_l) = 0 at H/h = {ratio_0:.3f} (h = 1.2); written "
-          f"{out / 'attractor_stiffness.json'}")
+    path = out / f"attractor_stiffness_T{args.T:g}.json"
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"K(rho_l) = 0 at H/h = {ratio_0:.3f} (h = 1.2); written {path}")
     return 0
 
 
