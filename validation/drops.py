@@ -437,7 +437,9 @@ def drops(ctx: Context) -> CaseResult:
                                                    40.0, kernel=setup.kernel)
             except RuntimeError as exc:
                 ctx.log(f"{setup.label}: no planar mean field ({exc})")
-                sigma, w = float("nan"), float(thermo.interface_width(total, TEMPERATURE))
+                sigma = float("nan")
+                w = interface_theory.local_width(fluid, TEMPERATURE, setup.H, 3,
+                                                 kernel=setup.kernel)
             else:
                 half = mf.z < 0.5 * mf.length
                 sigma = mf.tension
@@ -461,10 +463,8 @@ def drops(ctx: Context) -> CaseResult:
         setup, equilibrate, windows = level["slab"]
         slab_key = _numerics_key(setup)
         samples, _ = run_slab(setup, equilibrate, windows, 100)
-        slab_total = fluid.replace(M=interface_theory.effective_gradient_coefficient(
-            fluid, setup.H, 3, setup.kernel))
-        slab = summarise(samples, setup,
-                         margin=float(thermo.interface_width(slab_total, TEMPERATURE)))
+        slab = summarise(samples, setup, margin=interface_theory.local_width(
+            fluid, TEMPERATURE, setup.H, 3, kernel=setup.kernel))
         sigma_slab = slab.tension
         label = f"{setup.kernel} h = {setup.h:g}, H = {setup.H:g}"
         result.headline[f"sigma 3D slab (virial), {label}"] = sigma_slab

@@ -120,8 +120,9 @@ class Thermostat:
     """Acts on the thermal part c_v T of the internal energy, never on velocities.
 
     It is called by the model between the density pass and the EOS at the
-    start of each step (so it needs no extra evaluation): T_i is scaled by a
-    common factor and u_i = c_v T_i - a rho_L,i is reset from it.
+    start of each step (so it needs no extra evaluation): the new T_i come
+    from :meth:`temperatures` (by default T_i scaled by the common
+    :meth:`factor`) and u_i = c_v T_i - a rho_L,i is reset from them.
     """
 
     def __init__(self, fluid: Fluid, temperature: float | Variant):
@@ -135,12 +136,21 @@ class Thermostat:
     def factor(self, mean_t: float, target: float) -> float:
         raise NotImplementedError
 
+    def temperatures(self, m: Array, t: Array, target: float) -> Array:
+        """The particles' temperatures after this step's action on ``t``."""
+        return self.factor(mean_temperature(m, t), target) * t
+
     def __call__(self, state: State, rho: Array, rho_long: Array) -> None:
         f = self.fluid
         t = (state.u + f.a * rho_long) / f.c_v
         target = self.temperature(state.step if self.clock is None else self.clock(state))
-        s = self.factor(mean_temperature(state.m, t), target)
-        state.u[:] = f.c_v * (s * t) - f.a * rho_long
+        state.u[:] = f.c_v * self.temperatures(state.m, t, target) - f.a * rho_long
+
+
+def _time_constant(tau: float) -> float:
+    if tau <= 0:
+        raise ValueError(f"thermostat time constant tau must be positive, got {tau}")
+    return float(tau)
 
 
 class RescaleThermostat(Thermostat):
@@ -158,9 +168,7 @@ class RelaxationThermostat(Thermostat):
 
     def __init__(self, fluid: Fluid, temperature: float | Variant, tau: float):
         super().__init__(fluid, temperature)
-        if tau <= 0:
-            raise ValueError(f"thermostat time constant tau must be positive, got {tau}")
-        self.tau = float(tau)
+        self.tau = _time_constant(tau)
 
     def factor(self, mean_t: float, target: float) -> float:
         return 1.0 + (self.dt / self.tau) * (target / mean_t - 1.0)
@@ -180,16 +188,10 @@ class LocalThermostat(Thermostat):
 
     def __init__(self, fluid: Fluid, temperature: float | Variant, tau: float):
         super().__init__(fluid, temperature)
-        if tau <= 0:
-            raise ValueError(f"thermostat time constant tau must be positive, got {tau}")
-        self.tau = float(tau)
+        self.tau = _time_constant(tau)
 
-    def __call__(self, state: State, rho: Array, rho_long: Array) -> None:
-        f = self.fluid
-        t = (state.u + f.a * rho_long) / f.c_v
-        target = self.temperature(state.step if self.clock is None else self.clock(state))
-        w = min(self.dt / self.tau, 1.0)
-        state.u[:] = f.c_v * (t + w * (target - t)) - f.a * rho_long
+    def temperatures(self, m: Array, t: Array, target: float) -> Array:
+        return t + min(self.dt / self.tau, 1.0) * (target - t)
 
 
 class BoxRescale:
