@@ -17,7 +17,9 @@ flowing liquid, validation.liquid.RECOMMENDED, but for H):
   (H/h = 2, K(rho_l) > 0): the virial sigma, the h-smoothed 10-90 width and the
   liquid density.  Checked at H = 4.4 against the mean field (sigma and width within
   the "interface" case's 10%, the liquid within 1%); reported at H = 3, where there is
-  nothing to check against.
+  nothing to check against.  The slabs start at the binodal densities: the liquid check
+  shows that it stays there, not that it is reached (for that, validation.attractor and
+  validation.attractor_stiffness start on both sides).
 """
 
 from __future__ import annotations
