@@ -27,10 +27,12 @@ CASES: dict[str, str] = {
     "interface": "validation.interfaces:interface",
     "drops": "validation.drops:drops",
     "extremes": "validation.extremes:extremes",
+    "dissipation": "validation.dissipation:dissipation",
     "strain": "validation.strain:strain",
     "attractor": "validation.attractor:attractor",
     "flow": "validation.liquid:flow",
     "layering": "validation.liquid:layering",
+    "layering_wide": "validation.liquid:layering_wide",
     "stiffness": "validation.stiffness:stiffness",
 }
 """Case name (as given to ``--only``) -> ``module:function``, in the order the suite runs them."""

@@ -55,8 +55,8 @@ from validation.strain import StrainRun, StrainSetup, run_strain
 from vdwsph import thermo, water
 from vdwsph.blocks import block_means
 
-__all__ = ["RECOMMENDED", "flow", "layering", "maxwell_fit", "core_profile", "Layering",
-           "slab_runs"]
+__all__ = ["RECOMMENDED", "flow", "layering", "layering_wide", "maxwell_fit", "core_profile",
+           "Layering", "slab_runs", "wide_runs"]
 
 RECOMMENDED = {"kernel": "wendland_c4", "h": 2.2, "H": 3.0, "glass": True, "hard": 0.6,
                "shifting": (0.2, 4)}
@@ -73,6 +73,8 @@ LAYERING_FACTOR = 2.0
 BLOCKS = 5
 BIN = 0.2
 REFERENCE_SEEDS = 3
+WIDE_RATIO = 2.0
+"""H / h of the "layering_wide" slabs."""
 
 
 # ------------------------------------------------------------------ flow: the long strain test
@@ -376,8 +378,9 @@ def glass_reference(setup: SlabSetup, core: float, seeds: int = REFERENCE_SEEDS,
     return Reference(float(np.sqrt(np.mean(np.square(spreads)))), float(np.mean(peaks)), seeds)
 
 
-def _layering_figure(out: Path, rows: list[tuple[SlabRun, object, Layering, Reference]]) -> str:
-    name = "layering_profiles.png"
+def _layering_figure(out: Path, rows: list[tuple[SlabRun, object, Layering, Reference]],
+                     stem: str = "layering_profiles") -> str:
+    name = f"{stem}.png"
     with saved_figure(out / name, 1, 1, figsize=(8.0, 5.5)) as (_, ax):
         for k, (run, d, lay, ref) in enumerate(rows):
             ax.errorbar(lay.z, lay.profile / d.liquid_theory - 1, yerr=lay.bin_error
@@ -396,6 +399,33 @@ def layering(ctx: Context) -> CaseResult:
     """3D slabs at the recommended settings from both sides (module docstring)."""
     result = CaseResult("layering", "Slabs at the recommended settings: liquid density and "
                                     "no lattice layering")
+    return _layering(ctx, result, slab_runs(ctx.level), "layering_profiles")
+
+
+def wide_runs(level: str) -> list[SlabRun]:
+    """The slabs of "layering_wide": T = 0.7 from both sides with H = 2 h (quick sizes)."""
+    if level == "test":
+        return []
+    H = WIDE_RATIO * RECOMMENDED["h"]
+    return [SlabRun(slab_setup(0.7, start, level, H=H), start, 1500, 1500, 25)
+            for start in ("low", "high")]
+
+
+def layering_wide(ctx: Context) -> CaseResult:
+    """The layering slabs at T = 0.7 with H = 2 h: the candidate for the recommended H.
+
+    H / h = 2 is above :func:`vdwsph.interface_theory.stiffness_ratio` (1.81 at
+    T = 0.7), where the planar interface has a smooth mean field and the
+    slab's sigma matches it (the "stiffness" case).  Same checks as "layering";
+    the slab is 3 H = 13.2 thick, the quick level's steps at every level.
+    """
+    result = CaseResult("layering_wide", f"Slabs at H = {WIDE_RATIO:g} h: liquid density and "
+                                         "no lattice layering")
+    return _layering(ctx, result, wide_runs(ctx.level), "layering_wide_profiles")
+
+
+def _layering(ctx: Context, result: CaseResult, runs: list[SlabRun], figure: str
+              ) -> CaseResult:
     table = Table("Slabs started away from the answer (liquid 5% low / high, vapour half / "
                   "twice the binodal)",
                   ["case", "T", "slab", "slab/H", "N", "start liquid", "start vapour",
@@ -404,7 +434,7 @@ def layering(ctx: Context) -> CaseResult:
                    "time noise", "layer peak S", "glass S", "S / glass", "frames", "wall s"])
     result.tables.append(table)
     rows = []
-    for run in slab_runs(ctx.level):
+    for run in runs:
         s = run.setup
         frames = run_frames(s, run.equilibrate, run.sample, run.every, log=ctx.log)
         d = bulk_densities(frames)
@@ -445,5 +475,5 @@ def layering(ctx: Context) -> CaseResult:
         "It is far below the spread because the particle arrangement hardly changes over the "
         "sampling (the particles carry no thermal motion); the noise of the check is "
         "therefore the static one of an unlayered disordered arrangement at the same N.")
-    result.figures.append(_layering_figure(ctx.out, rows))
+    result.figures.append(_layering_figure(ctx.out, rows, figure))
     return result
