@@ -25,7 +25,7 @@ from pathlib import Path
 
 from vdwsph import State
 
-__all__ = ["lammps_executable", "lammps_version", "run_lammps"]
+__all__ = ["lammps_compiler", "lammps_executable", "lammps_version", "run_lammps"]
 
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps")
 
@@ -64,6 +64,15 @@ def lammps_version(lmp: str) -> str:
         if line.startswith("Large-scale") or "LAMMPS (" in line:
             return line.strip()
     return out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+
+
+def lammps_compiler(lmp: str) -> str:
+    """The compiler line of ``lmp -h``."""
+    out = subprocess.run([lmp, "-h"], capture_output=True, text=True, timeout=60, env=_env())
+    for line in out.stdout.splitlines():
+        if line.startswith("Compiler:"):
+            return line.removeprefix("Compiler:").strip()
+    return "unknown"
 
 
 def _data_file(path: Path, state: State, energy_per_particle: float, rho0: float) -> None:

@@ -29,7 +29,12 @@ from __future__ import annotations
 import statistics
 import time
 
-from benchmarks.lammps_peer import lammps_executable, lammps_version, run_lammps
+from benchmarks.lammps_peer import (
+    lammps_compiler,
+    lammps_executable,
+    lammps_version,
+    run_lammps,
+)
 from benchmarks.record import Context, Result, save_figure
 from benchmarks.systems import lattice_state, make_model, pairs_within, run_steps
 from vdwsph import Fluid, backends, water
@@ -115,9 +120,17 @@ def run(ctx: Context) -> Result:
     res = Result(NAME, TITLE, parameters={
         "dt": DT, "skin": SKIN, "av_alpha": ALPHA, "av_beta": 0.0, "mass": 0.4,
         "number_density": 1.0, "temperature": TEMPERATURE, "integrator": "kick_drift_kick",
-        "method": "cells", "lammps": lammps_version(lmp) if lmp else None,
-        "reference_ns_per_pair": REFERENCE_NS, "target_ns_per_pair": TARGET_NS,
-        "target_two_thread_speedup": TARGET_SPEEDUP, **cfg})
+        "method": "cells", "reference_ns_per_pair": REFERENCE_NS,
+        "target_ns_per_pair": TARGET_NS, "target_two_thread_speedup": TARGET_SPEEDUP, **cfg,
+        "lammps_version": lammps_version(lmp) if lmp else None,
+        "lammps_compiler": lammps_compiler(lmp) if lmp else None})
+    if lmp:
+        res.notes.append(
+            f"Compilers: LAMMPS {res.parameters['lammps_version']}, the PyPI wheel (a manylinux "
+            f"build, which must run on any x86-64), compiled with "
+            f"{res.parameters['lammps_compiler']}; vdwsph built here "
+            "(flags in the machine lines: fortran_args, c_args; -march=native unless "
+            "-Dnative=false).")
     if cfg["lammps"] and lmp is None:
         res.notes.append("LAMMPS is not installed here (no working `lmp` with sph/idealgas); "
                          "its runs are skipped.")

@@ -573,7 +573,7 @@ def _run(args, stop: _StopCheck) -> int:
             pass
     if status == 0:
         obs = sim.observables()
-        print(f"done       {sim.state.step} steps in {sim.wall_time:.1f} s; "
+        print(f"done       {sim.state.step} steps in {sim.wall_time:.2f} s; "
               f"mean T = {obs['mean_temperature']:.4f}, density {obs['min_density']:.4f}"
               f" - {obs['max_density']:.4f}; wrote {out_path}")
         if args.report:
