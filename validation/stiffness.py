@@ -17,9 +17,10 @@ flowing liquid, validation.liquid.RECOMMENDED, but for H):
   (H/h = 2, K(rho_l) > 0): the virial sigma, the h-smoothed 10-90 width and the
   liquid density.  Checked at H = 4.4 against the mean field (sigma and width within
   the "interface" case's 10%, the liquid within 1%); reported at H = 3, where there is
-  nothing to check against.  The slabs start at the binodal densities: the liquid check
-  shows that it stays there, not that it is reached (for that, validation.attractor and
-  validation.attractor_stiffness start on both sides).
+  nothing to check against; and at T = 0.9 with H = 4.4, where the "interface" case's
+  slab at H = 3 is 22% below its mean field.  The slabs start at the binodal densities:
+  the liquid check shows that it stays there, not that it is reached (for that,
+  validation.attractor and validation.attractor_stiffness start on both sides).
 """
 
 from __future__ import annotations
@@ -47,17 +48,20 @@ SCAN_H = (3.0, 3.2, 3.4, 3.5, 3.6, 3.8, 4.0, 4.4)
 """The long supports of the mean-field scan (h = 2.2)."""
 
 
-def _slab(H: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
-    run = _three_d_recommended(TEMPERATURE, equilibrate, windows, threads)
+def _slab(H: float, equilibrate: int, windows: int, threads: int,
+          T: float = TEMPERATURE) -> SlabRun:
+    run = _three_d_recommended(T, equilibrate, windows, threads)
     return replace(run, setup=replace(run.setup, H=H))
 
 
 LEVELS: dict[str, list[SlabRun]] = {
     "test": [],
     "quick": [_slab(4.4, 1000, 5, 2)],
-    "full": [_slab(3.0, 2000, 10, 2), _slab(4.4, 2000, 10, 2)],
+    "full": [_slab(3.0, 2000, 10, 2), _slab(4.4, 2000, 10, 2), _slab(4.4, 2000, 10, 2, T=0.9)],
 }
-"""The SPH slabs per level (the test level runs the mean-field scan only)."""
+"""The SPH slabs per level (the test level runs the mean-field scan only).  At T = 0.9 the
+"interface" case's recommended slab (H = 3) is 22% below its mean field; the full level
+runs it at H = 4.4 too."""
 
 
 def stiffness(ctx: Context) -> CaseResult:
@@ -90,8 +94,8 @@ def stiffness(ctx: Context) -> CaseResult:
     result.check("a planar mean field at H = 4.4 (K(rho_l) > 0)",
                  float(rows[4.4][3] == "smooth"), 1.0, 0.0, relative=False,
                  detail=f"H/h = {4.4 / h:.3g}")
-    slabs = result.table(f"3D slabs at T = {TEMPERATURE:g} (the recommended settings but H)",
-                         ["slab", "N", "K(rho_l) / M_total", "sigma (virial)", "+-",
+    slabs = result.table("3D slabs (the recommended settings but H)",
+                         ["slab", "T", "N", "K(rho_l) / M_total", "sigma (virial)", "+-",
                           "sigma mean field", "10-90 width h-smoothed", "mean field",
                           "liquid / binodal", "wall s"])
     for run in ctx.pick(LEVELS):
@@ -99,28 +103,31 @@ def stiffness(ctx: Context) -> CaseResult:
         s, t, sim = _run_one(run, ctx)
         wall = time.perf_counter() - t0
         m_total = interface_theory.effective_gradient_coefficient(fluid, run.setup.H, 3, kernel)
-        slabs.add(run.label, sim.state.n, t.stiffness / m_total, s.tension, s.tension_err,
+        T = run.setup.temperature
+        slabs.add(run.label, T, sim.state.n, t.stiffness / m_total, s.tension, s.tension_err,
                   t.tension, s.width_short, t.width_short, s.rho_l / t.rho_l, wall)
         if t.profile is None:
             continue
-        result.check(f"H = {run.setup.H:g}: sigma vs mean field", s.tension, t.tension,
+        tag = f"T = {T:g}, H = {run.setup.H:g}"
+        result.check(f"{tag}: sigma vs mean field", s.tension, t.tension,
                      SIGMA_TOL, unit="tension",
                      detail=f"virial sigma +- {s.tension_err:.3g} (block error); tolerance "
                             "as in the 'interface' case")
-        result.check(f"H = {run.setup.H:g}: 10-90 width of the h-smoothed density",
+        result.check(f"{tag}: 10-90 width of the h-smoothed density",
                      s.width_short, t.width_short, WIDTH_TOL, unit="length")
-        result.check(f"H = {run.setup.H:g}: liquid density vs binodal", s.rho_l, t.rho_l,
+        result.check(f"{tag}: liquid density vs binodal", s.rho_l, t.rho_l,
                      LIQUID_TOL, unit="density",
                      detail="mass per volume of the slab's core (validation.slabs)")
     result.parameters = {"temperature": TEMPERATURE, "kernel": kernel, "h": h,
                          "stiffness_ratio": ratio,
-                         "slabs": [{"label": r.label, "H": r.setup.H, "box": list(r.setup.box),
+                         "slabs": [{"label": r.label, "T": r.setup.temperature, "H": r.setup.H,
+                   "box": list(r.setup.box),
                                     "equilibrate": r.equilibrate, "windows": r.windows}
                                    for r in ctx.pick(LEVELS)]}
     result.headline = {"stiffness ratio (H/h at K(rho_l) = 0)": ratio}
     for r in slabs.rows:
-        if np.isfinite(r[5]):
-            result.headline[f"{r[0]}: sigma / mean field"] = r[3] / r[5]
+        if np.isfinite(r[6]):
+            result.headline[f"{r[0]}: sigma / mean field"] = r[4] / r[6]
     result.notes.append(
         "K(rho_l) < 0 does not end the mean field at once: with h = 2.2 it has smooth solutions "
         "from H of about 3.5 (K(rho_l) of about -0.3 M_total) at T = 0.7. Below, band-limited "
