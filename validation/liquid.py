@@ -403,21 +403,23 @@ def layering(ctx: Context) -> CaseResult:
 
 
 def wide_runs(level: str) -> list[SlabRun]:
-    """The slabs of "layering_wide": T = 0.7 from both sides with H = 2 h (quick sizes)."""
+    """The slabs of "layering_wide": from both sides with H = 2 h, T = 0.7 (quick) or
+    0.6-0.8 (full), 1500 + 1500 steps (the quick level's of "layering")."""
     if level == "test":
         return []
     H = WIDE_RATIO * RECOMMENDED["h"]
-    return [SlabRun(slab_setup(0.7, start, level, H=H), start, 1500, 1500, 25)
-            for start in ("low", "high")]
+    temps = {"quick": (0.7,), "full": (0.6, 0.7, 0.8)}[level]
+    return [SlabRun(slab_setup(T, start, level, H=H), start, 1500, 1500, 25)
+            for T in temps for start in ("low", "high")]
 
 
 def layering_wide(ctx: Context) -> CaseResult:
-    """The layering slabs at T = 0.7 with H = 2 h: the candidate for the recommended H.
+    """The layering slabs with H = 2 h: the candidate for the recommended H.
 
-    H / h = 2 is above :func:`vdwsph.interface_theory.stiffness_ratio` (1.81 at
-    T = 0.7), where the planar interface has a smooth mean field and the
-    slab's sigma matches it (the "stiffness" case).  Same checks as "layering";
-    the slab is 3 H = 13.2 thick, the quick level's steps at every level.
+    H / h = 2 is above :func:`vdwsph.interface_theory.stiffness_ratio` at T >= 0.7
+    (1.81 there; 2.06 at T = 0.6), where the planar interface has a smooth mean
+    field and the slab's sigma matches it (the "stiffness" case).  Same checks as
+    "layering"; the slab is 3 H = 13.2 thick, the quick level's steps at every level.
     """
     result = CaseResult("layering_wide", f"Slabs at H = {WIDE_RATIO:g} h: liquid density and "
                                          "no lattice layering")
