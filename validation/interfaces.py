@@ -21,7 +21,9 @@ window).  Theory (:mod:`vdwsph.interface_theory`):
 Checks are made where theory is expected to hold (:data:`LEVELS` names them per
 slab): in 2D from T = 0.95, where the vapour is resolved, all of them; at the
 3D slab with the paper's mass (T = 0.7, vapour nearly empty) sigma and the
-width; the 2D slab at T = 0.9 is a table row.  Also checked: the virial
+width; the 2D slab at T = 0.9 is a table row.  At the recommended settings of a
+flowing liquid the 3D slabs at T = 0.7 and at T = 0.9 with mass 0.4 are table rows,
+and the T = 0.9 slab with mass 0.15, whose vapour is resolved, is checked.  Also checked: the virial
 pressure of uniform lattices (the EOS pressure, isotropic) and that the pair
 forces reproduce the backend's accelerations.  Scaled units: tension
 1.247e-5 N/m (3D) or energy/length (2D), pressure 4438 Pa (3D), lengths 2.81 nm.
@@ -29,7 +31,7 @@ forces reproduce the backend's accelerations.  Scaled units: tension
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +111,24 @@ def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int,
     return SlabRun(recommended_slab(T, threads), equilibrate, windows, 100, checks)
 
 
+LIGHT_MASS, LIGHT_HARD = 0.15, 0.35
+"""The resolved-vapour slab at T = 0.9: particle mass and hard-collision distance (the
+liquid's spacing (0.15 / 1.13)^(1/3) = 0.51 is below the recommended 0.6)."""
+
+
+def _three_d_light(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
+    """:func:`recommended_slab` with particles of mass 0.15 (10658 at T = 0.9), dt 1e-4.
+
+    With mass 0.4 the fixed-h vapour at T = 0.9 is not resolved (0.183 against the
+    binodal's 0.123), the slab is not at coexistence (P_N 975 against p_coex 2800) and its
+    sigma is 22% below the mean field; lighter particles resolve the vapour (as in the
+    "vapour" case of validation.coexistence) and bring the slab to coexistence.
+    """
+    run = _three_d_recommended(T, equilibrate, windows, threads)
+    setup = replace(run.setup, mass=LIGHT_MASS, hard_collision=LIGHT_HARD, dt=1e-4)
+    return replace(run, setup=setup)
+
+
 LEVELS: dict[str, list[SlabRun]] = {
     "test": [_two_d(1.0, (9.0, 32.0), 2000, 10, 1)],
     "quick": [_two_d(1.0, (10.0, 40.0), 4000, 15, 2), _two_d(1.05, (10.0, 40.0), 5000, 15, 2)],
@@ -116,14 +136,16 @@ LEVELS: dict[str, list[SlabRun]] = {
              *[_two_d(T, (12.0, 48.0), 5000, 20, 2) for T in (0.95, 1.0, 1.05)],
              _three_d(0.7, 2000, 10, 2),
              _three_d_recommended(0.7, 2000, 10, 2, frozenset()),
-             _three_d_recommended(0.9, 2000, 10, 2)],
+             _three_d_recommended(0.9, 2000, 10, 2, frozenset()),
+             _three_d_light(0.9, 2000, 10, 2)],
 }
 """Slabs per level.  2D boxes 9x32 to 12x48 (the period must hold two interfaces and
 some bulk; relaxation slows towards T_c, hence 5000 steps there).  At T = 0.9 the 2D
 vapour spacing is 1.6 h: a table row.  The 3D slabs at the recommended settings of a
-flowing liquid: sigma and the width at T = 0.9; at T = 0.7, where the mean field has no
-smooth solution for them, a table row (its sigma is the "drops" case's reference for drops
-of the same numerics)."""
+flowing liquid: at T = 0.7, where the mean field has no smooth solution for them, a table
+row (its sigma is the "drops" case's reference for drops of the same numerics); at T = 0.9
+with mass 0.4 a table row (its vapour is not resolved), with mass 0.15 sigma and the width
+checked."""
 
 SIGMA_TOL = 0.10
 """sigma against the mean field: the bulk phases of a particle arrangement at rest
