@@ -14,6 +14,7 @@ the density is the kernel sum every step; it also integrates d rho/dt.
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import shutil
@@ -57,19 +58,25 @@ def lammps_executable() -> str | None:
     return lmp if out.returncode == 0 and "sph/idealgas" in out.stdout else None
 
 
+@functools.cache
+def _help(lmp: str) -> tuple[str, ...]:
+    """The lines of ``lmp -h`` (read once per executable)."""
+    out = subprocess.run([lmp, "-h"], capture_output=True, text=True, timeout=60, env=_env())
+    return tuple(out.stdout.splitlines())
+
+
 def lammps_version(lmp: str) -> str:
     """The LAMMPS version line of ``lmp -h``."""
-    out = subprocess.run([lmp, "-h"], capture_output=True, text=True, timeout=60, env=_env())
-    for line in out.stdout.splitlines():
+    lines = _help(lmp)
+    for line in lines:
         if line.startswith("Large-scale") or "LAMMPS (" in line:
             return line.strip()
-    return out.stdout.splitlines()[0].strip() if out.stdout else "unknown"
+    return lines[0].strip() if lines else "unknown"
 
 
 def lammps_compiler(lmp: str) -> str:
     """The compiler line of ``lmp -h``."""
-    out = subprocess.run([lmp, "-h"], capture_output=True, text=True, timeout=60, env=_env())
-    for line in out.stdout.splitlines():
+    for line in _help(lmp):
         if line.startswith("Compiler:"):
             return line.removeprefix("Compiler:").strip()
     return "unknown"

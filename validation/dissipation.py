@@ -3,8 +3,8 @@
 Conduction and viscosity are linear in u and v at fixed positions: du/dt =
 L_c u + ..., dv/dt = L_v v + ...  Their fastest modes set how long an explicit
 step may be.  The case measures the spectral radius of each operator (ARPACK,
-scipy.sparse.linalg.eigs) on real states (``Model.evaluate`` with the positions held and v = 0,
-the response to a small change of u or of v), and compares the model's
+scipy.sparse.linalg.eigs) on real states (``Model.evaluate`` with the positions held
+and v = 0, the response to a small change of u or of v), and compares the model's
 ``conductive`` and ``viscous`` limits with the bound of the integrator:
 
 - kick-drift-kick evaluates the new rates at the predicted u + dt r (and
@@ -19,11 +19,12 @@ the response to a small change of u or of v), and compares the model's
   of that k, stepped 20 times at 0.9 and at 1.2 of the bound, must shrink and
   grow at the largest |eigenvalue| of the map (0.868 and 1.272 per step).
 
-On the real states (the paper's quench, the recommended kernel, the 2D quench)
-the checks are: the conductive limit below the kick-drift-kick bound in every
-state, the viscous limit below it in the near-uniform starts; the table also
-gives the viscous ratio in the two-phase states and each conduction radius
-against the continuum kappa max_k (k hat W(k))^2, kappa = lambda / (rho c_v).
+On the real states (the paper's quench, the recommended kernel, the 2D quench and,
+at the full level, a variable-h slab) the checks are: the conductive limit below the
+kick-drift-kick bound in every state, the viscous limit below it in the near-uniform
+starts (not the slab's); the table also gives the viscous ratio in the two-phase states
+and each conduction radius against the continuum kappa max_k (k hat W(k))^2,
+kappa = lambda / (rho c_v).
 Scaled units (time 1 ns).
 """
 

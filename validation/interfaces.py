@@ -23,8 +23,8 @@ slab): in 2D from T = 0.95, where the vapour is resolved, all of them; at the
 3D slab with the paper's mass (T = 0.7, vapour nearly empty) sigma and the
 width; the 2D slab at T = 0.9 is a table row.  At the recommended settings of a
 flowing liquid the 3D slabs at T = 0.7 and at T = 0.9 with mass 0.4 are table rows,
-and the T = 0.9 slab with mass 0.15, whose vapour is resolved, is checked.  Also checked: the virial
-pressure of uniform lattices (the EOS pressure, isotropic) and that the pair
+and the T = 0.9 slab with mass 0.15, whose vapour is resolved, is checked.  Also
+checked: the virial pressure of uniform lattices (the EOS pressure, isotropic) and that the pair
 forces reproduce the backend's accelerations.  Scaled units: tension
 1.247e-5 N/m (3D) or energy/length (2D), pressure 4438 Pa (3D), lengths 2.81 nm.
 """
@@ -462,7 +462,8 @@ NOTES = [
     "field has no smooth solution (its band-limited stationary profiles depend on the band, "
     "sigma 1.67e4 to 1.40e4 for k h < 7 to 12, with the liquid's pressure off the vapour's). "
     "The slab at T = 0.7 is then a table row, and its sigma the reference of the 'drops' case "
-    "for drops of the same numerics; at T = 0.9 the mean field exists and is checked.",
+    "for drops of the same numerics; at T = 0.9 the mean field exists and is checked on the "
+    "slab of mass 0.15, whose vapour is resolved (with mass 0.4 it is not: a table row).",
     "The block standard error is the noise of one arrangement, not the uncertainty: four "
     "seeds of the test-size slab (2D, T = 1, 9 x 32, 3000 steps) gave sigma +1.3, +8.0, +2.3 "
     "and +6.9% off the mean field, with block errors of 0.5%. The frozen arrangement differs "
