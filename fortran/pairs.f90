@@ -70,7 +70,7 @@ module pairs
   ! Which terms the rates pass includes, and its constants.
   type :: rate_terms
     logical :: tau_s, long, tau_l, heat, visc, visc_a, stored
-    real(dp) :: alpha, beta
+    real(dp), allocatable :: coef(:)  ! the coefficient block (pair_physics.f90)
     type(scale) :: short, lng
     type(geometry) :: geo
   end type rate_terms
@@ -424,17 +424,19 @@ contains
 
   ! Accelerations acc(d, n) and energy rates dudt(n) of engine.md, pass 3.
   ! Short scale (r < h): pressure p_short (+ tau_short if want_tau), heat
-  ! flux (if want_heat), Monaghan viscosity (if av_alpha or av_beta > 0).
+  ! flux (if want_heat) and the terms of the coefficient block coef
+  ! (short_pair in pair_physics.f90: Monaghan viscosity if av_alpha or
+  ! av_beta > 0).
   ! Long scale (r < H, if want_long): p_long (+ the rank-one tensor part
   ! tau_long = w w^T given by its root w = tau_root(:, i), if want_tau_long)
   ! with rho_long.
   subroutine rates(x, v, d, n, m, rho, rho_long, nrl, p_short, tau_short, nts, &
                    p_long, npl, tau_root, ntl, heat_flux, nhf, sound_speed, nss, &
-                   box, periodic, offsets, nbrs, npairs, h, hl, av_alpha, av_beta, &
+                   box, periodic, offsets, nbrs, npairs, h, hl, coef, ncoef, &
                    want_tau, want_long, want_tau_long, want_heat, acc, dudt, &
                    use_store, store_count, nsc, store_j, nsj, store_geo, work, nwork, &
                    nthreads, need, kernel)
-    integer(4), intent(in) :: d, n, nrl, nts, npl, ntl, nhf, nss, &
+    integer(4), intent(in) :: d, n, nrl, nts, npl, ntl, nhf, nss, ncoef, &
                               want_tau, want_long, want_tau_long, want_heat, use_store, nsc, nsj
     integer(4), intent(in) :: nthreads  ! as in densities
     integer(4), intent(in) :: kernel  ! as in densities
@@ -444,14 +446,13 @@ contains
     integer(8), intent(in) :: npairs, nwork
     real(8), intent(in) :: x(d, n), v(d, n), m(n), rho(n), rho_long(nrl), p_short(n), &
                            tau_short(d, d, nts), p_long(npl), tau_root(d, ntl), &
-                           heat_flux(d, nhf), sound_speed(nss), box(d), h, hl, &
-                           av_alpha, av_beta
+                           heat_flux(d, nhf), sound_speed(nss), box(d), h, hl, coef(ncoef)
     integer(4), intent(in) :: periodic(d), nbrs(npairs)
     integer(8), intent(in) :: offsets(n + 1)
     real(8), intent(inout) :: acc(d, n), dudt(n)
     real(8), intent(inout), target :: work(nwork)  ! as in densities
     integer(8), intent(out) :: need
-    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj, nwork
+    !f2py intent(hide) :: d, n, npairs, nrl, nts, npl, ntl, nhf, nss, nsc, nsj, nwork, ncoef
 
     type(rate_terms) :: terms
     integer :: np, nk, p, i, nl, nt, ntl3, nh, nc, a
@@ -465,10 +466,8 @@ contains
     terms%long = want_long /= 0 .and. npl >= n .and. nrl >= n
     terms%tau_l = terms%long .and. want_tau_long /= 0 .and. ntl >= n
     terms%heat = want_heat /= 0 .and. nhf >= n
-    terms%visc_a = av_alpha > 0.0_dp .and. nss >= n
-    terms%visc = terms%visc_a .or. av_beta > 0.0_dp
-    terms%alpha = av_alpha
-    terms%beta = av_beta
+    terms%coef = coef
+    call coefficient_switches(coef, nss >= n, terms%visc, terms%visc_a)
     terms%short = kernel_scale(h, d, kernel)
     terms%lng = kernel_scale(hl, d, kernel)
     terms%geo = image_geometry(box, periodic, d)
@@ -541,7 +540,7 @@ contains
     real(dp), intent(inout) :: sacc(4, n)
 
     integer :: q, i, j, k, cn, cf, width
-    real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), a, e, sq, &
+    real(dp) :: vi(3), vij(3), g(3), fv(3), si(4), e, sq, &
                 mi, mj, vdx, ci, eps2, psi, rhoi, pli, bi(3)
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
@@ -581,34 +580,24 @@ contains
         else
           call wendland_f(terms%short%kind, terms%short%f, terms%short%ih, r2n, cn, fn)
         end if
-        ! The scalar factor A of each pair (p/rho^2 of both and Monaghan's
-        ! Pi) and v_ij.dx, in a loop without stores to the accumulators whose
-        ! pairs the CPU overlaps; then the forces.
+        ! The scalar factor A of each pair (short_factor: p/rho^2 of both and
+        ! Monaghan's Pi) and v_ij.dx, in a loop without stores to the
+        ! accumulators whose pairs the CPU overlaps; then the forces
+        ! (short_pair: every short pair term).
         do k = 1, cn
           j = jn(k)
           vdx = approach(vi, v3(:, j), dn(:, k))
           vn(k) = vdx
-          a = psi + ps(j)
-          if (terms%visc) a = a + monaghan(vdx, r2n(k), eps2, terms%short%h, terms%alpha, &
-                                           terms%beta, terms%visc_a, ci, c, j, &
-                                           rhoi, rho(j))
-          an(k) = a
+          an(k) = short_factor(terms%coef, terms%visc, terms%visc_a, psi + ps(j), vdx, &
+                               r2n(k), eps2, terms%short%h, ci, c, j, rhoi, rho(j))
         end do
         do k = 1, cn
           j = jn(k)
           mj = m(j)
           g = fn(k) * dn(:, k)
-          a = an(k)
-          fv = scalar_force(a, g)
-          e = scalar_work(a, fn(k), vn(k))
-          if (terms%tau_s) then
-            vij = vi - v3(:, j)
-            tg = tensor_force(ts(:, :, i), ts(:, :, j), g)
-            fv = fv + tg
-            e = e + pair_work(vij, tg)
-          end if
-          sq = 0.0_dp
-          if (terms%heat) sq = heat_term(jr(:, i), jr(:, j), g)
+          call short_pair(terms%coef, terms%tau_s, terms%heat, i, j, an(k), fn(k), vn(k), g, &
+                          dn(:, k), r2n(k), rhoi, rho(j), vi, v3(:, j), ts, nt, jr, nh, &
+                          fv, e, sq)
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
           si(4) = si(4) + mj * (e - sq)

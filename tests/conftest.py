@@ -19,13 +19,13 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
 
-from vdwsph import backends, kernels
+from vdwsph import backends, kernels, terms
 from vdwsph.backends import _checks as chk
 from vdwsph.backends.base import Backend
 
@@ -43,6 +43,13 @@ RATE_ARGS = (
     "heat_flux", "sound_speed", "box", "periodic", "offsets", "nbrs", "h", "H",
     "av_alpha", "av_beta",
 )
+"""The positional arguments of ``rate_inputs``; the other pair coefficients go by name."""
+
+COEFFICIENT_VALUES: dict[str, float] = {"av_alpha": 0.7, "av_beta": 1.3}
+"""The value of each pair coefficient (vdwsph.terms.pair_coefficients) where the contract
+switches its term on; :meth:`Dense.rates` holds each term's formula."""
+assert set(COEFFICIENT_VALUES) == set(terms.PAIR_SLOTS), "a pair coefficient without a test value"
+OTHER_COEFFICIENTS = {k: v for k, v in COEFFICIENT_VALUES.items() if k not in RATE_ARGS}
 
 
 # ---------------------------------------------------------------- backends
@@ -145,8 +152,9 @@ class Config:
     h: float = 1.1
     H: float = 2.2
     skin: float = 0.25
-    av_alpha: float = 0.7
-    av_beta: float = 1.3
+    av_alpha: float = COEFFICIENT_VALUES["av_alpha"]
+    av_beta: float = COEFFICIENT_VALUES["av_beta"]
+    coefficients: Mapping[str, float] = field(default_factory=lambda: dict(OTHER_COEFFICIENTS))
     offsets: np.ndarray | None = None
     nbrs: np.ndarray | None = None
 
@@ -185,7 +193,7 @@ class Config:
 
     def rate_inputs(self, rho: np.ndarray, rho_long: np.ndarray) -> dict[str, object]:
         """Every argument of ``rates`` by name, with every optional term switched on."""
-        names = set(RATE_ARGS) - {"rho", "rho_long"}
+        names = (set(RATE_ARGS) | {"coefficients"}) - {"rho", "rho_long"}
         args = {name: getattr(self, name) for name in names}
         args.update(rho=rho, rho_long=rho_long)
         return args
@@ -196,7 +204,8 @@ class Config:
         unknown = set(changes) - set(args)
         assert not unknown, f"not arguments of rates: {unknown}"
         args.update(changes)
-        return chk.rate_inputs(*(args[name] for name in RATE_ARGS), kernel=kernel)
+        return chk.rate_inputs(*(args[name] for name in RATE_ARGS), kernel=kernel,
+                               coefficients=args["coefficients"])
 
     # The passes of a backend (an instance or a Positional wrapper).
 
@@ -366,6 +375,7 @@ class Dense:
                     cbar = 0.5 * (a["sound_speed"][i] + a["sound_speed"][j])
                     pi = pi - a["av_alpha"] * cbar * mu
                 f = f + (pi / (0.5 * (rho[i] + rho[j])))[:, None] * g
+            # (the other terms of the coefficient block, a["coefficients"], add theirs here)
             e = 0.5 * (vij * f).sum(axis=1)
             if a["heat_flux"] is not None:
                 J = a["heat_flux"]

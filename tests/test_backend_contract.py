@@ -26,6 +26,7 @@ from conftest import (
     GEOMETRIES,
     GEOMETRY_IDS,
     KERNELS,
+    OTHER_COEFFICIENTS,
     Dense,
     agree,
     case_id,
@@ -37,6 +38,7 @@ from scenes_for_tests import TINY_SCENE
 from vdwsph import backends
 from vdwsph.backends import _checks as chk
 from vdwsph.backends.numpy_backend import NumpyBackend
+from vdwsph.terms import TERMS
 
 GEOMETRY = dict(zip(GEOMETRY_IDS, GEOMETRIES, strict=True))
 
@@ -153,11 +155,17 @@ LONG = {"no-long": dict(p_long=None, tau_long_root=None), "p-long": dict(tau_lon
         "p+tau-long": {}}
 VISCOSITY = {"no-av": dict(av_alpha=0.0, av_beta=0.0, sound_speed=None),
              "beta-av": dict(av_alpha=0.0, sound_speed=None), "alpha+beta-av": {}}
+# The pair terms of the coefficient block besides Monaghan's: each a factor, on at its
+# conftest.COEFFICIENT_VALUES or off (0).
+COEFFICIENT_TERMS = {t.name: t.pair for t in TERMS
+                     if t.pair and t.name != "artificial_viscosity"}
 RATE_FACTORS = {"geometry": GEOMETRY_IDS, "kernel": KERNELS, "tau_short": BOTH,
-                "long": list(LONG), "heat": BOTH, "viscosity": list(VISCOSITY)}
+                "long": list(LONG), "heat": BOTH, "viscosity": list(VISCOSITY),
+                **{name: BOTH for name in COEFFICIENT_TERMS}}
 RATE_CASES = pairwise(RATE_FACTORS, extra=[
     {"geometry": g, "kernel": "lucy", "tau_short": on, "long": "p+tau-long" if on else "no-long",
-     "heat": on, "viscosity": "alpha+beta-av" if on else "no-av"}
+     "heat": on, "viscosity": "alpha+beta-av" if on else "no-av",
+     **{name: on for name in COEFFICIENT_TERMS}}
     for g in GEOMETRY_IDS for on in BOTH])
 
 
@@ -167,6 +175,9 @@ def _rate_changes(case: dict) -> dict:
         changes["tau_short"] = None
     if not case["heat"]:
         changes["heat_flux"] = None
+    if COEFFICIENT_TERMS:
+        changes["coefficients"] = {k: OTHER_COEFFICIENTS[k] if case[name] else 0.0
+                                   for name, slots in COEFFICIENT_TERMS.items() for k in slots}
     return changes
 
 

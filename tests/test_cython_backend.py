@@ -273,8 +273,8 @@ def test_the_z_column_of_a_2d_system_stays_an_exact_zero():
     tau3[:, :2, :2], w3[:, :2], J3[:, :2] = s.tau, s.tau_long_root, s.J
     acc, dudt = np.full((n, 3), np.nan), np.empty(n)
     _pairs.rates(x3, v3, s.m, rho, rho_long, s.p, tau3, s.p_long, w3, J3, s.c, box3, per3,
-                 offsets, nbrs, H_SHORT, H_LONG, 2, 0.7, 1.3, True, True, True, True, acc,
-                 dudt, 2)
+                 offsets, nbrs, H_SHORT, H_LONG, 2, chk.coefficient_block(0.7, 1.3), True, True,
+                 True, True, acc, dudt, 2)
     for z in (grad[:, 2], grad_v[:, 2, :], grad_v[:, :, 2], grad_T[:, 2], acc[:, 2]):
         assert np.all(z == 0.0)
     got = all_passes(be, s, (offsets, nbrs))

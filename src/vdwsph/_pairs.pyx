@@ -43,10 +43,10 @@ import numpy as np
 from ._blocks cimport threads_for
 from ._geometry cimport Box, make_box, separation, wrap
 from ._pair_physics cimport (
-    LUCY, approach, density_gradient_pair, heat_conduction, kernel_gradient, kernel_norm,
-    kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap, lucy_norm,
-    lucy_w, monaghan_pi, shift_factor, short_pressure, short_tensor, temperature_gradient_pair,
-    velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
+    LUCY, PAIR_SLOTS, SLOT_AV_ALPHA, approach, density_gradient_pair, kernel_gradient,
+    kernel_norm, kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap,
+    lucy_norm, lucy_w, monaghan_on, shift_factor, short_factor, short_pair,
+    temperature_gradient_pair, velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
 )
 
 cdef extern from *:
@@ -846,7 +846,7 @@ cdef struct RatesPass:
     const double* v
     const double* m
     const double* rho
-    const double* c          # sound speed (used only with av_alpha > 0)
+    const double* c          # sound speed (read only with av_alpha > 0)
     const long long* offsets
     const int* nbrs
     const double* a_short    # p/rho^2 (n,)
@@ -856,8 +856,7 @@ cdef struct RatesPass:
     const double* b_long     # w/rho_long (n, 3): tau_long/rho_long^2 = b b^T
     Kernel ks
     Kernel kl
-    double av_alpha
-    double av_beta
+    double coef[PAIR_SLOTS]  # the coefficient block (_pair_physics.pxd)
     int tau_short
     int tau_long
     int heat
@@ -877,8 +876,9 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double f[3]
     cdef double bg[3]  # the short tensor part's (B_i + B_j).g (see _pair_physics.pxd)
     cdef double fi[3]
-    cdef double mi = p.m[i], mj, A, e, s, vdx, du_i = 0.0
-    cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2, alpha = p.av_alpha, beta = p.av_beta
+    cdef double mi = p.m[i], mj, e, s, vdx, du_i = 0.0
+    cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2
+    cdef double coef[PAIR_SLOTS]
     cdef double* accj
     cdef Py_ssize_t k, j, a, lo = p.offsets[i]
     # Particle i's values and the flags, held in locals: the scatter stores
@@ -889,7 +889,10 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef const double* c = p.c
     cdef const double* a_short = p.a_short
     cdef double vi0 = v[3 * i], vi1 = v[3 * i + 1], vi2 = v[3 * i + 2]
-    cdef double a_i = a_short[i], rho_i = rho[i], c_i = c[i] if alpha > 0.0 else 0.0
+    for a in range(PAIR_SLOTS):
+        coef[a] = p.coef[a]
+    cdef double a_i = a_short[i], rho_i = rho[i]
+    cdef double c_i = c[i] if coef[SLOT_AV_ALPHA] > 0.0 else 0.0
     cdef bint viscosity = p.viscosity, tau_short = p.tau_short, heat = p.heat
     cdef double b_short_i[9]
     cdef double j_heat_i[3]
@@ -914,10 +917,10 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         fi[a] = 0.0
 
     # Short scale: pressure, tensor part, heat flux and viscosity, kernel h.
-    # First the scalar factor A of each pair (p/rho^2 of both and Monaghan's
-    # Pi) and v_ij.dx, into free columns (w, lap): a loop without stores
-    # to the accumulators, whose pairs the CPU overlaps; then the forces.
-    # The pair formulas are those of _pair_physics.pxd.
+    # First the scalar factor A of each pair (short_factor: p/rho^2 of both
+    # and Monaghan's Pi) and v_ij.dx, into free columns (w, lap): a loop
+    # without stores to the accumulators, whose pairs the CPU overlaps; then
+    # the forces (short_pair: every short pair term, _pair_physics.pxd).
     columns(near, &p.ks, False, True, False)
     cdef double* col_a = near.w
     cdef double* col_vdx = near.lap
@@ -925,22 +928,14 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
         j = near.j[k]
         vdx = approach(vi0, vi1, vi2, v + 3 * j, near.dx[k], near.dy[k], near.dz[k])
         col_vdx[k] = vdx
-        A = a_i + a_short[j]
-        if viscosity:
-            A += monaghan_pi(vdx, near.r2[k], h, eps2, alpha, beta,
-                             c_i + c[j] if alpha > 0.0 else 0.0,  # c is read only then
-                             rho_i + rho[j])
-        col_a[k] = A
+        col_a[k] = short_factor(coef, viscosity, a_i + a_short[j], vdx, near.r2[k], h, eps2,
+                                c_i, c, j, rho_i, rho[j])
     for k in range(near.count):
         j = near.j[k]
         kernel_gradient(near.f[k], near.dx[k], near.dy[k], near.dz[k], g)
-        e = short_pressure(col_a[k], near.f[k], col_vdx[k], g, f)
-        if tau_short:
-            vij[0] = vi0 - v[3 * j]
-            vij[1] = vi1 - v[3 * j + 1]
-            vij[2] = vi2 - v[3 * j + 2]
-            e += short_tensor(b_short_i, p.b_short + 9 * j, g, vij, f, bg)
-        s = heat_conduction(j_heat_i, p.j_heat + 3 * j, g) if heat else 0.0
+        e = short_pair(coef, col_a[k], near.f[k], col_vdx[k], g, vi0, vi1, vi2, v + 3 * j,
+                       tau_short, b_short_i, p.b_short + 9 * j, heat, j_heat_i,
+                       p.j_heat + 3 * j, f, vij, bg, &s)
         mj = m[j]
         accj = acc + 4 * j
         for a in range(3):
@@ -989,7 +984,7 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
           const double[:, ::1] heat_flux, const double[::1] sound_speed,
           const double[::1] box, const int[::1] periodic,
           const long long[::1] offsets, const int[::1] nbrs,
-          double h, double H, int dim, double av_alpha, double av_beta,
+          double h, double H, int dim, const double[::1] coefficients,
           bint long_range, bint use_tau_short, bint use_tau_long, bint use_heat,
           double[:, ::1] acc_out, double[::1] dudt, int nthreads, bint read_store=False,
           int[::1] store_count=None, int[::1] store_j=None,
@@ -1000,7 +995,9 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     that are switched off (rho_long, p_long, tau_long_root without
     long_range; tau_short, tau_long_root, heat_flux without their flags;
     sound_speed with av_alpha = 0) may be dummies; they are not touched.
-    Viscosity is on when av_alpha or av_beta is positive.  With ``read_store``
+    ``coefficients`` is the coefficient block (vdwsph.terms.pair_coefficients,
+    PAIR_SLOTS long); Monaghan's viscosity is on when av_alpha or av_beta is
+    positive.  With ``read_store``
     the pairs come from a store that ``densities`` filled at the same
     positions, with the same list and the same kernels.  ``work`` keeps the
     work arrays between calls (see :func:`work_array`).
@@ -1023,9 +1020,12 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.tau_short = use_tau_short
     p.tau_long = use_tau_long and long_range
     p.heat = use_heat
-    p.av_alpha = av_alpha
-    p.av_beta = av_beta
-    p.viscosity = av_alpha > 0.0 or av_beta > 0.0
+    if coefficients.shape[0] != PAIR_SLOTS:
+        raise ValueError(f"the coefficient block has {coefficients.shape[0]} slots, the "
+                         f"compiled pair terms read {PAIR_SLOTS}")
+    for a in range(PAIR_SLOTS):
+        p.coef[a] = coefficients[a]
+    p.viscosity = monaghan_on(p.coef)
     p.store = make_store(read_store, store_count, store_j, store_geometry)
 
     # Per-particle factors of the pair terms, formed once.

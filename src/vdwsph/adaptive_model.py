@@ -16,6 +16,8 @@ backend runs the EOS, the boundaries and the hard collisions.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from vdwsph import adaptive, choices
@@ -28,6 +30,8 @@ from vdwsph.state import State
 
 __all__ = ["AdaptiveModel"]
 
+_GRAD_H = ("av_alpha", "av_beta")
+"""The pair coefficients whose terms the variable-h rate pass implements."""
 _ROUNDS = 16  # list rebuilds allowed while the supports grow within one evaluation
 
 
@@ -68,9 +72,14 @@ class AdaptiveModel(Model):
         threads: int | None = None,
         growth: float = 1.2,
         kernel: str = "lucy",
+        coefficients: Mapping[str, float] | None = None,
     ):
         super().__init__(fluid, h, H, backend, neighbour_method, skin, av_alpha, av_beta,
-                         threads, pair_store_bytes=0, kernel=kernel)
+                         threads, pair_store_bytes=0, kernel=kernel, coefficients=coefficients)
+        missing = [k for k, v in self.pair_coefficients.items() if v != 0 and k not in _GRAD_H]
+        if missing:
+            raise ValueError(f"the pair term(s) of {', '.join(missing)} have no variable-h "
+                             "(grad-h) form; use numerics.smoothing = \"fixed\"")
         if eta <= 0:
             raise ValueError(f"eta must be positive, got {eta}")
         if not 0 < h_min <= h_max:

@@ -75,8 +75,7 @@ def model_scene(sim: Simulation, run_file: str | Path = "run.h5") -> str:
         f'backend = "{backend_name(m.backend)}"',
         f"threads = {backend_threads(m.backend)}",
         f"hard_collision = {float(getattr(integrator, 'hard_collision', 0.0))!r}",
-        f"av_alpha = {m.av_alpha!r}",
-        f"av_beta = {m.av_beta!r}",
+        *(f"{name} = {value!r}" for name, value in m.pair_coefficients.items()),
         f'kernel = "{m.kernel}"',
     ]
     if hasattr(m, "h_min"):  # an AdaptiveModel: variable smoothing length

@@ -25,7 +25,7 @@ run, and switching it off leaves the other terms' results unchanged.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,9 +65,15 @@ class Terms:
     artificial_viscosity: bool
 
     @classmethod
-    def for_fluid(cls, fluid: Fluid, av_alpha: float = 0.0, av_beta: float = 0.0) -> Terms:
-        """The terms a fluid (and optional Monaghan viscosity) needs (vdwsph.terms.flags)."""
-        return cls(**terms.flags(fluid, {"av_alpha": av_alpha, "av_beta": av_beta}))
+    def for_fluid(cls, fluid: Fluid, av_alpha: float = 0.0, av_beta: float = 0.0,
+                  coefficients: Mapping[str, float] | None = None) -> Terms:
+        """The terms a fluid and the pair coefficients need (vdwsph.terms.flags).
+
+        ``coefficients``: values of :func:`vdwsph.terms.pair_coefficients` by name
+        (Monaghan's two may come as arguments instead).
+        """
+        given = {"av_alpha": av_alpha, "av_beta": av_beta, **(coefficients or {})}
+        return cls(**terms.flags(fluid, given))
 
     @property
     def velocity_gradient(self) -> bool:
@@ -145,6 +151,9 @@ class Model:
             (the old name ``"verlet"`` of ``"all_pairs"`` is accepted with a warning).
         skin: neighbour-list skin (scaled length).
         av_alpha, av_beta: Monaghan artificial viscosity coefficients (0 = off).
+        coefficients: the pair coefficients of :func:`vdwsph.terms.pair_coefficients`
+            by ``[numerics]`` key name (a name left out takes its default; Monaghan's
+            two may come here or as ``av_alpha``, ``av_beta``).
         threads: OpenMP threads of the backend made from a name (default
             ``choices.DEFAULTS["threads"]``); given with an instance, it sets
             that instance's count.
@@ -170,20 +179,21 @@ class Model:
         threads: int | None = None,
         pair_store_bytes: int = 32 * 2**20,
         kernel: str = "lucy",
+        coefficients: Mapping[str, float] | None = None,
     ):
         if h <= 0:
             raise ValueError(f"h must be positive, got {h}")
         self.kernel = kernels.kernel_name(kernel)
         self.kernel_id = kernels.kernel_id(kernel)
         self.fluid = fluid
-        self.terms = Terms.for_fluid(fluid, av_alpha, av_beta)
+        self.coefficients = chk.coefficient_block(av_alpha, av_beta, coefficients)
+        """The coefficient block of the rate pass (:func:`vdwsph.terms.pair_coefficients`)."""
+        self.terms = Terms.for_fluid(fluid, coefficients=self.pair_coefficients)
         if self.terms.long_range and H < h:
             raise ValueError(f"the long smoothing length H must be at least h, got h = {h}, "
                              f"H = {H}")
         self.h = float(h)
         self.H = float(H) if self.terms.long_range else float(h)
-        self.av_alpha = float(av_alpha)
-        self.av_beta = float(av_beta)
         self.backend: Backend = _backend(backend, threads)
         self.threads_source = "explicit"
         """Where the thread count came from (vdwsph.threads.resolve_threads)."""
@@ -195,6 +205,21 @@ class Model:
         """For each of :attr:`limits`, the particle that sets it."""
         self.pair_store_bytes = int(pair_store_bytes)
         self._store: PairStore | None = None
+
+    @property
+    def pair_coefficients(self) -> dict[str, float]:
+        """The coefficient block by ``[numerics]`` key name."""
+        return {name: float(self.coefficients[s]) for name, s in terms.PAIR_SLOTS.items()}
+
+    @property
+    def av_alpha(self) -> float:
+        """Monaghan's alpha (linear in the signal speed)."""
+        return float(self.coefficients[terms.PAIR_SLOTS["av_alpha"]])
+
+    @property
+    def av_beta(self) -> float:
+        """Monaghan's beta (quadratic)."""
+        return float(self.coefficients[terms.PAIR_SLOTS["av_beta"]])
 
     @property
     def cutoff(self) -> float:
@@ -225,7 +250,7 @@ class Model:
         acc, dudt = be.rates(chk.rate_inputs(
             x, v, m, rho, rho_l, local.p_short, local.tau_short, local.p_long, local.tau_long_root,
             local.heat_flux, local.eos.sound_speed if t.artificial_viscosity else None,
-            *geom, self.h, self.H, self.av_alpha, self.av_beta, kernel=self.kernel_id,
+            *geom, self.h, self.H, kernel=self.kernel_id, coefficients=self.coefficients,
         ), store=store)
         self.evaluations += 1
         self.limits, self.limit_particles = self._limits(local.eos.sound_speed, v, rho)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vdwsph import terms
 from vdwsph.adaptive_model import AdaptiveModel
 from vdwsph.controls import (
     BoxRescale,
@@ -53,15 +54,14 @@ def model_from_scene(scene: Scene, backend: str | None = None, threads: int | No
     if n.adaptive:
         model = AdaptiveModel(
             scene.fluid, n.h, n.H, n.eta, n.h_min, n.h_max, backend=backend or n.backend,
-            skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta, threads=threads,
+            skin=n.skin, coefficients=terms.pair_values(n), threads=threads,
             kernel=n.kernel,
         )
         model.threads_source = source
         return model
     model = Model(
         scene.fluid, n.h, n.H, backend=backend or n.backend, neighbour_method=n.neighbours,
-        skin=n.skin, av_alpha=n.av_alpha, av_beta=n.av_beta,
-        threads=threads, kernel=n.kernel,
+        skin=n.skin, coefficients=terms.pair_values(n), threads=threads, kernel=n.kernel,
     )
     model.threads_source = source
     return model

@@ -154,12 +154,9 @@ def pair_forces(state: State, fields: Fields, model: Model) -> PairForces:
     si, sj, sdx, sr = i[short], j[short], dx[short], r[short]
     g = pp.gradient_term(sr, sdx, model.h, dim, kid)
     p_short = fields.p_rep if fields.p_short is None else fields.p_short
-    fs = pp.pressure_force(si, sj, g, fields.rho, p_short, _short_tau(fields, model))
-    if model.terms.artificial_viscosity:
-        pi = pp.monaghan(si, sj, sdx, sr, state.v[si] - state.v[sj], model.h, fields.rho,
-                         fields.sound_speed, model.av_alpha, model.av_beta)
-        fs += pi[:, None] * g
-    f[short] = fs
+    f[short] = pp.short_pair_force(si, sj, sdx, sr, g, state.v[si] - state.v[sj], model.h,
+                                   fields.rho, p_short, _short_tau(fields, model),
+                                   fields.sound_speed, model.coefficients)
 
     if model.terms.long_range:
         g = pp.gradient_term(r, dx, model.H, dim, kid)

@@ -25,6 +25,7 @@ shares come from :mod:`vdwsph.choices`.
 from __future__ import annotations
 
 import math
+import numbers
 import textwrap
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -45,6 +46,10 @@ __all__ = [
     "values",
     "active",
     "flags",
+    "pair_coefficients",
+    "coefficient_block",
+    "pair_values",
+    "PAIR_SLOTS",
     "computed",
     "passes",
     "render_keys",
@@ -165,6 +170,9 @@ class Term:
     ``flag``: the field of :class:`vdwsph.model.Terms` its loops read
     (``None`` for a term whose switch is read elsewhere).  ``switch``: on or
     off from the scene's values (dotted key -> value, :func:`values`).
+    ``pair``: the names of its ``[numerics]`` keys that the rate pass's pair
+    loops read from the coefficient block (:data:`PAIR_COEFFICIENTS`); such a
+    term is on in the loops when one of them is non-zero.
     """
 
     name: str
@@ -175,11 +183,19 @@ class Term:
     preparation: str
     flag: str | None
     switch: Callable[[Mapping[str, Any]], bool]
+    pair: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         unknown = [p for p in self.passes if p not in PASSES]
         if unknown:
             raise ValueError(f"term {self.name}: unknown passes {unknown}")
+        own = {k.name for k in self.keys if k.table == "numerics"}
+        stray = [name for name in self.pair if name not in own]
+        if stray:
+            raise ValueError(f"term {self.name}: pair coefficients {stray} are not its "
+                             "numerics keys")
+        if self.pair and "rates" not in self.passes:
+            raise ValueError(f"term {self.name}: pair coefficients need the rates pass")
 
 
 # ------------------------------------------------------------------ the declarations
@@ -282,6 +298,7 @@ TERMS: tuple[Term, ...] = (
         passes=("rates",),
         preparation="the signal speed of the EOS",
         flag="artificial_viscosity", switch=positive("numerics.av_alpha", "numerics.av_beta"),
+        pair=("av_alpha", "av_beta"),
     ),
     Term(
         "hard_collisions", "hard collisions",
@@ -341,6 +358,53 @@ TERMS: tuple[Term, ...] = (
     ),
 )
 """Every physics term the engine computes, in the order the dry run lists them."""
+
+
+def pair_coefficients(terms: Sequence[Term] | None = None) -> tuple[Key, ...]:
+    """The keys of the coefficient block, in its order: the ``pair`` keys of the terms.
+
+    The rate pass takes their values as one float64 array in this order
+    (:func:`coefficient_block`); the compiled pair formulas read their slot
+    of it (``fortran/pair_physics.f90``, ``src/vdwsph/_pair_physics.pxd``: the
+    first slot is 1 in Fortran, 0 in Cython).
+    """
+    out = []
+    for t in TERMS if terms is None else terms:
+        by_name = {k.name: k for k in t.keys if k.table == "numerics"}
+        out += [by_name[name] for name in t.pair]
+    return tuple(out)
+
+
+PAIR_SLOTS: dict[str, int] = {k.name: s for s, k in enumerate(pair_coefficients())}
+"""Slot of each pair coefficient in the block (from 0), by its ``[numerics]`` key name."""
+
+
+def pair_values(numerics: Any | Mapping[str, Any] | None = None,
+                terms: Sequence[Term] | None = None) -> dict[str, float]:
+    """:func:`coefficient_block` by key name: what a model takes as ``coefficients``."""
+    return dict(zip((k.name for k in pair_coefficients(terms)),
+                    coefficient_block(numerics, terms), strict=True))
+
+
+def coefficient_block(numerics: Any | Mapping[str, Any] | None = None,
+                      terms: Sequence[Term] | None = None) -> tuple[float, ...]:
+    """The values of :func:`pair_coefficients` read from ``numerics`` (as :func:`values`).
+
+    A key left out takes its declared default; each value is checked against
+    the key's bounds (``ValueError`` naming the key).
+    """
+    source = {} if numerics is None else numerics
+    out = []
+    for key in pair_coefficients(terms):
+        value = _lookup(source, key)
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+                or not math.isfinite(value):
+            raise ValueError(f"{key.dotted} must be a finite number, got {value!r}")
+        why = key.bound_error(value)
+        if why is not None:
+            raise ValueError(f"{key.dotted} {why}")
+        out.append(float(value))
+    return tuple(out)
 
 _SMOOTHING_H_DOC = "short smoothing length (kernel support), > 0."
 

@@ -14,12 +14,13 @@ from __future__ import annotations
 import math
 import numbers
 import weakref
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vdwsph import choices, kernels
+from vdwsph import choices, kernels, terms
 
 __all__ = [
     "METHODS",
@@ -34,6 +35,7 @@ __all__ = [
     "check_method",
     "check_threads",
     "check_viscosity",
+    "coefficient_block",
     "kernel_inputs",
     "BoxInputs",
     "ListInputs",
@@ -286,6 +288,45 @@ def check_viscosity(
     return values[0], values[1]
 
 
+_SLOTS = terms.PAIR_SLOTS
+
+
+def coefficient_block(av_alpha: float = 0.0, av_beta: float = 0.0,
+                      coefficients: Mapping[str, float] | Array | None = None) -> Array:
+    """The coefficient block of the rate pass as a read-only float64 array.
+
+    A block this function returned before may be passed as ``coefficients``
+    and is returned as it is (a model builds its block once).
+
+    ``coefficients`` maps key names of :func:`vdwsph.terms.pair_coefficients`
+    to values (an unknown name is a ``ValueError`` listing the known ones);
+    Monaghan's two may instead come as ``av_alpha`` and ``av_beta``.
+    """
+    if isinstance(coefficients, np.ndarray):  # a block made before: checked once
+        if coefficients.dtype != np.float64 or coefficients.shape != (len(_SLOTS),):
+            raise ValueError(f"a coefficient block must be float64 of shape ({len(_SLOTS)},), "
+                             f"got {coefficients.dtype} {coefficients.shape}")
+        if av_alpha != 0.0 or av_beta != 0.0:
+            raise ValueError("av_alpha and av_beta go into the coefficient block, not beside it")
+        return coefficients
+    given = dict(coefficients or {})
+    unknown = sorted(set(given) - set(_SLOTS))
+    if unknown:
+        raise ValueError(f"unknown pair coefficient(s) {', '.join(unknown)}; the rate pass "
+                         f"knows {', '.join(_SLOTS)}")
+    for name, value in (("av_alpha", av_alpha), ("av_beta", av_beta)):
+        if value != 0.0:
+            if name in given:
+                raise ValueError(f"{name} given twice (as an argument and in coefficients)")
+            given[name] = value
+    for name, value in given.items():
+        if not _is_real(value):
+            raise TypeError(f"{name} must be a real number, got {value!r}")
+    block = np.array(terms.coefficient_block(given), dtype=np.float64)
+    block.flags.writeable = False
+    return block
+
+
 # ---------------------------------------------------------------- per pass
 #
 # One function per array-taking function of a backend (docs/engine.md): it
@@ -439,10 +480,24 @@ class RateInputs(ListInputs):
     sound_speed: Array | None
     h: float
     H: float
-    av_alpha: float
-    av_beta: float
+    coefficients: Array
+    """The coefficient block (float64, the order of :func:`vdwsph.terms.pair_coefficients`)."""
     long_range: bool
     kernel: int = 0
+
+    def coefficient(self, name: str) -> float:
+        """The value of the pair coefficient ``name`` (a ``[numerics]`` key) in the block."""
+        return float(self.coefficients[_SLOTS[name]])
+
+    @property
+    def av_alpha(self) -> float:
+        """Monaghan's alpha (slot ``av_alpha`` of the block)."""
+        return self.coefficient("av_alpha")
+
+    @property
+    def av_beta(self) -> float:
+        """Monaghan's beta (slot ``av_beta`` of the block)."""
+        return self.coefficient("av_beta")
 
 
 def rate_inputs(
@@ -451,9 +506,16 @@ def rate_inputs(
     p_long: ArrayLike | None, tau_long_root: ArrayLike | None,
     heat_flux: ArrayLike | None, sound_speed: ArrayLike | None,
     box: ArrayLike, periodic: ArrayLike, offsets: ArrayLike, nbrs: ArrayLike,
-    h: float, H: float | None, av_alpha: float, av_beta: float, kernel: int | str = 0,
+    h: float, H: float | None, av_alpha: float = 0.0, av_beta: float = 0.0,
+    kernel: int | str = 0, coefficients: Mapping[str, float] | Array | None = None,
 ) -> RateInputs:
-    """Positive densities of each scale in use; ``tau_long_root`` only together with ``p_long``."""
+    """Positive densities of each scale in use; ``tau_long_root`` only together with ``p_long``.
+
+    The pair coefficients (:func:`vdwsph.terms.pair_coefficients`) come from
+    ``coefficients`` by key name, a name left out at its declared default;
+    ``av_alpha`` and ``av_beta`` are the two of Monaghan's viscosity, also
+    accepted as arguments of their own (a name given both ways is an error).
+    """
     x, n, dim = positions(x)
     v = as_f64("v", v, (n, dim))
     m = as_f64("m", m, (n,))
@@ -463,7 +525,8 @@ def rate_inputs(
     tau_short = as_optional_f64("tau_short", tau_short, (n, dim, dim))
     heat_flux = as_optional_f64("heat_flux", heat_flux, (n, dim))
     sound_speed = as_optional_f64("sound_speed", sound_speed, (n,))
-    av_alpha, av_beta = check_viscosity(av_alpha, av_beta, sound_speed)
+    block = coefficient_block(av_alpha, av_beta, coefficients)
+    check_viscosity(block[_SLOTS["av_alpha"]], block[_SLOTS["av_beta"]], sound_speed)
     long_range = p_long is not None
     if long_range:
         p_long = as_f64("p_long", p_long, (n,))
@@ -479,7 +542,7 @@ def rate_inputs(
     offsets, nbrs = check_neighbour_list(offsets, nbrs, n)
     return RateInputs(
         x, n, dim, box, periodic, offsets, nbrs, v, m, rho, rho_long, p_short, tau_short,
-        p_long, tau_long_root, heat_flux, sound_speed, h, H, av_alpha, av_beta, long_range,
+        p_long, tau_long_root, heat_flux, sound_speed, h, H, block, long_range,
         kernel_id(kernel),
     )
 

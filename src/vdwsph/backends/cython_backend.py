@@ -298,7 +298,7 @@ class CythonBackend(CompiledParticlePasses, Backend):
                 _NO_VECTOR if a.tau_long_root is None else _vectors3(a.tau_long_root),
                 _NO_VECTOR if a.heat_flux is None else _vectors3(a.heat_flux),
                 _NO_SCALAR if a.sound_speed is None else a.sound_speed,
-                box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.av_alpha, a.av_beta,
+                box3, per3, a.offsets, a.nbrs, a.h, a.H, dim, a.coefficients,
                 a.long_range, a.tau_short is not None, a.tau_long_root is not None,
                 a.heat_flux is not None, acc, dudt, self.threads, use,
                 *(_store_arrays(store) if use else ()), kernel=a.kernel,

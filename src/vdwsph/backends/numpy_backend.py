@@ -313,10 +313,11 @@ class NumpyBackend(Backend):
         Pressures (energy/length^d) are a scalar part ``p`` times the unit
         tensor plus an optional tensor part ``tau`` (``None`` = zero).  The
         short scale (kernel h, densities ``rho``) always runs and carries the
-        heat flux and Monaghan's artificial viscosity (on when ``av_alpha`` or
-        ``av_beta`` > 0); the long scale (kernel H, densities ``rho_long``)
-        runs when ``p_long`` is given.  The long tensor part is rank one:
-        ``tau_long_root`` (N, d) holds w with tau_long = w w^T.  Per pair, with
+        heat flux and the terms of the coefficient block (Monaghan's artificial
+        viscosity, on when ``av_alpha`` or ``av_beta`` > 0); the long scale
+        (kernel H, densities ``rho_long``) runs when ``p_long`` is given.  The
+        long tensor part is rank one: ``tau_long_root`` (N, d) holds w with
+        tau_long = w w^T.  Per pair, with
         g = F(r, h) dx and v_ij = v_i - v_j (formulas in
         :mod:`vdwsph.backends.pair_physics`):
 
@@ -336,10 +337,8 @@ class NumpyBackend(Backend):
         short = listed.within(h)
         g = pp.gradient_term(short.r, short.dx, h, dim, kid)
         vij = v[short.i] - v[short.j]
-        f = pp.pressure_force(short.i, short.j, g, rho, a.p_short, a.tau_short)
-        if a.av_alpha > 0 or a.av_beta > 0:
-            f += pp.monaghan(short.i, short.j, short.dx, short.r, vij, h, rho, a.sound_speed,
-                             a.av_alpha, a.av_beta)[:, None] * g
+        f = pp.short_pair_force(short.i, short.j, short.dx, short.r, g, vij, h, rho, a.p_short,
+                                a.tau_short, a.sound_speed, a.coefficients)
         _add_pair_work(acc, dudt, short, m, f, vij)
         if a.heat_flux is not None:
             s = pp.heat(short.i, short.j, g, rho, a.heat_flux)

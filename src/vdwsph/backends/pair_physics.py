@@ -18,6 +18,10 @@ Per pair, with g = F(r, h) dx = grad_i W(r_ij, h) and v_ij = v_i - v_j:
   (:func:`pressure_force`); the long tensor part tau = w w^T from its root w,
   (w_i (w_i.g))/rho_i^2 + (w_j (w_j.g))/rho_j^2 (:func:`root_tensor_force`);
 - Monaghan's viscous pressure Pi_ij (:func:`monaghan`), which adds Pi g;
+- the short-scale pair force of the rate pass, the pressure force and every
+  term of the coefficient block that is on (:func:`short_pair_force`: a new
+  pair term with a coefficient adds its formula here and in the compiled
+  languages' ``short_pair``, and its coefficient in :mod:`vdwsph.terms`);
 - work: e = v_ij.f / 2 for each particle of the pair (:func:`pair_work`);
 - heat conduction: s = (J_i/rho_i^2 + J_j/rho_j^2).g (:func:`heat`);
 - particle shifting (:mod:`vdwsph.shifting`): 2 F / (rho_i + rho_j), which
@@ -32,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vdwsph import kernels
+from vdwsph.terms import PAIR_SLOTS
 
 __all__ = [
     "grad_factor",
@@ -43,6 +48,7 @@ __all__ = [
     "pressure_force",
     "root_tensor_force",
     "monaghan",
+    "short_pair_force",
     "pair_work",
     "heat",
     "shift_factor",
@@ -125,6 +131,23 @@ def monaghan(i: Index, j: Index, dx: Array, r: Array, vij: Array, h: float, rho:
     if alpha > 0:
         pi -= alpha * 0.5 * (sound_speed[i] + sound_speed[j]) * mu
     return pi / (0.5 * (rho[i] + rho[j]))
+
+
+def short_pair_force(i: Index, j: Index, dx: Array, r: Array, g: Array, vij: Array, h: float,
+                     rho: Array, p_short: Array, tau_short: Array | None,
+                     sound_speed: Array | None, coefficients: Array) -> Array:
+    """The short-scale pair force f per pair, (P, d): acc_i -= m_j f, acc_j += m_i f.
+
+    The pressure force (:func:`pressure_force`) and the pair terms of the
+    coefficient block ``coefficients`` (:data:`vdwsph.terms.PAIR_SLOTS`)
+    that are on: Monaghan's Pi g when av_alpha or av_beta > 0.
+    """
+    f = pressure_force(i, j, g, rho, p_short, tau_short)
+    alpha = coefficients[PAIR_SLOTS["av_alpha"]]
+    beta = coefficients[PAIR_SLOTS["av_beta"]]
+    if alpha > 0 or beta > 0:
+        f += monaghan(i, j, dx, r, vij, h, rho, sound_speed, alpha, beta)[:, None] * g
+    return f
 
 
 def pair_work(vij: Array, f: Array) -> Array:
