@@ -67,11 +67,15 @@ def terms_line(stdout: str) -> list[str]:
 # ------------------------------------------------------------------ tables and docs
 
 
-def test_generated_tables_accept_exactly_the_old_keys():
+def test_generated_tables_accept_the_old_keys_and_only_declared_new_ones():
     tables = scene._tables()
-    assert {t: set(names) for t, names in tables.items()} == OLD_TABLES
+    assert set(tables) == set(OLD_TABLES)
+    declared = {k.dotted for t in terms.TERMS for k in t.keys}
     for table, names in tables.items():
         assert len(names) == len(set(names)), f"{table} declares a key twice"
+        assert OLD_TABLES[table] <= set(names), f"{table} lost a key users write"
+        for name in set(names) - OLD_TABLES[table]:
+            assert f"{table.replace('.si', '')}.{name}" in declared, (table, name)
 
 
 def test_every_declared_key_is_documented_with_its_default():
