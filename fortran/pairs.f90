@@ -67,10 +67,15 @@ module pairs
     real(dp) :: lp(3), il(3)
   end type geometry
 
+  ! Slots the rate pass keeps of the coefficient block (rates refuses more).
+  integer, parameter :: max_coef = 16
+
   ! Which terms the rates pass includes, and its constants.
   type :: rate_terms
     logical :: tau_s, long, tau_l, heat, visc, visc_a, stored
-    real(dp), allocatable :: coef(:)  ! the coefficient block (pair_physics.f90)
+    ! The coefficient block (pair_physics.f90) in its first slots: a fixed
+    ! size keeps its loads as cheap as those of scalar fields in the pair loop.
+    real(dp) :: coef(max_coef)
     type(scale) :: short, lng
     type(geometry) :: geo
   end type rate_terms
@@ -466,7 +471,10 @@ contains
     terms%long = want_long /= 0 .and. npl >= n .and. nrl >= n
     terms%tau_l = terms%long .and. want_tau_long /= 0 .and. ntl >= n
     terms%heat = want_heat /= 0 .and. nhf >= n
-    terms%coef = coef
+    need = -1  ! the wrapper's error: a longer block than max_coef
+    if (ncoef > max_coef) return
+    terms%coef = 0.0_dp
+    terms%coef(1:ncoef) = coef
     call coefficient_switches(coef, nss >= n, terms%visc, terms%visc_a)
     terms%short = kernel_scale(h, d, kernel)
     terms%lng = kernel_scale(hl, d, kernel)

@@ -475,6 +475,28 @@ def test_bad_input_is_rejected():
         cfg.rate_dataclass(rho, rho_long, tau_short=cfg.tau_short[:, :1])
     with pytest.raises(ValueError, match="positive"):
         cfg.rate_dataclass(np.where(np.arange(cfg.n) == 5, 0.0, rho), rho_long)
+    with pytest.raises(ValueError, match="numerics.av_beta must not be negative"):
+        cfg.rate_dataclass(rho, rho_long, av_beta=-1.0)
+    with pytest.raises(ValueError, match="unknown pair coefficient.*friction"):
+        cfg.rate_dataclass(rho, rho_long, coefficients={"friction": 1.0})
+    with pytest.raises(ValueError, match="given twice"):
+        cfg.rate_dataclass(rho, rho_long, coefficients={"av_alpha": 1.0})
+    with pytest.raises(ValueError, match="coefficient block must be float64"):
+        cfg.rate_dataclass(rho, rho_long, av_alpha=0.0, av_beta=0.0,
+                           coefficients=np.zeros(len(chk.coefficient_block()) + 1))
+
+
+@pytest.mark.parametrize("name", [n for n in backends.available() if n != "numpy"])
+def test_the_compiled_rate_passes_refuse_a_block_longer_than_they_read(name):
+    """A block longer than the compiled pair terms read (a registry ahead of the build)."""
+    cfg = random_config(3, n=300).listed(NumpyBackend())
+    rho, rho_long = NumpyBackend().densities(cfg.density_inputs(True, False))[:2]
+    a = cfg.rate_dataclass(rho, rho_long)
+    be = backends.create(name, 1)
+    be.rates(a)
+    a.coefficients = np.zeros(17)
+    with pytest.raises(ValueError, match="pair coefficients|coefficient block has 17"):
+        be.rates(a)
 
 
 @pytest.mark.parametrize("name", backends.available())

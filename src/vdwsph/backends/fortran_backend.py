@@ -182,12 +182,16 @@ class FortranBackend(CompiledParticlePasses, Backend):
 
         The pass returns the work length it needs (last of its outputs) and
         computes nothing if the array is shorter; then the array grows to
-        that length and the pass runs again.  f2py holds the GIL for the
+        that length and the pass runs again.  A negative length is a refusal
+        (the rate pass keeps at most max_coef pair coefficients).  f2py holds the GIL for the
         whole call, so a call never sees its work array replaced.
         """
         while True:
             out = routine(*args, self._work, self.threads, **kwargs)
             need = int(out[-1] if isinstance(out, tuple) else out)
+            if need < 0:
+                raise ValueError(f"{routine.__name__}: more pair coefficients than the "
+                                 "compiled pass keeps (max_coef in fortran/pairs.f90)")
             if need <= self._work.size:
                 return out
             self._work = np.empty(need)
