@@ -170,13 +170,13 @@
          + (bj(1) * g(1) + bj(2) * g(2) + bj(3) * g(3)) * bj
   end subroutine add_root_force
 
-  ! ---------------------------------- the short pair of the fixed-h rate pass
-  ! The row loop of the fixed-h rate pass (rate_rows in pairs.f90) calls
-  ! these per short pair and knows no term: every short-scale pair term is
-  ! composed here.  coef is the coefficient block, in the order of
-  ! vdwsph.terms.pair_coefficients (1 av_alpha, 2 av_beta): a new pair term
-  ! with a coefficient writes its formula above, adds it below and reads its
-  ! slot of coef (on when that slot is non-zero).
+  ! ------------------------- the coefficient block of the fixed-h rate pass
+  ! coef is the coefficient block, in the order of
+  ! vdwsph.terms.pair_coefficients (1 av_alpha, 2 av_beta).  The row loop
+  ! of the fixed-h rate pass (rate_rows in pairs.f90) calls short_factor per
+  ! short pair: a new pair term with a coefficient that acts as a scalar
+  ! factor of g (as Monaghan's Pi does) writes its formula above, adds it
+  ! there and reads its slot of coef (on when that slot is non-zero).
 
   ! Whether Monaghan's viscosity is on (visc: alpha or beta > 0) and its
   ! linear term (linear: alpha > 0 and the signal speeds given, have_c).
@@ -202,30 +202,6 @@
                                rhoi, rhoj)
   end function short_factor
 
-  ! The force fv of short pair (i, j) (acc_i -= m_j fv, acc_j += m_i fv), its
-  ! work e and conducted heat sq (du_i += m_j (e - sq), du_j += m_i (e + sq))
-  ! from A, F, vdx = v_ij.dx and g = F dx: the scalar part A g, the tensor
-  ! part from ts (if tau_s) and the heat flux from jr (if heat).  dx, r2
-  ! and the densities are the pair's other values a term may use.
-  pure subroutine short_pair(coef, tau_s, heat, i, j, a, f, vdx, g, dx, r2, rhoi, rhoj, vi, &
-                             vj, ts, nt, jr, nh, fv, e, sq)
-    real(dp), intent(in) :: coef(:), a, f, vdx, g(3), dx(3), r2, rhoi, rhoj, vi(3), vj(3)
-    logical, intent(in) :: tau_s, heat
-    integer, intent(in) :: i, j, nt, nh
-    real(dp), intent(in) :: ts(3, 3, nt), jr(3, nh)
-    real(dp), intent(out) :: fv(3), e, sq
-    real(dp) :: vij(3), tg(3)
-    fv = scalar_force(a, g)
-    e = scalar_work(a, f, vdx)
-    if (tau_s) then
-      vij = vi - vj
-      tg = tensor_force(ts(:, :, i), ts(:, :, j), g)
-      fv = fv + tg
-      e = e + pair_work(vij, tg)
-    end if
-    sq = 0.0_dp
-    if (heat) sq = heat_term(jr(:, i), jr(:, j), g)
-  end subroutine short_pair
 
   ! ================================================= variable h (adaptive.f90)
   ! Each particle's half of a pair with its own support, for the grad-h

@@ -548,7 +548,7 @@ contains
     real(dp), intent(inout) :: sacc(4, n)
 
     integer :: q, i, j, k, cn, cf, width
-    real(dp) :: vi(3), vij(3), g(3), fv(3), si(4), e, sq, &
+    real(dp) :: vi(3), vij(3), g(3), fv(3), tg(3), si(4), e, sq, &
                 mi, mj, vdx, ci, eps2, psi, rhoi, pli, bi(3)
     integer, allocatable :: jn(:), jf(:)
     real(dp), allocatable :: dn(:, :), r2n(:), fn(:), an(:), vn(:), df(:, :), r2f(:), ff(:)
@@ -589,9 +589,9 @@ contains
           call wendland_f(terms%short%kind, terms%short%f, terms%short%ih, r2n, cn, fn)
         end if
         ! The scalar factor A of each pair (short_factor: p/rho^2 of both and
-        ! Monaghan's Pi) and v_ij.dx, in a loop without stores to the
-        ! accumulators whose pairs the CPU overlaps; then the forces
-        ! (short_pair: every short pair term).
+        ! the terms of the coefficient block, Monaghan's Pi) and v_ij.dx, in a
+        ! loop without stores to the accumulators whose pairs the CPU
+        ! overlaps; then the forces.
         do k = 1, cn
           j = jn(k)
           vdx = approach(vi, v3(:, j), dn(:, k))
@@ -603,9 +603,16 @@ contains
           j = jn(k)
           mj = m(j)
           g = fn(k) * dn(:, k)
-          call short_pair(terms%coef, terms%tau_s, terms%heat, i, j, an(k), fn(k), vn(k), g, &
-                          dn(:, k), r2n(k), rhoi, rho(j), vi, v3(:, j), ts, nt, jr, nh, &
-                          fv, e, sq)
+          fv = scalar_force(an(k), g)
+          e = scalar_work(an(k), fn(k), vn(k))
+          if (terms%tau_s) then
+            vij = vi - v3(:, j)
+            tg = tensor_force(ts(:, :, i), ts(:, :, j), g)
+            fv = fv + tg
+            e = e + pair_work(vij, tg)
+          end if
+          sq = 0.0_dp
+          if (terms%heat) sq = heat_term(jr(:, i), jr(:, j), g)
           si(1:3) = si(1:3) - mj * fv
           sacc(1:3, j) = sacc(1:3, j) + mi * fv
           si(4) = si(4) + mj * (e - sq)

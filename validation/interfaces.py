@@ -111,11 +111,6 @@ def _three_d_recommended(T: float, equilibrate: int, windows: int, threads: int,
     return SlabRun(recommended_slab(T, threads), equilibrate, windows, 100, checks)
 
 
-LIGHT_MASS, LIGHT_HARD = 0.15, 0.35
-"""The resolved-vapour slab at T = 0.9: particle mass and hard-collision distance (the
-liquid's spacing (0.15 / 1.13)^(1/3) = 0.51 is below the recommended 0.6)."""
-
-
 def _three_d_light(T: float, equilibrate: int, windows: int, threads: int) -> SlabRun:
     """:func:`recommended_slab` with particles of mass 0.15 (10658 at T = 0.9), dt 1e-4.
 
@@ -124,6 +119,8 @@ def _three_d_light(T: float, equilibrate: int, windows: int, threads: int) -> Sl
     sigma is 22% below the mean field; lighter particles resolve the vapour (as in the
     "vapour" case of validation.coexistence) and bring the slab to coexistence.
     """
+    from validation.liquid import LIGHT_HARD, LIGHT_MASS
+
     run = _three_d_recommended(T, equilibrate, windows, threads)
     setup = replace(run.setup, mass=LIGHT_MASS, hard_collision=LIGHT_HARD, dt=1e-4)
     return replace(run, setup=setup)

@@ -75,6 +75,10 @@ BIN = 0.2
 REFERENCE_SEEDS = 3
 WIDE_RATIO = 2.0
 """H / h of the "layering_wide" slabs."""
+LIGHT_MASS, LIGHT_HARD = 0.15, 0.35
+"""Particle mass and hard-collision distance of the recommended settings' lighter
+particles (2.7 times as many in a volume; the liquid's spacing (0.15 / 1.13)^(1/3) = 0.51
+is below the recommended 0.6): the interface case's checked T = 0.9 slab, a flow row."""
 
 
 # ------------------------------------------------------------------ flow: the long strain test
@@ -95,7 +99,10 @@ def flow_setups(level: str) -> list[StrainSetup]:
                        dt=2e-4)
     rows = [base, replace(base, label="3D wendland_c4 h = 2.2, H = 3, glass, no shifting",
                           shifting=None, equilibrate=2000, steps=2 * steps, every=40,
-                          dt=1e-4)]
+                          dt=1e-4),
+            replace(base, label=f"3D recommended with particles of mass {LIGHT_MASS:g} "
+                                f"(hard {LIGHT_HARD:g}, as the interface case's T = 0.9 slab)",
+                    mass=LIGHT_MASS, hard=LIGHT_HARD, side=17)]
     return rows
 
 
@@ -166,7 +173,8 @@ def summarise_flow(ctx: Context, result: CaseResult, runs: list[StrainRun],
     """Table, checks and figure of the flow runs (the first is the recommended 3D T = 0.7)."""
     table = result.table(
         "Stress relaxation after a 2% stretch, run for several eta / G_0",
-        ["case", "dim", "T", "kernel", "h", "H", "equilibration steps", "steps after",
+        ["case", "dim", "T", "kernel", "h", "H", "mass", "particles", "equilibration steps",
+         "steps after",
          "window / (eta / G_0)", "neighbours within h", "G_0", "G_late", "G_late error",
          "1/e time (ns)", "fit tau (ns)", "fit tau error", "fit G_inf", "fit G_inf error",
          "eta / G_0 (ns)", "1/e time / (eta / G_0)", "bounces"])
@@ -174,7 +182,8 @@ def summarise_flow(ctx: Context, result: CaseResult, runs: list[StrainRun],
         s = run.setup
         g_late, err = run.late()
         tm = run.eta / run.G0 if run.G0 > 0 else float("nan")
-        table.add(s.label, s.dim, s.T, s.kernel, s.h, s.H, s.equilibrate, s.steps,
+        table.add(s.label, s.dim, s.T, s.kernel, s.h, s.H, s.mass, s.side**s.dim,
+                  s.equilibrate, s.steps,
                   float(run.t[-1]) / tm, run.neighbours, run.G0, g_late, err,
                   run.relaxation_time(), fit.tau, fit.tau_err, fit.g_inf, fit.g_inf_err, tm,
                   run.relaxation_time() / tm, run.collisions)

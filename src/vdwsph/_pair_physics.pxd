@@ -328,56 +328,37 @@ cdef inline double heat_conduction(const double* qi, const double* qj,
 # ---------------------------------------------------------------------------
 # The short pair of the fixed-h rate pass
 #
-# rates_row (_pairs.pyx) calls these per short pair and knows no term: every
-# short-scale pair term is composed here.  ``coef`` is the coefficient block
-# in the order of vdwsph.terms.pair_coefficients (the slots below): a new
-# pair term with a coefficient adds its slot, writes its formula above, adds
-# it below and is on when its slot is non-zero.
+# ``coef`` is the coefficient block, in the order of
+# vdwsph.terms.pair_coefficients, as a struct of its named slots (passed by
+# value, so that the compiler keeps them in registers).  rates_row
+# (_pairs.pyx) calls short_factor per short pair: a new pair term with a
+# coefficient that acts as a scalar factor of g (as Monaghan's Pi does) adds
+# its slot to Coefficients and to PAIR_SLOTS, writes its formula above, adds
+# it to short_factor and is on when its slot is non-zero.
+
+cdef struct Coefficients:
+    double av_alpha
+    double av_beta
 
 cdef enum:
-    SLOT_AV_ALPHA = 0
-    SLOT_AV_BETA = 1
-    PAIR_SLOTS = 2  # the length of the block
+    PAIR_SLOTS = 2  # the fields of Coefficients
 
 
-cdef inline bint monaghan_on(const double* coef) noexcept nogil:
+cdef inline bint monaghan_on(Coefficients coef) noexcept nogil:
     """Whether Monaghan's viscosity is on: alpha or beta > 0."""
-    return coef[SLOT_AV_ALPHA] > 0.0 or coef[SLOT_AV_BETA] > 0.0
+    return coef.av_alpha > 0.0 or coef.av_beta > 0.0
 
 
-cdef inline double short_factor(const double* coef, bint viscosity, double psum, double vdx,
+cdef inline double short_factor(Coefficients coef, bint viscosity, double psum, double vdx,
                                 double r2, double h, double eps2, double c_i, const double* c,
                                 Py_ssize_t j, double rho_i, double rho_j) noexcept nogil:
     """The scalar factor A of a short pair: psum = A_i + A_j (p/rho^2 of both) and, with
     ``viscosity``, Monaghan's Pi (``c`` is read only with alpha > 0)."""
     cdef double A = psum
     if viscosity:
-        A += monaghan_pi(vdx, r2, h, eps2, coef[SLOT_AV_ALPHA], coef[SLOT_AV_BETA],
-                         c_i + c[j] if coef[SLOT_AV_ALPHA] > 0.0 else 0.0, rho_i + rho_j)
+        A += monaghan_pi(vdx, r2, h, eps2, coef.av_alpha, coef.av_beta,
+                         c_i + c[j] if coef.av_alpha > 0.0 else 0.0, rho_i + rho_j)
     return A
-
-
-cdef inline double short_pair(const double* coef, double A, double F, double vdx,
-                              const double* g, double vi0, double vi1, double vi2,
-                              const double* vj,
-                              bint tau_short, const double* bi, const double* bj, bint heat,
-                              const double* qi, const double* qj, double* f, double* vij,
-                              double* bg, double* s) noexcept nogil:
-    """The force f of a short pair (acc_i -= m_j f, acc_j += m_i f); returns its work e and
-    writes the conducted heat to s[0] (du_i += m_j (e - s), du_j += m_i (e + s)).
-
-    The scalar part A g, the tensor part (B_i + B_j).g with ``tau_short`` and
-    the heat flux (Q_i + Q_j).g with ``heat``.  ``vij`` and ``bg`` are the
-    caller's scratch (see short_tensor).
-    """
-    cdef double e = short_pressure(A, F, vdx, g, f)
-    if tau_short:
-        vij[0] = vi0 - vj[0]
-        vij[1] = vi1 - vj[1]
-        vij[2] = vi2 - vj[2]
-        e += short_tensor(bi, bj, g, vij, f, bg)
-    s[0] = heat_conduction(qi, qj, g) if heat else 0.0
-    return e
 
 
 cdef inline double long_pressure(double A, const double* g, const double* vij,

@@ -36,16 +36,16 @@ any square root.
 
 from cython.parallel cimport prange, threadid
 from libc.math cimport sqrt
-from libc.string cimport memset
+from libc.string cimport memcpy, memset
 
 import numpy as np
 
 from ._blocks cimport threads_for
 from ._geometry cimport Box, make_box, separation, wrap
 from ._pair_physics cimport (
-    LUCY, PAIR_SLOTS, SLOT_AV_ALPHA, approach, density_gradient_pair, kernel_gradient,
+    LUCY, PAIR_SLOTS, Coefficients, approach, density_gradient_pair, kernel_gradient,
     kernel_norm, kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap,
-    lucy_norm, lucy_w, monaghan_on, shift_factor, short_factor, short_pair,
+    lucy_norm, lucy_w, monaghan_on, shift_factor, short_factor, short_pressure, short_tensor, heat_conduction,
     temperature_gradient_pair, velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
 )
 
@@ -856,7 +856,7 @@ cdef struct RatesPass:
     const double* b_long     # w/rho_long (n, 3): tau_long/rho_long^2 = b b^T
     Kernel ks
     Kernel kl
-    double coef[PAIR_SLOTS]  # the coefficient block (_pair_physics.pxd)
+    Coefficients coef        # the coefficient block (_pair_physics.pxd)
     int tau_short
     int tau_long
     int heat
@@ -878,7 +878,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef double fi[3]
     cdef double mi = p.m[i], mj, e, s, vdx, du_i = 0.0
     cdef double h = p.ks.h, eps2 = 0.01 * p.ks.h2
-    cdef double coef[PAIR_SLOTS]
+    cdef Coefficients coef = p.coef
     cdef double* accj
     cdef Py_ssize_t k, j, a, lo = p.offsets[i]
     # Particle i's values and the flags, held in locals: the scatter stores
@@ -889,10 +889,8 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     cdef const double* c = p.c
     cdef const double* a_short = p.a_short
     cdef double vi0 = v[3 * i], vi1 = v[3 * i + 1], vi2 = v[3 * i + 2]
-    for a in range(PAIR_SLOTS):
-        coef[a] = p.coef[a]
     cdef double a_i = a_short[i], rho_i = rho[i]
-    cdef double c_i = c[i] if coef[SLOT_AV_ALPHA] > 0.0 else 0.0
+    cdef double c_i = c[i] if coef.av_alpha > 0.0 else 0.0
     cdef bint viscosity = p.viscosity, tau_short = p.tau_short, heat = p.heat
     cdef double b_short_i[9]
     cdef double j_heat_i[3]
@@ -920,7 +918,7 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     # First the scalar factor A of each pair (short_factor: p/rho^2 of both
     # and Monaghan's Pi) and v_ij.dx, into free columns (w, lap): a loop
     # without stores to the accumulators, whose pairs the CPU overlaps; then
-    # the forces (short_pair: every short pair term, _pair_physics.pxd).
+    # the forces.  The pair formulas are those of _pair_physics.pxd.
     columns(near, &p.ks, False, True, False)
     cdef double* col_a = near.w
     cdef double* col_vdx = near.lap
@@ -933,9 +931,13 @@ cdef void rates_row(const RatesPass* p, Py_ssize_t i, double* acc,
     for k in range(near.count):
         j = near.j[k]
         kernel_gradient(near.f[k], near.dx[k], near.dy[k], near.dz[k], g)
-        e = short_pair(coef, col_a[k], near.f[k], col_vdx[k], g, vi0, vi1, vi2, v + 3 * j,
-                       tau_short, b_short_i, p.b_short + 9 * j, heat, j_heat_i,
-                       p.j_heat + 3 * j, f, vij, bg, &s)
+        e = short_pressure(col_a[k], near.f[k], col_vdx[k], g, f)
+        if tau_short:
+            vij[0] = vi0 - v[3 * j]
+            vij[1] = vi1 - v[3 * j + 1]
+            vij[2] = vi2 - v[3 * j + 2]
+            e += short_tensor(b_short_i, p.b_short + 9 * j, g, vij, f, bg)
+        s = heat_conduction(j_heat_i, p.j_heat + 3 * j, g) if heat else 0.0
         mj = m[j]
         accj = acc + 4 * j
         for a in range(3):
@@ -1020,11 +1022,10 @@ def rates(const double[:, ::1] x, const double[:, ::1] v, const double[::1] m,
     p.tau_short = use_tau_short
     p.tau_long = use_tau_long and long_range
     p.heat = use_heat
-    if coefficients.shape[0] != PAIR_SLOTS:
+    if coefficients.shape[0] != PAIR_SLOTS or sizeof(Coefficients) != PAIR_SLOTS * sizeof(double):
         raise ValueError(f"the coefficient block has {coefficients.shape[0]} slots, the "
                          f"compiled pair terms read {PAIR_SLOTS}")
-    for a in range(PAIR_SLOTS):
-        p.coef[a] = coefficients[a]
+    memcpy(&p.coef, &coefficients[0], PAIR_SLOTS * sizeof(double))
     p.viscosity = monaghan_on(p.coef)
     p.store = make_store(read_store, store_count, store_j, store_geometry)
 

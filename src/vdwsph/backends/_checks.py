@@ -526,7 +526,8 @@ def rate_inputs(
     heat_flux = as_optional_f64("heat_flux", heat_flux, (n, dim))
     sound_speed = as_optional_f64("sound_speed", sound_speed, (n,))
     block = coefficient_block(av_alpha, av_beta, coefficients)
-    check_viscosity(block[_SLOTS["av_alpha"]], block[_SLOTS["av_beta"]], sound_speed)
+    check_viscosity(float(block[_SLOTS["av_alpha"]]), float(block[_SLOTS["av_beta"]]),
+                    sound_speed)
     long_range = p_long is not None
     if long_range:
         p_long = as_f64("p_long", p_long, (n,))
