@@ -280,12 +280,25 @@ def test_local_thermostat_from_a_scene_holds_the_particles_at_the_target() -> No
 def test_adaptive_time_step_stays_within_the_limits() -> None:
     fluid = water()
     state = lattice_state(6, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
-    sim = Simulation(state, Model(fluid, 1.0, 2.0, backend=FAST), dt=1.0, adaptive=True,
-                     dt_safety=0.5)
+    sim = Simulation(state, Model(fluid, 1.0, 2.0, backend=FAST), dt=1.0, adaptive_dt=True,
+                     cfl=0.5)
     limits = sim.model.stable_time_step(state, sim.fields())
     sim.run(5)
     assert sim.state.time == pytest.approx(5 * sim.next_dt(), rel=0.05)
     assert sim.next_dt() <= 0.5 * min(limits.values()) * 1.05
+
+
+def test_the_old_names_of_adaptive_dt_and_cfl_still_work_with_a_warning() -> None:
+    fluid = water()
+    state = lattice_state(4, 1.0, 0.4, fluid.c_v * 1.5 - fluid.a * 0.4, 0.1, 1)
+    model = Model(fluid, 1.0, 2.0, backend="numpy")
+    with pytest.warns(DeprecationWarning, match="adaptive_dt"):
+        sim = Simulation(state, model, dt=1.0, adaptive=True)
+    with pytest.warns(DeprecationWarning, match="numerics.cfl"):
+        sim.dt_safety = 0.25
+    assert (sim.adaptive_dt, sim.cfl) == (True, 0.25)
+    with pytest.warns(DeprecationWarning, match="adaptive_dt"):
+        assert sim.adaptive
 
 
 def test_particle_escaping_through_a_wall_stops_the_run() -> None:

@@ -309,7 +309,7 @@ def run_frames(setup: SlabSetup, equilibrate: int, sample: int, every: int,
     wall = time.perf_counter() - t0
     drift = float(np.abs(sim.state.m @ sim.state.v - p0).max() / max(_momentum_scale(sim), 1e-300))
     if log is not None:
-        adaptive = f" (adaptive dt, {sim.dt_safety:g} of the limit)" if sim.adaptive else ""
+        adaptive = f" (adaptive dt, {sim.cfl:g} of the limit)" if sim.adaptive_dt else ""
         log(f"slab {setup.describe()}{adaptive}: N = {sim.state.n}, {sim.state.step} steps "
             f"in {wall:.1f} s")
     return SlabFrames(setup, sim.model.fluid, sim.state.box.copy(), sim.state.m.copy(), zs,
@@ -325,7 +325,7 @@ def _fit_time_step(sim: Simulation, dt: float, safety: float = 0.8) -> None:
     """
     limit = min(sim.model.stable_time_step(sim.state, sim.fields()).values())
     if dt > safety * limit:
-        sim.adaptive, sim.dt_safety = True, safety
+        sim.adaptive_dt, sim.cfl = True, safety
 
 
 def _momentum_scale(sim: Simulation) -> float:

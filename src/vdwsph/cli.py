@@ -107,12 +107,12 @@ class Progress:
 
     def __call__(self, sim) -> None:
         now = time.perf_counter()
-        done = round(sim.position) if sim.adaptive else sim.state.step
+        done = round(sim.position) if sim.adaptive_dt else sim.state.step
         if self.tty and now - self._last_print < 0.25 and done < self.total:
             return
-        if (not self.tty and (sim.adaptive or done % max(self.total // 20, 1))
+        if (not self.tty and (sim.adaptive_dt or done % max(self.total // 20, 1))
                 and done < self.total):
-            if not sim.adaptive or now - self._last_print < 5.0:
+            if not sim.adaptive_dt or now - self._last_print < 5.0:
                 return
         self._last_print = now
         obs = sim.observables()
@@ -123,7 +123,7 @@ class Progress:
         stage = sim.stage_at(done - 1)
         frac = min(done / max(self.total, 1), 1.0)
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        adaptive = f" (step {sim.state.step}, dt = {sim.dt:.3g})" if sim.adaptive else ""
+        adaptive = f" (step {sim.state.step}, dt = {sim.dt:.3g})" if sim.adaptive_dt else ""
         line = (f"[{bar}] {done}/{self.total}{adaptive} {stage.name if stage else ''} "
                 f"{rate:6.1f} steps/s, {left:6.0f} s left, "
                 f"T = {obs['mean_temperature']:.4f}, max rho = {obs['max_density']:.4f}")
@@ -149,7 +149,7 @@ def _describe(sim, scene, out_path: Path) -> str:
         f"{_adaptive(sim)}, {integrator} integrator, "
         f"{method} neighbour list, backend {backend_name(m.backend)}",
         "protocol   " + (f"(in steps of {sim.dt_reference:g} of simulated time) "
-                         if sim.adaptive else "") + "; ".join(
+                         if sim.adaptive_dt else "") + "; ".join(
             f"{s.name}: steps {s.start}-{s.end}"
             f"{'' if s.thermostat is None else ', thermostat'}" for s in sim.stages),
         f"threads    {backend_threads(m.backend)} ({_thread_source(sim)}), "
@@ -173,10 +173,10 @@ def _thread_source(sim) -> str:
 
 
 def _adaptive(sim) -> str:
-    if not sim.adaptive:
+    if not sim.adaptive_dt:
         return ""
     bound = "" if sim.dt_max == float("inf") else f", at most {sim.dt_max:g}"
-    return f" (first step; adaptive at {sim.dt_safety:g} of the limit{bound})"
+    return f" (first step; adaptive at {sim.cfl:g} of the limit{bound})"
 
 
 def _limits(sim) -> tuple[str, str]:
@@ -185,10 +185,10 @@ def _limits(sim) -> tuple[str, str]:
     cause, limit = min(limits.items(), key=lambda kv: kv[1])
     values = ", ".join(f"{k} {v:.3g}" for k, v in limits.items())
     ratio = sim.dt / limit
-    if sim.adaptive:
+    if sim.adaptive_dt:
         first = sim.next_dt()
         return (f"limits     {values} at the start; first step {first:.3g}, then "
-                f"{sim.dt_safety:g} x the smallest limit of each step", "")
+                f"{sim.cfl:g} x the smallest limit of each step", "")
     line = (f"limits     {values} at the start; dt = {sim.dt:g} is {ratio:.2f} x the "
             f"{cause} limit")
     if ratio > 1:
@@ -210,9 +210,9 @@ def _estimate(sim) -> str:
     per_step = per_eval * (2 if sim.integrator.name == "heun" else 1)
     steps = max(sim.total_steps - sim.state.step, 0)
     pairs = sim.model.neighbours.n_pairs
-    if sim.adaptive:
+    if sim.adaptive_dt:
         limits = sim.model.stable_time_step(sim.state, sim.fields())
-        dt = min(sim.dt_safety * min(limits.values()), sim.dt_max)
+        dt = min(sim.cfl * min(limits.values()), sim.dt_max)
         steps = int(max(sim.total_steps - sim.position, 0) * sim.dt_reference / dt) + 1
         return (f"estimate   {pairs} listed pairs; one evaluation {per_eval * 1e3:.1f} ms, "
                 f"about {per_step * steps:.0f} s for about {steps} steps at the initial "

@@ -109,7 +109,7 @@ def simulation_from_scene(
         state = initial_state(scene, density=model.long_density)
     n = scene.numerics
     sim = Simulation(state, model, dt=n.dt, integrator=n.integrator,
-                     hard_collision=n.hard_collision, adaptive=n.adaptive_dt, dt_safety=n.cfl,
+                     hard_collision=n.hard_collision, adaptive_dt=n.adaptive_dt, cfl=n.cfl,
                      dt_max=n.dt_max)
     _protocol(sim, scene, initial_box)
     strength = n.extra.get("shifting", 0.0)

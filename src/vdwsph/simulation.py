@@ -326,7 +326,7 @@ class BoxUpdater(Updater):
         self.box = box
 
     def _apply(self, sim: Simulation) -> bool:
-        self.box.clock = sim._clock if sim.adaptive else None
+        self.box.clock = sim._clock if sim.adaptive_dt else None
         return self.box(sim.state)
 
     def __repr__(self) -> str:
@@ -465,20 +465,29 @@ OBSERVABLE_NAMES = (
 )
 
 
+def _renamed(old: str, new: str) -> None:
+    warnings.warn(f"Simulation.{old} is now Simulation.{new}, the name of the scene key "
+                  f"numerics.{new}; the old name will go", DeprecationWarning, stacklevel=3)
+
+
 class Simulation:
     """A run: ``state`` advanced by ``integrator`` under ``model`` with controls and writers.
 
     Args:
         state: initial particle state (modified in place by :meth:`run`).
         model: the SPH model (fluid, kernels, backend).
-        dt: fixed time step (scaled time), or the first step when ``adaptive``.
-        integrator: ``"heun"`` (improved Euler) or ``"verlet"`` (kick-drift-kick).
+        dt: fixed time step (scaled time), or the first step when ``adaptive_dt``.
+        integrator: ``"heun"`` (improved Euler) or ``"kick_drift_kick"``.
         hard_collision: elastic collision distance (scaled length; 0 disables).
-        adaptive: choose each step from the stability limits of the last
+        adaptive_dt: choose each step from the stability limits of the last
             evaluation (lagged one step); the protocol (stages, writers) is
             then counted in reference steps of ``dt`` of simulated time.
-        dt_safety: fraction of the smallest stability limit used when adaptive.
+        cfl: fraction of the smallest stability limit used when adaptive.
         dt_max: largest adaptive step.
+
+    The arguments and attributes have the names of the scene's
+    ``[numerics]`` keys; the old names ``adaptive`` and ``dt_safety`` still
+    work, with a DeprecationWarning.
 
     With a fixed ``dt`` the limits of every step's evaluation are checked: the
     first crossing warns (:class:`TimeStepWarning`, or the ``on_warning``
@@ -500,10 +509,19 @@ class Simulation:
         dt: float = 1e-4,
         integrator: str = choices.DEFAULTS["integrator"],
         hard_collision: float = choices.DEFAULTS["hard_collision"],
-        adaptive: bool = False,
-        dt_safety: float = 1.0,
+        adaptive_dt: bool = False,
+        cfl: float = 1.0,
         dt_max: float = math.inf,
+        *,
+        adaptive: bool | None = None,
+        dt_safety: float | None = None,
     ):
+        if adaptive is not None:
+            _renamed("adaptive", "adaptive_dt")
+            adaptive_dt = adaptive
+        if dt_safety is not None:
+            _renamed("dt_safety", "cfl")
+            cfl = dt_safety
         if dt <= 0:
             raise ValueError(f"time step must be positive, got {dt}")
         if not dt_max >= dt:
@@ -514,8 +532,8 @@ class Simulation:
         """The next step: fixed, or when adaptive the one chosen after the last step."""
         self.dt_reference = float(dt)
         """The scene's dt: the unit in which an adaptive run counts its protocol."""
-        self.adaptive = adaptive
-        self.dt_safety = float(dt_safety)
+        self.adaptive_dt = bool(adaptive_dt)
+        self.cfl = float(cfl)
         self.dt_max = float(dt_max)
         self.dt_chosen = False
         """Adaptive: whether :attr:`dt` was already chosen from limits (a resumed run)."""
@@ -541,6 +559,28 @@ class Simulation:
         self.wall_time = 0.0
 
     # -- settings --------------------------------------------------------------
+    @property
+    def adaptive(self) -> bool:
+        """The old name of :attr:`adaptive_dt` (deprecated)."""
+        _renamed("adaptive", "adaptive_dt")
+        return self.adaptive_dt
+
+    @adaptive.setter
+    def adaptive(self, value: bool) -> None:
+        _renamed("adaptive", "adaptive_dt")
+        self.adaptive_dt = bool(value)
+
+    @property
+    def dt_safety(self) -> float:
+        """The old name of :attr:`cfl` (deprecated)."""
+        _renamed("dt_safety", "cfl")
+        return self.cfl
+
+    @dt_safety.setter
+    def dt_safety(self, value: float) -> None:
+        _renamed("dt_safety", "cfl")
+        self.cfl = float(value)
+
     @property
     def writers(self) -> list[Any]:
         """The writers, ``operations.writers`` (a list: append to it, or use
@@ -673,7 +713,7 @@ class Simulation:
         ``state.step`` with a fixed dt; adaptive, the simulated time in
         reference steps, ``state.time / dt_reference``.
         """
-        if not self.adaptive:
+        if not self.adaptive_dt:
             return self.state.step
         return self.state.time / self.dt_reference
 
@@ -698,10 +738,10 @@ class Simulation:
         Adaptive, before the first step: the scene's dt, lowered to the safety
         fraction of the current state's limits and to ``dt_max`` if above them.
         """
-        if not self.adaptive or self.dt_chosen:
+        if not self.adaptive_dt or self.dt_chosen:
             return self.dt
         limits = self.model.stable_time_step(self.state, self.fields())
-        return min(self.dt, self.dt_safety * min(limits.values()), self.dt_max)
+        return min(self.dt, self.cfl * min(limits.values()), self.dt_max)
 
     def _after_step(self) -> None:
         """Read the step's limits: choose the next adaptive dt, or guard a fixed one."""
@@ -710,8 +750,8 @@ class Simulation:
             return
         self.limits = limits
         cause, limit = min(limits.items(), key=lambda kv: kv[1])
-        if self.adaptive:
-            self.dt = min(self.dt_safety * limit, self.dt_max)
+        if self.adaptive_dt:
+            self.dt = min(self.cfl * limit, self.dt_max)
             self.dt_chosen = True
             return
         ratio = self.dt / limit
@@ -766,7 +806,7 @@ class Simulation:
         self.check_settings()
         t_start = _time.perf_counter()
         try:
-            if not self.adaptive and n_steps:
+            if not self.adaptive_dt and n_steps:
                 self.check_time_step(self.dt)
             done = 0
             while n_steps is None or done < n_steps:
@@ -803,7 +843,7 @@ class Simulation:
 
     def run_protocol(self) -> None:
         """Run the rest of the protocol of stages."""
-        if self.adaptive:
+        if self.adaptive_dt:
             self._run(None, float(self.total_steps))
         else:
             self.run(max(self.total_steps - self.state.step, 0))
@@ -818,7 +858,7 @@ class Simulation:
     def _one_step(self, position: float) -> None:
         state = self.state
         start = position
-        clock = self._clock if self.adaptive else None
+        clock = self._clock if self.adaptive_dt else None
         # Updaters before the step and in its evaluation ask about the step that led here.
         last = (self._previous if self._previous is not None else position - 1, position)
         hooks: list[Callable[[State, np.ndarray, np.ndarray], Any]] = []
@@ -832,7 +872,7 @@ class Simulation:
                 hooks.append(op.action)
         dt = self.next_dt()
         boundary = None
-        if self.adaptive:
+        if self.adaptive_dt:
             boundary = self._boundary_after(position)
             if boundary is not None and (boundary - position) * self.dt_reference <= dt:
                 dt = (boundary - position) * self.dt_reference  # land on the stage's end
@@ -845,7 +885,7 @@ class Simulation:
             last_stage = self.stages[-1]
             self._warn(f"step {state.step}: the run goes on past the end of its protocol "
                        f"(stage {last_stage.name!r} ended at {last_stage.end} steps of the "
-                       f"reference dt{', adaptive steps are longer' if self.adaptive else ''})"
+                       f"reference dt{', adaptive steps are longer' if self.adaptive_dt else ''})"
                        ": no stage's thermostat acts from here; lengthen the last stage",
                        ProtocolEndWarning)
         if thermostat is not None:
@@ -875,7 +915,7 @@ class Simulation:
         and the state of every named operation that has a ``state_dict`` method."""
         d: dict[str, Any] = {"dt": self.dt, "integrator": self.integrator.state_dict(),
                              "guard_steps_above": self._above}
-        if self.adaptive:
+        if self.adaptive_dt:
             d["dt_chosen"] = int(self.dt_chosen)
         if self._previous is not None:
             d["previous_position"] = float(self._previous)

@@ -96,8 +96,8 @@ def _dry_run(sweep: Sweep, workers: int) -> int:
             sim.integrator.evaluate(sim.state)
             per_eval = time.perf_counter() - t0
             steps = sim.total_steps
-            if sim.adaptive:  # steps at the initial limit (more as it falls)
-                step = min(sim.dt_safety * limits.limit, sim.dt_max)
+            if sim.adaptive_dt:  # steps at the initial limit (more as it falls)
+                step = min(sim.cfl * limits.limit, sim.dt_max)
                 steps = int(steps * sim.dt_reference / step) + 1
             seconds = per_eval * steps * (2 if sim.integrator.name == "heun" else 1)
             total += seconds

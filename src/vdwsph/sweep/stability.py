@@ -96,7 +96,7 @@ def member_limits(member: Member, sim) -> MemberLimits:
     """The limits of the simulation ``sim`` of ``member`` at its initial state."""
     from vdwsph import StabilityError
 
-    dt, adaptive = float(sim.dt), bool(sim.adaptive)
+    dt, adaptive = float(sim.dt), bool(sim.adaptive_dt)
     try:
         limits = dict(sim.model.stable_time_step(sim.state, sim.fields()))
         first = float(sim.next_dt()) if adaptive else dt
