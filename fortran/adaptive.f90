@@ -278,24 +278,18 @@ contains
     !$omp end parallel do
   end subroutine adaptive_gather_gradients
 
-  ! Minimum-image separation dx = x_i - x_j (three slots, the third zero in 2D)
-  ! and r^2.  The shift is L nint(dx/L), rounded half away from zero through a
-  ! 64-bit integer conversion (as in fortran/pairs.f90: no branch, no call;
-  ! exact halves are at r >= L/2, beyond every support).
+  ! Minimum-image separation dx = x_i - x_j (three slots, the third zero in 2D;
+  ! geometry.f90) and r^2.
   pure subroutine separation(xi, xj, box, periodic, d, dx, r2)
     integer(4), intent(in) :: d, periodic(d)
     real(dp), intent(in) :: xi(d), xj(d), box(d)
     real(dp), intent(out) :: dx(3), r2
     integer :: a
-    real(dp) :: il
     r2 = 0.0_dp
     dx = 0.0_dp
     do a = 1, d
       dx(a) = xi(a) - xj(a)
-      if (periodic(a) /= 0) then
-        il = 1.0_dp / box(a)
-        dx(a) = dx(a) - box(a) * real(int(dx(a) * il + sign(0.5_dp, dx(a)), 8), dp)
-      end if
+      if (periodic(a) /= 0) dx(a) = image(dx(a), box(a), 1.0_dp / box(a))
       r2 = r2 + dx(a) * dx(a)
     end do
   end subroutine separation
@@ -584,5 +578,7 @@ contains
   include 'rows.f90'
 
   include 'pair_physics.f90'
+
+  include 'geometry.f90'
 
 end module adaptive

@@ -3,17 +3,19 @@
 # the variable-h passes (adaptive.f90).
 fortran_sources = files('kernels.f90', 'neighbours.f90', 'pairs.f90', 'adaptive.f90')
 
-# pair_physics.f90, the interaction of one pair, and rows.f90, the row split of
-# the threaded passes, are not sources of their own: pairs.f90 and adaptive.f90
-# include them, so that their loops inline them.  Meson
-# does not track Fortran includes, so the two are compiled from copies in the
-# build directory that are made again whenever either changes (the
-# include is found through the source directory on the include path).
+# pair_physics.f90, the interaction of one pair, rows.f90, the row split of
+# the threaded passes, and geometry.f90, the minimum image, are not sources of
+# their own: neighbours.f90, pairs.f90 and adaptive.f90 include them, so that
+# their loops inline them.  Meson does not track Fortran includes, so the three
+# are compiled from copies in the build directory that are made again whenever
+# an included file changes (the include is found through the source directory
+# on the include path).
+includes = files('pair_physics.f90', 'rows.f90', 'geometry.f90')
 pair_loops = custom_target(
   'pair_loops',
-  input: ['pairs.f90', 'adaptive.f90'],
-  output: ['pairs.f90', 'adaptive.f90'],
-  depend_files: files('pair_physics.f90', 'rows.f90'),
+  input: ['neighbours.f90', 'pairs.f90', 'adaptive.f90'],
+  output: ['neighbours.f90', 'pairs.f90', 'adaptive.f90'],
+  depend_files: includes,
   command: [py, '-c', 'import shutil, sys; n = len(sys.argv) // 2; '
             + '[shutil.copyfile(a, b) for a, b in zip(sys.argv[1:n + 1], sys.argv[n + 1:])]',
             '@INPUT@', '@OUTPUT@'],
@@ -26,7 +28,7 @@ fortran_wrapper = custom_target(
   'fortran_wrapper',
   input: fortran_sources,
   output: ['_fortranmodule.c', '_fortran-f2pywrappers2.f90'],
-  depend_files: files('pair_physics.f90', 'rows.f90'),
+  depend_files: includes,
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_fortran', '--lower',
             '--build-dir', '@OUTDIR@', 'skip:', 'lucy_norm', 'kernel_norm', 'kernel_slope',
             'wendland_w', 'wendland_f', 'wendland_lap', ':'],
@@ -44,7 +46,7 @@ endif
 # wrapper never causes one, and tests/test_fortran_no_copy.py checks that.
 py.extension_module(
   '_fortran',
-  [files('kernels.f90', 'neighbours.f90'), pair_loops, fortran_wrapper,
+  [files('kernels.f90'), pair_loops, fortran_wrapper,
    incdir_f2py / 'fortranobject.c'],
   include_directories: [inc_np, inc_f2py],
   dependencies: [py_dep, omp_f],

@@ -255,18 +255,6 @@ contains
     end do
   end function first_above
 
-  ! Minimum image of a separation: dx - L rint(dx / L), rounded to the
-  ! nearest integer (ties to even) by adding and subtracting 1.5 * 2^52,
-  ! which inlines and vectorises (|dx| <= L for coordinates in the box;
-  ! exact halves are at r >= L/2, beyond the cutoff).  lp = il = 0 leaves
-  ! dx unchanged.
-  elemental function image(dx, lp, il) result(s)
-    real(dp), intent(in) :: dx, lp, il
-    real(dp) :: s
-    real(dp), parameter :: magic = 6755399441055744.0_dp
-    s = dx - lp * ((dx * il + magic) - magic)
-  end function image
-
   ! Candidates in the given order: entry k is particle order(k).
   subroutine set_candidates(x, d, n, box, periodic, cutoff, order, cand)
     integer(4), intent(in) :: d, n
@@ -516,5 +504,7 @@ contains
     end do
     nr = k
   end subroutine merge_pass
+
+  include 'geometry.f90'
 
 end module neighbours

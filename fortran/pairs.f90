@@ -1284,7 +1284,6 @@ contains
     integer, intent(inout) :: jn(*), jf(*)
     real(dp), intent(inout) :: dn(3, *), r2n(*), df(3, *), r2f(*)
     integer, intent(out) :: cn, cf
-    real(dp), parameter :: magic = 6755399441055744.0_dp
     real(dp) :: xi(3), lp(3), il(3), d1, d2, d3, r2
     integer :: k, j
 
@@ -1298,9 +1297,9 @@ contains
       d1 = xi(1) - x3(1, j)
       d2 = xi(2) - x3(2, j)
       d3 = xi(3) - x3(3, j)
-      d1 = d1 - lp(1) * ((d1 * il(1) + magic) - magic)
-      d2 = d2 - lp(2) * ((d2 * il(2) + magic) - magic)
-      d3 = d3 - lp(3) * ((d3 * il(3) + magic) - magic)
+      d1 = image(d1, lp(1), il(1))
+      d2 = image(d2, lp(2), il(2))
+      d3 = image(d3, lp(3), il(3))
       r2 = d1 * d1 + d2 * d2 + d3 * d3
       jn(cn + 1) = j
       dn(1, cn + 1) = d1
@@ -1319,10 +1318,7 @@ contains
     end do
   end subroutine gather_row
 
-  ! Minimum-image separation dx = x_i - x_j and its square.  The shift is
-  ! L * nint(dx/L), rounded half away from zero through a 64-bit integer
-  ! conversion, which compiles to two instructions without a branch (exact
-  ! halves are at r >= L/2, beyond every cutoff).
+  ! Minimum-image separation dx = x_i - x_j (geometry.f90) and its square.
   pure subroutine separation(x3, i, j, geo, dx, r2)
     real(dp), intent(in) :: x3(3, *)
     integer, intent(in) :: i, j
@@ -1331,12 +1327,13 @@ contains
     integer :: k
     r2 = 0.0_dp
     do k = 1, 3
-      dx(k) = x3(k, i) - x3(k, j)
-      dx(k) = dx(k) - geo%lp(k) * real(int(dx(k) * geo%il(k) + sign(0.5_dp, dx(k)), i8), dp)
+      dx(k) = image(x3(k, i) - x3(k, j), geo%lp(k), geo%il(k))
       r2 = r2 + dx(k) * dx(k)
     end do
   end subroutine separation
 
   include 'pair_physics.f90'
+
+  include 'geometry.f90'
 
 end module pairs
