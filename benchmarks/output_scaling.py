@@ -16,7 +16,8 @@ Two parts:
    frame writer (which includes bringing the frame's fields up to date,
    :meth:`vdwsph.Simulation.fields`: the EOS and gradient passes after a
    kick-drift-kick step); the share of writing is then given for frames
-   every 100 steps (the bundled scenes' interval) and every 10.
+   every 100 steps (the bundled scenes' interval) and every 10.  Each real run
+   is a process of its own, whose peak resident memory is the run's.
 
 Target (issue 21): 100 frames of 10^6 particles in under 3 GB with writing
 under 10% of the run time, memory under 2 KB per particle.
@@ -24,6 +25,7 @@ under 10% of the run time, memory under 2 KB per particle.
 
 from __future__ import annotations
 
+import multiprocessing
 import resource
 import tempfile
 import time
@@ -120,6 +122,13 @@ def _write_synthetic(side: int, frames: int, extra: str, folder: Path) -> tuple[
     return size, times
 
 
+def _real_alone(side: int, steps: int, extra: str, folder: Path) -> dict:
+    """:func:`_real` in a process of its own (spawned), so that its peak memory is the run's
+    (with the interpreter and its imports) and not that of the synthetic frames before it."""
+    with multiprocessing.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_real, (side, steps, extra, folder))
+
+
 def _real(side: int, steps: int, extra: str, folder: Path) -> dict:
     from vdwsph.output import attach_output
     from vdwsph.runner import simulation_from_scene
@@ -180,7 +189,7 @@ def run(ctx: Context) -> Result:
                 "peak memory bytes per particle"])
             for name in ("default (5 fields, float64)",
                          "smallest useful: x, rho, T float32, gzip"):
-                r = _real(cfg["real_side"], cfg["real_steps"], CHOICES[name], folder)
+                r = _real_alone(cfg["real_side"], cfg["real_steps"], CHOICES[name], folder)
                 share100 = r["frame_s"] / (r["frame_s"] + 100 * r["step_s"])
                 share10 = r["frame_s"] / (r["frame_s"] + 10 * r["step_s"])
                 real.add(name, r["step_s"], r["frame_s"], r["bytes_per_frame"] / 1e6,
@@ -197,6 +206,6 @@ def run(ctx: Context) -> Result:
                      "run's; the real-run table gives the real frames' size.")
     res.notes.append("The machine (2 cores) was shared with other work; the disk is the "
                      "machine's local disk (the write times include HDF5's flush per frame).")
-    res.notes.append("Peak memory is the benchmark process's maximum resident set over "
-                     "everything it did, divided by N.")
+    res.notes.append("Peak memory is the maximum resident set of the real run's own process "
+                     "(spawned: the interpreter, its imports and the run), divided by N.")
     return res

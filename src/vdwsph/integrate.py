@@ -292,6 +292,9 @@ class KickDriftKick(Integrator):
     def step(self, state: State, dt: float, hook: Hook | None = None) -> None:
         acc0, dudt0 = (np.ascontiguousarray(a, dtype=np.float64)
                        for a in self._start(state, None))
+        # The last evaluation's other fields may go before the next one is made (at 10^6
+        # particles they are a third of a run's memory); a later query re-evaluates.
+        self._last = None
         half = 0.5 * dt
         be = self.backend
         # Work on a new state so that a failed evaluation leaves ``state`` as it was.

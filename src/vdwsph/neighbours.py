@@ -81,6 +81,11 @@ class NeighbourList:
         """Rebuild the list if needed; returns whether it was rebuilt."""
         if not self.needs_rebuild(x, box, periodic):
             return False
+        # Let go of the old list and its sublists first: a backend may then build the
+        # new one in their buffers (the Fortran backend does), instead of beside them.
+        self.offsets = self.nbrs = None
+        self._sublists = {}
+        self._x_ref = None  # a build that raises leaves a list to rebuild
         self.offsets, self.nbrs = trust_neighbour_list(
             *self.backend.neighbours(neighbour_inputs(x, box, periodic, self.radius,
                                                       self.method))

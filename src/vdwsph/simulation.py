@@ -900,11 +900,11 @@ class Simulation:
             hook is None or not self.integrator.hook_at_start
         ):
             self.integrator.rates = (self._fields.acc, self._fields.dudt)
+        self._fields = None  # stale after the step; freed before its evaluation
         self.integrator.step(state, dt, hook)
         if boundary is not None:
             state.time = boundary * self.dt_reference
         self._previous = start
-        self._fields = None
         self._after_step()
 
     # -- checkpoints -----------------------------------------------------------
