@@ -259,8 +259,9 @@ class SlabRun:
     def label(self) -> str:
         s = self.setup
         shift = "" if s.shifting is None else f", shifting {s.shifting[0]:g}/{s.shifting[1]}"
+        mass = "" if s.mass == 0.4 else f", mass {s.mass:g}"
         return (f"{s.kernel} h = {s.h:g}, H = {s.H:g}, {'glass' if s.glass else 'lattice'}"
-                f"{shift}, T = {s.temperature:g}, start {self.start}")
+                f"{shift}{mass}, T = {s.temperature:g}, start {self.start}")
 
 
 def slab_runs(level: str) -> list[SlabRun]:
@@ -278,6 +279,9 @@ def slab_runs(level: str) -> list[SlabRun]:
                              shifting=None)
         runs.append(SlabRun(control, "binodal (control: the older settings)", eq, sample,
                             every, checked=False))
+        runs += [SlabRun(slab_setup(0.8, start, level).with_(mass=LIGHT_MASS,
+                                                             hard_collision=LIGHT_HARD),
+                         start, eq, sample, every, checked=False) for start in ("low", "high")]
     return runs
 
 
