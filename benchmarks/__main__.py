@@ -2,8 +2,10 @@
 
 Writes ``<name>.json`` for each benchmark as soon as it finishes and
 ``summary.md`` (every table, plots linked) after each, so an interrupted
-suite keeps what it measured.  A benchmark that fails is recorded with
-status "error" and its traceback; the others still run.
+suite keeps what it measured; the summary keeps the sections of benchmarks
+run before (from their JSON files in the folder), each dated.  A benchmark
+that fails is recorded with status "error" and its traceback; the others
+still run.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run_one(name, ctx)
         results.append(result)
         write_json(result, machine, out)
-        write_summary(results, machine, out)
+        write_summary(results, machine, out, order=list(BENCHMARKS))
         ctx.log(f"--- {name}: {result.status} in {result.elapsed_s:.1f} s")
     return 0 if all(r.status != "error" for r in results) else 1
 

@@ -30,6 +30,7 @@ __all__ = [
     "Table",
     "Result",
     "write_json",
+    "read_result",
     "write_summary",
     "markdown_table",
     "save_figure",
@@ -173,14 +174,51 @@ def _headline_lines(headline: dict[str, Any]) -> list[str]:
     return [f"- {key}: {_cell(value)}" for key, value in headline.items()]
 
 
-def write_summary(results: list[Result], machine: dict[str, Any], out: Path) -> Path:
-    """Write ``<out>/summary.md`` with the machine, every headline, table and figure."""
-    lines = ["# vdwsph benchmarks", ""]
+def read_result(path: Path) -> tuple[Result, dict[str, Any]] | None:
+    """The result and machine of a ``<name>.json`` that :func:`write_json` wrote (else None)."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        return None
+    result = Result(doc["name"], doc["title"], doc.get("parameters") or {},
+                    doc.get("headline") or {},
+                    [Table(t["title"], t["columns"], t["rows"]) for t in doc.get("tables", [])],
+                    doc.get("notes") or [], doc.get("figures") or [], doc.get("status", "ok"),
+                    doc.get("error"), doc.get("elapsed_s") or 0.0, doc.get("level", "full"))
+    return result, doc.get("machine") or {}
+
+
+def write_summary(results: list[Result], machine: dict[str, Any], out: Path,
+                  order: Sequence[str] = ()) -> Path:
+    """Write ``<out>/summary.md``: the machine, every headline, table and figure.
+
+    The benchmarks of this run come with ``machine``; those of earlier runs
+    whose ``<name>.json`` is in ``out`` are kept (a run of a few benchmarks
+    does not drop the others), each section with the date and load of its own
+    run.  Sections follow ``order`` (the suite's), then the rest by name.
+    """
+    runs: dict[str, tuple[Result, dict[str, Any]]] = {}
+    for path in sorted(out.glob("*.json")):
+        earlier = read_result(path)
+        if earlier is not None and earlier[0].name == path.stem:
+            runs[path.stem] = earlier
+    runs.update({r.name: (r, machine) for r in results})
+    rank = {name: k for k, name in enumerate(order)}
+    names = sorted(runs, key=lambda n: (rank.get(n, len(rank)), n))
+    lines = ["# vdwsph benchmarks", "",
+             "The machine of the latest run; each section names the date and the load of "
+             "its own run.", ""]
     lines += [f"- {key}: {_cell(value)}" for key, value in machine.items()]
     lines.append("")
-    for r in results:
+    for name in names:
+        r, m = runs[name]
+        when = m.get("date_utc") or "date unknown"
+        load = m.get("load_average_1min_at_start")
         lines += [f"## {r.title} (`{r.name}`)", "",
-                  f"status {r.status}, level {r.level}, {r.elapsed_s:.1f} s", ""]
+                  f"status {r.status}, level {r.level}, {r.elapsed_s:.1f} s; run {when}"
+                  + ("" if load is None else f", load {_cell(load)} at its start"), ""]
         if r.error:
             lines += ["```", r.error.strip(), "```", ""]
         if r.headline:

@@ -14,7 +14,16 @@ import pytest
 from benchmarks import BENCHMARKS
 from benchmarks.__main__ import main
 from benchmarks.neighbour_search import _crossover
-from benchmarks.record import JSON_KEYS, SCHEMA, Table, markdown_table
+from benchmarks.record import (
+    JSON_KEYS,
+    SCHEMA,
+    Result,
+    Table,
+    markdown_table,
+    read_result,
+    write_json,
+    write_summary,
+)
 from benchmarks.systems import (
     lattice_state,
     make_model,
@@ -25,6 +34,23 @@ from benchmarks.systems import (
 from benchmarks.timing import TimedBackend, measure
 from vdwsph import backends
 from vdwsph.backends import _checks as chk
+
+
+def test_a_run_of_one_benchmark_keeps_the_others_in_the_summary(tmp_path: Path) -> None:
+    machine = {"date_utc": "2026-01-01T00:00:00+00:00", "load_average_1min_at_start": 0.5}
+    earlier = Result("alpha", "Alpha benchmark", headline={"x": 1.5})
+    earlier.table("Alpha table", ["a", "b"]).add(1, 2.5)
+    write_json(earlier, machine, tmp_path)
+    (tmp_path / "notes.json").write_text('{"not": "a result"}')
+    now = {"date_utc": "2026-02-02T00:00:00+00:00"}
+    write_summary([Result("beta", "Beta benchmark", headline={"y": 2.0})], now, tmp_path,
+                  order=["beta", "alpha"])
+    text = (tmp_path / "summary.md").read_text()
+    assert text.index("(`beta`)") < text.index("(`alpha`)")
+    assert "run 2026-01-01T00:00:00+00:00, load 0.5 at its start" in text
+    assert "**Alpha table**" in text and "| 1 | 2.5 |" in text and "- x: 1.5" in text
+    assert "notes" not in text
+    assert read_result(tmp_path / "notes.json") is None
 
 
 def test_smoke_suite_writes_json_tables_and_summary(tmp_path: Path) -> None:
