@@ -202,7 +202,6 @@
                                rhoi, rhoj)
   end function short_factor
 
-
   ! ================================================= variable h (adaptive.f90)
   ! Each particle's half of a pair with its own support, for the grad-h
   ! loops.  These are the terms above in the order of operations those loops

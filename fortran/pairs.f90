@@ -430,7 +430,7 @@ contains
   ! Accelerations acc(d, n) and energy rates dudt(n) of engine.md, pass 3.
   ! Short scale (r < h): pressure p_short (+ tau_short if want_tau), heat
   ! flux (if want_heat) and the terms of the coefficient block coef
-  ! (short_pair in pair_physics.f90: Monaghan viscosity if av_alpha or
+  ! (short_factor in pair_physics.f90: Monaghan viscosity if av_alpha or
   ! av_beta > 0).
   ! Long scale (r < H, if want_long): p_long (+ the rank-one tensor part
   ! tau_long = w w^T given by its root w = tau_root(:, i), if want_tau_long)

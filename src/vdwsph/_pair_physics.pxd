@@ -326,7 +326,7 @@ cdef inline double heat_conduction(const double* qi, const double* qj,
 
 
 # ---------------------------------------------------------------------------
-# The short pair of the fixed-h rate pass
+# The coefficient block of the fixed-h rate pass
 #
 # ``coef`` is the coefficient block, in the order of
 # vdwsph.terms.pair_coefficients, as a struct of its named slots (passed by

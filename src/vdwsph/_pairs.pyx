@@ -43,10 +43,11 @@ import numpy as np
 from ._blocks cimport threads_for
 from ._geometry cimport Box, make_box, separation, wrap
 from ._pair_physics cimport (
-    LUCY, PAIR_SLOTS, Coefficients, approach, density_gradient_pair, kernel_gradient,
-    kernel_norm, kernel_slope, kernel_sum_pair, long_pressure, long_tensor, lucy_f, lucy_lap,
-    lucy_norm, lucy_w, monaghan_on, shift_factor, short_factor, short_pressure, short_tensor, heat_conduction,
-    temperature_gradient_pair, velocity_gradient_pair, wendland_f, wendland_lap, wendland_w,
+    LUCY, PAIR_SLOTS, Coefficients, approach, density_gradient_pair, heat_conduction,
+    kernel_gradient, kernel_norm, kernel_slope, kernel_sum_pair, long_pressure, long_tensor,
+    lucy_f, lucy_lap, lucy_norm, lucy_w, monaghan_on, shift_factor, short_factor,
+    short_pressure, short_tensor, temperature_gradient_pair, velocity_gradient_pair,
+    wendland_f, wendland_lap, wendland_w,
 )
 
 cdef extern from *:

@@ -470,6 +470,27 @@ def _renamed(old: str, new: str) -> None:
                   f"numerics.{new}; the old name will go", DeprecationWarning, stacklevel=3)
 
 
+class _Renamed:
+    """An old attribute name of :class:`Simulation` (deprecated): reads and writes the new
+    one, converting a written value with ``cast``."""
+
+    def __init__(self, new: str, cast: Callable[[Any], Any]) -> None:
+        self.new, self.cast = new, cast
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.old = name
+
+    def __get__(self, sim: Any, owner: type | None = None) -> Any:
+        if sim is None:
+            return self
+        _renamed(self.old, self.new)
+        return getattr(sim, self.new)
+
+    def __set__(self, sim: Any, value: Any) -> None:
+        _renamed(self.old, self.new)
+        setattr(sim, self.new, self.cast(value))
+
+
 class Simulation:
     """A run: ``state`` advanced by ``integrator`` under ``model`` with controls and writers.
 
@@ -559,27 +580,8 @@ class Simulation:
         self.wall_time = 0.0
 
     # -- settings --------------------------------------------------------------
-    @property
-    def adaptive(self) -> bool:
-        """The old name of :attr:`adaptive_dt` (deprecated)."""
-        _renamed("adaptive", "adaptive_dt")
-        return self.adaptive_dt
-
-    @adaptive.setter
-    def adaptive(self, value: bool) -> None:
-        _renamed("adaptive", "adaptive_dt")
-        self.adaptive_dt = bool(value)
-
-    @property
-    def dt_safety(self) -> float:
-        """The old name of :attr:`cfl` (deprecated)."""
-        _renamed("dt_safety", "cfl")
-        return self.cfl
-
-    @dt_safety.setter
-    def dt_safety(self, value: float) -> None:
-        _renamed("dt_safety", "cfl")
-        self.cfl = float(value)
+    adaptive = _Renamed("adaptive_dt", bool)
+    dt_safety = _Renamed("cfl", float)
 
     @property
     def writers(self) -> list[Any]:

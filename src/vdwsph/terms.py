@@ -47,7 +47,6 @@ __all__ = [
     "active",
     "flags",
     "pair_coefficients",
-    "coefficient_block",
     "pair_values",
     "PAIR_SLOTS",
     "computed",
@@ -171,7 +170,7 @@ class Term:
     (``None`` for a term whose switch is read elsewhere).  ``switch``: on or
     off from the scene's values (dotted key -> value, :func:`values`).
     ``pair``: the names of its ``[numerics]`` keys that the rate pass's pair
-    loops read from the coefficient block (:data:`PAIR_COEFFICIENTS`); such a
+    loops read from the coefficient block (:func:`pair_coefficients`); such a
     term is on in the loops when one of them is non-zero.
     """
 
@@ -364,7 +363,7 @@ def pair_coefficients(terms: Sequence[Term] | None = None) -> tuple[Key, ...]:
     """The keys of the coefficient block, in its order: the ``pair`` keys of the terms.
 
     The rate pass takes their values as one float64 array in this order
-    (:func:`coefficient_block`); the compiled pair formulas read their slot
+    (:func:`vdwsph.backends._checks.coefficient_block`); the compiled pair formulas read their slot
     of it (``fortran/pair_physics.f90``, ``src/vdwsph/_pair_physics.pxd``: the
     first slot is 1 in Fortran, 0 in Cython).
     """
@@ -381,20 +380,14 @@ PAIR_SLOTS: dict[str, int] = {k.name: s for s, k in enumerate(pair_coefficients(
 
 def pair_values(numerics: Any | Mapping[str, Any] | None = None,
                 terms: Sequence[Term] | None = None) -> dict[str, float]:
-    """:func:`coefficient_block` by key name: what a model takes as ``coefficients``."""
-    return dict(zip((k.name for k in pair_coefficients(terms)),
-                    coefficient_block(numerics, terms), strict=True))
-
-
-def coefficient_block(numerics: Any | Mapping[str, Any] | None = None,
-                      terms: Sequence[Term] | None = None) -> tuple[float, ...]:
-    """The values of :func:`pair_coefficients` read from ``numerics`` (as :func:`values`).
+    """The values of :func:`pair_coefficients` by key name, read from ``numerics`` (as
+    :func:`values`): what a model takes as ``coefficients``.
 
     A key left out takes its declared default; each value is checked against
     the key's bounds (``ValueError`` naming the key).
     """
     source = {} if numerics is None else numerics
-    out = []
+    out = {}
     for key in pair_coefficients(terms):
         value = _lookup(source, key)
         if isinstance(value, bool) or not isinstance(value, numbers.Real) \
@@ -403,8 +396,8 @@ def coefficient_block(numerics: Any | Mapping[str, Any] | None = None,
         why = key.bound_error(value)
         if why is not None:
             raise ValueError(f"{key.dotted} {why}")
-        out.append(float(value))
-    return tuple(out)
+        out[key.name] = float(value)
+    return out
 
 _SMOOTHING_H_DOC = "short smoothing length (kernel support), > 0."
 

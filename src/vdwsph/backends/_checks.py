@@ -34,7 +34,6 @@ __all__ = [
     "check_neighbour_list",
     "check_method",
     "check_threads",
-    "check_viscosity",
     "coefficient_block",
     "kernel_inputs",
     "BoxInputs",
@@ -272,22 +271,6 @@ def check_threads(n: int) -> int:
     return int(n)
 
 
-def check_viscosity(
-    av_alpha: float, av_beta: float, sound_speed: NDArray[np.float64] | None
-) -> tuple[float, float]:
-    """Monaghan coefficients >= 0; the linear (alpha) term needs the signal speeds."""
-    values = []
-    for name, value in (("av_alpha", av_alpha), ("av_beta", av_beta)):
-        if not _is_real(value):
-            raise TypeError(f"{name} must be a real number, got {value!r}")
-        if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be finite and >= 0, got {value}")
-        values.append(float(value))
-    if values[0] > 0 and sound_speed is None:
-        raise ValueError("av_alpha > 0 needs sound_speed")
-    return values[0], values[1]
-
-
 _SLOTS = terms.PAIR_SLOTS
 
 
@@ -322,7 +305,7 @@ def coefficient_block(av_alpha: float = 0.0, av_beta: float = 0.0,
     for name, value in given.items():
         if not _is_real(value):
             raise TypeError(f"{name} must be a real number, got {value!r}")
-    block = np.array(terms.coefficient_block(given), dtype=np.float64)
+    block = np.array(list(terms.pair_values(given).values()), dtype=np.float64)
     block.flags.writeable = False
     return block
 
@@ -525,9 +508,9 @@ def rate_inputs(
     tau_short = as_optional_f64("tau_short", tau_short, (n, dim, dim))
     heat_flux = as_optional_f64("heat_flux", heat_flux, (n, dim))
     sound_speed = as_optional_f64("sound_speed", sound_speed, (n,))
-    block = coefficient_block(av_alpha, av_beta, coefficients)
-    check_viscosity(float(block[_SLOTS["av_alpha"]]), float(block[_SLOTS["av_beta"]]),
-                    sound_speed)
+    block = coefficient_block(av_alpha, av_beta, coefficients)  # checked against the keys
+    if block[_SLOTS["av_alpha"]] > 0 and sound_speed is None:
+        raise ValueError("av_alpha > 0 needs sound_speed")
     long_range = p_long is not None
     if long_range:
         p_long = as_f64("p_long", p_long, (n,))

@@ -21,7 +21,7 @@ Per pair, with g = F(r, h) dx = grad_i W(r_ij, h) and v_ij = v_i - v_j:
 - the short-scale pair force of the rate pass, the pressure force and every
   term of the coefficient block that is on (:func:`short_pair_force`: a new
   pair term with a coefficient adds its formula here and in the compiled
-  languages' ``short_pair``, and its coefficient in :mod:`vdwsph.terms`);
+  languages' ``short_factor``, and its coefficient in :mod:`vdwsph.terms`);
 - work: e = v_ij.f / 2 for each particle of the pair (:func:`pair_work`);
 - heat conduction: s = (J_i/rho_i^2 + J_j/rho_j^2).g (:func:`heat`);
 - particle shifting (:mod:`vdwsph.shifting`): 2 F / (rho_i + rho_j), which
